@@ -1,0 +1,70 @@
+//! Camera conventions (DESIGN.md section 2): OpenCV pinhole (+x right, +y down,
+//! +z forward) and camera-to-world poses `T_wc`. Poses are kept in f64 and turned into
+//! the f32 rigid transforms the passes use only once per frame, on the host, so the GPU
+//! and the CPU twins see bit-identical matrices.
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Intrinsics {
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+}
+
+/// A 4x4 rigid transform, row-major, f64.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose(pub [[f64; 4]; 4]);
+
+impl Pose {
+    pub const IDENTITY: Pose =
+        Pose([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]);
+
+    pub fn is_finite(&self) -> bool {
+        self.0.iter().flatten().all(|v| v.is_finite())
+    }
+
+    pub fn mul(&self, other: &Pose) -> Pose {
+        let (a, b) = (&self.0, &other.0);
+        let mut m = [[0.0; 4]; 4];
+        for (r, row) in m.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = (0..4).map(|k| a[r][k] * b[k][c]).sum();
+            }
+        }
+        Pose(m)
+    }
+
+    /// Inverse of a rigid transform `[R t; 0 1]`: `[R^T  -R^T t; 0 1]`.
+    /// (Poses from trackers carry a little scale/shear noise; treating them as rigid is
+    /// what every RGB-D fusion system does.)
+    pub fn rigid_inverse(&self) -> Pose {
+        let m = &self.0;
+        let mut inv = Pose::IDENTITY.0;
+        for r in 0..3 {
+            for c in 0..3 {
+                inv[r][c] = m[c][r];
+            }
+            inv[r][3] = -(0..3).map(|k| m[k][r] * m[k][3]).sum::<f64>();
+        }
+        Pose(inv)
+    }
+
+    /// The top 3x4 rows in f32, as the passes consume them.
+    pub fn rows_f32(&self) -> [[f32; 4]; 3] {
+        let mut out = [[0.0f32; 4]; 3];
+        for r in 0..3 {
+            for c in 0..4 {
+                out[r][c] = self.0[r][c] as f32;
+            }
+        }
+        out
+    }
+
+    /// Apply to a point with the f32 rows, in the order the shaders use
+    /// (`r0*x + r1*y + r2*z + t`, left to right, no fused multiply-add).
+    #[inline]
+    pub fn apply_rows(rows: &[[f32; 4]; 3], p: [f32; 3]) -> [f32; 3] {
+        let f = |r: &[f32; 4]| r[0] * p[0] + r[1] * p[1] + r[2] * p[2] + r[3];
+        [f(&rows[0]), f(&rows[1]), f(&rows[2])]
+    }
+}

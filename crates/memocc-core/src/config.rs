@@ -1,0 +1,175 @@
+//! What a mapper is asked to do: grid, classes, lift, fusion mode, weights, thresholds.
+
+use std::fmt;
+use std::str::FromStr;
+
+use crate::{Error, GridSpec, Pose, Result, Weights};
+
+/// How a frame becomes a per-voxel observation (DESIGN.md section 4, pass 2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LiftMode {
+    /// Project each voxel into the depth image: surface, observed free, or unseen.
+    Depth,
+    /// RGB only (ImVoxelNet-style): every voxel in the frustum sees the pixel it projects to.
+    Ray,
+}
+
+/// The fusion modes (DESIGN.md section 4). `Smec*` use the learned gates; the rest are
+/// the classic baselines users compare against on the same frames.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FusionMode {
+    Smec,
+    SmecNoMemory,
+    SmecNoConfidence,
+    SmecWriteOnly,
+    SmecFixedBeta,
+    Mean,
+    Window(u32),
+    Last,
+    Vote,
+    Bayes,
+    LogOdds,
+}
+
+impl FusionMode {
+    pub const ALL_NAMES: &'static str =
+        "smec, smec-no-memory, smec-no-confidence, smec-write-only, smec-fixed-beta, mean, window:N, last, vote, bayes, logodds";
+
+    /// Whether the write/read gate networks run in this mode.
+    pub fn uses_gates(self) -> bool {
+        matches!(self, Self::Smec | Self::SmecNoConfidence | Self::SmecWriteOnly | Self::SmecFixedBeta)
+    }
+
+    /// The code the shaders switch on (`MODE_*` in shaders/prelude.wgsl).
+    pub fn code(self) -> u32 {
+        match self {
+            Self::Smec => 0,
+            Self::SmecNoMemory => 1,
+            Self::SmecNoConfidence => 2,
+            Self::SmecWriteOnly => 3,
+            Self::SmecFixedBeta => 4,
+            Self::Mean => 5,
+            Self::Window(_) => 6,
+            Self::Last => 7,
+            Self::Vote => 8,
+            Self::Bayes => 9,
+            Self::LogOdds => 10,
+        }
+    }
+
+    pub fn window_len(self) -> u32 {
+        if let Self::Window(n) = self { n } else { 0 }
+    }
+}
+
+impl FromStr for FusionMode {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Ok(match s {
+            "smec" => Self::Smec,
+            "smec-no-memory" => Self::SmecNoMemory,
+            "smec-no-confidence" => Self::SmecNoConfidence,
+            "smec-write-only" => Self::SmecWriteOnly,
+            "smec-fixed-beta" => Self::SmecFixedBeta,
+            "mean" => Self::Mean,
+            "last" => Self::Last,
+            "vote" => Self::Vote,
+            "bayes" => Self::Bayes,
+            "logodds" => Self::LogOdds,
+            _ => match s.strip_prefix("window:").map(str::parse::<u32>) {
+                Some(Ok(n)) if (1..=64).contains(&n) => Self::Window(n),
+                _ => {
+                    return Err(Error::Config(format!(
+                        "unknown fusion mode '{s}' (expected one of {}; window:N takes N in 1..=64)",
+                        Self::ALL_NAMES
+                    )))
+                }
+            },
+        })
+    }
+}
+
+impl fmt::Display for FusionMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let s = match self {
+            Self::Smec => "smec",
+            Self::SmecNoMemory => "smec-no-memory",
+            Self::SmecNoConfidence => "smec-no-confidence",
+            Self::SmecWriteOnly => "smec-write-only",
+            Self::SmecFixedBeta => "smec-fixed-beta",
+            Self::Mean => "mean",
+            Self::Window(n) => return write!(f, "window:{n}"),
+            Self::Last => "last",
+            Self::Vote => "vote",
+            Self::Bayes => "bayes",
+            Self::LogOdds => "logodds",
+        };
+        f.write_str(s)
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct MapperConfig {
+    pub grid: GridSpec,
+    /// K: semantic classes (EmbodiedScan: 80). Evidence channels C = K + 2:
+    /// 0 = free, 1..=K = classes, K+1 = occupied with unknown class.
+    pub classes: u32,
+    pub lift: LiftMode,
+    pub fusion: FusionMode,
+    pub weights: Weights,
+    /// World to the z-up scene frame the grid lives in (ScanNet `axisAlignment`).
+    pub scene_from_world: Pose,
+    /// Depth beyond this is invalid (metres).
+    pub depth_max: f32,
+    /// Voxels nearer to the camera than this are not seen (metres).
+    pub depth_min: f32,
+    /// Truncation `mu`: a voxel is observed free when it lies more than `mu` in front
+    /// of the measured surface. Default: half a voxel diagonal.
+    pub truncation: f32,
+    /// Read-gate value of `smec-fixed-beta`.
+    pub fixed_beta: f32,
+}
+
+impl MapperConfig {
+    /// Defaults of DESIGN.md: depth lift, smec, depth in [0.1, 5] m, mu = half a voxel
+    /// diagonal, tau and c_max from the weights' metadata.
+    pub fn new(grid: GridSpec, classes: u32, weights: Weights) -> Self {
+        MapperConfig {
+            grid,
+            classes,
+            lift: LiftMode::Depth,
+            fusion: FusionMode::Smec,
+            weights,
+            scene_from_world: Pose::IDENTITY,
+            depth_max: 5.0,
+            depth_min: 0.1,
+            truncation: grid.half_diagonal(),
+            fixed_beta: 0.3,
+        }
+    }
+
+    /// Evidence channels C = K + 2.
+    pub fn channels(&self) -> u32 {
+        self.classes + 2
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        self.grid.validate()?;
+        if self.classes == 0 || self.classes > 254 {
+            return Err(Error::Config(format!("{} classes: expected 1..=254 (labels are stored as u8, 255 = unobserved)", self.classes)));
+        }
+        if !(self.depth_min >= 0.0 && self.depth_max > self.depth_min) {
+            return Err(Error::Config(format!("depth range [{}, {}] is empty", self.depth_min, self.depth_max)));
+        }
+        if !(self.truncation.is_finite() && self.truncation >= 0.0) {
+            return Err(Error::Config(format!("truncation {} must be finite and >= 0", self.truncation)));
+        }
+        let c = self.channels() as usize;
+        let n = self.grid.voxel_count();
+        let ring = self.fusion.window_len() as usize * (c + 1);
+        if (c.max(ring)) * n > u32::MAX as usize / 4 {
+            return Err(Error::Config(format!("{n} voxels x {c} channels does not fit a dense grid")));
+        }
+        self.weights.check_fits(c, self.classes as usize)
+    }
+}

@@ -1,0 +1,61 @@
+//! CPU twin of shaders/decode.wgsl.
+
+use crate::params::{mode, PassParams, UNOBSERVED};
+use crate::weights::Head;
+
+/// Per voxel label: 0 free, 1..=K a class, K + 1 occupied with unknown class,
+/// 255 never observed (`c = 0`).
+///
+/// With a head: `argmax(Conv3d(C -> K+1, 1x1x1)(r))` over 0..=K. Without one, the
+/// evidence argmax: occupied when the occupied evidence (channels 1..C) exceeds the free
+/// evidence (channel 0), or for `logodds` when the log-odds are positive; the label is
+/// the strongest class, K + 1 when no class has evidence. `bayes` holds log-scores, so
+/// it takes the plain argmax over every channel.
+pub fn decode(p: &PassParams, head: Option<&Head>, readout: &[f32], confidence: &[f32], aux: &[f32]) -> Vec<u32> {
+    let (n, c, k) = (p.voxel_count(), p.channels(), p.classes());
+    let r = |voxel: usize, ch: usize| readout[ch * n + voxel];
+    (0..n)
+        .map(|voxel| {
+            if !(confidence[voxel] > 0.0) {
+                return UNOBSERVED as u32;
+            }
+            if let Some(head) = head {
+                let mut best = (0u32, f32::NEG_INFINITY);
+                for class in 0..=k {
+                    let mut logit = head.b[class];
+                    for ch in 0..c {
+                        logit += head.w[class * c + ch] * r(voxel, ch);
+                    }
+                    if logit > best.1 {
+                        best = (class as u32, logit);
+                    }
+                }
+                return best.0;
+            }
+            if p.mode() == mode::BAYES {
+                let mut best = (0u32, f32::NEG_INFINITY);
+                for ch in 0..c {
+                    if r(voxel, ch) > best.1 {
+                        best = (ch as u32, r(voxel, ch));
+                    }
+                }
+                return best.0;
+            }
+            let mut occupied = 0.0f32;
+            for ch in 1..c {
+                occupied += r(voxel, ch);
+            }
+            let is_occupied = if p.mode() == mode::LOGODDS { aux[voxel] > 0.0 } else { occupied > r(voxel, 0) };
+            if !is_occupied {
+                return 0;
+            }
+            let mut best = (k as u32 + 1, 0.0f32);
+            for class in 1..=k {
+                if r(voxel, class) > best.1 {
+                    best = (class as u32, r(voxel, class));
+                }
+            }
+            best.0
+        })
+        .collect()
+}

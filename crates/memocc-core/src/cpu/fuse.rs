@@ -1,0 +1,135 @@
+//! CPU twin of shaders/fuse.wgsl: the memory update of every fusion mode and the readout.
+
+use crate::params::{mode, PassParams};
+
+/// Bayes (Kimera-Semantics) log-likelihoods of the observed class and of the others.
+pub const LN_HIT: f32 = -0.105_360_52; // ln 0.9
+pub const LN_MISS: f32 = -2.302_585_1; // ln 0.1
+/// OctoMap's occupancy log-odds: hit, miss, clamp.
+pub const LOGODDS_HIT: f32 = 0.85;
+pub const LOGODDS_MISS: f32 = -0.4;
+pub const LOGODDS_MIN: f32 = -2.0;
+pub const LOGODDS_MAX: f32 = 3.5;
+
+/// What persists between frames. `memory` is h (C x N), `confidence` c (N), `aux` the
+/// occupancy log-odds of `logodds` (N), `ring` the last W observations of `window:W`
+/// ((C + 1) x N per slot, x then v).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MemoryState {
+    pub memory: Vec<f32>,
+    pub confidence: Vec<f32>,
+    pub aux: Vec<f32>,
+    pub ring: Vec<f32>,
+}
+
+impl MemoryState {
+    pub fn empty(voxels: usize, channels: usize, window: usize) -> Self {
+        MemoryState {
+            memory: vec![0.0; channels * voxels],
+            confidence: vec![0.0; voxels],
+            aux: vec![0.0; voxels],
+            ring: vec![0.0; window * (channels + 1) * voxels],
+        }
+    }
+}
+
+/// First channel holding the largest value (ties go to the lower channel).
+#[inline]
+fn argmax(values: impl Iterator<Item = f32>) -> usize {
+    let (mut best, mut best_value) = (0, f32::NEG_INFINITY);
+    for (k, value) in values.enumerate() {
+        if value > best_value {
+            best = k;
+            best_value = value;
+        }
+    }
+    best
+}
+
+/// Update the state in place and return the readout r (C x N) that decode reads.
+/// (paper eqs. 3-5): `h = v (alpha x + (1 - alpha) h') + (1 - v) h'`,
+/// `y = (1 - beta) x + beta h'`, `c = clamp(c' + v, 0, c_max)`, and the readout
+/// `r = v y + (1 - v) h`: eq. 4 alone would read every voxel the frame does not see as
+/// the current (empty) observation, so unseen voxels read their memory instead.
+pub fn fuse(p: &PassParams, obs: &[f32], gates: &[f32], state: &mut MemoryState) -> Vec<f32> {
+    let (n, c) = (p.voxel_count(), p.channels());
+    let c_max = p.memory[1];
+    let m = p.mode();
+    let mut readout = vec![0.0f32; c * n];
+    for voxel in 0..n {
+        let v = obs[c * n + voxel];
+        let c_prev = state.confidence[voxel];
+        let x = |k: usize| obs[k * n + voxel];
+        match m {
+            mode::SMEC | mode::NO_CONFIDENCE | mode::WRITE_ONLY | mode::FIXED_BETA | mode::MEAN | mode::LAST => {
+                let (alpha, beta) = match m {
+                    mode::MEAN => (1.0 / (c_prev + 1.0), 0.0),
+                    mode::LAST => (1.0, 0.0),
+                    _ => (gates[voxel], gates[n + voxel]),
+                };
+                let memory_readout = matches!(m, mode::WRITE_ONLY | mode::MEAN | mode::LAST);
+                for k in 0..c {
+                    let h_prev = state.memory[k * n + voxel];
+                    let h = v * (alpha * x(k) + (1.0 - alpha) * h_prev) + (1.0 - v) * h_prev;
+                    let y = (1.0 - beta) * x(k) + beta * h_prev;
+                    state.memory[k * n + voxel] = h;
+                    readout[k * n + voxel] = if memory_readout { h } else { v * y + (1.0 - v) * h };
+                }
+            }
+            mode::NO_MEMORY => {
+                for k in 0..c {
+                    state.memory[k * n + voxel] = 0.0;
+                    readout[k * n + voxel] = v * x(k);
+                }
+            }
+            mode::WINDOW => {
+                let (len, slot) = (p.window[0] as usize, p.window[1] as usize);
+                let slot_size = (c + 1) * n;
+                for k in 0..=c {
+                    state.ring[slot * slot_size + k * n + voxel] = obs[k * n + voxel];
+                }
+                let mut seen = 0.0f32;
+                for s in 0..len {
+                    seen += state.ring[s * slot_size + c * n + voxel];
+                }
+                for k in 0..c {
+                    let mut sum = 0.0f32;
+                    for s in 0..len {
+                        let base = s * slot_size;
+                        sum += state.ring[base + c * n + voxel] * state.ring[base + k * n + voxel];
+                    }
+                    // Not seen in the window: keep the last estimate rather than forget the voxel.
+                    let h = if seen > 0.0 { sum / seen } else { state.memory[k * n + voxel] };
+                    state.memory[k * n + voxel] = h;
+                    readout[k * n + voxel] = h;
+                }
+            }
+            mode::VOTE | mode::BAYES | mode::LOGODDS => {
+                let winner = argmax((0..c).map(x));
+                for k in 0..c {
+                    let add = if m == mode::BAYES {
+                        if k == winner { LN_HIT } else { LN_MISS }
+                    } else if k == winner {
+                        1.0
+                    } else {
+                        0.0
+                    };
+                    let h = state.memory[k * n + voxel] + v * add;
+                    state.memory[k * n + voxel] = h;
+                    readout[k * n + voxel] = h;
+                }
+                if m == mode::LOGODDS {
+                    let mut occupied = 0.0f32;
+                    for k in 1..c {
+                        occupied += x(k);
+                    }
+                    let step = if occupied > x(0) { LOGODDS_HIT } else { LOGODDS_MISS };
+                    state.aux[voxel] = (state.aux[voxel] + v * step).clamp(LOGODDS_MIN, LOGODDS_MAX);
+                }
+            }
+            _ => unreachable!("fusion mode code {m} is not defined"),
+        }
+        state.confidence[voxel] = if m == mode::NO_MEMORY { v } else { (c_prev + v).clamp(0.0, c_max) };
+    }
+    readout
+}

@@ -1,0 +1,91 @@
+//! CPU twin of shaders/gates.wgsl: the write gate G_W and read gate G_R, each
+//! `Conv3d(2C+2 -> H, 1x1x1) -> ReLU -> Conv3d(H -> 1, 3x3x3, zero padding)` over
+//! `z = [x (C), v, h_prev (C), rho]`. Two steps, as on the GPU: `hidden` (the 1x1x1
+//! layer, per voxel) and `conv` (the 3x3x3 layer, which needs every neighbour's hidden).
+
+use super::sigmoid;
+use crate::params::{mode, PassParams};
+use crate::weights::GateWeights;
+use crate::Weights;
+
+/// Input channel j of `z` at a voxel.
+#[inline]
+fn gate_input(p: &PassParams, obs: &[f32], memory: &[f32], confidence: &[f32], voxel: usize, j: usize) -> f32 {
+    let (n, c) = (p.voxel_count(), p.channels());
+    if j <= c {
+        obs[j * n + voxel] // x (0..C) then v (C)
+    } else if j < 2 * c + 1 {
+        memory[(j - c - 1) * n + voxel]
+    } else if p.mode() == mode::NO_CONFIDENCE {
+        0.0
+    } else {
+        (confidence[voxel] / p.memory[0]).clamp(0.0, 1.0) // rho = clamp(c / tau, 0, 1)
+    }
+}
+
+/// The 1x1x1 layer and ReLU of both gates: 2H x N channel-major, write gate's H first.
+pub fn hidden(p: &PassParams, weights: &Weights, obs: &[f32], memory: &[f32], confidence: &[f32]) -> Vec<f32> {
+    let (n, c, h) = (p.voxel_count(), p.channels(), p.hidden());
+    let inputs = 2 * c + 2;
+    let mut out = vec![0.0f32; 2 * h * n];
+    for voxel in 0..n {
+        let z: Vec<f32> = (0..inputs).map(|j| gate_input(p, obs, memory, confidence, voxel, j)).collect();
+        for (g, gate) in [&weights.write_gate, &weights.read_gate].into_iter().enumerate() {
+            for unit in 0..h {
+                let mut acc = gate.b1[unit];
+                for (j, &zj) in z.iter().enumerate() {
+                    // Exact: a zero input adds nothing, and most of z is zero.
+                    if zj != 0.0 {
+                        acc += gate.w1[unit * inputs + j] * zj;
+                    }
+                }
+                out[(g * h + unit) * n + voxel] = acc.max(0.0);
+            }
+        }
+    }
+    out
+}
+
+/// The 3x3x3 layer of one gate at one voxel: PyTorch cross-correlation with zero
+/// padding, kernel axes (kd, kh, kw) = grid (x, y, z).
+fn conv_at(p: &PassParams, gate: &GateWeights, hidden: &[f32], g: usize, voxel: usize) -> f32 {
+    let (n, h) = (p.voxel_count(), p.hidden());
+    let grid = p.grid();
+    let [ix, iy, iz] = grid.voxel_coords(voxel);
+    let mut acc = gate.b2;
+    for unit in 0..h {
+        for kd in 0..3u32 {
+            for kh in 0..3u32 {
+                for kw in 0..3u32 {
+                    let (x, y, z) = ((ix + kd).wrapping_sub(1), (iy + kh).wrapping_sub(1), (iz + kw).wrapping_sub(1));
+                    if x < grid.dims[0] && y < grid.dims[1] && z < grid.dims[2] {
+                        let tap = ((kd * 3 + kh) * 3 + kw) as usize;
+                        acc += gate.w2[unit * 27 + tap] * hidden[(g * h + unit) * n + grid.voxel_index(x, y, z)];
+                    }
+                }
+            }
+        }
+    }
+    acc
+}
+
+/// `alpha = sigmoid(G_W) * v` and `beta = sigmoid(G_R) * v` (beta = fixed_beta * v in
+/// `smec-fixed-beta`): 2 x N, alpha first.
+pub fn conv(p: &PassParams, weights: &Weights, obs: &[f32], hidden: &[f32]) -> Vec<f32> {
+    let (n, c) = (p.voxel_count(), p.channels());
+    let mut out = vec![0.0f32; 2 * n];
+    for voxel in 0..n {
+        let v = obs[c * n + voxel];
+        // Exact: both gates are multiplied by v, so unseen voxels skip the 3x3x3 sums.
+        if v == 0.0 {
+            continue;
+        }
+        out[voxel] = sigmoid(conv_at(p, &weights.write_gate, hidden, 0, voxel)) * v;
+        out[n + voxel] = if p.mode() == mode::FIXED_BETA {
+            p.depth[3] * v
+        } else {
+            sigmoid(conv_at(p, &weights.read_gate, hidden, 1, voxel)) * v
+        };
+    }
+    out
+}

@@ -1,0 +1,50 @@
+//! The CPU twin of every GPU pass. `cpu::NAME` has the inputs and outputs of
+//! `shaders/NAME.wgsl` and the same arithmetic in the same order, written to be read
+//! side by side with it. Twins are plain and pure (slices in, vectors out) so that they
+//! can also carry training later.
+
+pub mod decode;
+pub mod fuse;
+pub mod gates;
+pub mod lift;
+pub mod splat;
+
+/// Evidence channel of a pixel's label: 1..=K are classes; void (0) and ids above K
+/// are "occupied, class unknown" (K + 1). Mirrors `label_channel` in prelude.wgsl.
+#[inline]
+pub fn label_channel(label: u32, has_labels: bool, classes: u32) -> u32 {
+    if has_labels && label >= 1 && label <= classes {
+        label
+    } else {
+        classes + 1
+    }
+}
+
+/// Mirrors `sigmoid` in prelude.wgsl.
+#[inline]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// Where a voxel centre lands in the image: the pixel index, or None when it is
+/// closer than `depth_min`, beyond `depth_max` (`limit_far`), or outside the image.
+/// Returns the camera-frame depth z too. Mirrors `project_voxel` in prelude.wgsl.
+#[inline]
+pub fn project_voxel(p: &crate::params::PassParams, voxel: usize, limit_far: bool) -> (Option<usize>, f32) {
+    let grid = p.grid();
+    let centre = grid.voxel_centre(grid.voxel_coords(voxel));
+    let c = crate::Pose::apply_rows(&p.camera_from_scene, centre);
+    let z = c[2];
+    if !(z >= p.depth[0]) || (limit_far && z > p.depth[1]) {
+        return (None, z);
+    }
+    let [fx, fy, cx, cy] = p.intrinsics;
+    let u = fx * c[0] / z + cx;
+    let v = fy * c[1] / z + cy;
+    let px = (u + 0.5).floor();
+    let py = (v + 0.5).floor();
+    if !(px >= 0.0 && px < p.image[0] as f32 && py >= 0.0 && py < p.image[1] as f32) {
+        return (None, z);
+    }
+    (Some(py as usize * p.image[0] as usize + px as usize), z)
+}

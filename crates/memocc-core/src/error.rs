@@ -1,0 +1,27 @@
+use std::path::PathBuf;
+
+/// Everything memocc-core can refuse. Messages name the file (where there is one)
+/// and the problem, so a user can fix the input without reading the code.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A weights file that cannot be used; `problem` says why.
+    #[error("weights {origin}: {problem}")]
+    Weights { origin: String, problem: String },
+    /// Weights that are well-formed but do not fit the mapper's configuration.
+    #[error("weights {origin} do not fit the configuration: {problem}")]
+    WeightsMismatch { origin: String, problem: String },
+    /// A frame that must not be fused; the caller skips and counts it.
+    #[error("frame rejected: {0}")]
+    InvalidFrame(String),
+    /// A configuration that cannot work (grid too large, unknown fusion mode, ...).
+    #[error("invalid configuration: {0}")]
+    Config(String),
+}
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;

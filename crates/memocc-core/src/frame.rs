@@ -1,0 +1,76 @@
+//! One RGB-D (or RGB) observation, already decoded: what the passes consume.
+
+use crate::{Error, Intrinsics, Pose, Result};
+
+/// Per-pixel semantics of a frame.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Semantics {
+    /// Geometry only: every surface hit is "occupied, class unknown".
+    None,
+    /// One class id per pixel, row-major. Ids 1..=K are classes; 0 (void, unlabelled)
+    /// and ids above K still mark the voxel occupied, as "class unknown".
+    Labels(Vec<u16>),
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    /// Of the depth image (labels are expected at the depth resolution).
+    pub intrinsics: Intrinsics,
+    /// Camera-to-world `T_wc`, OpenCV camera.
+    pub camera_to_world: Pose,
+    /// Metres, row-major. None for RGB-only frames (ray lift).
+    pub depth: Option<Vec<f32>>,
+    pub semantics: Semantics,
+}
+
+impl Frame {
+    pub fn pixel_count(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+
+    /// Refuse what must never be fused: a lost-tracking pose (ScanNet writes `-inf`),
+    /// buffers of the wrong size, non-positive focal lengths.
+    pub fn validate(&self) -> Result<()> {
+        let n = self.pixel_count();
+        if n == 0 {
+            return Err(Error::InvalidFrame("image is 0 pixels".into()));
+        }
+        if !self.camera_to_world.is_finite() {
+            return Err(Error::InvalidFrame("pose has a non-finite entry (lost tracking)".into()));
+        }
+        let k = &self.intrinsics;
+        if !(k.fx > 0.0 && k.fy > 0.0 && k.cx.is_finite() && k.cy.is_finite() && k.fx.is_finite() && k.fy.is_finite()) {
+            return Err(Error::InvalidFrame(format!("intrinsics {k:?} are not a valid pinhole camera")));
+        }
+        if let Some(d) = &self.depth {
+            if d.len() != n {
+                return Err(Error::InvalidFrame(format!("depth has {} values for {}x{} pixels", d.len(), self.width, self.height)));
+            }
+        }
+        if let Semantics::Labels(l) = &self.semantics {
+            if l.len() != n {
+                return Err(Error::InvalidFrame(format!("labels have {} values for {}x{} pixels", l.len(), self.width, self.height)));
+            }
+        }
+        Ok(())
+    }
+
+    /// Depth as the passes read it: invalid pixels (0, negative, non-finite, beyond
+    /// `depth_max`) become 0, so shaders never have to reason about NaN.
+    pub fn sanitized_depth(&self, depth_max: f32) -> Vec<f32> {
+        match &self.depth {
+            Some(d) => d.iter().map(|&z| if z.is_finite() && z > 0.0 && z <= depth_max { z } else { 0.0 }).collect(),
+            None => vec![0.0; self.pixel_count()],
+        }
+    }
+
+    /// Labels as the passes read them (u32 per pixel, 0 where there are none).
+    pub fn label_ids(&self) -> Vec<u32> {
+        match &self.semantics {
+            Semantics::Labels(l) => l.iter().map(|&v| v as u32).collect(),
+            Semantics::None => vec![0; self.pixel_count()],
+        }
+    }
+}

@@ -1,0 +1,86 @@
+//! The voxel grid (DESIGN.md section 3). One voxel order everywhere, on the GPU, in the
+//! CPU twins and in files: `index = (ix * ny + iy) * nz + iz`, numpy C-order for shape
+//! (nx, ny, nz). Multi-channel grids are channel-major planes: channel k of voxel i
+//! lives at `k * N + i`.
+
+use crate::{Error, Result};
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GridSpec {
+    /// Scene-frame corner of voxel (0, 0, 0), metres.
+    pub min: [f32; 3],
+    /// Edge length of a voxel, metres.
+    pub voxel: f32,
+    pub dims: [u32; 3],
+}
+
+impl GridSpec {
+    /// The EmbodiedScan occupancy grid: 40 x 40 x 16 voxels of 0.16 m over
+    /// x, y in [-3.2, 3.2] m and z in [-0.78, 1.78] m of the z-up scene frame.
+    pub const EMBODIEDSCAN: GridSpec =
+        GridSpec { min: [-3.2, -3.2, -0.78], voxel: 0.16, dims: [40, 40, 16] };
+
+    pub fn voxel_count(&self) -> usize {
+        self.dims.iter().map(|&d| d as usize).product()
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        if !(self.voxel.is_finite() && self.voxel > 0.0) || self.min.iter().any(|m| !m.is_finite()) {
+            return Err(Error::Config(format!("grid {self:?}: voxel size and corner must be finite, voxel > 0")));
+        }
+        if self.dims.contains(&0) {
+            return Err(Error::Config(format!("grid {self:?}: every dimension must be at least 1")));
+        }
+        if self.voxel_count() > u32::MAX as usize / 256 {
+            return Err(Error::Config(format!("grid {self:?}: {} voxels is more than a dense grid can address", self.voxel_count())));
+        }
+        Ok(())
+    }
+
+    /// Linear index of voxel (ix, iy, iz). The one place that knows the dense layout:
+    /// a sparse brick grid will replace this function and nothing else.
+    /// Mirrors `voxel_index` in shaders/prelude.wgsl.
+    #[inline]
+    pub fn voxel_index(&self, ix: u32, iy: u32, iz: u32) -> usize {
+        ((ix * self.dims[1] + iy) * self.dims[2] + iz) as usize
+    }
+
+    /// Inverse of [`voxel_index`](Self::voxel_index). Mirrors `voxel_coords` in prelude.wgsl.
+    #[inline]
+    pub fn voxel_coords(&self, index: usize) -> [u32; 3] {
+        let i = index as u32;
+        let nz = self.dims[2];
+        let ny = self.dims[1];
+        [i / (ny * nz), (i / nz) % ny, i % nz]
+    }
+
+    /// Scene-frame centre of a voxel: `min + (i + 0.5) * voxel`.
+    #[inline]
+    pub fn voxel_centre(&self, [ix, iy, iz]: [u32; 3]) -> [f32; 3] {
+        [
+            self.min[0] + (ix as f32 + 0.5) * self.voxel,
+            self.min[1] + (iy as f32 + 0.5) * self.voxel,
+            self.min[2] + (iz as f32 + 0.5) * self.voxel,
+        ]
+    }
+
+    /// The voxel that contains a scene-frame point, or None outside the grid.
+    /// Mirrors `voxel_of_point` in prelude.wgsl (same operations, same order).
+    #[inline]
+    pub fn voxel_of_point(&self, p: [f32; 3]) -> Option<[u32; 3]> {
+        let mut out = [0u32; 3];
+        for a in 0..3 {
+            let f = ((p[a] - self.min[a]) / self.voxel).floor();
+            if !(f >= 0.0 && f < self.dims[a] as f32) {
+                return None;
+            }
+            out[a] = f as u32;
+        }
+        Some(out)
+    }
+
+    /// Half the voxel diagonal: the default truncation `mu` of the depth lift.
+    pub fn half_diagonal(&self) -> f32 {
+        0.5 * 3f32.sqrt() * self.voxel
+    }
+}

@@ -1,0 +1,21 @@
+//! memocc-core: the pure half of memocc. No wgpu here: the grid and camera conventions,
+//! frames, the weights file, and the CPU twin of every GPU pass (`cpu::NAME` mirrors
+//! `shaders/NAME.wgsl`), plus a CPU [`CpuMapper`] with the same API as the GPU one.
+
+pub mod camera;
+pub mod config;
+pub mod cpu;
+mod error;
+pub mod frame;
+pub mod grid;
+mod mapper;
+pub mod params;
+pub mod weights;
+
+pub use camera::{Intrinsics, Pose};
+pub use config::{FusionMode, LiftMode, MapperConfig};
+pub use error::{Error, Result};
+pub use frame::{Frame, Semantics};
+pub use grid::GridSpec;
+pub use mapper::{CpuMapper, Intermediates};
+pub use weights::{GateWeights, Head, Weights, WeightsKind, WeightsMeta};

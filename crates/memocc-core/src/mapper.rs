@@ -1,0 +1,113 @@
+//! The CPU mapper: the twins chained in the order the GPU engine dispatches them, with
+//! the same API as `memocc_gpu::Mapper`. It is the reference the GPU is checked against
+//! and the backend for machines without Vulkan.
+
+use crate::cpu::{self, fuse::MemoryState};
+use crate::params::{PassParams, UNOBSERVED};
+use crate::{Frame, MapperConfig, Result};
+
+/// The per-frame buffers of the last integrated frame, for parity tests and debugging.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Intermediates {
+    /// splat: hit counters, C x N (empty in ray mode).
+    pub hits: Vec<u32>,
+    /// lift: x then v, (C + 1) x N.
+    pub obs: Vec<f32>,
+    /// gates: hidden units, 2H x N (empty when the mode has no gates).
+    pub hidden: Vec<f32>,
+    /// gates: alpha then beta, 2 x N (empty when the mode has no gates).
+    pub gates: Vec<f32>,
+    /// fuse: the readout r, C x N.
+    pub readout: Vec<f32>,
+}
+
+pub struct CpuMapper {
+    config: MapperConfig,
+    state: MemoryState,
+    labels: Vec<u32>,
+    frames: u32,
+    last: Intermediates,
+}
+
+impl CpuMapper {
+    pub fn new(config: MapperConfig) -> Result<Self> {
+        config.validate()?;
+        let n = config.grid.voxel_count();
+        let state = MemoryState::empty(n, config.channels() as usize, config.fusion.window_len() as usize);
+        Ok(CpuMapper { config, state, labels: vec![UNOBSERVED as u32; n], frames: 0, last: Intermediates::default() })
+    }
+
+    pub fn config(&self) -> &MapperConfig {
+        &self.config
+    }
+
+    /// Fuse one frame. A frame that must not be fused (lost tracking, wrong buffer
+    /// sizes) is refused with `Error::InvalidFrame` and leaves the map untouched.
+    pub fn integrate(&mut self, frame: &Frame) -> Result<()> {
+        frame.validate()?;
+        let p = PassParams::new(&self.config, frame, self.frames);
+        let depth = frame.sanitized_depth(self.config.depth_max);
+        let labels = frame.label_ids();
+        let ray = p.image[3] != 0;
+        let hits = if ray { Vec::new() } else { cpu::splat::splat(&p, &depth, &labels) };
+        let obs = cpu::lift::lift(&p, &depth, &labels, &hits);
+        let (hidden, gates) = if self.config.fusion.uses_gates() {
+            let w = &self.config.weights;
+            let hidden = cpu::gates::hidden(&p, w, &obs, &self.state.memory, &self.state.confidence);
+            let gates = cpu::gates::conv(&p, w, &obs, &hidden);
+            (hidden, gates)
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        let readout = cpu::fuse::fuse(&p, &obs, &gates, &mut self.state);
+        self.labels = cpu::decode::decode(&p, self.config.weights.head.as_ref(), &readout, &self.state.confidence, &self.state.aux);
+        self.last = Intermediates { hits, obs, hidden, gates, readout };
+        self.frames += 1;
+        Ok(())
+    }
+
+    pub fn frames_integrated(&self) -> u32 {
+        self.frames
+    }
+
+    /// Labels, one per voxel in grid order: 0 free, 1..=K class, K+1 occupied with
+    /// unknown class, 255 never observed.
+    pub fn read_labels(&self) -> Vec<u8> {
+        self.labels.iter().map(|&l| l as u8).collect()
+    }
+
+    /// Confidence c per voxel (observation count, capped at c_max).
+    pub fn read_confidence(&self) -> Vec<f32> {
+        self.state.confidence.clone()
+    }
+
+    /// Memory h, C x N channel-major.
+    pub fn read_memory(&self) -> Vec<f32> {
+        self.state.memory.clone()
+    }
+
+    /// The whole persistent state (memory, confidence, log-odds, window ring).
+    pub fn state(&self) -> &MemoryState {
+        &self.state
+    }
+
+    /// Replace the persistent state (a warm start, or a test's chosen state).
+    pub fn load_state(&mut self, state: MemoryState) -> Result<()> {
+        let want = MemoryState::empty(self.config.grid.voxel_count(), self.config.channels() as usize, self.config.fusion.window_len() as usize);
+        let sizes = [
+            (state.memory.len(), want.memory.len()),
+            (state.confidence.len(), want.confidence.len()),
+            (state.aux.len(), want.aux.len()),
+            (state.ring.len(), want.ring.len()),
+        ];
+        if sizes.iter().any(|(got, want)| got != want) {
+            return Err(crate::Error::Config(format!("state sizes {sizes:?} (got, expected) do not fit the grid")));
+        }
+        self.state = state;
+        Ok(())
+    }
+
+    pub fn intermediates(&self) -> &Intermediates {
+        &self.last
+    }
+}

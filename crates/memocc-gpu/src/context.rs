@@ -1,0 +1,103 @@
+//! The device memocc runs on: its own headless one, or one a host application made.
+
+use std::time::Duration;
+
+use crate::{Error, Result};
+
+/// How long a readback waits for the GPU before it reports a hang instead of blocking
+/// forever (lavapipe on a loaded 2-core machine is the slowest device we meet).
+pub const POLL_TIMEOUT: Duration = Duration::from_secs(120);
+
+/// A wgpu device and queue, plus what is known about the adapter behind them.
+#[derive(Clone, Debug)]
+pub struct Context {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    /// None when the host application handed us its device without the adapter.
+    pub adapter_info: Option<wgpu::AdapterInfo>,
+}
+
+impl Context {
+    /// Open a headless device: the adapter whose name contains `MEMOCC_ADAPTER`
+    /// (case-insensitive) if set, else a real GPU, else a software one (llvmpipe).
+    pub fn headless() -> Result<Context> {
+        pollster::block_on(Self::headless_async(std::env::var("MEMOCC_ADAPTER").ok().as_deref()))
+    }
+
+    pub async fn headless_async(wanted: Option<&str>) -> Result<Context> {
+        let adapter = pick_adapter(wanted).await?;
+        let info = adapter.get_info();
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("memocc"),
+                // Big grids need big storage bindings: take what the adapter offers
+                // rather than the 128/256 MiB defaults.
+                required_limits: adapter.limits(),
+                ..Default::default()
+            })
+            .await
+            .map_err(|source| Error::RequestDevice { adapter: info.name.clone(), source })?;
+        Ok(Context { device, queue, adapter_info: Some(info) })
+    }
+
+    /// Use a device that a host application (a renderer) created, so the map's
+    /// buffers live next to its own and can be drawn without a readback.
+    pub fn from_device(device: wgpu::Device, queue: wgpu::Queue) -> Context {
+        Context { device, queue, adapter_info: None }
+    }
+
+    pub fn is_software(&self) -> bool {
+        self.adapter_info.as_ref().is_some_and(|i| i.device_type == wgpu::DeviceType::Cpu)
+    }
+
+    /// Block until the queue is idle, with [`POLL_TIMEOUT`].
+    pub fn wait(&self) -> Result<()> {
+        self.device.poll(wgpu::PollType::Wait { submission_index: None, timeout: Some(POLL_TIMEOUT) })?;
+        Ok(())
+    }
+
+    /// One line a user can read: name, backend, device type.
+    pub fn describe(&self) -> String {
+        match &self.adapter_info {
+            Some(i) => format!("{} ({:?}, {:?}{})", i.name, i.backend, i.device_type, if self.is_software() { ", software" } else { "" }),
+            None => "device supplied by the host application".into(),
+        }
+    }
+}
+
+/// Every adapter wgpu can see on this machine.
+pub async fn adapters() -> Vec<wgpu::Adapter> {
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    instance.enumerate_adapters(wgpu::Backends::all()).await
+}
+
+/// Real GPUs before software ones; Vulkan before the other backends of the same device.
+fn preference(info: &wgpu::AdapterInfo) -> (u8, u8) {
+    let kind = match info.device_type {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    };
+    (kind, (info.backend != wgpu::Backend::Vulkan) as u8)
+}
+
+async fn pick_adapter(wanted: Option<&str>) -> Result<wgpu::Adapter> {
+    let mut all = adapters().await;
+    all.retain(|a| a.get_info().backend != wgpu::Backend::Noop);
+    let names: Vec<String> = all.iter().map(|a| format!("{} ({:?})", a.get_info().name, a.get_info().backend)).collect();
+    if let Some(wanted) = wanted.filter(|w| !w.is_empty()) {
+        let needle = wanted.to_lowercase();
+        return all
+            .into_iter()
+            .filter(|a| a.get_info().name.to_lowercase().contains(&needle))
+            .min_by_key(|a| preference(&a.get_info()))
+            .ok_or_else(|| Error::NoAdapter(format!("MEMOCC_ADAPTER={wanted} matches none of [{}]", names.join(", "))));
+    }
+    all.into_iter().min_by_key(|a| preference(&a.get_info())).ok_or_else(|| {
+        Error::NoAdapter(
+            "wgpu found no adapter; install a Vulkan driver (on Debian/Ubuntu without a GPU: apt-get install mesa-vulkan-drivers)".into(),
+        )
+    })
+}

@@ -1,0 +1,87 @@
+// Pass 5, per voxel (CPU twin: memocc_core::cpu::decode): the label of each voxel:
+// 0 free, 1..K a class, K+1 occupied with unknown class, 255 never observed (c = 0).
+// With a head: argmax of Conv3d(C -> K+1, 1x1x1)(r). Without: occupied when occupied
+// evidence beats free evidence (logodds: log-odds > 0), label the strongest class;
+// bayes holds log-scores and takes the plain argmax.
+
+@group(0) @binding(1) var<storage, read> weights: array<f32>;
+@group(0) @binding(2) var<storage, read> readout: array<f32>;
+@group(0) @binding(3) var<storage, read> confidence: array<f32>;
+@group(0) @binding(4) var<storage, read> aux: array<f32>;
+@group(0) @binding(5) var<storage, read_write> labels: array<u32>;
+
+fn r_at(k: u32, voxel: u32) -> f32 {
+    return readout[k * voxel_count() + voxel];
+}
+
+fn decode_head(voxel: u32) -> u32 {
+    let c = channel_count();
+    let k = params.channels.y;
+    let h = params.channels.z;
+    // The head follows both gates in Weights::packed().
+    let w_base = 2u * (h * (2u * c + 2u) + h + h * 27u + 1u);
+    let b_base = w_base + (k + 1u) * c;
+    var best = 0u;
+    var best_logit = -3.4028235e38;
+    for (var label = 0u; label <= k; label++) {
+        var logit = weights[b_base + label];
+        for (var ch = 0u; ch < c; ch++) {
+            logit += weights[w_base + label * c + ch] * r_at(ch, voxel);
+        }
+        if (logit > best_logit) {
+            best = label;
+            best_logit = logit;
+        }
+    }
+    return best;
+}
+
+fn decode_evidence(voxel: u32) -> u32 {
+    let c = channel_count();
+    let k = params.channels.y;
+    let mode = params.channels.w;
+    if (mode == MODE_BAYES) {
+        var best = 0u;
+        var best_score = -3.4028235e38;
+        for (var ch = 0u; ch < c; ch++) {
+            if (r_at(ch, voxel) > best_score) {
+                best = ch;
+                best_score = r_at(ch, voxel);
+            }
+        }
+        return best;
+    }
+    var occupied = 0.0;
+    for (var ch = 1u; ch < c; ch++) {
+        occupied += r_at(ch, voxel);
+    }
+    let is_occupied = select(occupied > r_at(0u, voxel), aux[voxel] > 0.0, mode == MODE_LOGODDS);
+    if (!is_occupied) {
+        return 0u;
+    }
+    var best = k + 1u;
+    var best_value = 0.0;
+    for (var label = 1u; label <= k; label++) {
+        if (r_at(label, voxel) > best_value) {
+            best = label;
+            best_value = r_at(label, voxel);
+        }
+    }
+    return best;
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
+        @builtin(local_invocation_index) local: u32) {
+    let voxel = thread_index(wg, num_wg, local);
+    if (voxel >= voxel_count()) {
+        return;
+    }
+    if (!(confidence[voxel] > 0.0)) {
+        labels[voxel] = UNOBSERVED;
+    } else if (params.memory.z != 0.0) {
+        labels[voxel] = decode_head(voxel);
+    } else {
+        labels[voxel] = decode_evidence(voxel);
+    }
+}

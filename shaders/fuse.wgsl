@@ -1,0 +1,140 @@
+// Pass 4, per voxel (CPU twin: memocc_core::cpu::fuse): the memory update of every
+// fusion mode and the readout r that decode reads. Paper eqs. 3-5:
+//   h = v (alpha x + (1 - alpha) h') + (1 - v) h',  y = (1 - beta) x + beta h',
+//   c = clamp(c' + v, 0, c_max),  readout r = v y + (1 - v) h
+// (eq. 4 alone would read unseen voxels as the empty observation; r keeps the memory).
+
+@group(0) @binding(1) var<storage, read> obs: array<f32>;
+@group(0) @binding(2) var<storage, read> gates: array<f32>;
+@group(0) @binding(3) var<storage, read_write> memory: array<f32>;
+@group(0) @binding(4) var<storage, read_write> confidence: array<f32>;
+@group(0) @binding(5) var<storage, read_write> aux: array<f32>;
+@group(0) @binding(6) var<storage, read_write> ring: array<f32>;
+@group(0) @binding(7) var<storage, read_write> readout: array<f32>;
+
+// memocc_core::cpu::fuse constants.
+const LN_HIT: f32 = -0.10536052;
+const LN_MISS: f32 = -2.3025851;
+const LOGODDS_HIT: f32 = 0.85;
+const LOGODDS_MISS: f32 = -0.4;
+const LOGODDS_MIN: f32 = -2.0;
+const LOGODDS_MAX: f32 = 3.5;
+
+fn x_at(k: u32, voxel: u32) -> f32 {
+    return obs[k * voxel_count() + voxel];
+}
+
+fn fuse_gated(voxel: u32, v: f32, c_prev: f32) {
+    let n = voxel_count();
+    let mode = params.channels.w;
+    var alpha = gates[voxel];
+    var beta = gates[n + voxel];
+    if (mode == MODE_MEAN) {
+        alpha = 1.0 / (c_prev + 1.0);
+        beta = 0.0;
+    } else if (mode == MODE_LAST) {
+        alpha = 1.0;
+        beta = 0.0;
+    }
+    let memory_readout = mode == MODE_WRITE_ONLY || mode == MODE_MEAN || mode == MODE_LAST;
+    for (var k = 0u; k < channel_count(); k++) {
+        let i = k * n + voxel;
+        let h_prev = memory[i];
+        let x = x_at(k, voxel);
+        let h = v * (alpha * x + (1.0 - alpha) * h_prev) + (1.0 - v) * h_prev;
+        let y = (1.0 - beta) * x + beta * h_prev;
+        memory[i] = h;
+        readout[i] = select(v * y + (1.0 - v) * h, h, memory_readout);
+    }
+}
+
+fn fuse_window(voxel: u32) {
+    let n = voxel_count();
+    let c = channel_count();
+    let len = params.window.x;
+    let slot_size = (c + 1u) * n;
+    for (var k = 0u; k <= c; k++) {
+        ring[params.window.y * slot_size + k * n + voxel] = obs[k * n + voxel];
+    }
+    var seen = 0.0;
+    for (var s = 0u; s < len; s++) {
+        seen += ring[s * slot_size + c * n + voxel];
+    }
+    for (var k = 0u; k < c; k++) {
+        var sum = 0.0;
+        for (var s = 0u; s < len; s++) {
+            let base = s * slot_size;
+            sum += ring[base + c * n + voxel] * ring[base + k * n + voxel];
+        }
+        // Not seen in the window: keep the last estimate rather than forget the voxel.
+        var h = memory[k * n + voxel];
+        if (seen > 0.0) {
+            h = sum / seen;
+        }
+        memory[k * n + voxel] = h;
+        readout[k * n + voxel] = h;
+    }
+}
+
+fn fuse_counts(voxel: u32, v: f32) {
+    let n = voxel_count();
+    let c = channel_count();
+    let mode = params.channels.w;
+    var winner = 0u;
+    var best = -3.4028235e38;
+    for (var k = 0u; k < c; k++) {
+        if (x_at(k, voxel) > best) {
+            winner = k;
+            best = x_at(k, voxel);
+        }
+    }
+    for (var k = 0u; k < c; k++) {
+        var add = select(0.0, 1.0, k == winner);
+        if (mode == MODE_BAYES) {
+            add = select(LN_MISS, LN_HIT, k == winner);
+        }
+        let h = memory[k * n + voxel] + v * add;
+        memory[k * n + voxel] = h;
+        readout[k * n + voxel] = h;
+    }
+    if (mode == MODE_LOGODDS) {
+        var occupied = 0.0;
+        for (var k = 1u; k < c; k++) {
+            occupied += x_at(k, voxel);
+        }
+        let step = select(LOGODDS_MISS, LOGODDS_HIT, occupied > x_at(0u, voxel));
+        aux[voxel] = clamp(aux[voxel] + v * step, LOGODDS_MIN, LOGODDS_MAX);
+    }
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
+        @builtin(local_invocation_index) local: u32) {
+    let voxel = thread_index(wg, num_wg, local);
+    let n = voxel_count();
+    if (voxel >= n) {
+        return;
+    }
+    let c = channel_count();
+    let mode = params.channels.w;
+    let v = obs[c * n + voxel];
+    let c_prev = confidence[voxel];
+    switch mode {
+        case MODE_NO_MEMORY: {
+            for (var k = 0u; k < c; k++) {
+                memory[k * n + voxel] = 0.0;
+                readout[k * n + voxel] = v * x_at(k, voxel);
+            }
+        }
+        case MODE_WINDOW: {
+            fuse_window(voxel);
+        }
+        case MODE_VOTE, MODE_BAYES, MODE_LOGODDS: {
+            fuse_counts(voxel, v);
+        }
+        default: {
+            fuse_gated(voxel, v, c_prev);
+        }
+    }
+    confidence[voxel] = select(clamp(c_prev + v, 0.0, params.memory.y), v, mode == MODE_NO_MEMORY);
+}

@@ -1,0 +1,121 @@
+// Pass 3 (CPU twin: memocc_core::cpu::gates): the write gate G_W and read gate G_R,
+// each Conv3d(2C+2 -> H, 1x1x1) -> ReLU -> Conv3d(H -> 1, 3x3x3, zero padding) over
+// z = [x (C), v, h_prev (C), rho]. Two entry points because the 3x3x3 layer needs
+// every neighbour's hidden units: `hidden`, then `conv`.
+//
+// `weights` is Weights::packed(): per gate [w1 (H x (2C+2)), b1 (H), w2 (H x 27), b2],
+// write gate first, then the read gate, then the optional head.
+
+@group(0) @binding(1) var<storage, read> weights: array<f32>;
+@group(0) @binding(2) var<storage, read> obs: array<f32>;
+@group(0) @binding(3) var<storage, read> memory: array<f32>;
+@group(0) @binding(4) var<storage, read> confidence: array<f32>;
+@group(0) @binding(5) var<storage, read_write> hidden_units: array<f32>;
+@group(0) @binding(6) var<storage, read_write> gates: array<f32>;
+
+const MAX_HIDDEN: u32 = 16u; // memocc_core::weights::MAX_HIDDEN
+
+fn gate_inputs() -> u32 { return 2u * channel_count() + 2u; }
+fn hidden_count() -> u32 { return params.channels.z; }
+fn gate_stride() -> u32 {
+    let h = hidden_count();
+    return h * gate_inputs() + h + h * 27u + 1u;
+}
+
+fn gate_input(voxel: u32, j: u32) -> f32 {
+    let n = voxel_count();
+    let c = channel_count();
+    if (j <= c) {
+        return obs[j * n + voxel];
+    }
+    if (j < 2u * c + 1u) {
+        return memory[(j - c - 1u) * n + voxel];
+    }
+    if (params.channels.w == MODE_NO_CONFIDENCE) {
+        return 0.0;
+    }
+    return clamp(confidence[voxel] / params.memory.x, 0.0, 1.0);
+}
+
+@compute @workgroup_size(64)
+fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
+          @builtin(local_invocation_index) local: u32) {
+    let voxel = thread_index(wg, num_wg, local);
+    let n = voxel_count();
+    if (voxel >= n) {
+        return;
+    }
+    let h = hidden_count();
+    let inputs = gate_inputs();
+    let read_base = gate_stride();
+    var acc_write: array<f32, MAX_HIDDEN>;
+    var acc_read: array<f32, MAX_HIDDEN>;
+    for (var unit = 0u; unit < h; unit++) {
+        acc_write[unit] = weights[h * inputs + unit];
+        acc_read[unit] = weights[read_base + h * inputs + unit];
+    }
+    for (var j = 0u; j < inputs; j++) {
+        let zj = gate_input(voxel, j);
+        // Exact: a zero input adds nothing, and most of z is zero (one-hot x, sparse h).
+        if (zj == 0.0) {
+            continue;
+        }
+        for (var unit = 0u; unit < h; unit++) {
+            acc_write[unit] += weights[unit * inputs + j] * zj;
+            acc_read[unit] += weights[read_base + unit * inputs + j] * zj;
+        }
+    }
+    for (var unit = 0u; unit < h; unit++) {
+        hidden_units[unit * n + voxel] = max(acc_write[unit], 0.0);
+        hidden_units[(h + unit) * n + voxel] = max(acc_read[unit], 0.0);
+    }
+}
+
+// The 3x3x3 layer of gate g: PyTorch cross-correlation, zero padding, (kd, kh, kw) = (x, y, z).
+fn conv_at(g: u32, voxel: u32) -> f32 {
+    let n = voxel_count();
+    let h = hidden_count();
+    let base = g * gate_stride() + h * gate_inputs() + h;
+    let dims = params.grid_dims.xyz;
+    let at = voxel_coords(voxel);
+    var acc = weights[base + h * 27u];
+    for (var unit = 0u; unit < h; unit++) {
+        for (var kd = 0u; kd < 3u; kd++) {
+            for (var kh = 0u; kh < 3u; kh++) {
+                for (var kw = 0u; kw < 3u; kw++) {
+                    // u32 wrap-around turns "-1" into a huge index that fails the bound.
+                    let nb = at + vec3<u32>(kd, kh, kw) - vec3<u32>(1u);
+                    if (all(nb < dims)) {
+                        let tap = (kd * 3u + kh) * 3u + kw;
+                        acc += weights[base + unit * 27u + tap] * hidden_units[(g * h + unit) * n + voxel_index(nb)];
+                    }
+                }
+            }
+        }
+    }
+    return acc;
+}
+
+@compute @workgroup_size(64)
+fn conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
+        @builtin(local_invocation_index) local: u32) {
+    let voxel = thread_index(wg, num_wg, local);
+    let n = voxel_count();
+    if (voxel >= n) {
+        return;
+    }
+    let v = obs[channel_count() * n + voxel];
+    var alpha = 0.0;
+    var beta = 0.0;
+    // Exact: both gates are multiplied by v, so unseen voxels skip the 3x3x3 sums.
+    if (v != 0.0) {
+        alpha = sigmoid(conv_at(0u, voxel)) * v;
+        if (params.channels.w == MODE_FIXED_BETA) {
+            beta = params.depth.w * v;
+        } else {
+            beta = sigmoid(conv_at(1u, voxel)) * v;
+        }
+    }
+    gates[voxel] = alpha;
+    gates[n + voxel] = beta;
+}

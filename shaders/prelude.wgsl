@@ -1,0 +1,112 @@
+// Shared by every pass: prepended to each shaders/NAME.wgsl when it is compiled
+// (crates/memocc-gpu/build.rs validates the pair; src/pipelines.rs loads it).
+
+// Twin of memocc_core::params::PassParams (crates/memocc-core/src/params.rs):
+// change both together. Every field is a 16-byte row, so the layouts agree.
+struct Params {
+    grid_min: vec4<f32>,                   // xyz corner, w voxel size
+    grid_dims: vec4<u32>,                  // nx, ny, nz, N
+    scene_from_camera: array<vec4<f32>, 3>,
+    camera_from_scene: array<vec4<f32>, 3>,
+    intrinsics: vec4<f32>,                 // fx, fy, cx, cy
+    image: vec4<u32>,                      // width, height, has_labels, lift mode (1 = ray)
+    depth: vec4<f32>,                      // depth_min, depth_max, mu, fixed beta
+    channels: vec4<u32>,                   // C, K, H, fusion mode
+    memory: vec4<f32>,                     // tau, c_max, has_head, -
+    window: vec4<u32>,                     // window length, ring slot, frame index, -
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+
+// Fusion mode codes: memocc_core::params::mode.
+const MODE_SMEC: u32 = 0u;
+const MODE_NO_MEMORY: u32 = 1u;
+const MODE_NO_CONFIDENCE: u32 = 2u;
+const MODE_WRITE_ONLY: u32 = 3u;
+const MODE_FIXED_BETA: u32 = 4u;
+const MODE_MEAN: u32 = 5u;
+const MODE_WINDOW: u32 = 6u;
+const MODE_LAST: u32 = 7u;
+const MODE_VOTE: u32 = 8u;
+const MODE_BAYES: u32 = 9u;
+const MODE_LOGODDS: u32 = 10u;
+
+const WG: u32 = 64u; // memocc_core::params::WORKGROUP_SIZE
+const UNOBSERVED: u32 = 255u;
+
+// 1-D thread id over a 2-D dispatch (the host splits past 65535 workgroups).
+fn thread_index(wg: vec3<u32>, num_wg: vec3<u32>, local: u32) -> u32 {
+    return (wg.y * num_wg.x + wg.x) * WG + local;
+}
+
+fn voxel_count() -> u32 { return params.grid_dims.w; }
+fn channel_count() -> u32 { return params.channels.x; }
+
+// The one place that knows the dense layout (GridSpec::voxel_index): C-order (nx, ny, nz).
+fn voxel_index(c: vec3<u32>) -> u32 {
+    return (c.x * params.grid_dims.y + c.y) * params.grid_dims.z + c.z;
+}
+
+fn voxel_coords(i: u32) -> vec3<u32> {
+    let ny = params.grid_dims.y;
+    let nz = params.grid_dims.z;
+    return vec3<u32>(i / (ny * nz), (i / nz) % ny, i % nz);
+}
+
+fn voxel_centre(c: vec3<u32>) -> vec3<f32> {
+    return params.grid_min.xyz + (vec3<f32>(c) + 0.5) * params.grid_min.w;
+}
+
+// Voxel containing a scene point, or -1 outside the grid (GridSpec::voxel_of_point).
+fn voxel_of_point(p: vec3<f32>) -> i32 {
+    let f = floor((p - params.grid_min.xyz) / params.grid_min.w);
+    if (!(all(f >= vec3<f32>(0.0)) && all(f < vec3<f32>(params.grid_dims.xyz)))) {
+        return -1;
+    }
+    return i32(voxel_index(vec3<u32>(f)));
+}
+
+// r0*x + r1*y + r2*z + t, left to right: the order Pose::apply_rows uses.
+fn apply_rows(r: array<vec4<f32>, 3>, p: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(
+        r[0].x * p.x + r[0].y * p.y + r[0].z * p.z + r[0].w,
+        r[1].x * p.x + r[1].y * p.y + r[1].z * p.z + r[1].w,
+        r[2].x * p.x + r[2].y * p.y + r[2].z * p.z + r[2].w,
+    );
+}
+
+// memocc_core::cpu::label_channel: 1..K are classes, anything else "class unknown" (K+1).
+fn label_channel(label: u32) -> u32 {
+    let classes = params.channels.y;
+    if (params.image.z != 0u && label >= 1u && label <= classes) {
+        return label;
+    }
+    return classes + 1u;
+}
+
+fn sigmoid(x: f32) -> f32 {
+    return 1.0 / (1.0 + exp(-x));
+}
+
+struct Projection {
+    pixel: i32, // -1: not in the image (or too near / too far)
+    z: f32,
+}
+
+// memocc_core::cpu::project_voxel.
+fn project_voxel(voxel: u32, limit_far: bool) -> Projection {
+    let c = apply_rows(params.camera_from_scene, voxel_centre(voxel_coords(voxel)));
+    let z = c.z;
+    if (!(z >= params.depth.x) || (limit_far && z > params.depth.y)) {
+        return Projection(-1, z);
+    }
+    let k = params.intrinsics;
+    let u = k.x * c.x / z + k.z;
+    let v = k.y * c.y / z + k.w;
+    let px = floor(u + 0.5);
+    let py = floor(v + 0.5);
+    if (!(px >= 0.0 && px < f32(params.image.x) && py >= 0.0 && py < f32(params.image.y))) {
+        return Projection(-1, z);
+    }
+    return Projection(i32(u32(py) * params.image.x + u32(px)), z);
+}
