@@ -203,14 +203,34 @@ pub fn orbit(count: usize) -> Vec<Pose> {
         .collect()
 }
 
+/// Mean IoU over the classes present in truth or prediction, over voxels both observed
+/// (prediction != 255) and known: a plain stand-in for the EmbodiedScan metric.
+pub fn mean_iou(pred: &[u8], truth: &[u8]) -> f64 {
+    let mut ious = Vec::new();
+    for class in 0..=255u8 {
+        let (mut inter, mut union) = (0usize, 0usize);
+        for (&p, &t) in pred.iter().zip(truth) {
+            if p == 255 {
+                continue;
+            }
+            inter += (p == class && t == class) as usize;
+            union += (p == class || t == class) as usize;
+        }
+        if union > 0 {
+            ious.push(inter as f64 / union as f64);
+        }
+    }
+    ious.iter().sum::<f64>() / ious.len().max(1) as f64
+}
+
 /// Ground-truth label of every grid voxel (centre inside a box), in grid order.
 pub fn truth(room: &Room, grid: &GridSpec) -> Vec<u8> {
     (0..grid.voxel_count()).map(|i| room.label_at(grid.voxel_centre(grid.voxel_coords(i))) as u8).collect()
 }
 
 /// Assert `|g - c| <= atol + rtol |c|` everywhere; the failure names the pass and the
-/// worst voxel with both values.
-pub fn assert_close(pass: &str, gpu: &[f32], cpu: &[f32], atol: f32, rtol: f32) {
+/// worst voxel (of `voxels` per channel plane) with both values.
+pub fn assert_close(pass: &str, gpu: &[f32], cpu: &[f32], voxels: usize, atol: f32, rtol: f32) {
     assert_eq!(gpu.len(), cpu.len(), "{pass}: GPU has {} values, CPU {}", gpu.len(), cpu.len());
     let mut worst: Option<(usize, f32)> = None;
     for (i, (&g, &c)) in gpu.iter().zip(cpu).enumerate() {
@@ -220,7 +240,8 @@ pub fn assert_close(pass: &str, gpu: &[f32], cpu: &[f32], atol: f32, rtol: f32) 
         }
     }
     if let Some((i, _)) = worst {
-        panic!("{pass}: element {i} differs: GPU {} vs CPU {} (atol {atol}, rtol {rtol})", gpu[i], cpu[i]);
+        let (channel, voxel) = (i / voxels, i % voxels);
+        panic!("{pass}: worst at channel {channel}, voxel {voxel}: GPU {} vs CPU {} (atol {atol}, rtol {rtol})", gpu[i], cpu[i]);
     }
 }
 
