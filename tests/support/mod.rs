@@ -145,11 +145,14 @@ pub struct RenderOptions {
     pub label_noise: f32,
     /// Share of pixels made invalid (0, NaN, or far beyond range), and void-labelled.
     pub invalid: f32,
+    /// Chance, per frame and class, that the whole class is seen as another one (the
+    /// way a 2D network confuses an object), so one frame cannot outvote it.
+    pub class_flip: f32,
 }
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        RenderOptions { width: 64, height: 48, depth_sigma: 0.0, label_noise: 0.0, invalid: 0.0 }
+        RenderOptions { width: 64, height: 48, depth_sigma: 0.0, label_noise: 0.0, invalid: 0.0, class_flip: 0.0 }
     }
 }
 
@@ -166,6 +169,9 @@ pub fn render(room: &Room, pose: Pose, opts: &RenderOptions, rng: &mut Rng) -> F
     let n = (opts.width * opts.height) as usize;
     let mut depth = vec![0.0f32; n];
     let mut labels = vec![0u16; n];
+    let seen_as: Vec<u16> = (0..=ROOM_CLASSES as u16)
+        .map(|class| if class > 0 && rng.uniform() < opts.class_flip { 1 + (class + rng.next_u32() as u16 % (ROOM_CLASSES as u16 - 1)) % ROOM_CLASSES as u16 } else { class })
+        .collect();
     for py in 0..opts.height {
         for px in 0..opts.width {
             let i = (py * opts.width + px) as usize;
@@ -173,7 +179,7 @@ pub fn render(room: &Room, pose: Pose, opts: &RenderOptions, rng: &mut Rng) -> F
             let dir = [0, 1, 2].map(|r| rows[r][0] * ray_c[0] + rows[r][1] * ray_c[1] + rows[r][2] * ray_c[2]);
             if let Some((t, label)) = room.cast(origin, dir) {
                 depth[i] = t + opts.depth_sigma * rng.normal(); // t along a ray with unit z is the depth
-                labels[i] = if rng.uniform() < opts.label_noise { 1 + (rng.next_u32() % ROOM_CLASSES) as u16 } else { label };
+                labels[i] = if rng.uniform() < opts.label_noise { 1 + (rng.next_u32() % ROOM_CLASSES) as u16 } else { seen_as[label as usize] };
             }
             if rng.uniform() < opts.invalid {
                 depth[i] = [0.0, f32::NAN, 50.0][(rng.next_u32() % 3) as usize];
@@ -251,4 +257,88 @@ pub fn assert_equal<T: PartialEq + std::fmt::Debug>(pass: &str, gpu: &[T], cpu: 
     if let Some(&i) = bad.first() {
         panic!("{pass}: {} elements differ; first at {i}: GPU {:?} vs CPU {:?}", bad.len(), gpu[i], cpu[i]);
     }
+}
+
+/// Either backend behind one interface, so behaviour tests run on both.
+pub enum AnyMapper {
+    Cpu(memocc_core::CpuMapper),
+    Gpu(memocc_gpu::Mapper),
+}
+
+impl AnyMapper {
+    /// The CPU mapper always, the GPU one where there is an adapter (see [`gpu`]).
+    pub fn both(config: &memocc_core::MapperConfig) -> Vec<AnyMapper> {
+        let mut out = vec![AnyMapper::Cpu(memocc_core::CpuMapper::new(config.clone()).unwrap())];
+        if let Some(ctx) = gpu() {
+            out.push(AnyMapper::Gpu(memocc_gpu::Mapper::new(&ctx, config.clone()).unwrap()));
+        }
+        out
+    }
+    pub fn name(&self) -> &'static str {
+        match self {
+            AnyMapper::Cpu(_) => "cpu",
+            AnyMapper::Gpu(_) => "gpu",
+        }
+    }
+    pub fn integrate(&mut self, frame: &Frame) {
+        match self {
+            AnyMapper::Cpu(m) => m.integrate(frame).unwrap(),
+            AnyMapper::Gpu(m) => m.integrate(frame).unwrap(),
+        }
+    }
+    pub fn labels(&self) -> Vec<u8> {
+        match self {
+            AnyMapper::Cpu(m) => m.read_labels(),
+            AnyMapper::Gpu(m) => m.read_labels().unwrap(),
+        }
+    }
+    pub fn state(&self) -> memocc_core::cpu::fuse::MemoryState {
+        match self {
+            AnyMapper::Cpu(m) => m.state().clone(),
+            AnyMapper::Gpu(m) => m.read_state().unwrap(),
+        }
+    }
+    pub fn load_state(&mut self, state: memocc_core::cpu::fuse::MemoryState) {
+        match self {
+            AnyMapper::Cpu(m) => m.load_state(state).unwrap(),
+            AnyMapper::Gpu(m) => m.load_state(&state).unwrap(),
+        }
+    }
+    pub fn intermediates(&self) -> memocc_core::Intermediates {
+        match self {
+            AnyMapper::Cpu(m) => m.intermediates().clone(),
+            AnyMapper::Gpu(m) => m.read_intermediates().unwrap(),
+        }
+    }
+}
+
+/// Surface truth: the majority true label of the noiseless depth points in each voxel
+/// over the given views (as EmbodiedScan derives occupancy from points); 0 elsewhere.
+pub fn surface_truth(room: &Room, grid: &GridSpec, poses: &[Pose]) -> Vec<u8> {
+    let n = grid.voxel_count();
+    let mut counts = vec![[0u32; 8]; n];
+    let mut rng = Rng(1);
+    for &pose in poses {
+        let frame = render(room, pose, &RenderOptions::default(), &mut rng);
+        let rows = pose.rows_f32();
+        let (Some(depth), Semantics::Labels(labels)) = (&frame.depth, &frame.semantics) else { unreachable!() };
+        for (i, (&d, &l)) in depth.iter().zip(labels).enumerate() {
+            if d <= 0.0 {
+                continue;
+            }
+            let (px, py) = ((i as u32 % frame.width) as f32, (i as u32 / frame.width) as f32);
+            let k = frame.intrinsics;
+            let p = Pose::apply_rows(&rows, [(px - k.cx) / k.fx * d, (py - k.cy) / k.fy * d, d]);
+            if let Some(c) = grid.voxel_of_point(p) {
+                counts[grid.voxel_index(c[0], c[1], c[2])][l as usize] += 1;
+            }
+        }
+    }
+    counts.iter().map(|c| (0..8).max_by_key(|&k| (c[k], std::cmp::Reverse(k))).filter(|&k| c[k] > 0).unwrap_or(0) as u8).collect()
+}
+
+/// Share of surface-truth voxels whose predicted label is their true label.
+pub fn surface_accuracy(pred: &[u8], truth: &[u8]) -> f64 {
+    let surface: Vec<usize> = (0..truth.len()).filter(|&i| truth[i] != 0).collect();
+    surface.iter().filter(|&&i| pred[i] == truth[i]).count() as f64 / surface.len() as f64
 }

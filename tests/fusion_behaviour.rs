@@ -1,0 +1,237 @@
+//! What each fusion mode promises (DESIGN.md section 4), on the CPU mapper and, where
+//! there is an adapter, the GPU one: convergence under label noise with the default
+//! prior, untouched memory where v = 0, and each ablation's and baseline's definition
+//! checked against a reference computed here from the lifted observations.
+
+mod support;
+
+use memocc_core::cpu::sigmoid;
+use memocc_core::{FusionMode, MapperConfig, Weights};
+use support::*;
+
+const C: usize = ROOM_CLASSES as usize + 2;
+
+fn config(fusion: FusionMode) -> MapperConfig {
+    let mut config = MapperConfig::new(Room::grid(), ROOM_CLASSES, Weights::prior(C));
+    config.fusion = fusion;
+    config
+}
+
+fn noisy() -> RenderOptions {
+    RenderOptions { depth_sigma: 0.005, label_noise: 0.35, invalid: 0.03, class_flip: 0.25, ..Default::default() }
+}
+
+#[test]
+fn smec_converges_toward_the_true_labels_under_label_noise() {
+    let room = Room::new();
+    let poses = orbit(36);
+    let truth = surface_truth(&room, &Room::grid(), &poses);
+    let mut finals = Vec::new();
+    for fusion in [FusionMode::Smec, FusionMode::Last] {
+        for mut mapper in AnyMapper::both(&config(fusion)) {
+            let mut rng = Rng(11);
+            let mut watched: Vec<usize> = Vec::new();
+            let mut accuracy = Vec::new();
+            for (t, &pose) in poses.iter().enumerate() {
+                mapper.integrate(&render(&room, pose, &noisy(), &mut rng));
+                let labels = mapper.labels();
+                if t == 2 {
+                    // The surface voxels the first three frames saw: their labels must improve.
+                    watched = (0..truth.len()).filter(|&i| truth[i] != 0 && labels[i] != 255).collect();
+                }
+                if t >= 2 {
+                    accuracy.push(watched.iter().filter(|&&i| labels[i] == truth[i]).count() as f64 / watched.len() as f64);
+                }
+            }
+            eprintln!("{fusion} {}: accuracy on {} voxels seen by frame 3: {:.3?}", mapper.name(), watched.len(), accuracy);
+            let (early, late) = (accuracy[0], *accuracy.last().unwrap());
+            if fusion == FusionMode::Smec {
+                assert!(watched.len() > 100, "too few voxels watched");
+                assert!(late >= early + 0.1 && late >= 0.85, "{}: accuracy {early:.3} at frame 3, {late:.3} at frame 36", mapper.name());
+            }
+            finals.push((fusion, mapper.name(), late));
+        }
+    }
+    // Memory is what helps: keeping only the last observation does clearly worse.
+    let smec = finals.iter().filter(|f| f.0 == FusionMode::Smec).map(|f| f.2).fold(1.0, f64::min);
+    let last = finals.iter().filter(|f| f.0 == FusionMode::Last).map(|f| f.2).fold(0.0, f64::max);
+    assert!(smec > last + 0.05, "smec {smec:.3} vs last {last:.3}");
+}
+
+/// v = 0 leaves h and c untouched, bit for bit, in every mode that keeps memory.
+#[test]
+fn unseen_voxels_keep_memory_and_confidence() {
+    let room = Room::new();
+    for fusion in [FusionMode::Smec, FusionMode::SmecNoConfidence, FusionMode::SmecFixedBeta, FusionMode::SmecWriteOnly, FusionMode::Mean, FusionMode::Vote] {
+        for mut mapper in AnyMapper::both(&config(fusion)) {
+            let mut rng = Rng(5);
+            for pose in orbit(8) {
+                mapper.integrate(&render(&room, pose, &noisy(), &mut rng));
+            }
+            let before = mapper.state();
+            // Many frames from a corner, facing a wall: the rest of the room is occluded
+            // or out of view the whole time.
+            let corner = look_at([-1.5, -1.5, 1.0], [-1.9, -1.0, 0.8]);
+            for _ in 0..10 {
+                mapper.integrate(&render(&room, corner, &noisy(), &mut rng));
+            }
+            let mut seen = vec![false; Room::grid().voxel_count()];
+            let mut rng2 = Rng(5);
+            for _ in 0..10 {
+                // Same frames again on a scratch mapper, to learn which voxels they saw.
+                let mut probe = memocc_core::CpuMapper::new(config(fusion)).unwrap();
+                probe.integrate(&render(&room, corner, &noisy(), &mut rng2)).unwrap();
+                let n = seen.len();
+                for (i, s) in seen.iter_mut().enumerate() {
+                    *s |= probe.intermediates().obs[C * n + i] > 0.0;
+                }
+            }
+            let after = mapper.state();
+            let n = seen.len();
+            let unseen: Vec<usize> = (0..n).filter(|&i| !seen[i] && before.confidence[i] > 0.0).collect();
+            assert!(unseen.len() > 200, "{fusion} {}: the test needs occluded memory, found {}", mapper.name(), unseen.len());
+            for &i in &unseen {
+                assert_eq!(after.confidence[i].to_bits(), before.confidence[i].to_bits(), "{fusion} {}: c of voxel {i} changed", mapper.name());
+                for k in 0..C {
+                    let (a, b) = (after.memory[k * n + i], before.memory[k * n + i]);
+                    assert_eq!(a.to_bits(), b.to_bits(), "{fusion} {}: h[{k}] of voxel {i} changed from {b} to {a}", mapper.name());
+                }
+            }
+        }
+    }
+}
+
+/// Run `frames` noisy frames; after each, hand (obs, state before, state after,
+/// intermediates) to `check`.
+fn each_frame(fusion: FusionMode, frames: usize, mut check: impl FnMut(&str, usize, &[f32], &Snapshot, &Snapshot, &memocc_core::Intermediates)) {
+    let room = Room::new();
+    for mut mapper in AnyMapper::both(&config(fusion)) {
+        let mut rng = Rng(21);
+        for (t, pose) in orbit(frames).into_iter().enumerate() {
+            let before = Snapshot { state: mapper.state(), labels: mapper.labels() };
+            mapper.integrate(&render(&room, pose, &noisy(), &mut rng));
+            let after = Snapshot { state: mapper.state(), labels: mapper.labels() };
+            let inter = mapper.intermediates();
+            check(mapper.name(), t, &inter.obs, &before, &after, &inter);
+        }
+    }
+}
+
+struct Snapshot {
+    state: memocc_core::cpu::fuse::MemoryState,
+    labels: Vec<u8>,
+}
+
+fn close(a: f32, b: f32) -> bool {
+    (a - b).abs() <= 1e-5 + 1e-5 * b.abs()
+}
+
+const N: usize = 20 * 20 * 12;
+
+#[test]
+fn no_memory_reads_the_current_observation() {
+    each_frame(FusionMode::SmecNoMemory, 4, |name, t, obs, _, after, inter| {
+        for i in 0..C * N {
+            assert!(close(inter.readout[i], obs[i]), "{name} frame {t}: readout {i} is {} not x = {}", inter.readout[i], obs[i]);
+        }
+        assert!(after.state.memory.iter().all(|&h| h == 0.0), "{name}: memory must stay empty");
+        for i in 0..N {
+            assert_eq!(obs[C * N + i] == 0.0, after.labels[i] == 255, "{name} frame {t}: voxel {i} unseen now must read unobserved");
+        }
+    });
+}
+
+#[test]
+fn fixed_beta_is_three_tenths_where_visible() {
+    each_frame(FusionMode::SmecFixedBeta, 3, |name, t, obs, _, _, inter| {
+        for i in 0..N {
+            let beta = inter.gates[N + i];
+            assert!(close(beta, 0.3 * obs[C * N + i]), "{name} frame {t}: beta {beta} at voxel {i}, v = {}", obs[C * N + i]);
+        }
+    });
+}
+
+#[test]
+fn prior_gates_follow_confidence_and_no_confidence_ignores_it() {
+    for (fusion, use_rho) in [(FusionMode::Smec, true), (FusionMode::SmecNoConfidence, false)] {
+        each_frame(fusion, 12, |name, t, obs, before, _, inter| {
+            for i in 0..N {
+                let v = obs[C * N + i];
+                let rho = if use_rho { (before.state.confidence[i] / 8.0).clamp(0.0, 1.0) } else { 0.0 };
+                let (alpha, beta) = (sigmoid(2.0 - 4.0 * rho) * v, sigmoid(-3.0 + 5.0 * rho) * v);
+                assert!(close(inter.gates[i], alpha), "{fusion} {name} frame {t}: alpha {} != {alpha} (rho {rho})", inter.gates[i]);
+                assert!(close(inter.gates[N + i], beta), "{fusion} {name} frame {t}: beta {} != {beta} (rho {rho})", inter.gates[N + i]);
+            }
+        });
+    }
+}
+
+#[test]
+fn write_only_reads_the_memory() {
+    each_frame(FusionMode::SmecWriteOnly, 4, |name, t, _, _, after, inter| {
+        for i in 0..C * N {
+            assert!(close(inter.readout[i], after.state.memory[i]), "{name} frame {t}: readout {i} is not h_t");
+        }
+    });
+}
+
+/// mean, last and window:3 against their definitions over the observation history.
+#[test]
+fn averaging_baselines_match_their_definitions() {
+    for fusion in [FusionMode::Mean, FusionMode::Last, FusionMode::Window(3)] {
+        let mut history: Vec<Vec<f32>> = Vec::new();
+        let mut last_name = String::new();
+        each_frame(fusion, 7, |name, t, obs, before, after, _| {
+            if name != last_name {
+                history.clear();
+                last_name = name.to_string();
+            }
+            history.push(obs.to_vec());
+            let frames: &[Vec<f32>] = match fusion {
+                FusionMode::Window(w) => &history[history.len().saturating_sub(w as usize)..],
+                _ => &history,
+            };
+            for i in 0..N {
+                let seen: Vec<&Vec<f32>> = frames.iter().filter(|o| o[C * N + i] > 0.0).collect();
+                for k in 0..C {
+                    let want = match fusion {
+                        _ if seen.is_empty() => before.state.memory[k * N + i],
+                        FusionMode::Last => seen.last().unwrap()[k * N + i],
+                        _ => seen.iter().map(|o| o[k * N + i]).sum::<f32>() / seen.len() as f32,
+                    };
+                    let got = after.state.memory[k * N + i];
+                    assert!((got - want).abs() <= 1e-5, "{fusion} {name} frame {t}: h[{k}] of voxel {i} is {got}, definition gives {want}");
+                }
+            }
+        });
+    }
+}
+
+/// vote counts argmax observations, bayes adds ln 0.9 / ln 0.1, logodds adds +0.85 /
+/// -0.4 clamped to [-2, 3.5].
+#[test]
+fn counting_baselines_match_their_definitions() {
+    for fusion in [FusionMode::Vote, FusionMode::Bayes, FusionMode::LogOdds] {
+        each_frame(fusion, 5, |name, t, obs, before, after, _| {
+            for i in 0..N {
+                let v = obs[C * N + i];
+                let x: Vec<f32> = (0..C).map(|k| obs[k * N + i]).collect();
+                let winner = (0..C).fold(0, |b, k| if x[k] > x[b] { k } else { b });
+                for k in 0..C {
+                    let add = match fusion {
+                        FusionMode::Bayes => if k == winner { 0.9f32.ln() } else { 0.1f32.ln() },
+                        _ => (k == winner) as u8 as f32,
+                    };
+                    let want = before.state.memory[k * N + i] + v * add;
+                    let got = after.state.memory[k * N + i];
+                    assert!((got - want).abs() <= 1e-4, "{fusion} {name} frame {t}: h[{k}] of voxel {i} is {got}, want {want}");
+                }
+                if fusion == FusionMode::LogOdds {
+                    let hit = x[1..].iter().sum::<f32>() > x[0];
+                    let want = (before.state.aux[i] + v * if hit { 0.85 } else { -0.4 }).clamp(-2.0, 3.5);
+                    assert!((after.state.aux[i] - want).abs() <= 1e-5, "{name} frame {t}: log-odds of voxel {i}");
+                }
+            }
+        });
+    }
+}
