@@ -72,22 +72,16 @@ fn unseen_voxels_keep_memory_and_confidence() {
             // Many frames from a corner, facing a wall: the rest of the room is occluded
             // or out of view the whole time.
             let corner = look_at([-1.5, -1.5, 1.0], [-1.9, -1.0, 0.8]);
+            let n = Room::grid().voxel_count();
+            let mut seen = vec![false; n];
             for _ in 0..10 {
                 mapper.integrate(&render(&room, corner, &noisy(), &mut rng));
-            }
-            let mut seen = vec![false; Room::grid().voxel_count()];
-            let mut rng2 = Rng(5);
-            for _ in 0..10 {
-                // Same frames again on a scratch mapper, to learn which voxels they saw.
-                let mut probe = memocc_core::CpuMapper::new(config(fusion)).unwrap();
-                probe.integrate(&render(&room, corner, &noisy(), &mut rng2)).unwrap();
-                let n = seen.len();
+                let obs = mapper.intermediates().obs;
                 for (i, s) in seen.iter_mut().enumerate() {
-                    *s |= probe.intermediates().obs[C * n + i] > 0.0;
+                    *s |= obs[C * n + i] > 0.0;
                 }
             }
             let after = mapper.state();
-            let n = seen.len();
             let unseen: Vec<usize> = (0..n).filter(|&i| !seen[i] && before.confidence[i] > 0.0).collect();
             assert!(unseen.len() > 200, "{fusion} {}: the test needs occluded memory, found {}", mapper.name(), unseen.len());
             for &i in &unseen {
