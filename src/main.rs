@@ -1,1 +1,56 @@
-fn main() {}
+//! memocc: semantic voxel occupancy mapping with hierarchical memory (MemOcc) on the GPU.
+
+mod bench;
+mod info;
+mod weights;
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "memocc", version, about = "Semantic voxel occupancy mapping with hierarchical memory, on the GPU")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print the GPU adapters, the one memocc picks, and the limits that matter.
+    Info,
+    /// Milliseconds per frame of each pass and of the whole step, GPU against the CPU
+    /// twins, on real RGB-D frames, in one run.
+    Bench(bench::Args),
+    /// Weights files: write the hand-set prior.
+    #[command(subcommand)]
+    Weights(WeightsCommand),
+}
+
+#[derive(Subcommand)]
+enum WeightsCommand {
+    /// Write the hand-set prior for K classes (C = K + 2 channels) as a safetensors file.
+    Prior {
+        #[arg(long, default_value_t = 80)]
+        classes: u32,
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn main() -> Result<()> {
+    // lavapipe warns on stderr without it; nothing here needs a display.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
+    match Cli::parse().command {
+        Command::Info => info::run(),
+        Command::Bench(args) => bench::run(args),
+        Command::Weights(WeightsCommand::Prior { classes, out }) => {
+            weights::prior(classes).save(&out)?;
+            println!("wrote the hand-set prior for {classes} classes to {}", out.display());
+            Ok(())
+        }
+    }
+}

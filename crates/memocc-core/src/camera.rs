@@ -49,6 +49,33 @@ impl Pose {
         Pose(inv)
     }
 
+    /// A rotation that takes the world's `gravity` direction to -z (a z-up scene frame),
+    /// keeping the world x axis as close to scene x as it can. For datasets that give
+    /// gravity instead of an alignment (7-Scenes' `gravity-direction.txt`).
+    pub fn gravity_alignment(gravity: [f64; 3]) -> Option<Pose> {
+        let norm = |v: [f64; 3]| {
+            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            (l > 1e-9 && l.is_finite()).then(|| [v[0] / l, v[1] / l, v[2] / l])
+        };
+        let z = norm([-gravity[0], -gravity[1], -gravity[2]])?;
+        let seed = if z[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+        let d = seed[0] * z[0] + seed[1] * z[1] + seed[2] * z[2];
+        let x = norm([seed[0] - d * z[0], seed[1] - d * z[1], seed[2] - d * z[2]])?;
+        let y = [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]];
+        let mut m = Pose::IDENTITY.0;
+        for c in 0..3 {
+            m[0][c] = x[c];
+            m[1][c] = y[c];
+            m[2][c] = z[c];
+        }
+        Some(Pose(m))
+    }
+
+    /// The translation part.
+    pub fn translation(&self) -> [f64; 3] {
+        [self.0[0][3], self.0[1][3], self.0[2][3]]
+    }
+
     /// The top 3x4 rows in f32, as the passes consume them.
     pub fn rows_f32(&self) -> [[f32; 4]; 3] {
         let mut out = [[0.0f32; 4]; 3];

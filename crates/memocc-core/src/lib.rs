@@ -17,5 +17,5 @@ pub use config::{FusionMode, LiftMode, MapperConfig};
 pub use error::{Error, Result};
 pub use frame::{Frame, Semantics};
 pub use grid::GridSpec;
-pub use mapper::{CpuMapper, Intermediates};
+pub use mapper::{CpuMapper, Intermediates, StageTimes};
 pub use weights::{GateWeights, Head, Weights, WeightsKind, WeightsMeta};

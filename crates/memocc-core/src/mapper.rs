@@ -2,6 +2,8 @@
 //! the same API as `memocc_gpu::Mapper`. It is the reference the GPU is checked against
 //! and the backend for machines without Vulkan.
 
+use std::time::{Duration, Instant};
+
 use crate::cpu::{self, fuse::MemoryState};
 use crate::params::{PassParams, UNOBSERVED};
 use crate::{Frame, MapperConfig, Result};
@@ -21,12 +23,31 @@ pub struct Intermediates {
     pub readout: Vec<f32>,
 }
 
+/// Wall time of each stage of one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimes {
+    /// Host-side preparation: validation, depth sanitising, (GPU: the upload).
+    pub upload: Duration,
+    pub splat: Duration,
+    pub lift: Duration,
+    pub gates: Duration,
+    pub fuse: Duration,
+    pub decode: Duration,
+}
+
+impl StageTimes {
+    pub fn total(&self) -> Duration {
+        self.upload + self.splat + self.lift + self.gates + self.fuse + self.decode
+    }
+}
+
 pub struct CpuMapper {
     config: MapperConfig,
     state: MemoryState,
     labels: Vec<u32>,
     frames: u32,
     last: Intermediates,
+    times: StageTimes,
 }
 
 impl CpuMapper {
@@ -34,7 +55,7 @@ impl CpuMapper {
         config.validate()?;
         let n = config.grid.voxel_count();
         let state = MemoryState::empty(n, config.channels() as usize, config.fusion.window_len() as usize);
-        Ok(CpuMapper { config, state, labels: vec![UNOBSERVED as u32; n], frames: 0, last: Intermediates::default() })
+        Ok(CpuMapper { config, state, labels: vec![UNOBSERVED as u32; n], frames: 0, last: Intermediates::default(), times: StageTimes::default() })
     }
 
     pub fn config(&self) -> &MapperConfig {
@@ -44,13 +65,23 @@ impl CpuMapper {
     /// Fuse one frame. A frame that must not be fused (lost tracking, wrong buffer
     /// sizes) is refused with `Error::InvalidFrame` and leaves the map untouched.
     pub fn integrate(&mut self, frame: &Frame) -> Result<()> {
+        let mut clock = Instant::now();
+        let mut lap = || {
+            let now = Instant::now();
+            let elapsed = now - clock;
+            clock = now;
+            elapsed
+        };
         frame.validate()?;
         let p = PassParams::new(&self.config, frame, self.frames);
         let depth = frame.sanitized_depth(self.config.depth_max);
         let labels = frame.label_ids();
+        let mut times = StageTimes { upload: lap(), ..Default::default() };
         let ray = p.image[3] != 0;
         let hits = if ray { Vec::new() } else { cpu::splat::splat(&p, &depth, &labels) };
+        times.splat = lap();
         let obs = cpu::lift::lift(&p, &depth, &labels, &hits);
+        times.lift = lap();
         let (hidden, gates) = if self.config.fusion.uses_gates() {
             let w = &self.config.weights;
             let hidden = cpu::gates::hidden(&p, w, &obs, &self.state.memory, &self.state.confidence);
@@ -59,11 +90,20 @@ impl CpuMapper {
         } else {
             (Vec::new(), Vec::new())
         };
+        times.gates = lap();
         let readout = cpu::fuse::fuse(&p, &obs, &gates, &mut self.state);
+        times.fuse = lap();
         self.labels = cpu::decode::decode(&p, self.config.weights.head.as_ref(), &readout, &self.state.confidence, &self.state.aux);
+        times.decode = lap();
         self.last = Intermediates { hits, obs, hidden, gates, readout };
+        self.times = times;
         self.frames += 1;
         Ok(())
+    }
+
+    /// How long each stage of the last frame took.
+    pub fn stage_times(&self) -> StageTimes {
+        self.times
     }
 
     pub fn frames_integrated(&self) -> u32 {

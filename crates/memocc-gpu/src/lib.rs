@@ -10,4 +10,4 @@ mod pipelines;
 
 pub use context::{adapters, Context, POLL_TIMEOUT};
 pub use error::{Error, Result};
-pub use mapper::{Element, GridLayout, Mapper, StageTimes};
+pub use mapper::{Element, GridLayout, Mapper};

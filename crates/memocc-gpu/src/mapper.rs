@@ -2,11 +2,11 @@
 //! frame is one upload and one submission of splat, lift, gates, fuse and decode.
 //! Nothing comes back unless a `read_*` method asks.
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use memocc_core::cpu::fuse::MemoryState;
 use memocc_core::params::PassParams;
-use memocc_core::{Frame, GridSpec, Intermediates, LiftMode, MapperConfig};
+use memocc_core::{Frame, GridSpec, Intermediates, LiftMode, MapperConfig, StageTimes};
 
 use crate::buffers::{self, storage};
 use crate::pipelines::Pipelines;
@@ -26,17 +26,6 @@ pub enum Element {
     /// u32 per voxel: 0 free, 1..=K class, K+1 occupied unknown class, 255 unobserved.
     LabelU32,
     F32,
-}
-
-/// Time of each stage of one frame, each submitted and waited for on its own.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct StageTimes {
-    pub upload: Duration,
-    pub splat: Duration,
-    pub lift: Duration,
-    pub gates: Duration,
-    pub fuse: Duration,
-    pub decode: Duration,
 }
 
 struct FrameInputs {

@@ -1,0 +1,18 @@
+use std::path::Path;
+
+use crate::{Error, Result};
+
+/// A 16-bit depth PNG in metres: raw / `units_per_metre`. 0 and 65535 (7-Scenes'
+/// "no reading") become 0, which the passes treat as invalid. Returns (width, height, depth).
+pub fn read_depth_png(path: &Path, units_per_metre: f32) -> Result<(u32, u32, Vec<f32>)> {
+    let image = image::ImageReader::open(path)
+        .map_err(|source| Error::Io { path: path.into(), source })?
+        .decode()
+        .map_err(|source| Error::Image { path: path.into(), source })?;
+    let image::DynamicImage::ImageLuma16(depth) = image else {
+        return Err(Error::invalid(path, format!("depth must be a 16-bit grey PNG, found {:?}", image.color())));
+    };
+    let (w, h) = depth.dimensions();
+    let metres = depth.into_raw().into_iter().map(|d| if d == 0 || d == u16::MAX { 0.0 } else { d as f32 / units_per_metre }).collect();
+    Ok((w, h, metres))
+}

@@ -1,0 +1,167 @@
+//! `memocc bench`: per-pass and whole-step milliseconds per frame, GPU against the CPU
+//! twins, on the same decoded frames in the same run. Absolute times on a shared
+//! machine (and on lavapipe, which is CPU time) are noisy; the ratios are the figure.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context as _, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use memocc_core::{CpuMapper, Frame, FusionMode, GridSpec, MapperConfig, Pose, Semantics, StageTimes};
+use memocc_io::SevenScenes;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A 7-Scenes / 3DMatch frame folder.
+    #[arg(long, default_value = "../shared/data/7scenes-redkitchen")]
+    data: PathBuf,
+    /// Frames to time, spread evenly over the sequence.
+    #[arg(long, default_value_t = 30)]
+    frames: usize,
+    /// Semantic classes K (EmbodiedScan: 80).
+    #[arg(long, default_value_t = 80)]
+    classes: u32,
+    #[arg(long, default_value = "smec")]
+    fusion: String,
+    /// Write the numbers as JSON too.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+fn progress(len: usize, what: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len as u64).with_message(what.to_string());
+    bar.set_style(ProgressStyle::with_template("{msg:>14} [{bar:30}] {pos}/{len} {elapsed}").unwrap().progress_chars("=> "));
+    bar
+}
+
+/// 7-Scenes has no labels: give every 40 x 40 pixel block a class, cycling through all
+/// K, so the passes carry a realistic label load. The labels mean nothing.
+fn block_labels(frame: &mut Frame, classes: u32) {
+    let w = frame.width as usize;
+    let labels = (0..frame.pixel_count()).map(|i| (1 + ((i % w) / 40 + 7 * ((i / w) / 40)) % classes as usize) as u16).collect();
+    frame.semantics = Semantics::Labels(labels);
+}
+
+/// Gravity down -z, and the first camera 1.2 m above the grid's centre, so the
+/// EmbodiedScan grid covers the kitchen around the trajectory.
+fn scene_alignment(source: &SevenScenes, first: &Pose) -> Pose {
+    let rotation = source.gravity.and_then(Pose::gravity_alignment).unwrap_or(Pose::IDENTITY);
+    let t = rotation.mul(first).translation();
+    let mut shift = Pose::IDENTITY;
+    shift.0[0][3] = -t[0];
+    shift.0[1][3] = -t[1];
+    shift.0[2][3] = 1.2 - t[2];
+    shift.mul(&rotation)
+}
+
+fn ms(d: Duration, frames: usize) -> f64 {
+    d.as_secs_f64() * 1e3 / frames as f64
+}
+
+fn add(sum: &mut StageTimes, t: StageTimes) {
+    sum.upload += t.upload;
+    sum.splat += t.splat;
+    sum.lift += t.lift;
+    sum.gates += t.gates;
+    sum.fuse += t.fuse;
+    sum.decode += t.decode;
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let source = SevenScenes::open(&args.data).with_context(|| format!("bench needs RGB-D frames (--data {})", args.data.display()))?;
+    if args.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    let stride = (source.frames.len() / args.frames).max(1);
+    let ids: Vec<u32> = source.frames.iter().copied().step_by(stride).take(args.frames).collect();
+    let bar = progress(ids.len(), "decoding");
+    let mut frames = Vec::new();
+    for &id in &ids {
+        let mut frame = source.load(id)?;
+        block_labels(&mut frame, args.classes);
+        frames.push(frame);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+
+    let mut config = MapperConfig::new(GridSpec::EMBODIEDSCAN, args.classes, crate::weights::prior(args.classes));
+    config.fusion = args.fusion.parse::<FusionMode>()?;
+    config.scene_from_world = scene_alignment(&source, &frames[0].camera_to_world);
+    let n = frames.len();
+
+    let ctx = memocc_gpu::Context::headless()?;
+    let gpu_stages = {
+        let mut mapper = memocc_gpu::Mapper::new(&ctx, config.clone())?;
+        mapper.integrate_profiled(&frames[0])?; // warm-up: first submissions compile pipelines on some drivers
+        let bar = progress(n, "GPU per pass");
+        let mut sum = StageTimes::default();
+        for f in &frames {
+            add(&mut sum, mapper.integrate_profiled(f)?);
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        sum
+    };
+    let (gpu_step, observed) = {
+        let mut mapper = memocc_gpu::Mapper::new(&ctx, config.clone())?;
+        mapper.integrate(&frames[0])?;
+        ctx.wait()?;
+        let bar = progress(n, "GPU step");
+        let start = Instant::now();
+        for f in &frames {
+            mapper.integrate(f)?;
+            ctx.wait()?; // a frame is done when the GPU is, not when it is queued
+            bar.inc(1);
+        }
+        let elapsed = start.elapsed();
+        bar.finish_and_clear();
+        (elapsed, mapper.read_confidence()?.iter().filter(|&&c| c > 0.0).count())
+    };
+    let (cpu_stages, cpu_step) = {
+        let mut mapper = CpuMapper::new(config.clone())?;
+        let bar = progress(n, "CPU twins");
+        let mut sum = StageTimes::default();
+        let start = Instant::now();
+        for f in &frames {
+            mapper.integrate(f)?;
+            add(&mut sum, mapper.stage_times());
+            bar.inc(1);
+        }
+        let elapsed = start.elapsed();
+        bar.finish_and_clear();
+        (sum, elapsed)
+    };
+
+    let g = &config.grid;
+    println!("memocc bench: {} frames of {} ({}x{}), fusion {}, K = {} (C = {})", n, args.data.display(), frames[0].width, frames[0].height, config.fusion, args.classes, config.channels());
+    println!("grid {}x{}x{} = {} voxels of {} m; {} observed after the run", g.dims[0], g.dims[1], g.dims[2], g.voxel_count(), g.voxel, observed);
+    println!("GPU: {}", ctx.describe());
+    println!();
+    println!("{:<26} {:>10} {:>10} {:>9}", "ms per frame", "GPU", "CPU twin", "CPU/GPU");
+    let rows = [
+        ("upload / prepare", gpu_stages.upload, cpu_stages.upload),
+        ("splat", gpu_stages.splat, cpu_stages.splat),
+        ("lift", gpu_stages.lift, cpu_stages.lift),
+        ("gates (hidden + conv)", gpu_stages.gates, cpu_stages.gates),
+        ("fuse", gpu_stages.fuse, cpu_stages.fuse),
+        ("decode", gpu_stages.decode, cpu_stages.decode),
+        ("sum of passes, one by one", gpu_stages.total(), cpu_stages.total()),
+        ("whole step, one submission", gpu_step, cpu_step),
+    ];
+    let mut json_rows = Vec::new();
+    for (name, gpu, cpu) in rows {
+        let (gm, cm) = (ms(gpu, n), ms(cpu, n));
+        println!("{name:<26} {gm:>10.2} {cm:>10.2} {:>8.1}x", cm / gm.max(1e-9));
+        json_rows.push(serde_json::json!({ "stage": name, "gpu_ms": gm, "cpu_ms": cm }));
+    }
+    println!("\nframes per second: GPU {:.1}, CPU {:.1}", n as f64 / gpu_step.as_secs_f64(), n as f64 / cpu_step.as_secs_f64());
+    println!("(per-pass GPU times wait for the GPU after every pass; the whole step submits once)");
+    if let Some(path) = args.json {
+        let json = serde_json::json!({
+            "frames": n, "data": args.data, "fusion": config.fusion.to_string(), "classes": args.classes,
+            "grid": { "dims": g.dims, "voxel": g.voxel, "min": g.min }, "gpu": ctx.describe(), "stages": json_rows,
+        });
+        std::fs::write(&path, serde_json::to_string_pretty(&json)?).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
