@@ -3,6 +3,8 @@
 //! prior, untouched memory where v = 0, and each ablation's and baseline's definition
 //! checked against a reference computed here from the lifted observations.
 
+#![allow(clippy::needless_range_loop)]
+
 mod support;
 
 use memocc_core::cpu::sigmoid;

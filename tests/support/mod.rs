@@ -1,7 +1,7 @@
 //! Shared by the integration tests: a small box room rendered by ray casting (known
 //! truth, noise from a seeded generator), the GPU context rule, and comparisons that
 //! name the worst voxel.
-#![allow(dead_code)]
+#![allow(dead_code, clippy::neg_cmp_op_on_partial_ord, clippy::large_enum_variant)]
 
 use memocc_core::{Frame, GridSpec, Intrinsics, Pose, Semantics};
 

@@ -62,13 +62,7 @@ impl Pose {
         let d = seed[0] * z[0] + seed[1] * z[1] + seed[2] * z[2];
         let x = norm([seed[0] - d * z[0], seed[1] - d * z[1], seed[2] - d * z[2]])?;
         let y = [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]];
-        let mut m = Pose::IDENTITY.0;
-        for c in 0..3 {
-            m[0][c] = x[c];
-            m[1][c] = y[c];
-            m[2][c] = z[c];
-        }
-        Some(Pose(m))
+        Some(Pose([[x[0], x[1], x[2], 0.0], [y[0], y[1], y[2], 0.0], [z[0], z[1], z[2], 0.0], [0.0, 0.0, 0.0, 1.0]]))
     }
 
     /// The translation part.
@@ -78,13 +72,7 @@ impl Pose {
 
     /// The top 3x4 rows in f32, as the passes consume them.
     pub fn rows_f32(&self) -> [[f32; 4]; 3] {
-        let mut out = [[0.0f32; 4]; 3];
-        for r in 0..3 {
-            for c in 0..4 {
-                out[r][c] = self.0[r][c] as f32;
-            }
-        }
-        out
+        std::array::from_fn(|r| self.0[r].map(|v| v as f32))
     }
 
     /// Apply to a point with the f32 rows, in the order the shaders use

@@ -2,6 +2,9 @@
 //! frames, the weights file, and the CPU twin of every GPU pass (`cpu::NAME` mirrors
 //! `shaders/NAME.wgsl`), plus a CPU [`CpuMapper`] with the same API as the GPU one.
 
+// `!(a > b)` is deliberate throughout: it reads NaN as "no", as the shaders do.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod camera;
 pub mod config;
 pub mod cpu;

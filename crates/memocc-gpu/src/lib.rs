@@ -10,4 +10,4 @@ mod pipelines;
 
 pub use context::{adapters, Context, POLL_TIMEOUT};
 pub use error::{Error, Result};
-pub use mapper::{Element, GridLayout, Mapper};
+pub use mapper::{Element, GridLayout, Mapper, MAX_FRAMES_IN_FLIGHT};

@@ -57,7 +57,13 @@ pub struct Mapper {
     decode_group: wgpu::BindGroup,
     inputs: Option<FrameInputs>,
     frames: u32,
+    in_flight: std::collections::VecDeque<wgpu::SubmissionIndex>,
 }
+
+/// Frames queued on the GPU before `integrate` waits for the oldest: enough to keep
+/// the GPU busy while the host prepares the next frame, few enough that a fast
+/// producer cannot pile up uploads without bound.
+pub const MAX_FRAMES_IN_FLIGHT: usize = 2;
 
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Stage {
@@ -122,6 +128,7 @@ impl Mapper {
             decode_group,
             inputs: None,
             frames: 0,
+            in_flight: Default::default(),
         })
     }
 
@@ -140,12 +147,17 @@ impl Mapper {
     /// Fuse one frame: upload it and submit every pass, without waiting for the GPU.
     /// A frame that must not be fused is refused with `InvalidFrame`, map untouched.
     pub fn integrate(&mut self, frame: &Frame) -> Result<()> {
+        frame.validate()?;
+        if self.in_flight.len() >= MAX_FRAMES_IN_FLIGHT {
+            let oldest = self.in_flight.pop_front().expect("non-empty");
+            self.ctx.device.poll(wgpu::PollType::Wait { submission_index: Some(oldest), timeout: Some(crate::POLL_TIMEOUT) })?;
+        }
         self.upload(frame)?;
         let mut encoder = self.encoder();
         for stage in [Stage::Splat, Stage::Lift, Stage::Gates, Stage::Fuse, Stage::Decode] {
             self.record(stage, &mut encoder);
         }
-        self.ctx.queue.submit([encoder.finish()]);
+        self.in_flight.push_back(self.ctx.queue.submit([encoder.finish()]));
         self.frames += 1;
         Ok(())
     }

@@ -4,7 +4,7 @@ use crate::params::{mode, PassParams};
 
 /// Bayes (Kimera-Semantics) log-likelihoods of the observed class and of the others.
 pub const LN_HIT: f32 = -0.105_360_52; // ln 0.9
-pub const LN_MISS: f32 = -2.302_585_1; // ln 0.1
+pub const LN_MISS: f32 = -std::f32::consts::LN_10; // ln 0.1
 /// OctoMap's occupancy log-odds: hit, miss, clamp.
 pub const LOGODDS_HIT: f32 = 0.85;
 pub const LOGODDS_MISS: f32 = -0.4;

@@ -1,0 +1,90 @@
+//! Frames that must not be fused are refused without touching the map, on both
+//! backends; the CLI's `weights prior` reproduces the shipped asset; the 7-Scenes reader
+//! reads the real frames in ../shared/data.
+
+mod support;
+
+use std::path::Path;
+
+use memocc_core::{MapperConfig, Weights};
+use support::*;
+
+#[test]
+fn lost_tracking_and_wrong_sizes_are_refused_and_change_nothing() {
+    let config = MapperConfig::new(Room::grid(), ROOM_CLASSES, Weights::prior(ROOM_CLASSES as usize + 2));
+    let room = Room::new();
+    let good = render(&room, orbit(4)[0], &RenderOptions::default(), &mut Rng(1));
+    let mut lost = good.clone();
+    lost.camera_to_world.0[1][3] = f64::NEG_INFINITY; // ScanNet's lost-tracking pose
+    let mut short = good.clone();
+    short.depth.as_mut().unwrap().pop();
+    for mut mapper in AnyMapper::both(&config) {
+        mapper.integrate(&good);
+        let before = (mapper.state(), mapper.labels());
+        for (bad, why) in [(&lost, "non-finite"), (&short, "depth has")] {
+            let err = match &mut mapper {
+                AnyMapper::Cpu(m) => m.integrate(bad).unwrap_err().to_string(),
+                AnyMapper::Gpu(m) => m.integrate(bad).unwrap_err().to_string(),
+            };
+            assert!(err.contains(why), "{}: error '{err}' should say '{why}'", mapper.name());
+        }
+        assert!(before == (mapper.state(), mapper.labels()), "{}: a refused frame changed the map", mapper.name());
+    }
+}
+
+#[test]
+fn weights_prior_command_writes_the_shipped_asset() {
+    let out = std::env::temp_dir().join(format!("memocc-prior-{}.safetensors", std::process::id()));
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_memocc"))
+        .args(["weights", "prior", "--classes", "80", "--out"])
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let written = std::fs::read(&out).unwrap();
+    std::fs::remove_file(&out).unwrap();
+    let shipped = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/weights/prior-embodiedscan80.safetensors")).unwrap();
+    assert!(written == shipped, "assets/weights/prior-embodiedscan80.safetensors is stale: regenerate it with `memocc weights prior`");
+}
+
+/// ../shared/data, or None locally when it is absent (CI fails instead).
+fn shared_data(folder: &str) -> Option<std::path::PathBuf> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(folder);
+    if path.exists() {
+        return Some(path);
+    }
+    if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
+        panic!("CI needs the real data at {}", path.display());
+    }
+    eprintln!("SKIPPED: {} is absent", path.display());
+    None
+}
+
+#[test]
+fn seven_scenes_reader_reads_the_real_frames() {
+    let Some(dir) = shared_data("7scenes-redkitchen") else { return };
+    let source = memocc_io::SevenScenes::open(&dir).unwrap();
+    assert_eq!(source.frames.len(), 1000);
+    assert_eq!((source.intrinsics.fx, source.intrinsics.fy, source.intrinsics.cx, source.intrinsics.cy), (585.0, 585.0, 320.0, 240.0));
+    let frame = source.load(0).unwrap();
+    assert_eq!((frame.width, frame.height), (640, 480));
+    assert!((frame.camera_to_world.0[0][3] - -0.34045634).abs() < 1e-7, "first pose t_x = {}", frame.camera_to_world.0[0][3]);
+    let depth = frame.depth.unwrap();
+    let valid: Vec<f32> = depth.iter().copied().filter(|&d| d > 0.0).collect();
+    assert!(valid.len() > 200_000, "only {} valid depth pixels", valid.len());
+    // 65535 ("no reading") must not survive as 65.535 m.
+    assert!(valid.iter().all(|&d| d < 10.0), "max depth {}", valid.iter().cloned().fold(0.0, f32::max));
+    let g = source.gravity.unwrap();
+    assert!((g[1] - 0.904425621).abs() < 1e-9);
+}
+
+#[test]
+fn three_d_match_reads_intrinsics_from_the_folder_above() {
+    let Some(dir) = shared_data("nvblox-testdata/3dmatch/seq-01") else { return };
+    let source = memocc_io::SevenScenes::open(&dir).unwrap();
+    assert_eq!(source.frames, vec![0, 1, 2, 116, 422]);
+    assert!((source.intrinsics.fx - 570.342_2).abs() < 1e-4);
+    let depth = source.load(0).unwrap().depth.unwrap();
+    let max = depth.iter().cloned().fold(0.0, f32::max);
+    assert!((max - 7.835).abs() < 1e-4, "3DMatch seq-01 frame 0 max depth is 7.835 m, read {max}");
+}
