@@ -6,16 +6,19 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod camera;
+pub mod classes;
 pub mod config;
 pub mod cpu;
 mod error;
 pub mod frame;
 pub mod grid;
 mod mapper;
+pub mod metrics;
 pub mod params;
 pub mod weights;
 
 pub use camera::{Intrinsics, Pose};
+pub use classes::{class_colour, ClassList};
 pub use config::{FusionMode, LiftMode, MapperConfig};
 pub use error::{Error, Result};
 pub use frame::{Frame, Semantics};

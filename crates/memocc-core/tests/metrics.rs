@@ -1,0 +1,59 @@
+//! The EmbodiedScan occupancy metric on cases counted by hand.
+
+use memocc_core::metrics::{dense_ground_truth, OccupancyCounts};
+
+#[test]
+fn hand_counted_scene() {
+    // Two classes. Voxel: ground truth / prediction.
+    // v0: 1/1  v1: 1/2  v2: 2/2  v3: 0/1  v4: 0/0  v5: 2/0  v6: 255/1 (ignored)
+    let gt = [1, 1, 2, 0, 0, 2, 255];
+    let pred = [1, 2, 2, 1, 0, 0, 1];
+    let mut c = OccupancyCounts::new(2);
+    c.add(&gt, &pred).unwrap();
+    // Geometry: gt occupied {0,1,2,5}, pred occupied {0,1,2,3}: tp 3, union 5.
+    // Class 1: gt {0,1}, pred {0,3}: tp 1, union 3. Class 2: gt {2,5}, pred {1,2}: tp 1, union 3.
+    assert_eq!(c.tp, vec![3, 1, 1]);
+    assert_eq!(c.gt, vec![4, 2, 2]);
+    assert_eq!(c.pred, vec![4, 2, 2]);
+    assert_eq!(c.iou(), vec![Some(3.0 / 5.0), Some(1.0 / 3.0), Some(1.0 / 3.0)]);
+    assert!((c.mean_iou() - (0.6 + 2.0 / 3.0) / 3.0).abs() < 1e-12);
+}
+
+#[test]
+fn empty_classes_are_skipped_and_counts_sum_over_scenes() {
+    let mut c = OccupancyCounts::new(3);
+    // Scene A: class 1 perfect, one voxel; class 3 absent everywhere.
+    c.add(&[1, 0], &[1, 0]).unwrap();
+    // Scene B: class 2 predicted where gt is class 1.
+    c.add(&[1, 0, 0], &[2, 0, 0]).unwrap();
+    // Summed: geometry tp 2 / union 2; class 1 tp 1 / union 2; class 2 tp 0 / union 1; class 3 skipped.
+    assert_eq!(c.iou(), vec![Some(1.0), Some(0.5), Some(0.0), None]);
+    assert!((c.mean_iou() - 0.5).abs() < 1e-12, "mean over kept entries, entry 0 included: {}", c.mean_iou());
+    // Averaging per scene would give a different number: the metric must not.
+    let (mut a, mut b) = (OccupancyCounts::new(3), OccupancyCounts::new(3));
+    a.add(&[1, 0], &[1, 0]).unwrap();
+    b.add(&[1, 0, 0], &[2, 0, 0]).unwrap();
+    assert!(((a.mean_iou() + b.mean_iou()) / 2.0 - c.mean_iou()).abs() > 0.05);
+}
+
+#[test]
+fn unobserved_counts_as_empty_and_unknown_class_as_occupied_only() {
+    let mut c = OccupancyCounts::new(2);
+    // pred 255 (never observed) = empty; pred 3 (= K + 1, occupied, class unknown).
+    c.add(&[1, 2, 0], &[255, 3, 3]).unwrap();
+    assert_eq!(c.tp, vec![1, 0, 0]);
+    assert_eq!(c.gt, vec![2, 1, 1]);
+    assert_eq!(c.pred, vec![2, 0, 0]);
+}
+
+#[test]
+fn dense_ground_truth_from_rows_and_mask() {
+    let rows = [[0, 0, 1, 5], [1, 1, 0, 2]];
+    let dense = dense_ground_truth([2, 2, 2], &rows, None).unwrap();
+    assert_eq!(dense, vec![0, 5, 0, 0, 0, 0, 2, 0]);
+    let mask = [true, true, false, true, true, true, true, false];
+    let masked = dense_ground_truth([2, 2, 2], &rows, Some(&mask)).unwrap();
+    assert_eq!(masked, vec![0, 5, 255, 0, 0, 0, 2, 255]);
+    assert!(dense_ground_truth([2, 2, 2], &[[2, 0, 0, 1]], None).unwrap_err().to_string().contains("outside"));
+    assert!(dense_ground_truth([2, 2, 2], &rows, Some(&mask[..3])).is_err());
+}
