@@ -23,7 +23,7 @@ fn read_text(path: &Path) -> Result<String> {
 
 /// Whitespace-separated numbers, exactly `count` of them (`-inf`, as ScanNet writes for
 /// lost tracking, parses; the frame is refused later by `Frame::validate`).
-fn read_numbers(path: &Path, count: usize) -> Result<Vec<f64>> {
+pub(crate) fn read_numbers(path: &Path, count: usize) -> Result<Vec<f64>> {
     let text = read_text(path)?;
     let values: Vec<f64> = text
         .split_whitespace()

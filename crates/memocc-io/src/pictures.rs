@@ -1,0 +1,139 @@
+//! Pictures of a labelled map: `topdown.png` (what a person sees looking down into the
+//! room with the ceiling off) and `slices.png` (every horizontal layer), each with a
+//! legend of the classes present. Text uses the public-domain 8x8 font of `font8x8`.
+
+use image::{Rgb, RgbImage};
+use memocc_core::{class_colour, ClassList, GridSpec};
+
+const UNOBSERVED_COLOUR: [u8; 3] = [48, 48, 48];
+const BACKGROUND: Rgb<u8> = Rgb([255, 255, 255]);
+
+/// Draw `text` with its top-left corner at (x, y), `scale` pixels per font pixel.
+fn draw_text(img: &mut RgbImage, x: u32, y: u32, text: &str, scale: u32, colour: [u8; 3]) {
+    for (i, ch) in text.chars().enumerate() {
+        let glyph = font8x8::legacy::BASIC_LEGACY[if ch.is_ascii() { ch as usize } else { b'?' as usize }];
+        for (row, bits) in glyph.iter().enumerate() {
+            for col in 0..8 {
+                if bits >> col & 1 == 1 {
+                    for dy in 0..scale {
+                        for dx in 0..scale {
+                            let (px, py) = (x + (i as u32 * 8 + col) * scale + dx, y + row as u32 * scale + dy);
+                            if px < img.width() && py < img.height() {
+                                img.put_pixel(px, py, Rgb(colour));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn fill(img: &mut RgbImage, x: u32, y: u32, w: u32, h: u32, colour: [u8; 3]) {
+    for py in y..(y + h).min(img.height()) {
+        for px in x..(x + w).min(img.width()) {
+            img.put_pixel(px, py, Rgb(colour));
+        }
+    }
+}
+
+/// Colour of a decoded label: classes by `class_colour`, unobserved dark, free white.
+fn label_colour(label: u8) -> [u8; 3] {
+    if label == 255 {
+        UNOBSERVED_COLOUR
+    } else {
+        class_colour(label as u32)
+    }
+}
+
+/// The labels present (occupied classes, plus unobserved if any), in id order.
+fn present(labels: &[u8]) -> Vec<u8> {
+    let mut seen = [false; 256];
+    for &l in labels {
+        seen[l as usize] = true;
+    }
+    (1..=255u8).filter(|&l| seen[l as usize]).collect()
+}
+
+/// A legend column: swatch and name per label. Returns its width.
+fn legend_width(entries: &[u8], classes: &ClassList) -> u32 {
+    let longest = entries.iter().map(|&l| classes.name(l as u32).len()).max().unwrap_or(0) as u32;
+    24 + longest * 8 + 8
+}
+
+fn draw_legend(img: &mut RgbImage, x: u32, y: u32, entries: &[u8], classes: &ClassList) {
+    for (i, &l) in entries.iter().enumerate() {
+        let row = y + i as u32 * 14;
+        fill(img, x, row, 12, 12, label_colour(l));
+        draw_text(img, x + 18, row + 2, classes.name(l as u32), 1, [0, 0, 0]);
+    }
+}
+
+/// Pixels per voxel, so a 40 x 40 grid comes out about 480 px wide.
+fn cell_size(grid: &GridSpec) -> u32 {
+    (480 / grid.dims[0].max(grid.dims[1])).clamp(2, 24)
+}
+
+/// Looking down the z axis: each column shows its highest occupied voxel's class;
+/// observed free columns white, never observed dark. +x to the right, +y up.
+pub fn topdown(grid: &GridSpec, labels: &[u8], classes: &ClassList, title: &str) -> RgbImage {
+    let [nx, ny, nz] = grid.dims;
+    let cell = cell_size(grid);
+    let mut column = vec![255u8; (nx * ny) as usize];
+    for ix in 0..nx {
+        for iy in 0..ny {
+            let mut top = 255u8;
+            for iz in 0..nz {
+                let l = labels[grid.voxel_index(ix, iy, iz)];
+                if l != 255 && l != 0 {
+                    top = l;
+                } else if l == 0 && top == 255 {
+                    top = 0;
+                }
+            }
+            column[(ix * ny + iy) as usize] = top;
+        }
+    }
+    let entries = present(&column);
+    let (map_w, map_h) = (nx * cell, ny * cell);
+    let header = 24;
+    let legend_h = entries.len() as u32 * 14;
+    let mut img = RgbImage::from_pixel(map_w + 16 + legend_width(&entries, classes), (map_h.max(legend_h) + header + 8).max(64), BACKGROUND);
+    draw_text(&mut img, 4, 6, title, 1, [0, 0, 0]);
+    for ix in 0..nx {
+        for iy in 0..ny {
+            let l = column[(ix * ny + iy) as usize];
+            fill(&mut img, ix * cell, header + (ny - 1 - iy) * cell, cell, cell, label_colour(l));
+        }
+    }
+    draw_legend(&mut img, map_w + 12, header, &entries, classes);
+    img
+}
+
+/// Every horizontal layer of the grid side by side (bottom layer first), one tile each.
+pub fn slices(grid: &GridSpec, labels: &[u8], classes: &ClassList, title: &str) -> RgbImage {
+    let [nx, ny, nz] = grid.dims;
+    let cell = (cell_size(grid) / 2).max(2);
+    let columns = (nz as f32).sqrt().ceil() as u32;
+    let rows = nz.div_ceil(columns);
+    let (tile_w, tile_h) = (nx * cell + 8, ny * cell + 20);
+    let entries = present(labels);
+    let header = 24;
+    let width = columns * tile_w + 16 + legend_width(&entries, classes);
+    let height = (rows * tile_h).max(entries.len() as u32 * 14) + header + 8;
+    let mut img = RgbImage::from_pixel(width, height, BACKGROUND);
+    draw_text(&mut img, 4, 6, title, 1, [0, 0, 0]);
+    for iz in 0..nz {
+        let (tx, ty) = ((iz % columns) * tile_w, header + (iz / columns) * tile_h);
+        let z = grid.min[2] + (iz as f32 + 0.5) * grid.voxel;
+        draw_text(&mut img, tx, ty, &format!("z {z:.2} m"), 1, [0, 0, 0]);
+        for ix in 0..nx {
+            for iy in 0..ny {
+                let l = labels[grid.voxel_index(ix, iy, iz)];
+                fill(&mut img, tx + ix * cell, ty + 12 + (ny - 1 - iy) * cell, cell, cell, label_colour(l));
+            }
+        }
+    }
+    draw_legend(&mut img, columns * tile_w + 12, header, &entries, classes);
+    img
+}
