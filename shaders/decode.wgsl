@@ -17,9 +17,8 @@ fn r_at(k: u32, voxel: u32) -> f32 {
 fn decode_head(voxel: u32) -> u32 {
     let c = channel_count();
     let k = params.channels.y;
-    let h = params.channels.z;
     // The head follows both gates in Weights::packed().
-    let w_base = 2u * (h * (2u * c + 2u) + h + h * 27u + 1u);
+    let w_base = 2u * gate_stride();
     let b_base = w_base + (k + 1u) * c;
     var best = 0u;
     var best_logit = -3.4028235e38;
@@ -70,7 +69,7 @@ fn decode_evidence(voxel: u32) -> u32 {
     return best;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
     let voxel = thread_index(wg, num_wg, local);

@@ -80,20 +80,14 @@ fn fuse_counts(voxel: u32, v: f32) {
     let n = voxel_count();
     let c = channel_count();
     let mode = params.channels.w;
-    var winner = 0u;
-    var best = -3.4028235e38;
+    // Per point: w points (1 for a free view) with class shares x.
+    let w = obs[(c + 1u) * n + voxel];
     for (var k = 0u; k < c; k++) {
-        if (x_at(k, voxel) > best) {
-            winner = k;
-            best = x_at(k, voxel);
-        }
-    }
-    for (var k = 0u; k < c; k++) {
-        var add = select(0.0, 1.0, k == winner);
+        var add = x_at(k, voxel);
         if (mode == MODE_BAYES) {
-            add = select(LN_MISS, LN_HIT, k == winner);
+            add = x_at(k, voxel) * LN_HIT + (1.0 - x_at(k, voxel)) * LN_MISS;
         }
-        let h = memory[k * n + voxel] + v * add;
+        let h = memory[k * n + voxel] + v * w * add;
         memory[k * n + voxel] = h;
         readout[k * n + voxel] = h;
     }
@@ -107,7 +101,7 @@ fn fuse_counts(voxel: u32, v: f32) {
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
     let voxel = thread_index(wg, num_wg, local);

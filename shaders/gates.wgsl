@@ -2,9 +2,7 @@
 // each Conv3d(2C+2 -> H, 1x1x1) -> ReLU -> Conv3d(H -> 1, 3x3x3, zero padding) over
 // z = [x (C), v, h_prev (C), rho]. Two entry points because the 3x3x3 layer needs
 // every neighbour's hidden units: `hidden`, then `conv`.
-//
-// `weights` is Weights::packed(): per gate [w1 (H x (2C+2)), b1 (H), w2 (H x 27), b2],
-// write gate first, then the read gate, then the optional head.
+// `weights` is Weights::packed() (layout in prelude.wgsl).
 
 @group(0) @binding(1) var<storage, read> weights: array<f32>;
 @group(0) @binding(2) var<storage, read> obs: array<f32>;
@@ -14,13 +12,6 @@
 @group(0) @binding(6) var<storage, read_write> gates: array<f32>;
 
 const MAX_HIDDEN: u32 = 16u; // memocc_core::weights::MAX_HIDDEN
-
-fn gate_inputs() -> u32 { return 2u * channel_count() + 2u; }
-fn hidden_count() -> u32 { return params.channels.z; }
-fn gate_stride() -> u32 {
-    let h = hidden_count();
-    return h * gate_inputs() + h + h * 27u + 1u;
-}
 
 fn gate_input(voxel: u32, j: u32) -> f32 {
     let n = voxel_count();
@@ -37,7 +28,7 @@ fn gate_input(voxel: u32, j: u32) -> f32 {
     return clamp(confidence[voxel] / params.memory.x, 0.0, 1.0);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
           @builtin(local_invocation_index) local: u32) {
     let voxel = thread_index(wg, num_wg, local);
@@ -96,7 +87,7 @@ fn conv_at(g: u32, voxel: u32) -> f32 {
     return acc;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
     let voxel = thread_index(wg, num_wg, local);

@@ -1,5 +1,6 @@
-// Pass 2, per voxel (CPU twin: memocc_core::cpu::lift): the observation x (C channels)
-// and visibility v, written as (C + 1) x N planes, x first, v last.
+// Pass 2, per voxel (CPU twin: memocc_core::cpu::lift): the observation x (C channels),
+// visibility v and weight w (depth points behind a surface observation, else 1 where
+// seen), written as (C + 2) x N planes: x, then v, then w.
 // Depth mode: hits make a surface observation (even where the centre projects off the
 // image); else the centre is projected: free when more than mu in front of the
 // measured depth, unseen otherwise. Ray mode: the frustum sees its pixel's label.
@@ -9,7 +10,7 @@
 @group(0) @binding(3) var<storage, read> hits: array<u32>;
 @group(0) @binding(4) var<storage, read_write> obs: array<f32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
     let voxel = thread_index(wg, num_wg, local);
@@ -18,7 +19,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     let c = channel_count();
-    for (var k = 0u; k <= c; k++) {
+    for (var k = 0u; k <= c + 1u; k++) {
         obs[k * n + voxel] = 0.0;
     }
     if (params.image.w != 0u) {
@@ -26,6 +27,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         if (proj.pixel >= 0) {
             obs[label_channel(labels[u32(proj.pixel)]) * n + voxel] = 1.0;
             obs[c * n + voxel] = 1.0;
+            obs[(c + 1u) * n + voxel] = 1.0;
         }
         return;
     }
@@ -38,6 +40,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
             obs[k * n + voxel] = f32(hits[k * n + voxel]) / f32(total);
         }
         obs[c * n + voxel] = 1.0;
+        obs[(c + 1u) * n + voxel] = f32(total);
         return;
     }
     let proj = project_voxel(voxel, false);
@@ -46,6 +49,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         if (d > 0.0 && d - proj.z > params.depth.z) {
             obs[voxel] = 1.0;
             obs[c * n + voxel] = 1.0;
+            obs[(c + 1u) * n + voxel] = 1.0;
         }
     }
 }

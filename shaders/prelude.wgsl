@@ -14,6 +14,7 @@ struct Params {
     channels: vec4<u32>,                   // C, K, H, fusion mode
     memory: vec4<f32>,                     // tau, c_max, has_head, -
     window: vec4<u32>,                     // window length, ring slot, frame index, -
+    inv_voxel: vec4<f32>,                  // x: 1 / voxel size
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -42,6 +43,15 @@ fn thread_index(wg: vec3<u32>, num_wg: vec3<u32>, local: u32) -> u32 {
 fn voxel_count() -> u32 { return params.grid_dims.w; }
 fn channel_count() -> u32 { return params.channels.x; }
 
+// Layout of Weights::packed(): per gate [w1 (H x (2C+2)), b1 (H), w2 (H x 27), b2],
+// write gate, read gate, then the optional head.
+fn gate_inputs() -> u32 { return 2u * channel_count() + 2u; }
+fn hidden_count() -> u32 { return params.channels.z; }
+fn gate_stride() -> u32 {
+    let h = hidden_count();
+    return h * gate_inputs() + h + h * 27u + 1u;
+}
+
 // The one place that knows the dense layout (GridSpec::voxel_index): C-order (nx, ny, nz).
 fn voxel_index(c: vec3<u32>) -> u32 {
     return (c.x * params.grid_dims.y + c.y) * params.grid_dims.z + c.z;
@@ -59,7 +69,8 @@ fn voxel_centre(c: vec3<u32>) -> vec3<f32> {
 
 // Voxel containing a scene point, or -1 outside the grid (GridSpec::voxel_of_point).
 fn voxel_of_point(p: vec3<f32>) -> i32 {
-    let f = floor((p - params.grid_min.xyz) / params.grid_min.w);
+    // A multiply rounds the same on every device; a division may not (2.5 ulp in Vulkan).
+    let f = floor((p - params.grid_min.xyz) * params.inv_voxel.x);
     if (!(all(f >= vec3<f32>(0.0)) && all(f < vec3<f32>(params.grid_dims.xyz)))) {
         return -1;
     }

@@ -6,9 +6,10 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _, Result};
-use indicatif::{ProgressBar, ProgressStyle};
 use memocc_core::{CpuMapper, Frame, FusionMode, GridSpec, MapperConfig, Pose, Semantics, StageTimes};
-use memocc_io::SevenScenes;
+use memocc_io::{FrameFolder, FrameSource, SourceOptions};
+
+use crate::progress::bar as progress;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -28,12 +29,6 @@ pub struct Args {
     json: Option<PathBuf>,
 }
 
-fn progress(len: usize, what: &str) -> ProgressBar {
-    let bar = ProgressBar::new(len as u64).with_message(what.to_string());
-    bar.set_style(ProgressStyle::with_template("{msg:>14} [{bar:30}] {pos}/{len} {elapsed}").unwrap().progress_chars("=> "));
-    bar
-}
-
 /// 7-Scenes has no labels: give every 40 x 40 pixel block a class, cycling through all
 /// K, so the passes carry a realistic label load. The labels mean nothing.
 fn block_labels(frame: &mut Frame, classes: u32) {
@@ -42,10 +37,11 @@ fn block_labels(frame: &mut Frame, classes: u32) {
     frame.semantics = Semantics::Labels(labels);
 }
 
-/// Gravity down -z, and the first camera 1.2 m above the grid's centre, so the
-/// EmbodiedScan grid covers the kitchen around the trajectory.
-fn scene_alignment(source: &SevenScenes, first: &Pose) -> Pose {
-    let rotation = source.gravity.and_then(Pose::gravity_alignment).unwrap_or(Pose::IDENTITY);
+/// The folder's alignment (7-Scenes: gravity down -z), shifted so the first camera
+/// stands at x = y = 0, z = 1.2 m of the scene frame: the EmbodiedScan grid then covers
+/// the room around the start of the trajectory.
+fn scene_alignment(source: &FrameFolder, first: &Pose) -> Pose {
+    let rotation = source.scene_from_world();
     let t = rotation.mul(first).translation();
     let mut shift = Pose::IDENTITY;
     shift.0[0][3] = -t[0];
@@ -68,12 +64,13 @@ fn add(sum: &mut StageTimes, t: StageTimes) {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let source = SevenScenes::open(&args.data).with_context(|| format!("bench needs RGB-D frames (--data {})", args.data.display()))?;
+    let source = FrameFolder::open(&args.data, &SourceOptions::default())
+        .with_context(|| format!("bench needs RGB-D frames (--data {})", args.data.display()))?;
     if args.frames == 0 {
         bail!("--frames must be at least 1");
     }
-    let stride = (source.frames.len() / args.frames).max(1);
-    let ids: Vec<u32> = source.frames.iter().copied().step_by(stride).take(args.frames).collect();
+    let stride = (source.len() / args.frames).max(1);
+    let ids: Vec<usize> = (0..source.len()).step_by(stride).take(args.frames).collect();
     let bar = progress(ids.len(), "decoding");
     let mut frames = Vec::new();
     for &id in &ids {

@@ -1,7 +1,11 @@
 //! memocc: semantic voxel occupancy mapping with hierarchical memory (MemOcc) on the GPU.
 
 mod bench;
+// SYNTH mod demo;
+mod engine;
 mod info;
+mod progress;
+// SYNTH mod synth;
 mod weights;
 
 use std::path::PathBuf;
@@ -18,6 +22,13 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Generate a synthetic room, map it with SmeC and with the mean baseline on noisy
+    /// labels, score both against the ground truth, and write maps, pictures and
+    /// summary.json.
+    // SYNTH Demo(demo::Args),
+    /// Write one procedural room as a ScanNet-style frame folder with EmbodiedScan
+    /// ground truth.
+    // SYNTH Synth(synth::Args),
     /// Print the GPU adapters, the one memocc picks, and the limits that matter.
     Info,
     /// Milliseconds per frame of each pass and of the whole step, GPU against the CPU
@@ -45,6 +56,8 @@ fn main() -> Result<()> {
         std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     }
     match Cli::parse().command {
+        // SYNTH Command::Demo(args) => demo::run(args),
+        // SYNTH Command::Synth(args) => synth::run(args),
         Command::Info => info::run(),
         Command::Bench(args) => bench::run(args),
         Command::Weights(WeightsCommand::Prior { classes, out }) => {

@@ -7,6 +7,7 @@ mod support;
 use std::path::Path;
 
 use memocc_core::{MapperConfig, Weights};
+use memocc_io::FrameSource;
 use support::*;
 
 #[test]
@@ -63,8 +64,9 @@ fn shared_data(folder: &str) -> Option<std::path::PathBuf> {
 #[test]
 fn seven_scenes_reader_reads_the_real_frames() {
     let Some(dir) = shared_data("7scenes-redkitchen") else { return };
-    let source = memocc_io::SevenScenes::open(&dir).unwrap();
-    assert_eq!(source.frames.len(), 1000);
+    let source = memocc_io::FrameFolder::open(&dir, &Default::default()).unwrap();
+    assert_eq!(source.layout, memocc_io::Layout::SevenScenes);
+    assert_eq!(source.len(), 1000);
     assert_eq!((source.intrinsics.fx, source.intrinsics.fy, source.intrinsics.cx, source.intrinsics.cy), (585.0, 585.0, 320.0, 240.0));
     let frame = source.load(0).unwrap();
     assert_eq!((frame.width, frame.height), (640, 480));
@@ -76,13 +78,18 @@ fn seven_scenes_reader_reads_the_real_frames() {
     assert!(valid.iter().all(|&d| d < 10.0), "max depth {}", valid.iter().cloned().fold(0.0, f32::max));
     let g = source.gravity.unwrap();
     assert!((g[1] - 0.904425621).abs() < 1e-9);
+    // The scene frame turns gravity to -z.
+    let r = source.scene_from_world().0;
+    let down: Vec<f64> = (0..3).map(|i| (0..3).map(|j| r[i][j] * g[j]).sum()).collect();
+    assert!(down[0].abs() < 1e-9 && down[1].abs() < 1e-9 && (down[2] + 1.0).abs() < 1e-6, "{down:?}");
 }
 
 #[test]
 fn three_d_match_reads_intrinsics_from_the_folder_above() {
     let Some(dir) = shared_data("nvblox-testdata/3dmatch/seq-01") else { return };
-    let source = memocc_io::SevenScenes::open(&dir).unwrap();
-    assert_eq!(source.frames, vec![0, 1, 2, 116, 422]);
+    let source = memocc_io::FrameFolder::open(&dir, &Default::default()).unwrap();
+    let names: Vec<String> = (0..source.len()).map(|i| source.frame_name(i)).collect();
+    assert_eq!(names, ["frame-000000", "frame-000001", "frame-000002", "frame-000116", "frame-000422"]);
     assert!((source.intrinsics.fx - 570.342_2).abs() < 1e-4);
     let depth = source.load(0).unwrap().depth.unwrap();
     let max = depth.iter().cloned().fold(0.0, f32::max);

@@ -64,7 +64,19 @@ fn smec_converges_toward_the_true_labels_under_label_noise() {
 #[test]
 fn unseen_voxels_keep_memory_and_confidence() {
     let room = Room::new();
-    for fusion in [FusionMode::Smec, FusionMode::SmecNoConfidence, FusionMode::SmecFixedBeta, FusionMode::SmecWriteOnly, FusionMode::Mean, FusionMode::Vote] {
+    // window:N is absent by design: it forgets observations as they leave the window.
+    let keeping = [
+        FusionMode::Smec,
+        FusionMode::SmecNoConfidence,
+        FusionMode::SmecFixedBeta,
+        FusionMode::SmecWriteOnly,
+        FusionMode::Mean,
+        FusionMode::Last,
+        FusionMode::Vote,
+        FusionMode::Bayes,
+        FusionMode::LogOdds,
+    ];
+    for fusion in keeping {
         for mut mapper in AnyMapper::both(&config(fusion)) {
             let mut rng = Rng(5);
             for pose in orbit(8) {
@@ -88,6 +100,7 @@ fn unseen_voxels_keep_memory_and_confidence() {
             assert!(unseen.len() > 200, "{fusion} {}: the test needs occluded memory, found {}", mapper.name(), unseen.len());
             for &i in &unseen {
                 assert_eq!(after.confidence[i].to_bits(), before.confidence[i].to_bits(), "{fusion} {}: c of voxel {i} changed", mapper.name());
+                assert_eq!(after.aux[i].to_bits(), before.aux[i].to_bits(), "{fusion} {}: log-odds of voxel {i} changed", mapper.name());
                 for k in 0..C {
                     let (a, b) = (after.memory[k * n + i], before.memory[k * n + i]);
                     assert_eq!(a.to_bits(), b.to_bits(), "{fusion} {}: h[{k}] of voxel {i} changed from {b} to {a}", mapper.name());
@@ -203,24 +216,57 @@ fn averaging_baselines_match_their_definitions() {
     }
 }
 
-/// vote counts argmax observations, bayes adds ln 0.9 / ln 0.1, logodds adds +0.85 /
-/// -0.4 clamped to [-2, 3.5].
+/// Past c_max views, mean becomes a running average with weight 1 / (c_max + 1).
+#[test]
+fn mean_caps_its_weight_at_c_max() {
+    let mut config = config(FusionMode::Mean);
+    config.weights.meta.c_max = 3.0;
+    let room = Room::new();
+    for mut mapper in AnyMapper::both(&config) {
+        let mut rng = Rng(8);
+        for (t, pose) in orbit(8).into_iter().enumerate() {
+            let before = mapper.state();
+            mapper.integrate(&render(&room, pose, &noisy(), &mut rng));
+            let (after, obs) = (mapper.state(), mapper.intermediates().obs);
+            for i in 0..N {
+                let v = obs[C * N + i];
+                let alpha = 1.0 / (before.confidence[i] + 1.0);
+                assert!(before.confidence[i] <= 3.0 && after.confidence[i] == (before.confidence[i] + v).min(3.0));
+                for k in 0..C {
+                    let h = before.memory[k * N + i];
+                    let want = h + v * alpha * (obs[k * N + i] - h);
+                    assert!((after.memory[k * N + i] - want).abs() <= 1e-5, "{} frame {t}: h[{k}] of voxel {i}", mapper.name());
+                }
+            }
+        }
+        assert!(mapper.state().confidence.iter().any(|&c| c == 3.0), "{}: some voxel must reach c_max", mapper.name());
+    }
+}
+
+/// vote is a hit histogram (w points with class shares x; a free view counts one),
+/// bayes adds ln 0.9 / ln 0.1 per point, logodds adds +0.85 / -0.4 per frame clamped
+/// to [-2, 3.5].
 #[test]
 fn counting_baselines_match_their_definitions() {
     for fusion in [FusionMode::Vote, FusionMode::Bayes, FusionMode::LogOdds] {
-        each_frame(fusion, 5, |name, t, obs, before, after, _| {
+        each_frame(fusion, 5, |name, t, obs, before, after, inter| {
             for i in 0..N {
                 let v = obs[C * N + i];
                 let x: Vec<f32> = (0..C).map(|k| obs[k * N + i]).collect();
-                let winner = (0..C).fold(0, |b, k| if x[k] > x[b] { k } else { b });
+                let w = obs[(C + 1) * N + i];
+                let total_hits = inter.hits.iter().skip(i).step_by(N).sum::<u32>() as f32;
+                assert_eq!(w, if total_hits > 0.0 { total_hits } else { v }, "{name} frame {t}: weight of voxel {i}");
                 for k in 0..C {
                     let add = match fusion {
-                        FusionMode::Bayes => if k == winner { 0.9f32.ln() } else { 0.1f32.ln() },
-                        _ => (k == winner) as u8 as f32,
+                        FusionMode::Bayes => x[k] * 0.9f32.ln() + (1.0 - x[k]) * 0.1f32.ln(),
+                        // Hit counts of the classes; one vote for free per free view.
+                        _ if total_hits > 0.0 => inter.hits[k * N + i] as f32,
+                        _ => x[k],
                     };
+                    let add = if matches!(fusion, FusionMode::Bayes) { w * add } else { add };
                     let want = before.state.memory[k * N + i] + v * add;
                     let got = after.state.memory[k * N + i];
-                    assert!((got - want).abs() <= 1e-4, "{fusion} {name} frame {t}: h[{k}] of voxel {i} is {got}, want {want}");
+                    assert!((got - want).abs() <= 1e-4 * (1.0 + want.abs()), "{fusion} {name} frame {t}: h[{k}] of voxel {i} is {got}, want {want}");
                 }
                 if fusion == FusionMode::LogOdds {
                     let hit = x[1..].iter().sum::<f32>() > x[0];

@@ -49,6 +49,7 @@ struct Coverage {
     off_image: usize,
     invalid_depth: usize,
     border_visible: usize,
+    image_border: usize,
 }
 
 fn cover(p: &PassParams, depth: &[f32], obs: &[f32], cov: &mut Coverage) {
@@ -63,6 +64,11 @@ fn cover(p: &PassParams, depth: &[f32], obs: &[f32], cov: &mut Coverage) {
             cov.off_image += 1;
         } else if depth[pixel.unwrap()] == 0.0 {
             cov.invalid_depth += 1;
+        }
+        if let Some(px) = pixel {
+            let (w, h) = (p.image[0] as usize, p.image[1] as usize);
+            let (x, y) = (px % w, px / w);
+            cov.image_border += (x == 0 || y == 0 || x + 1 == w || y + 1 == h) as usize;
         }
         let [x, y, zz] = grid.voxel_coords(voxel);
         let border = x == 0 || y == 0 || zz == 0 || x + 1 == grid.dims[0] || y + 1 == grid.dims[1] || zz + 1 == grid.dims[2];
@@ -97,7 +103,16 @@ fn check_mode(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize) {
         let n = config.grid.voxel_count();
 
         if config.lift == LiftMode::Depth {
-            assert_equal(&pass("splat hits"), &got.hits, &cpu::splat::splat(&p, &depth, &labels));
+            let want = cpu::splat::splat(&p, &depth, &labels);
+            if ctx.is_software() {
+                assert_equal(&pass("splat hits"), &got.hits, &want);
+            } else {
+                // A real GPU may fuse a*b+c into an FMA (naga emits no NoContraction), so a
+                // point on a voxel boundary can land next door: allow 0.1 % of cells.
+                let differ = got.hits.iter().zip(&want).filter(|(a, b)| a != b).count();
+                let cells = want.iter().filter(|&&h| h > 0).count();
+                assert!(differ * 1000 <= cells, "{}: {differ} of {cells} hit cells differ", pass("splat hits"));
+            }
         }
         assert_close(&pass("lift"), &got.obs, &cpu::lift::lift(&p, &depth, &labels, &got.hits), n, TOL, TOL);
         if config.fusion.uses_gates() {
@@ -121,7 +136,11 @@ fn check_mode(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize) {
         cover(&p, &depth, &got.obs, &mut cov);
     }
     assert!(
-        cov.behind_camera > 0 && cov.off_image > 0 && cov.border_visible > 0 && (config.lift == LiftMode::Ray || cov.invalid_depth > 0),
+        cov.behind_camera > 0
+            && cov.off_image > 0
+            && cov.border_visible > 0
+            && cov.image_border > 0
+            && (config.lift == LiftMode::Ray || cov.invalid_depth > 0),
         "{name}: the frames missed an edge case: {cov:?}"
     );
     // End to end, each side on its own state: labels agree on >= 99.9 % of voxels.

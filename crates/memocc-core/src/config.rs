@@ -155,8 +155,14 @@ impl MapperConfig {
 
     pub fn validate(&self) -> Result<()> {
         self.grid.validate()?;
-        if self.classes == 0 || self.classes > 254 {
-            return Err(Error::Config(format!("{} classes: expected 1..=254 (labels are stored as u8, 255 = unobserved)", self.classes)));
+        if self.classes == 0 || self.classes > 253 {
+            return Err(Error::Config(format!(
+                "{} classes: expected 1..=253 (labels are u8: K + 1 marks an unknown class, 255 unobserved)",
+                self.classes
+            )));
+        }
+        if !(0.0..=1.0).contains(&self.fixed_beta) {
+            return Err(Error::Config(format!("fixed beta {} must be in [0, 1]", self.fixed_beta)));
         }
         if !(self.depth_min >= 0.0 && self.depth_max > self.depth_min) {
             return Err(Error::Config(format!("depth range [{}, {}] is empty", self.depth_min, self.depth_max)));

@@ -1,6 +1,6 @@
 //! One RGB-D (or RGB) observation, already decoded: what the passes consume.
 
-use crate::{Error, Intrinsics, Pose, Result};
+use crate::{Error, Intrinsics, LiftMode, Pose, Result};
 
 /// Per-pixel semantics of a frame.
 #[derive(Clone, Debug, PartialEq)]
@@ -31,8 +31,10 @@ impl Frame {
     }
 
     /// Refuse what must never be fused: a lost-tracking pose (ScanNet writes `-inf`),
-    /// buffers of the wrong size, non-positive focal lengths.
-    pub fn validate(&self) -> Result<()> {
+    /// buffers of the wrong size, non-positive focal lengths, and what the lift cannot
+    /// use (no depth for the depth lift, no labels for the ray lift, which has no
+    /// geometry of its own).
+    pub fn validate(&self, lift: LiftMode) -> Result<()> {
         let n = self.pixel_count();
         if n == 0 {
             return Err(Error::InvalidFrame("image is 0 pixels".into()));
@@ -43,6 +45,11 @@ impl Frame {
         let k = &self.intrinsics;
         if !(k.fx > 0.0 && k.fy > 0.0 && k.cx.is_finite() && k.cy.is_finite() && k.fx.is_finite() && k.fy.is_finite()) {
             return Err(Error::InvalidFrame(format!("intrinsics {k:?} are not a valid pinhole camera")));
+        }
+        match (lift, &self.depth, &self.semantics) {
+            (LiftMode::Depth, None, _) => return Err(Error::InvalidFrame("the depth lift needs a depth image".into())),
+            (LiftMode::Ray, _, Semantics::None) => return Err(Error::InvalidFrame("the ray lift needs labels".into())),
+            _ => {}
         }
         if let Some(d) = &self.depth {
             if d.len() != n {

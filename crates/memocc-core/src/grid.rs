@@ -37,9 +37,9 @@ impl GridSpec {
         Ok(())
     }
 
-    /// Linear index of voxel (ix, iy, iz). The one place that knows the dense layout:
-    /// a sparse brick grid will replace this function and nothing else.
-    /// Mirrors `voxel_index` in shaders/prelude.wgsl.
+    /// Linear index of voxel (ix, iy, iz). With [`voxel_coords`](Self::voxel_coords),
+    /// the place that knows the dense layout (and the 3x3x3 neighbour walk of the gate
+    /// conv): a sparse brick grid replaces these. Mirrors `voxel_index` in prelude.wgsl.
     #[inline]
     pub fn voxel_index(&self, ix: u32, iy: u32, iz: u32) -> usize {
         ((ix * self.dims[1] + iy) * self.dims[2] + iz) as usize
@@ -65,12 +65,14 @@ impl GridSpec {
     }
 
     /// The voxel that contains a scene-frame point, or None outside the grid.
-    /// Mirrors `voxel_of_point` in prelude.wgsl (same operations, same order).
+    /// Mirrors `voxel_of_point` in prelude.wgsl (same operations, same order): it
+    /// multiplies by `1 / voxel`, which rounds the same on every device.
     #[inline]
     pub fn voxel_of_point(&self, p: [f32; 3]) -> Option<[u32; 3]> {
+        let inv_voxel = 1.0 / self.voxel;
         let mut out = [0u32; 3];
         for a in 0..3 {
-            let f = ((p[a] - self.min[a]) / self.voxel).floor();
+            let f = ((p[a] - self.min[a]) * inv_voxel).floor();
             if !(f >= 0.0 && f < self.dims[a] as f32) {
                 return None;
             }

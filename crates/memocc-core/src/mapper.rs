@@ -13,7 +13,7 @@ use crate::{Frame, MapperConfig, Result};
 pub struct Intermediates {
     /// splat: hit counters, C x N (empty in ray mode).
     pub hits: Vec<u32>,
-    /// lift: x then v, (C + 1) x N.
+    /// lift: x, then v, then w, (C + 2) x N.
     pub obs: Vec<f32>,
     /// gates: hidden units, 2H x N (empty when the mode has no gates).
     pub hidden: Vec<f32>,
@@ -72,7 +72,7 @@ impl CpuMapper {
             clock = now;
             elapsed
         };
-        frame.validate()?;
+        frame.validate(self.config.lift)?;
         let p = PassParams::new(&self.config, frame, self.frames);
         let depth = frame.sanitized_depth(self.config.depth_max);
         let labels = frame.label_ids();

@@ -34,6 +34,8 @@ pub struct PassParams {
     pub memory: [f32; 4],
     /// window length, ring slot of this frame, frames integrated before this one, unused.
     pub window: [u32; 4],
+    /// x: 1 / voxel size (the splat multiplies by it; see `GridSpec::voxel_of_point`).
+    pub inv_voxel: [f32; 4],
 }
 
 impl PassParams {
@@ -62,6 +64,7 @@ impl PassParams {
             channels: [config.channels(), config.classes, w.hidden as u32, config.fusion.code()],
             memory: [w.meta.tau, w.meta.c_max, w.head.is_some() as u32 as f32, 0.0],
             window: [window, if window > 0 { frame_index % window } else { 0 }, frame_index, 0],
+            inv_voxel: [1.0 / g.voxel, 0.0, 0.0, 0.0],
         }
     }
 

@@ -347,6 +347,9 @@ impl Weights {
 
     /// Catches weights trained for another class set before they produce a garbage map.
     pub fn check_fits(&self, channels: usize, classes: usize) -> Result<()> {
+        // Weights built in code never went through `from_bytes`: check them here too
+        // (a hidden width past MAX_HIDDEN would overrun the shaders' accumulators).
+        self.validate(&format!("({} weights for {})", self.meta.kind.as_str(), self.meta.class_space))?;
         let mismatch = |problem: String| Error::WeightsMismatch {
             origin: format!("({} weights for {})", self.meta.kind.as_str(), self.meta.class_space),
             problem,

@@ -91,8 +91,9 @@ impl Mapper {
         });
         let weights = buffers::storage_init(&ctx, "weights", bytemuck::cast_slice(&config.weights.packed()));
         let hits = storage(&ctx, "hits", c * n)?;
-        let obs = storage(&ctx, "observation", (c + 1) * n)?;
-        let hidden = storage(&ctx, "gate hidden units", 2 * h * n)?;
+        let obs = storage(&ctx, "observation", (c + 2) * n)?;
+        let gated = config.fusion.uses_gates();
+        let hidden = storage(&ctx, "gate hidden units", if gated { 2 * h * n } else { 1 })?;
         let gates = storage(&ctx, "gates", 2 * n)?;
         let memory = storage(&ctx, "memory", c * n)?;
         let confidence = storage(&ctx, "confidence", n)?;
@@ -147,7 +148,7 @@ impl Mapper {
     /// Fuse one frame: upload it and submit every pass, without waiting for the GPU.
     /// A frame that must not be fused is refused with `InvalidFrame`, map untouched.
     pub fn integrate(&mut self, frame: &Frame) -> Result<()> {
-        frame.validate()?;
+        frame.validate(self.config.lift)?;
         if self.in_flight.len() >= MAX_FRAMES_IN_FLIGHT {
             let oldest = self.in_flight.pop_front().expect("non-empty");
             self.ctx.device.poll(wgpu::PollType::Wait { submission_index: Some(oldest), timeout: Some(crate::POLL_TIMEOUT) })?;
@@ -196,7 +197,7 @@ impl Mapper {
     /// Write the frame's uniform, depth and labels; (re)allocate the per-pixel buffers
     /// when the image size changes.
     fn upload(&mut self, frame: &Frame) -> Result<()> {
-        frame.validate()?;
+        frame.validate(self.config.lift)?;
         let params = PassParams::new(&self.config, frame, self.frames);
         let pixels = frame.pixel_count();
         if self.inputs.as_ref().is_none_or(|i| i.pixels != pixels) {
@@ -315,7 +316,7 @@ impl Mapper {
         let ray = self.config.lift == LiftMode::Ray;
         Ok(Intermediates {
             hits: buffers::read(&self.ctx, "hits", &self.hits, if ray { 0 } else { c * n })?,
-            obs: buffers::read(&self.ctx, "observation", &self.obs, (c + 1) * n)?,
+            obs: buffers::read(&self.ctx, "observation", &self.obs, (c + 2) * n)?,
             hidden: buffers::read(&self.ctx, "gate hidden units", &self.hidden, if gated { 2 * h * n } else { 0 })?,
             gates: buffers::read(&self.ctx, "gates", &self.gates, if gated { 2 * n } else { 0 })?,
             readout: buffers::read(&self.ctx, "readout", &self.readout, c * n)?,

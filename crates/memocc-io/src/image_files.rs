@@ -16,3 +16,18 @@ pub fn read_depth_png(path: &Path, units_per_metre: f32) -> Result<(u32, u32, Ve
     let metres = depth.into_raw().into_iter().map(|d| if d == 0 || d == u16::MAX { 0.0 } else { d as f32 / units_per_metre }).collect();
     Ok((w, h, metres))
 }
+
+/// A 16-bit (or 8-bit) grey label PNG: (width, height, ids).
+pub fn read_label_png(path: &Path) -> Result<(u32, u32, Vec<u16>)> {
+    let image = image::ImageReader::open(path)
+        .map_err(|source| Error::Io { path: path.into(), source })?
+        .decode()
+        .map_err(|source| Error::Image { path: path.into(), source })?;
+    let (w, h) = (image.width(), image.height());
+    let ids = match image {
+        image::DynamicImage::ImageLuma16(img) => img.into_raw(),
+        image::DynamicImage::ImageLuma8(img) => img.into_raw().into_iter().map(u16::from).collect(),
+        other => return Err(Error::invalid(path, format!("labels must be a grey PNG, found {:?}", other.color()))),
+    };
+    Ok((w, h, ids))
+}

@@ -3,16 +3,17 @@
 mod atomic;
 mod error;
 mod image_files;
+pub mod label_map;
+mod layouts;
 mod map_outputs;
 pub mod npy;
 pub mod pictures;
 pub mod ply;
-pub mod scannet;
-pub mod seven_scenes;
+mod source;
 
 pub use atomic::{write_atomic, write_bytes};
 pub use error::{Error, Result};
-pub use image_files::read_depth_png;
+pub use image_files::{read_depth_png, read_label_png};
+pub use label_map::{LabelMap, LabelSpace};
 pub use map_outputs::{occupancy_rows, write_map_outputs, write_png};
-pub use scannet::ScanNetFolder;
-pub use seven_scenes::SevenScenes;
+pub use source::{FrameFiles, FrameFolder, FrameSource, Layout, PoseFile, SourceOptions};

@@ -20,7 +20,7 @@ pub fn decode(p: &PassParams, head: Option<&Head>, readout: &[f32], confidence: 
                 return UNOBSERVED as u32;
             }
             if let Some(head) = head {
-                let mut best = (0u32, f32::NEG_INFINITY);
+                let mut best = (0u32, f32::MIN);
                 for class in 0..=k {
                     let mut logit = head.b[class];
                     for ch in 0..c {
@@ -33,7 +33,7 @@ pub fn decode(p: &PassParams, head: Option<&Head>, readout: &[f32], confidence: 
                 return best.0;
             }
             if p.mode() == mode::BAYES {
-                let mut best = (0u32, f32::NEG_INFINITY);
+                let mut best = (0u32, f32::MIN);
                 for ch in 0..c {
                     if r(voxel, ch) > best.1 {
                         best = (ch as u32, r(voxel, ch));

@@ -33,19 +33,6 @@ impl MemoryState {
     }
 }
 
-/// First channel holding the largest value (ties go to the lower channel).
-#[inline]
-fn argmax(values: impl Iterator<Item = f32>) -> usize {
-    let (mut best, mut best_value) = (0, f32::NEG_INFINITY);
-    for (k, value) in values.enumerate() {
-        if value > best_value {
-            best = k;
-            best_value = value;
-        }
-    }
-    best
-}
-
 /// Update the state in place and return the readout r (C x N) that decode reads.
 /// (paper eqs. 3-5): `h = v (alpha x + (1 - alpha) h') + (1 - v) h'`,
 /// `y = (1 - beta) x + beta h'`, `c = clamp(c' + v, 0, c_max)`, and the readout
@@ -105,16 +92,11 @@ pub fn fuse(p: &PassParams, obs: &[f32], gates: &[f32], state: &mut MemoryState)
                 }
             }
             mode::VOTE | mode::BAYES | mode::LOGODDS => {
-                let winner = argmax((0..c).map(x));
+                // Per point: w points (1 for a free view) with class shares x.
+                let w = obs[(c + 1) * n + voxel];
                 for k in 0..c {
-                    let add = if m == mode::BAYES {
-                        if k == winner { LN_HIT } else { LN_MISS }
-                    } else if k == winner {
-                        1.0
-                    } else {
-                        0.0
-                    };
-                    let h = state.memory[k * n + voxel] + v * add;
+                    let add = if m == mode::BAYES { x(k) * LN_HIT + (1.0 - x(k)) * LN_MISS } else { x(k) };
+                    let h = state.memory[k * n + voxel] + v * w * add;
                     state.memory[k * n + voxel] = h;
                     readout[k * n + voxel] = h;
                 }

@@ -1,0 +1,58 @@
+//! Configurations and frames that cannot work are refused before anything runs.
+
+use memocc_core::{CpuMapper, Frame, GridSpec, Intrinsics, LiftMode, MapperConfig, Pose, Semantics, Weights};
+
+fn config() -> MapperConfig {
+    MapperConfig::new(GridSpec { min: [0.0; 3], voxel: 0.5, dims: [4, 4, 4] }, 3, Weights::prior(5))
+}
+
+fn refused(config: MapperConfig, says: &str) {
+    let err = CpuMapper::new(config).err().expect("must be refused").to_string();
+    assert!(err.contains(says), "'{err}' should mention '{says}'");
+}
+
+#[test]
+fn bad_configurations_are_refused() {
+    let mut c = config();
+    c.weights.hidden = 17; // past the shaders' accumulator array
+    refused(c, "hidden width");
+    let mut c = config();
+    c.weights.meta.tau = 0.0;
+    refused(c, "tau");
+    let mut c = config();
+    c.weights.write_gate.w1[0] = f32::NAN;
+    refused(c, "non-finite");
+    let mut c = MapperConfig::new(config().grid, 254, Weights::prior(256));
+    c.classes = 254; // K + 1 = 255 would collide with "unobserved"
+    refused(c, "1..=253");
+    let mut c = config();
+    c.fixed_beta = 1.5;
+    refused(c, "fixed beta");
+    let mut c = config();
+    c.grid.dims = [0, 4, 4];
+    refused(c, "at least 1");
+    refused(MapperConfig::new(config().grid, 3, Weights::prior(6)), "C = 6");
+    CpuMapper::new(config()).unwrap();
+}
+
+#[test]
+fn frames_the_lift_cannot_use_are_refused() {
+    let frame = Frame {
+        width: 2,
+        height: 2,
+        intrinsics: Intrinsics { fx: 1.0, fy: 1.0, cx: 0.5, cy: 0.5 },
+        camera_to_world: Pose::IDENTITY,
+        depth: None,
+        semantics: Semantics::None,
+    };
+    let mut mapper = CpuMapper::new(config()).unwrap();
+    assert!(mapper.integrate(&frame).unwrap_err().to_string().contains("needs a depth image"));
+    let mut c = config();
+    c.lift = LiftMode::Ray;
+    let mut ray = CpuMapper::new(c).unwrap();
+    assert!(ray.integrate(&frame).unwrap_err().to_string().contains("needs labels"));
+    let labelled = Frame { semantics: Semantics::Labels(vec![1, 2, 3, 0]), ..frame };
+    ray.integrate(&labelled).unwrap();
+    assert_eq!(ray.frames_integrated(), 1);
+    assert_eq!(mapper.frames_integrated(), 0);
+}

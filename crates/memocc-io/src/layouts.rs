@@ -1,0 +1,161 @@
+//! Each dataset layout resolved into a [`FrameFolder`]: the frame files, intrinsics,
+//! depth scale and scene alignment. Decoding is shared (`FrameFolder::load`).
+
+use std::path::{Path, PathBuf};
+
+use memocc_core::{Intrinsics, Pose};
+
+use crate::source::{matrix, read_numbers, FrameFiles, FrameFolder, Layout, PoseFile};
+use crate::{Error, Result};
+
+fn list(dir: &Path) -> Result<Vec<String>> {
+    let entries = std::fs::read_dir(dir).map_err(|source| Error::Io { path: dir.into(), source })?;
+    Ok(entries.filter_map(|e| e.ok()?.file_name().into_string().ok()).collect())
+}
+
+/// Intrinsics from a 3x3 or 4x4 K matrix file.
+fn read_k(path: &Path) -> Result<Intrinsics> {
+    let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+    let n = text.split_whitespace().count();
+    let v = read_numbers(path, if n == 16 { 16 } else { 9 })?;
+    let stride = if n == 16 { 4 } else { 3 };
+    let k = Intrinsics { fx: v[0] as f32, fy: v[stride + 1] as f32, cx: v[2] as f32, cy: v[stride + 2] as f32 };
+    if !(k.fx > 0.0 && k.fy > 0.0) {
+        return Err(Error::invalid(path, format!("focal lengths {} and {} must be positive", k.fx, k.fy)));
+    }
+    Ok(k)
+}
+
+fn source(layout: Layout, dir: &Path, intrinsics: Intrinsics, depth_scale: f32, frames: Vec<FrameFiles>) -> FrameFolder {
+    FrameFolder { layout, dir: dir.into(), intrinsics, depth_scale, frames, scene_from_world: Pose::IDENTITY, gravity: None, label_map: None }
+}
+
+/// ScanNet export: `depth/N.png`, `pose/N.txt`, `intrinsic/intrinsic_depth.txt`, and
+/// the scene's `axisAlignment` from `sceneXXXX_XX.txt` when the folder has one.
+pub fn scannet(dir: &Path) -> Result<FrameFolder> {
+    let mut ids: Vec<u32> = list(&dir.join("depth"))?.iter().filter_map(|n| n.strip_suffix(".png")?.parse().ok()).collect();
+    ids.sort_unstable();
+    let k_path = dir.join("intrinsic/intrinsic_depth.txt");
+    if !k_path.exists() {
+        return Err(Error::invalid(dir, "missing intrinsic/intrinsic_depth.txt"));
+    }
+    let frames = ids
+        .iter()
+        .map(|i| FrameFiles {
+            name: i.to_string(),
+            depth: dir.join(format!("depth/{i}.png")),
+            pose: PoseFile::Matrix(dir.join(format!("pose/{i}.txt"))),
+            labels: None,
+        })
+        .collect();
+    let mut s = source(Layout::ScanNet, dir, read_k(&k_path)?, 1000.0, frames);
+    if let Some(alignment) = axis_alignment(dir)? {
+        s.scene_from_world = alignment;
+    }
+    Ok(s)
+}
+
+/// `axisAlignment = 16 numbers` from the folder's `scene*.txt`, if there is one.
+fn axis_alignment(dir: &Path) -> Result<Option<Pose>> {
+    let mut names: Vec<String> = list(dir)?.into_iter().filter(|n| n.starts_with("scene") && n.ends_with(".txt")).collect();
+    names.sort();
+    for name in names {
+        let path = dir.join(&name);
+        let text = std::fs::read_to_string(&path).map_err(|source| Error::Io { path: path.clone(), source })?;
+        if let Some(line) = text.lines().find(|l| l.trim_start().starts_with("axisAlignment")) {
+            let values = line.split_once('=').map_or("", |(_, v)| v);
+            let v: Vec<f64> = values.split_whitespace().map(|t| t.parse::<f64>()).collect::<Result<_, _>>()
+                .map_err(|_| Error::invalid(&path, "axisAlignment holds a non-number"))?;
+            if v.len() != 16 || v.iter().any(|x| !x.is_finite()) {
+                return Err(Error::invalid(&path, format!("axisAlignment needs 16 finite numbers, found {}", v.len())));
+            }
+            return Ok(Some(matrix(&v)));
+        }
+    }
+    Ok(None)
+}
+
+pub(crate) fn has_seven_scenes_frames(dir: &Path) -> bool {
+    let has = |d: &Path| list(d).is_ok_and(|names| names.iter().any(|n| n.starts_with("frame-") && n.ends_with(".depth.png")));
+    has(dir) || list(dir).is_ok_and(|names| names.iter().any(|n| n.starts_with("seq-") && has(&dir.join(n))))
+}
+
+/// 7-Scenes / 3DMatch: frames in the folder or in its `seq-XX/` subfolders,
+/// `camera-intrinsics.txt` here or one folder up. Where `gravity-direction.txt` is
+/// given, the scene frame is the world rotated so gravity points down -z.
+pub fn seven_scenes(dir: &Path) -> Result<FrameFolder> {
+    let mut folders: Vec<(String, PathBuf)> = vec![(String::new(), dir.to_path_buf())];
+    let mut seqs: Vec<String> = list(dir)?.into_iter().filter(|n| n.starts_with("seq-") && dir.join(n).is_dir()).collect();
+    seqs.sort();
+    folders.extend(seqs.into_iter().map(|s| (format!("{s}/"), dir.join(s))));
+    let mut frames = Vec::new();
+    for (prefix, folder) in &folders {
+        let mut ids: Vec<u32> = list(folder)?
+            .iter()
+            .filter_map(|n| n.strip_prefix("frame-")?.strip_suffix(".depth.png")?.parse().ok())
+            .collect();
+        ids.sort_unstable();
+        frames.extend(ids.into_iter().map(|i| FrameFiles {
+            name: format!("{prefix}frame-{i:06}"),
+            depth: folder.join(format!("frame-{i:06}.depth.png")),
+            pose: PoseFile::Matrix(folder.join(format!("frame-{i:06}.pose.txt"))),
+            labels: None,
+        }));
+    }
+    let k_path = [dir.join("camera-intrinsics.txt"), dir.join("../camera-intrinsics.txt")]
+        .into_iter()
+        .find(|p| p.exists())
+        .ok_or_else(|| Error::invalid(dir, "missing camera-intrinsics.txt (looked here and one folder up)"))?;
+    let mut s = source(Layout::SevenScenes, dir, read_k(&k_path)?, 1000.0, frames);
+    let gravity_path = dir.join("gravity-direction.txt");
+    if gravity_path.exists() {
+        let g = read_numbers(&gravity_path, 3)?;
+        s.gravity = Some([g[0], g[1], g[2]]);
+        s.scene_from_world =
+            Pose::gravity_alignment([g[0], g[1], g[2]]).ok_or_else(|| Error::invalid(&gravity_path, "gravity direction has zero length"))?;
+    }
+    Ok(s)
+}
+
+#[derive(serde::Deserialize)]
+struct CamParams {
+    camera: Camera,
+}
+#[derive(serde::Deserialize)]
+struct Camera {
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    scale: f32,
+}
+
+/// Replica as NICE-SLAM ships it: `results/depthNNNNNN.png`, pose N on line N of
+/// `traj.txt`, `cam_params.json` (intrinsics and the depth scale, 6553.5 per metre)
+/// here or one folder up.
+pub fn replica(dir: &Path) -> Result<FrameFolder> {
+    let results = dir.join("results");
+    let mut ids: Vec<usize> = list(&results)?.iter().filter_map(|n| n.strip_prefix("depth")?.strip_suffix(".png")?.parse().ok()).collect();
+    ids.sort_unstable();
+    let traj = dir.join("traj.txt");
+    let frames = ids
+        .iter()
+        .map(|&i| FrameFiles {
+            name: format!("depth{i:06}"),
+            depth: results.join(format!("depth{i:06}.png")),
+            pose: PoseFile::TrajectoryLine(traj.clone(), i),
+            labels: None,
+        })
+        .collect();
+    let params_path = [dir.join("cam_params.json"), dir.join("../cam_params.json")]
+        .into_iter()
+        .find(|p| p.exists())
+        .ok_or_else(|| Error::invalid(dir, "missing cam_params.json (looked here and one folder up)"))?;
+    let text = std::fs::read_to_string(&params_path).map_err(|source| Error::Io { path: params_path.clone(), source })?;
+    let params: CamParams = serde_json::from_str(&text).map_err(|e| Error::invalid(&params_path, format!("not NICE-SLAM camera parameters: {e}")))?;
+    let c = params.camera;
+    if !(c.scale > 0.0 && c.fx > 0.0 && c.fy > 0.0) {
+        return Err(Error::invalid(&params_path, "scale and focal lengths must be positive"));
+    }
+    Ok(source(Layout::Replica, dir, Intrinsics { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy }, c.scale, frames))
+}

@@ -1,0 +1,73 @@
+//! `memocc synth`: one procedural room as a ScanNet-style folder with ground truth.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use memocc_core::GridSpec;
+
+use crate::progress::bar;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, default_value_t = 60)]
+    frames: usize,
+    #[arg(long)]
+    out: PathBuf,
+    /// `embodiedscan`, or `MINX,MINY,MINZ,VOXEL,NX,NY,NZ`.
+    #[arg(long, default_value = "embodiedscan")]
+    grid: String,
+    /// Share of labelled pixels the label-pred/ images get wrong.
+    #[arg(long, default_value_t = 0.25)]
+    seg_noise: f32,
+    /// Noise on the written poses: `METRES,DEGREES` (sigma); rendering uses the true poses.
+    #[arg(long)]
+    pose_noise: Option<String>,
+}
+
+/// `embodiedscan` or seven comma-separated numbers.
+pub fn parse_grid(text: &str) -> Result<GridSpec> {
+    if text == "embodiedscan" {
+        return Ok(GridSpec::EMBODIEDSCAN);
+    }
+    let v: Vec<f64> = text.split(',').map(|t| t.trim().parse::<f64>()).collect::<Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("--grid '{text}': expected `embodiedscan` or MINX,MINY,MINZ,VOXEL,NX,NY,NZ"))?;
+    anyhow::ensure!(v.len() == 7 && v[4..].iter().all(|d| d.fract() == 0.0 && *d >= 1.0), "--grid '{text}': expected MINX,MINY,MINZ,VOXEL,NX,NY,NZ with whole dims");
+    let grid = GridSpec { min: [v[0] as f32, v[1] as f32, v[2] as f32], voxel: v[3] as f32, dims: [v[4] as u32, v[5] as u32, v[6] as u32] };
+    grid.validate()?;
+    Ok(grid)
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let pose_noise = match &args.pose_noise {
+        None => None,
+        Some(text) => {
+            let v: Vec<f32> = text.split(',').map(|t| t.trim().parse()).collect::<Result<_, _>>()
+                .map_err(|_| anyhow::anyhow!("--pose-noise '{text}': expected METRES,DEGREES"))?;
+            anyhow::ensure!(v.len() == 2 && v.iter().all(|x| x.is_finite() && *x >= 0.0), "--pose-noise '{text}': expected METRES,DEGREES");
+            Some((v[0], v[1]))
+        }
+    };
+    anyhow::ensure!((0.0..=1.0).contains(&args.seg_noise), "--seg-noise must be in [0, 1]");
+    let opts = memocc_synth::SynthOptions {
+        seed: args.seed,
+        frames: args.frames,
+        grid: parse_grid(&args.grid)?,
+        seg_noise: args.seg_noise,
+        pose_noise,
+        ..Default::default()
+    };
+    let progress = bar(args.frames, "rendering");
+    let info = memocc_synth::generate(&opts, &args.out, &|done, _| progress.set_position(done as u64))?;
+    progress.finish_and_clear();
+    println!(
+        "wrote {} frames to {}: {} occupied voxels, {} classes, label-pred wrong on {:.1} % of labelled pixels",
+        info.frames,
+        args.out.display(),
+        info.occupied_voxels,
+        info.classes_present.len(),
+        100.0 * info.label_pixel_disagreement
+    );
+    Ok(())
+}
