@@ -24,6 +24,9 @@ pub struct Args {
     classes: u32,
     #[arg(long, default_value = "smec")]
     fusion: String,
+    /// `embodiedscan` or `MINX,MINY,MINZ,VOXEL,NX,NY,NZ` (write `--grid=-1,...`).
+    #[arg(long, default_value = "embodiedscan")]
+    grid: String,
     /// Write the numbers as JSON too.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -81,7 +84,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     bar.finish_and_clear();
 
-    let mut config = MapperConfig::new(GridSpec::EMBODIEDSCAN, args.classes, crate::weights::prior(args.classes));
+    let mut config = MapperConfig::new(args.grid.parse::<GridSpec>()?, args.classes, crate::weights::prior(args.classes));
     config.fusion = args.fusion.parse::<FusionMode>()?;
     config.scene_from_world = scene_alignment(&source, &frames[0].camera_to_world);
     let n = frames.len();

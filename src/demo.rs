@@ -6,15 +6,15 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context as _, Result};
-use memocc_core::metrics::{dense_ground_truth, OccupancyCounts};
+use memocc_core::metrics::OccupancyCounts;
 use memocc_core::{ClassList, Frame, FusionMode, MapperConfig};
 use memocc_io::grid_file::GridFile;
-use memocc_io::npy::read_npy;
-use memocc_io::{pictures, write_map_outputs, write_png, ScanNetFolder};
+use memocc_io::ground_truth::scene_ground_truth;
+use memocc_io::{pictures, write_map_outputs, write_png, FrameFolder, FrameSource, SourceOptions};
 use rayon::prelude::*;
 use serde_json::json;
 
-use crate::engine::{Backend, MapResult};
+use crate::engine::{map_frames, Backend, MapResult};
 use crate::progress::bar;
 
 #[derive(clap::Args)]
@@ -34,32 +34,13 @@ pub struct Args {
     cpu: bool,
 }
 
-/// Ground truth of a synthetic scene folder: dense labels, 255 outside the union of
-/// the frames' visibility masks.
-pub fn scene_ground_truth(scene: &Path, grid: &GridFile) -> Result<Vec<u8>> {
-    let (shape, rows): (_, Vec<i64>) = read_npy(&scene.join("gt/occupancy.npy"))?;
-    anyhow::ensure!(shape.len() == 2 && shape[1] == 4, "{}: expected shape (N, 4), found {shape:?}", scene.join("gt/occupancy.npy").display());
-    let rows: Vec<[i64; 4]> = rows.chunks_exact(4).map(|r| [r[0], r[1], r[2], r[3]]).collect();
-    let (shape, masks): (_, Vec<bool>) = read_npy(&scene.join("gt/visible_occupancy.npy"))?;
-    let n: usize = grid.dims.iter().map(|&d| d as usize).product();
-    anyhow::ensure!(shape.len() == 4 && shape[1..] == grid.dims.map(|d| d as u64), "{}: masks of shape {shape:?} do not fit grid {:?}", scene.join("gt/visible_occupancy.npy").display(), grid.dims);
-    let mut visible = vec![false; n];
-    for mask in masks.chunks_exact(n) {
-        for (v, &m) in visible.iter_mut().zip(mask) {
-            *v |= m;
-        }
-    }
-    Ok(dense_ground_truth(grid.dims, &rows, Some(&visible))?)
-}
-
-/// Decode every frame on all cores (depth, pose, the named label folder).
-pub fn decode_frames(folder: &ScanNetFolder, labels: &str) -> Result<Vec<Frame>> {
-    let progress = bar(folder.frames.len(), "decoding");
-    let frames = folder
-        .frames
-        .par_iter()
-        .map(|&f| {
-            let frame = folder.load(f, Some(labels));
+/// Decode every frame on all cores.
+pub fn decode_frames(folder: &FrameFolder) -> Result<Vec<Frame>> {
+    let progress = bar(folder.len(), "decoding");
+    let frames = (0..folder.len())
+        .into_par_iter()
+        .map(|i| {
+            let frame = folder.load(i);
             progress.inc(1);
             frame
         })
@@ -97,11 +78,11 @@ pub fn run(args: Args) -> Result<()> {
     let generated = start.elapsed();
 
     let grid_file = GridFile::read(&scene.join("gt/grid.json"))?;
-    let folder = ScanNetFolder::open(&scene)?;
-    let frames = decode_frames(&folder, "label-pred")?;
+    let folder = FrameFolder::open(&scene, &SourceOptions { labels: Some("label-pred".into()), ..Default::default() })?;
+    let frames = decode_frames(&folder)?;
     let truth = scene_ground_truth(&scene, &grid_file)?;
     let classes = ClassList::embodiedscan();
-    let backend = Backend::pick(args.cpu);
+    let backend = Backend::pick(args.cpu.then_some("cpu"))?;
 
     let mut config = MapperConfig::new(grid_file.grid(), classes.classes(), crate::weights::prior(classes.classes()));
     config.scene_from_world = grid_file.scene_from_world();
@@ -109,7 +90,7 @@ pub fn run(args: Args) -> Result<()> {
     for fusion in [FusionMode::Smec, FusionMode::Mean] {
         config.fusion = fusion;
         let progress = bar(frames.len(), &format!("mapping {fusion}"));
-        let result = backend.map(&config, &frames, || progress.inc(1))?;
+        let result = map_frames(&backend, &config, &frames, || progress.inc(1))?;
         progress.finish_and_clear();
         results.push((fusion, result));
     }

@@ -1,82 +1,97 @@
 //! The backend a command maps with: the GPU engine when wgpu finds an adapter, else the
-//! CPU twins, with a notice saying so.
+//! CPU twins, with a notice saying so. Both sit behind [`AnyMapper`].
 
-use std::time::{Duration, Instant};
-
-use anyhow::Result;
+use anyhow::{bail, Result};
 use memocc_core::{CpuMapper, Frame, MapperConfig};
 
 pub enum Backend {
-    Gpu(memocc_gpu::Context),
+    Gpu(Box<memocc_gpu::Context>),
     Cpu,
 }
 
-/// The map a run leaves: labels, confidence, and how it went.
-pub struct MapResult {
-    pub labels: Vec<u8>,
-    pub confidence: Vec<f32>,
-    pub fused: usize,
-    /// Frames refused (lost tracking, wrong sizes), with the reason.
-    pub skipped: Vec<(usize, String)>,
-    pub elapsed: Duration,
-}
-
 impl Backend {
-    /// `prefer_cpu` forces the CPU; otherwise the GPU, falling back with a notice.
-    pub fn pick(prefer_cpu: bool) -> Backend {
-        if prefer_cpu {
-            return Backend::Cpu;
-        }
-        match memocc_gpu::Context::headless() {
-            Ok(ctx) => Backend::Gpu(ctx),
-            Err(e) => {
-                eprintln!("notice: {e}; mapping on the CPU backend instead (same results, slower)");
-                Backend::Cpu
-            }
+    /// `--backend`: "gpu" insists on an adapter, "cpu" uses the twins, None tries the
+    /// GPU and falls back to the CPU with a notice.
+    pub fn pick(choice: Option<&str>) -> Result<Backend> {
+        match choice {
+            Some("cpu") => Ok(Backend::Cpu),
+            Some("gpu") => Ok(Backend::Gpu(Box::new(memocc_gpu::Context::headless()?))),
+            Some(other) => bail!("--backend {other}: expected gpu or cpu"),
+            None => match memocc_gpu::Context::headless() {
+                Ok(ctx) => Ok(Backend::Gpu(Box::new(ctx))),
+                Err(e) => {
+                    eprintln!("notice: {e}; mapping on the CPU backend instead (same results, slower)");
+                    Ok(Backend::Cpu)
+                }
+            },
         }
     }
 
     pub fn describe(&self) -> String {
         match self {
             Backend::Gpu(ctx) => format!("gpu: {}", ctx.describe()),
-            Backend::Cpu => "cpu".into(),
+            Backend::Cpu => "cpu (CPU twins)".into(),
         }
     }
 
-    pub fn name(&self) -> &'static str {
+    pub fn mapper(&self, config: &MapperConfig) -> Result<AnyMapper> {
+        Ok(match self {
+            Backend::Gpu(ctx) => AnyMapper::Gpu(Box::new(memocc_gpu::Mapper::new(ctx, config.clone())?)),
+            Backend::Cpu => AnyMapper::Cpu(CpuMapper::new(config.clone())?),
+        })
+    }
+}
+
+pub enum AnyMapper {
+    Gpu(Box<memocc_gpu::Mapper>),
+    Cpu(CpuMapper),
+}
+
+impl AnyMapper {
+    /// Err carries the reason a frame was refused (the map is untouched).
+    pub fn integrate(&mut self, frame: &Frame) -> Result<()> {
         match self {
-            Backend::Gpu(_) => "gpu",
-            Backend::Cpu => "cpu",
+            AnyMapper::Gpu(m) => m.integrate(frame)?,
+            AnyMapper::Cpu(m) => m.integrate(frame)?,
         }
+        Ok(())
     }
 
-    /// Fuse every frame in order and read the map back once at the end.
-    pub fn map(&self, config: &MapperConfig, frames: &[Frame], mut tick: impl FnMut()) -> Result<MapResult> {
-        let start = Instant::now();
-        let mut skipped = Vec::new();
-        let mut note = |i: usize, e: String| skipped.push((i, e));
-        let (labels, confidence) = match self {
-            Backend::Gpu(ctx) => {
-                let mut mapper = memocc_gpu::Mapper::new(ctx, config.clone())?;
-                for (i, f) in frames.iter().enumerate() {
-                    if let Err(e) = mapper.integrate(f) {
-                        note(i, e.to_string());
-                    }
-                    tick();
-                }
-                (mapper.read_labels()?, mapper.read_confidence()?)
-            }
-            Backend::Cpu => {
-                let mut mapper = CpuMapper::new(config.clone())?;
-                for (i, f) in frames.iter().enumerate() {
-                    if let Err(e) = mapper.integrate(f) {
-                        note(i, e.to_string());
-                    }
-                    tick();
-                }
-                (mapper.read_labels(), mapper.read_confidence())
-            }
-        };
-        Ok(MapResult { labels, confidence, fused: frames.len() - skipped.len(), skipped, elapsed: start.elapsed() })
+    pub fn read_labels(&self) -> Result<Vec<u8>> {
+        Ok(match self {
+            AnyMapper::Gpu(m) => m.read_labels()?,
+            AnyMapper::Cpu(m) => m.read_labels(),
+        })
     }
+
+    pub fn read_confidence(&self) -> Result<Vec<f32>> {
+        Ok(match self {
+            AnyMapper::Gpu(m) => m.read_confidence()?,
+            AnyMapper::Cpu(m) => m.read_confidence(),
+        })
+    }
+}
+
+/// The map after a sequence: labels, confidence, and what was skipped.
+pub struct MapResult {
+    pub labels: Vec<u8>,
+    pub confidence: Vec<f32>,
+    pub fused: usize,
+    pub skipped: Vec<(usize, String)>,
+    pub elapsed: std::time::Duration,
+}
+
+/// Fuse already decoded frames in order (decode once, fuse many: the demo and compare).
+pub fn map_frames(backend: &Backend, config: &MapperConfig, frames: &[Frame], mut tick: impl FnMut()) -> Result<MapResult> {
+    let start = std::time::Instant::now();
+    let mut mapper = backend.mapper(config)?;
+    let mut skipped = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        if let Err(e) = mapper.integrate(f) {
+            skipped.push((i, e.to_string()));
+        }
+        tick();
+    }
+    let (labels, confidence) = (mapper.read_labels()?, mapper.read_confidence()?);
+    Ok(MapResult { labels, confidence, fused: frames.len() - skipped.len(), skipped, elapsed: start.elapsed() })
 }

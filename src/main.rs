@@ -5,6 +5,7 @@ mod bench;
 mod engine;
 mod info;
 mod progress;
+mod run;
 // SYNTH mod synth;
 mod weights;
 
@@ -21,6 +22,7 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+#[allow(clippy::large_enum_variant)] // parsed once
 enum Command {
     /// Generate a synthetic room, map it with SmeC and with the mean baseline on noisy
     /// labels, score both against the ground truth, and write maps, pictures and
@@ -29,6 +31,9 @@ enum Command {
     /// Write one procedural room as a ScanNet-style frame folder with EmbodiedScan
     /// ground truth.
     // SYNTH Synth(synth::Args),
+    /// Map a scene folder (or a list of them) into occupancy, labels, confidence, a PLY
+    /// map, pictures and summary.json.
+    Run(run::Args),
     /// Print the GPU adapters, the one memocc picks, and the limits that matter.
     Info,
     /// Milliseconds per frame of each pass and of the whole step, GPU against the CPU
@@ -58,6 +63,7 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         // SYNTH Command::Demo(args) => demo::run(args),
         // SYNTH Command::Synth(args) => synth::run(args),
+        Command::Run(args) => run::run(args),
         Command::Info => info::run(),
         Command::Bench(args) => bench::run(args),
         Command::Weights(WeightsCommand::Prior { classes, out }) => {

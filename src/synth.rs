@@ -3,8 +3,6 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
-use memocc_core::GridSpec;
-
 use crate::progress::bar;
 
 #[derive(clap::Args)]
@@ -26,19 +24,6 @@ pub struct Args {
     pose_noise: Option<String>,
 }
 
-/// `embodiedscan` or seven comma-separated numbers.
-pub fn parse_grid(text: &str) -> Result<GridSpec> {
-    if text == "embodiedscan" {
-        return Ok(GridSpec::EMBODIEDSCAN);
-    }
-    let v: Vec<f64> = text.split(',').map(|t| t.trim().parse::<f64>()).collect::<Result<_, _>>()
-        .map_err(|_| anyhow::anyhow!("--grid '{text}': expected `embodiedscan` or MINX,MINY,MINZ,VOXEL,NX,NY,NZ"))?;
-    anyhow::ensure!(v.len() == 7 && v[4..].iter().all(|d| d.fract() == 0.0 && *d >= 1.0), "--grid '{text}': expected MINX,MINY,MINZ,VOXEL,NX,NY,NZ with whole dims");
-    let grid = GridSpec { min: [v[0] as f32, v[1] as f32, v[2] as f32], voxel: v[3] as f32, dims: [v[4] as u32, v[5] as u32, v[6] as u32] };
-    grid.validate()?;
-    Ok(grid)
-}
-
 pub fn run(args: Args) -> Result<()> {
     let pose_noise = match &args.pose_noise {
         None => None,
@@ -53,7 +38,7 @@ pub fn run(args: Args) -> Result<()> {
     let opts = memocc_synth::SynthOptions {
         seed: args.seed,
         frames: args.frames,
-        grid: parse_grid(&args.grid)?,
+        grid: args.grid.parse()?,
         seg_noise: args.seg_noise,
         pose_noise,
         ..Default::default()

@@ -239,7 +239,7 @@ fn mean_caps_its_weight_at_c_max() {
                 }
             }
         }
-        assert!(mapper.state().confidence.iter().any(|&c| c == 3.0), "{}: some voxel must reach c_max", mapper.name());
+        assert!(mapper.state().confidence.contains(&3.0), "{}: some voxel must reach c_max", mapper.name());
     }
 }
 

@@ -194,6 +194,7 @@ pub fn render(room: &Room, pose: Pose, opts: &RenderOptions, rng: &mut Rng) -> F
         camera_to_world: pose,
         depth: Some(depth),
         semantics: Semantics::Labels(labels),
+        color: None,
     }
 }
 

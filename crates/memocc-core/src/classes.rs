@@ -1,9 +1,10 @@
-//! Class lists and their colours. The EmbodiedScan list ships as
-//! assets/classes/embodiedscan.tsv (`id<TAB>name`, id 0 = empty).
+//! Class lists and their colours. The EmbodiedScan and NYU40 lists ship as
+//! assets/classes/*.tsv (`id<TAB>name`, id 0 = empty).
 
 use crate::{Error, Result};
 
 const EMBODIEDSCAN_TSV: &str = include_str!("../../../assets/classes/embodiedscan.tsv");
+const NYU40_TSV: &str = include_str!("../../../assets/classes/nyu40.tsv");
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct ClassList {
@@ -15,6 +16,11 @@ impl ClassList {
     /// The 80 EmbodiedScan occupancy classes.
     pub fn embodiedscan() -> ClassList {
         ClassList::parse(EMBODIEDSCAN_TSV, "assets/classes/embodiedscan.tsv").expect("the shipped class list is valid")
+    }
+
+    /// The 40 NYU Depth v2 classes, numbered as ScanNet's `nyu40id` column.
+    pub fn nyu40() -> ClassList {
+        ClassList::parse(NYU40_TSV, "assets/classes/nyu40.tsv").expect("the shipped class list is valid")
     }
 
     /// `id<TAB>name` lines, ids 0, 1, 2, ... in order; `#` starts a comment line.

@@ -12,6 +12,18 @@ pub enum Semantics {
     Labels(Vec<u16>),
 }
 
+/// A colour image with its own intrinsics (ScanNet's colour camera is 1296 x 968 beside
+/// a 640 x 480 depth camera). The passes do not read it yet; readers decode it so a
+/// broken image is caught with the frame, and exports use it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ColorImage {
+    pub width: u32,
+    pub height: u32,
+    pub intrinsics: Intrinsics,
+    /// RGB, 3 bytes per pixel, row-major.
+    pub rgb: Vec<u8>,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
     pub width: u32,
@@ -23,6 +35,7 @@ pub struct Frame {
     /// Metres, row-major. None for RGB-only frames (ray lift).
     pub depth: Option<Vec<f32>>,
     pub semantics: Semantics,
+    pub color: Option<ColorImage>,
 }
 
 impl Frame {

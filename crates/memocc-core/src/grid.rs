@@ -86,3 +86,22 @@ impl GridSpec {
         0.5 * 3f32.sqrt() * self.voxel
     }
 }
+
+impl std::str::FromStr for GridSpec {
+    type Err = Error;
+
+    /// `embodiedscan`, or `MINX,MINY,MINZ,VOXEL,NX,NY,NZ` (metres, whole dims).
+    fn from_str(text: &str) -> Result<GridSpec> {
+        if text == "embodiedscan" {
+            return Ok(GridSpec::EMBODIEDSCAN);
+        }
+        let bad = || Error::Config(format!("grid '{text}': expected `embodiedscan` or MINX,MINY,MINZ,VOXEL,NX,NY,NZ"));
+        let v: Vec<f64> = text.split(',').map(|t| t.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| bad())?;
+        if v.len() != 7 || v[4..].iter().any(|d| d.fract() != 0.0 || *d < 1.0 || *d > u32::MAX as f64) {
+            return Err(bad());
+        }
+        let grid = GridSpec { min: [v[0] as f32, v[1] as f32, v[2] as f32], voxel: v[3] as f32, dims: [v[4] as u32, v[5] as u32, v[6] as u32] };
+        grid.validate()?;
+        Ok(grid)
+    }
+}

@@ -21,7 +21,7 @@ pub use camera::{Intrinsics, Pose};
 pub use classes::{class_colour, ClassList};
 pub use config::{FusionMode, LiftMode, MapperConfig};
 pub use error::{Error, Result};
-pub use frame::{Frame, Semantics};
+pub use frame::{ColorImage, Frame, Semantics};
 pub use grid::GridSpec;
 pub use mapper::{CpuMapper, Intermediates, StageTimes};
 pub use weights::{GateWeights, Head, Weights, WeightsKind, WeightsMeta};

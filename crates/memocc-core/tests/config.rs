@@ -44,6 +44,7 @@ fn frames_the_lift_cannot_use_are_refused() {
         camera_to_world: Pose::IDENTITY,
         depth: None,
         semantics: Semantics::None,
+        color: None,
     };
     let mut mapper = CpuMapper::new(config()).unwrap();
     assert!(mapper.integrate(&frame).unwrap_err().to_string().contains("needs a depth image"));

@@ -31,3 +31,16 @@ pub fn read_label_png(path: &Path) -> Result<(u32, u32, Vec<u16>)> {
     };
     Ok((w, h, ids))
 }
+
+/// A colour image (JPEG or PNG) as RGB bytes; a truncated or corrupt file is an error
+/// naming it.
+pub fn read_color(path: &Path, intrinsics: memocc_core::Intrinsics) -> Result<memocc_core::ColorImage> {
+    let image = image::ImageReader::open(path)
+        .map_err(|source| Error::Io { path: path.into(), source })?
+        .with_guessed_format()
+        .map_err(|source| Error::Io { path: path.into(), source })?
+        .decode()
+        .map_err(|source| Error::Image { path: path.into(), source })?
+        .into_rgb8();
+    Ok(memocc_core::ColorImage { width: image.width(), height: image.height(), intrinsics, rgb: image.into_raw() })
+}

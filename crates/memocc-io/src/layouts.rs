@@ -27,14 +27,38 @@ fn read_k(path: &Path) -> Result<Intrinsics> {
 }
 
 fn source(layout: Layout, dir: &Path, intrinsics: Intrinsics, depth_scale: f32, frames: Vec<FrameFiles>) -> FrameFolder {
-    FrameFolder { layout, dir: dir.into(), intrinsics, depth_scale, frames, scene_from_world: Pose::IDENTITY, gravity: None, label_map: None }
+    FrameFolder {
+        layout,
+        dir: dir.into(),
+        intrinsics,
+        color_intrinsics: intrinsics,
+        depth_scale,
+        frames,
+        scene_from_world: Pose::IDENTITY,
+        gravity: None,
+        label_map: None,
+    }
 }
 
-/// ScanNet export: `depth/N.png`, `pose/N.txt`, `intrinsic/intrinsic_depth.txt`, and
-/// the scene's `axisAlignment` from `sceneXXXX_XX.txt` when the folder has one.
+/// Numeric stems of `prefix<N><suffix>` files in `dir` (an absent folder has none).
+fn numbered(dir: &Path, prefix: &str, suffix: &str) -> Vec<u32> {
+    list(dir).unwrap_or_default().iter().filter_map(|n| n.strip_prefix(prefix)?.strip_suffix(suffix)?.parse().ok()).collect()
+}
+
+/// Frames are whatever any of the per-frame folders holds, so a frame that lost its
+/// depth image is counted (and skipped with a reason), not silently absent.
+fn union(lists: &[Vec<u32>]) -> Vec<u32> {
+    let mut all: Vec<u32> = lists.concat();
+    all.sort_unstable();
+    all.dedup();
+    all
+}
+
+/// ScanNet export: `color/N.jpg`, `depth/N.png`, `pose/N.txt`,
+/// `intrinsic/intrinsic_{depth,color}.txt`, and the scene's `axisAlignment` from
+/// `sceneXXXX_XX.txt` when the folder has one.
 pub fn scannet(dir: &Path) -> Result<FrameFolder> {
-    let mut ids: Vec<u32> = list(&dir.join("depth"))?.iter().filter_map(|n| n.strip_suffix(".png")?.parse().ok()).collect();
-    ids.sort_unstable();
+    let ids = union(&[numbered(&dir.join("depth"), "", ".png"), numbered(&dir.join("pose"), "", ".txt"), numbered(&dir.join("color"), "", ".jpg")]);
     let k_path = dir.join("intrinsic/intrinsic_depth.txt");
     if !k_path.exists() {
         return Err(Error::invalid(dir, "missing intrinsic/intrinsic_depth.txt"));
@@ -45,10 +69,15 @@ pub fn scannet(dir: &Path) -> Result<FrameFolder> {
             name: i.to_string(),
             depth: dir.join(format!("depth/{i}.png")),
             pose: PoseFile::Matrix(dir.join(format!("pose/{i}.txt"))),
+            color: Some(dir.join(format!("color/{i}.jpg"))),
             labels: None,
         })
         .collect();
     let mut s = source(Layout::ScanNet, dir, read_k(&k_path)?, 1000.0, frames);
+    let color_k = dir.join("intrinsic/intrinsic_color.txt");
+    if color_k.exists() {
+        s.color_intrinsics = read_k(&color_k)?;
+    }
     if let Some(alignment) = axis_alignment(dir)? {
         s.scene_from_world = alignment;
     }
@@ -90,16 +119,18 @@ pub fn seven_scenes(dir: &Path) -> Result<FrameFolder> {
     folders.extend(seqs.into_iter().map(|s| (format!("{s}/"), dir.join(s))));
     let mut frames = Vec::new();
     for (prefix, folder) in &folders {
-        let mut ids: Vec<u32> = list(folder)?
-            .iter()
-            .filter_map(|n| n.strip_prefix("frame-")?.strip_suffix(".depth.png")?.parse().ok())
-            .collect();
-        ids.sort_unstable();
-        frames.extend(ids.into_iter().map(|i| FrameFiles {
-            name: format!("{prefix}frame-{i:06}"),
-            depth: folder.join(format!("frame-{i:06}.depth.png")),
-            pose: PoseFile::Matrix(folder.join(format!("frame-{i:06}.pose.txt"))),
-            labels: None,
+        let ids = union(&[numbered(folder, "frame-", ".depth.png"), numbered(folder, "frame-", ".pose.txt")]);
+        frames.extend(ids.into_iter().map(|i| {
+            // 7-Scenes has JPEG colour, 3DMatch PNG.
+            let jpg = folder.join(format!("frame-{i:06}.color.jpg"));
+            let color = if jpg.exists() { jpg } else { folder.join(format!("frame-{i:06}.color.png")) };
+            FrameFiles {
+                name: format!("{prefix}frame-{i:06}"),
+                depth: folder.join(format!("frame-{i:06}.depth.png")),
+                pose: PoseFile::Matrix(folder.join(format!("frame-{i:06}.pose.txt"))),
+                color: Some(color),
+                labels: None,
+            }
         }));
     }
     let k_path = [dir.join("camera-intrinsics.txt"), dir.join("../camera-intrinsics.txt")]
@@ -135,15 +166,15 @@ struct Camera {
 /// here or one folder up.
 pub fn replica(dir: &Path) -> Result<FrameFolder> {
     let results = dir.join("results");
-    let mut ids: Vec<usize> = list(&results)?.iter().filter_map(|n| n.strip_prefix("depth")?.strip_suffix(".png")?.parse().ok()).collect();
-    ids.sort_unstable();
+    let ids = union(&[numbered(&results, "depth", ".png"), numbered(&results, "frame", ".jpg")]);
     let traj = dir.join("traj.txt");
     let frames = ids
         .iter()
         .map(|&i| FrameFiles {
-            name: format!("depth{i:06}"),
+            name: format!("{i:06}"),
             depth: results.join(format!("depth{i:06}.png")),
-            pose: PoseFile::TrajectoryLine(traj.clone(), i),
+            pose: PoseFile::TrajectoryLine(traj.clone(), i as usize),
+            color: Some(results.join(format!("frame{i:06}.jpg"))),
             labels: None,
         })
         .collect();

@@ -2,6 +2,8 @@
 
 mod atomic;
 mod error;
+pub mod grid_file;
+pub mod ground_truth;
 mod image_files;
 pub mod label_map;
 mod layouts;
@@ -9,6 +11,7 @@ mod map_outputs;
 pub mod npy;
 pub mod pictures;
 pub mod ply;
+mod prefetch;
 mod source;
 
 pub use atomic::{write_atomic, write_bytes};
@@ -16,4 +19,5 @@ pub use error::{Error, Result};
 pub use image_files::{read_depth_png, read_label_png};
 pub use label_map::{LabelMap, LabelSpace};
 pub use map_outputs::{occupancy_rows, write_map_outputs, write_png};
+pub use prefetch::Prefetch;
 pub use source::{FrameFiles, FrameFolder, FrameSource, Layout, PoseFile, SourceOptions};

@@ -47,6 +47,7 @@ pub struct FrameFiles {
     pub name: String,
     pub depth: PathBuf,
     pub pose: PoseFile,
+    pub color: Option<PathBuf>,
     pub labels: Option<PathBuf>,
 }
 
@@ -83,6 +84,8 @@ pub struct FrameFolder {
     pub layout: Layout,
     pub dir: PathBuf,
     pub intrinsics: Intrinsics,
+    /// Of the colour images (the depth camera's where the layout gives no other).
+    pub color_intrinsics: Intrinsics,
     /// Raw depth units per metre.
     pub depth_scale: f32,
     pub frames: Vec<FrameFiles>,
@@ -148,6 +151,9 @@ impl FrameSource for FrameFolder {
     /// label table). Every error names the file and the problem.
     fn load(&self, i: usize) -> Result<Frame> {
         let files = &self.frames[i];
+        if !files.depth.exists() {
+            return Err(Error::invalid(&files.depth, "missing: this frame has no depth image"));
+        }
         let (width, height, depth) = read_depth_png(&files.depth, self.depth_scale)?;
         let camera_to_world = read_pose(&files.pose)?;
         let semantics = match &files.labels {
@@ -161,7 +167,11 @@ impl FrameSource for FrameFolder {
                 Semantics::Labels(ids)
             }
         };
-        Ok(Frame { width, height, intrinsics: self.intrinsics, camera_to_world, depth: Some(depth), semantics })
+        let color = match &files.color {
+            Some(path) if path.exists() => Some(crate::image_files::read_color(path, self.color_intrinsics)?),
+            _ => None,
+        };
+        Ok(Frame { width, height, intrinsics: self.intrinsics, camera_to_world, depth: Some(depth), semantics, color })
     }
 }
 

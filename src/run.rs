@@ -1,0 +1,367 @@
+//! `memocc run`: map frame folders into the outputs of DESIGN.md section 7.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context as _, Result};
+use memocc_core::{ClassList, Frame, FusionMode, GridSpec, MapperConfig, Semantics, Weights};
+use memocc_io::npy::write_npy;
+use memocc_io::{write_map_outputs, FrameFolder, FrameSource, LabelMap, LabelSpace, Layout, Prefetch, SourceOptions};
+use serde_json::json;
+
+use crate::engine::Backend;
+use crate::progress::bar;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A scene folder (ScanNet, 7-Scenes/3DMatch or Replica layout; detected).
+    scene: Option<PathBuf>,
+    /// A file listing scene folders, one per line (`#` comments); each gets OUT/<name>/.
+    #[arg(long, conflicts_with = "scene")]
+    scenes: Option<PathBuf>,
+    /// With --scenes: run only scenes i, i+n, i+2n, ... (`i/n`, e.g. a SLURM array index).
+    #[arg(long, requires = "scenes")]
+    shard: Option<String>,
+    #[arg(long)]
+    out: PathBuf,
+    /// `embodiedscan`, `auto` (bounds from the frames, see --voxel), or
+    /// `MINX,MINY,MINZ,VOXEL,NX,NY,NZ`. Default: the scene's gt/grid.json if it has one,
+    /// else embodiedscan.
+    #[arg(long)]
+    grid: Option<String>,
+    /// Voxel size of `--grid auto`, metres.
+    #[arg(long, default_value_t = 0.05)]
+    voxel: f32,
+    #[arg(long, default_value = "smec")]
+    fusion: String,
+    /// A weights file (safetensors); default: the shipped hand-set prior.
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// gpu or cpu; default: the GPU, else the CPU with a notice.
+    #[arg(long)]
+    backend: Option<String>,
+    /// `START:END:STEP` over the frame list (END exclusive; any part may be empty).
+    #[arg(long)]
+    frames: Option<String>,
+    /// Stop at the first bad frame with a non-zero exit instead of skipping it.
+    #[arg(long)]
+    strict: bool,
+    /// Also write steps.npy: the labels after every fused frame (T, nx, ny, nz).
+    #[arg(long)]
+    record_steps: bool,
+    /// Force a layout: scannet, 7scenes, 3dmatch, replica.
+    #[arg(long)]
+    layout: Option<String>,
+    /// Label images folder (relative to the scene or absolute). Default: ScanNet's
+    /// label-filt/ when present.
+    #[arg(long)]
+    labels: Option<PathBuf>,
+    /// Map only geometry, even where labels exist.
+    #[arg(long, conflicts_with = "labels")]
+    no_labels: bool,
+    /// ScanNet's scannetv2-labels.combined.tsv, to map raw label ids.
+    #[arg(long)]
+    label_map: Option<PathBuf>,
+    /// Class space of the labels: embodiedscan (80 classes) or nyu40.
+    #[arg(long, default_value = "embodiedscan")]
+    label_space: String,
+    /// Frames decoded ahead of the mapper, on worker threads.
+    #[arg(long, default_value_t = 8)]
+    prefetch: usize,
+}
+
+/// `START:END:STEP` applied to `0..len`.
+fn frame_range(spec: Option<&str>, len: usize) -> Result<Vec<usize>> {
+    let Some(spec) = spec else { return Ok((0..len).collect()) };
+    let parts: Vec<&str> = spec.split(':').collect();
+    let num = |i: usize, default: usize| -> Result<usize> {
+        match parts.get(i).map(|p| p.trim()).filter(|p| !p.is_empty()) {
+            None => Ok(default),
+            Some(p) => p.parse().with_context(|| format!("--frames {spec}: '{p}' is not a whole number")),
+        }
+    };
+    if parts.len() > 3 {
+        bail!("--frames {spec}: expected START:END:STEP");
+    }
+    let (start, end, step) = (num(0, 0)?, num(1, len)?.min(len), num(2, 1)?);
+    if step == 0 {
+        bail!("--frames {spec}: STEP must be at least 1");
+    }
+    Ok((start..end).step_by(step).collect())
+}
+
+fn label_space(name: &str) -> Result<LabelSpace> {
+    match name {
+        "embodiedscan" => Ok(LabelSpace::EmbodiedScan),
+        "nyu40" => Ok(LabelSpace::Nyu40),
+        _ => bail!("--label-space {name}: expected embodiedscan or nyu40"),
+    }
+}
+
+/// What the scene's labels are, once the options and the folder are combined.
+struct Labelling {
+    options: SourceOptions,
+    /// K of the mapper; 1 ("occupied") when mapping geometry only.
+    classes: ClassList,
+    description: String,
+}
+
+const GEOMETRY_ONLY: &str = "0\tempty\n1\toccupied\n";
+
+fn labelling(scene: &Path, args: &Args, grid_file: Option<&memocc_io::grid_file::GridFile>) -> Result<Labelling> {
+    let mut options = SourceOptions { layout: args.layout.as_deref().map(str::parse::<Layout>).transpose()?, ..Default::default() };
+    let space = label_space(&args.label_space)?;
+    let classes = match space {
+        LabelSpace::EmbodiedScan => ClassList::embodiedscan(),
+        LabelSpace::Nyu40 => ClassList::nyu40(),
+    };
+    let geometry = || Ok(Labelling {
+        options: SourceOptions { layout: options.layout, ..Default::default() },
+        classes: ClassList::parse(GEOMETRY_ONLY, "geometry").expect("valid"),
+        description: "none: geometry only (one class, occupied)".into(),
+    });
+    if args.no_labels {
+        return geometry();
+    }
+    // memocc-synth scenes store class ids directly; real ScanNet stores raw ids.
+    let direct = grid_file.is_some_and(|g| g.label_space == "embodiedscan-80") && space == LabelSpace::EmbodiedScan;
+    let folder = match &args.labels {
+        Some(folder) => folder.clone(),
+        None if scene.join("label-filt").is_dir() => PathBuf::from("label-filt"),
+        None => return geometry(),
+    };
+    options.labels = Some(folder.clone());
+    if let Some(tsv) = &args.label_map {
+        options.label_map = Some(LabelMap::read(tsv, space)?);
+    } else if !direct && folder.ends_with("label-filt") {
+        bail!(
+            "{}: label-filt/ holds raw ScanNet ids; pass --label-map scannetv2-labels.combined.tsv (or --no-labels, or --labels DIR with class ids)",
+            scene.display()
+        );
+    }
+    let mapped = if options.label_map.is_some() { " through the label table" } else { "" };
+    Ok(Labelling { options, classes, description: format!("{}{mapped}, {} classes", folder.display(), space.classes()) })
+}
+
+/// `--grid auto`: the bounds of the depth points of every 10th selected frame
+/// (every 8th pixel), trimmed of the outer 0.5 % on each axis, plus one voxel.
+fn auto_grid(source: &FrameFolder, order: &[usize], voxel: f32, config: &MapperConfig) -> Result<GridSpec> {
+    let mut points: [Vec<f32>; 3] = Default::default();
+    for &i in order.iter().step_by(10) {
+        let Ok(frame) = source.load(i) else { continue };
+        let Some(depth) = &frame.depth else { continue };
+        let scene_from_camera = config.scene_from_world.mul(&frame.camera_to_world).rows_f32();
+        let k = frame.intrinsics;
+        for (p, &d) in depth.iter().enumerate().step_by(8) {
+            if d > 0.0 && d <= config.depth_max {
+                let (x, y) = ((p as u32 % frame.width) as f32, (p as u32 / frame.width) as f32);
+                let s = memocc_core::Pose::apply_rows(&scene_from_camera, [(x - k.cx) / k.fx * d, (y - k.cy) / k.fy * d, d]);
+                for a in 0..3 {
+                    points[a].push(s[a]);
+                }
+            }
+        }
+    }
+    if points[0].is_empty() {
+        bail!("--grid auto: no valid depth in the frames to take bounds from");
+    }
+    let mut min = [0f32; 3];
+    let mut dims = [0u32; 3];
+    for a in 0..3 {
+        let v = &mut points[a];
+        v.sort_by(f32::total_cmp);
+        let (lo, hi) = (v[v.len() / 200], v[v.len() - 1 - v.len() / 200]);
+        min[a] = lo - voxel;
+        dims[a] = (((hi - lo) / voxel).ceil() as u32 + 2).max(1);
+    }
+    let grid = GridSpec { min, voxel, dims };
+    grid.validate()?;
+    Ok(grid)
+}
+
+/// The grid asked for; None for `auto`.
+fn grid_for(args: &Args, grid_file: Option<&memocc_io::grid_file::GridFile>) -> Result<Option<GridSpec>> {
+    Ok(match args.grid.as_deref() {
+        Some("auto") => None,
+        Some(text) => Some(text.parse::<GridSpec>()?),
+        None => Some(grid_file.map(|g| g.grid()).unwrap_or(GridSpec::EMBODIEDSCAN)),
+    })
+}
+
+struct Skip {
+    frame: String,
+    reason: String,
+}
+
+/// Map one scene into `out`. Returns the summary written to `out/summary.json`.
+fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result<serde_json::Value> {
+    let start = Instant::now();
+    let grid_path = scene.join("gt/grid.json");
+    let grid_file = if grid_path.exists() { Some(memocc_io::grid_file::GridFile::read(&grid_path)?) } else { None };
+    let labelling = labelling(scene, args, grid_file.as_ref())?;
+    let source = FrameFolder::open(scene, &labelling.options)?;
+    let order = frame_range(args.frames.as_deref(), source.len())?;
+    if order.is_empty() {
+        bail!("{}: --frames selects no frame of {}", scene.display(), source.len());
+    }
+    let classes = labelling.classes.classes();
+    let weights = match &args.weights {
+        Some(path) => Weights::load(path)?,
+        None => crate::weights::prior(classes),
+    };
+    let mut config = MapperConfig::new(GridSpec::EMBODIEDSCAN, classes, weights);
+    config.scene_from_world = grid_file.as_ref().map(|g| g.scene_from_world()).unwrap_or_else(|| source.scene_from_world());
+    config.fusion = args.fusion.parse::<FusionMode>()?;
+    config.grid = match grid_for(args, grid_file.as_ref())? {
+        Some(grid) => grid,
+        None => auto_grid(&source, &order, args.voxel, &config)?,
+    };
+    config.truncation = config.grid.half_diagonal();
+    let mut mapper = backend.mapper(&config)?;
+
+    let geometry_only = labelling.options.labels.is_none();
+    let source: Arc<dyn FrameSource> = Arc::new(source);
+    let frames = Prefetch::new(source.clone(), order.clone(), 2, args.prefetch);
+    let progress = bar(order.len(), "mapping");
+    let (mut waited, mut fusing) = (Duration::ZERO, Duration::ZERO);
+    let mut skipped: Vec<Skip> = Vec::new();
+    let mut steps: Vec<u8> = Vec::new();
+    let mut clock = Instant::now();
+    for (index, frame) in frames {
+        waited += clock.elapsed();
+        let result = frame.map_err(anyhow::Error::from).and_then(|mut frame: Frame| {
+            if geometry_only {
+                frame.semantics = Semantics::Labels(vec![1; frame.pixel_count()]);
+            }
+            let fuse_start = Instant::now();
+            let r = mapper.integrate(&frame);
+            fusing += fuse_start.elapsed();
+            r
+        });
+        if let Err(e) = result {
+            let skip = Skip { frame: source.frame_name(index), reason: format!("{e:#}") };
+            if args.strict {
+                progress.abandon();
+                bail!("frame {} of {}: {} (--strict stops at the first bad frame)", skip.frame, scene.display(), skip.reason);
+            }
+            progress.println(format!("skipped frame {}: {}", skip.frame, skip.reason));
+            skipped.push(skip);
+        } else if args.record_steps {
+            steps.extend(mapper.read_labels()?);
+        }
+        progress.inc(1);
+        clock = Instant::now();
+    }
+    progress.finish_and_clear();
+    let fused = order.len() - skipped.len();
+    let finish_start = Instant::now();
+    let (labels, confidence) = (mapper.read_labels()?, mapper.read_confidence()?);
+    let finishing = finish_start.elapsed();
+    let map_seconds = start.elapsed();
+
+    let write_start = Instant::now();
+    let title = format!("{} ({}, {fused} frames)", scene.file_name().unwrap_or_default().to_string_lossy(), config.fusion);
+    let mut outputs = write_map_outputs(out, &config.grid, &labels, &confidence, &labelling.classes, &title)?;
+    if args.record_steps {
+        let path = out.join("steps.npy");
+        let d = config.grid.dims;
+        write_npy(&path, &[fused as u64, d[0] as u64, d[1] as u64, d[2] as u64], &steps)?;
+        outputs.push(path);
+    }
+    let metrics = match &grid_file {
+        Some(g) if scene.join("gt/occupancy.npy").exists() && g.grid() == config.grid => {
+            let truth = memocc_io::ground_truth::scene_ground_truth(scene, g)?;
+            let mut counts = memocc_core::metrics::OccupancyCounts::new(classes);
+            counts.add(&truth, &labels)?;
+            json!({ "miou": counts.mean_iou(), "geometric_iou": counts.iou()[0], "per_class_iou": counts.iou() })
+        }
+        _ => serde_json::Value::Null,
+    };
+    let mut reasons = std::collections::BTreeMap::<String, usize>::new();
+    for s in &skipped {
+        *reasons.entry(s.reason.split(':').next_back().unwrap_or("").trim().to_string()).or_default() += 1;
+    }
+    let g = config.grid;
+    let summary = json!({
+        "scene": scene,
+        "source": source.describe(),
+        "frames": { "read": order.len(), "fused": fused, "skipped": skipped.len(),
+                    "skipped_frames": skipped.iter().map(|s| json!({ "frame": s.frame, "reason": s.reason })).collect::<Vec<_>>(),
+                    "skip_reasons": reasons },
+        "backend": backend.describe(),
+        "fusion": config.fusion.to_string(),
+        "labels": labelling.description,
+        "grid": { "min": g.min, "voxel": g.voxel, "dims": g.dims },
+        "seconds": { "waiting_for_frames": waited.as_secs_f64(), "fusing": fusing.as_secs_f64(),
+                     "finishing_and_readback": finishing.as_secs_f64(), "writing_outputs": write_start.elapsed().as_secs_f64(),
+                     "total": start.elapsed().as_secs_f64() },
+        "frames_per_second": fused as f64 / map_seconds.as_secs_f64(),
+        "metrics": metrics,
+        "outputs": outputs,
+    });
+    memocc_io::write_bytes(&out.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
+    Ok(summary)
+}
+
+/// `i/n` with i < n.
+fn parse_shard(text: &str) -> Result<(usize, usize)> {
+    let parsed = text.split_once('/').and_then(|(i, n)| Some((i.trim().parse().ok()?, n.trim().parse().ok()?)));
+    match parsed {
+        Some((i, n)) if n > 0 && i < n => Ok((i, n)),
+        _ => bail!("--shard {text}: expected i/n with 0 <= i < n"),
+    }
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let backend = Backend::pick(args.backend.as_deref())?;
+    let Some(list) = &args.scenes else {
+        let scene = args.scene.as_deref().context("give a SCENE folder or --scenes LIST")?;
+        let summary = run_scene(scene, &args.out, &args, &backend)?;
+        print_summary(&summary);
+        return Ok(());
+    };
+    let text = std::fs::read_to_string(list).with_context(|| format!("reading {}", list.display()))?;
+    let base = list.parent().unwrap_or(Path::new("."));
+    let scenes: Vec<PathBuf> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .map(|l| if Path::new(l).is_absolute() { PathBuf::from(l) } else { base.join(l) })
+        .collect();
+    let (shard, shards) = args.shard.as_deref().map(parse_shard).transpose()?.unwrap_or((0, 1));
+    let mine: Vec<&PathBuf> = scenes.iter().enumerate().filter(|(i, _)| i % shards == shard).map(|(_, s)| s).collect();
+    eprintln!("{} of {} scenes in shard {shard}/{shards}", mine.len(), scenes.len());
+    let mut failed = 0;
+    for scene in mine {
+        let name = scene.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
+        match run_scene(scene, &args.out.join(&name), &args, &backend) {
+            Ok(summary) => print_summary(&summary),
+            Err(e) if !args.strict => {
+                eprintln!("error: {}: {e:#}", scene.display());
+                failed += 1;
+            }
+            Err(e) => return Err(e.context(format!("scene {}", scene.display()))),
+        }
+    }
+    if failed > 0 {
+        bail!("{failed} scene(s) failed");
+    }
+    Ok(())
+}
+
+fn print_summary(s: &serde_json::Value) {
+    let f = &s["frames"];
+    println!(
+        "{}: fused {} of {} frames ({} skipped), {:.1} frames/s, {}",
+        s["scene"].as_str().unwrap_or("?"),
+        f["fused"],
+        f["read"],
+        f["skipped"],
+        s["frames_per_second"].as_f64().unwrap_or(0.0),
+        s["backend"].as_str().unwrap_or("?")
+    );
+    if let Some(miou) = s["metrics"]["miou"].as_f64() {
+        println!("  mIoU {miou:.3} against gt/");
+    }
+}

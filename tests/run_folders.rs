@@ -1,0 +1,266 @@
+//! `memocc run` on frame folders the tests write themselves (ScanNet layout with raw
+//! label ids, a lost-tracking pose and an axisAlignment), on the real 7-Scenes frames,
+//! and on bad input: each case names the file and the problem, a normal run skips and
+//! counts, `--strict` stops, and no partial output is left behind.
+
+mod support;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use memocc_core::{Frame, Semantics};
+use memocc_io::npy::read_npy;
+use support::*;
+
+const TSV: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/scannet-meta/scannetv2-labels.combined.tsv");
+
+/// Room classes to raw ScanNet ids, as the TSV's `id` column has them (wall 1,
+/// floor 3, table 4, cabinet 7, box 26).
+fn raw_id(room_label: u16) -> u16 {
+    match room_label {
+        1 => 3,
+        2 => 1,
+        3 => 4,
+        4 => 7,
+        5 => 26,
+        _ => 0,
+    }
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("memocc-run-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn write_matrix(path: &Path, m: &[[f64; 4]; 4]) {
+    let text: String = m.iter().map(|r| format!("{} {} {} {}\n", r[0], r[1], r[2], r[3])).collect();
+    std::fs::write(path, text).unwrap();
+}
+
+fn write_png16(path: &Path, w: u32, h: u32, data: Vec<u16>) {
+    image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w, h, data).unwrap().save(path).unwrap();
+}
+
+/// A ScanNet export of the test room: `frames` frames, raw label ids, colour JPEGs, an
+/// axisAlignment (a 90-degree turn about z, undone by `scene_from_world`).
+fn scannet_fixture(name: &str, frames: usize) -> (PathBuf, Vec<Frame>) {
+    let dir = temp(name);
+    for sub in ["color", "depth", "pose", "intrinsic", "label-filt"] {
+        std::fs::create_dir_all(dir.join(sub)).unwrap();
+    }
+    let room = Room::new();
+    let mut rng = Rng(4);
+    let opts = RenderOptions::default();
+    let k = intrinsics(opts.width, opts.height);
+    let kmat = [[k.fx as f64, 0.0, k.cx as f64, 0.0], [0.0, k.fy as f64, k.cy as f64, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+    write_matrix(&dir.join("intrinsic/intrinsic_depth.txt"), &kmat);
+    write_matrix(&dir.join("intrinsic/intrinsic_color.txt"), &kmat);
+    // World = scene turned by -90 degrees about z; axisAlignment turns it back.
+    let align = [[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+    let flat: Vec<String> = align.iter().flatten().map(|v| v.to_string()).collect();
+    std::fs::write(dir.join(format!("{name}.txt")), format!("colorHeight = 48\naxisAlignment = {}\n", flat.join(" "))).unwrap();
+    let world_from_scene = memocc_core::Pose(align).rigid_inverse();
+    let mut rendered = Vec::new();
+    for (i, pose) in orbit(frames).into_iter().enumerate() {
+        let frame = render(&room, pose, &opts, &mut rng);
+        let depth_mm: Vec<u16> = frame.depth.as_ref().unwrap().iter().map(|&d| (d * 1000.0).round() as u16).collect();
+        write_png16(&dir.join(format!("depth/{i}.png")), opts.width, opts.height, depth_mm);
+        let Semantics::Labels(labels) = &frame.semantics else { unreachable!() };
+        write_png16(&dir.join(format!("label-filt/{i}.png")), opts.width, opts.height, labels.iter().map(|&l| raw_id(l)).collect());
+        image::RgbImage::from_pixel(opts.width, opts.height, image::Rgb([120, 90, 60])).save(dir.join(format!("color/{i}.jpg"))).unwrap();
+        write_matrix(&dir.join(format!("pose/{i}.txt")), &world_from_scene.mul(&pose).0);
+        rendered.push(frame);
+    }
+    (dir, rendered)
+}
+
+fn memocc(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_memocc")).args(args).env("XDG_RUNTIME_DIR", std::env::temp_dir()).output().unwrap()
+}
+
+fn run_ok(scene: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--backend", "cpu"];
+    args.extend_from_slice(extra);
+    let o = memocc(&args);
+    assert!(o.status.success(), "memocc {args:?} failed:\n{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap()
+}
+
+fn run_err(scene: &Path, out: &Path, extra: &[&str]) -> String {
+    let mut args = vec!["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--backend", "cpu"];
+    args.extend_from_slice(extra);
+    let o = memocc(&args);
+    assert!(!o.status.success(), "memocc {args:?} should have failed");
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn no_temp_files(dir: &Path) {
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        for e in entries {
+            let name = e.unwrap().file_name().to_string_lossy().into_owned();
+            assert!(!name.contains(".tmp-"), "partial file {name} left in {}", dir.display());
+        }
+    }
+}
+
+#[test]
+fn scannet_fixture_maps_with_labels_through_the_table_and_the_alignment() {
+    if !Path::new(TSV).exists() {
+        assert!(std::env::var("CI").is_err(), "CI needs ../shared/data");
+        return eprintln!("SKIPPED: {TSV} is absent");
+    }
+    let (scene, _) = scannet_fixture("scene0001_00", 6);
+    // Frame 2 lost tracking, as ScanNet writes it.
+    std::fs::write(scene.join("pose/2.txt"), "-inf -inf -inf -inf\n".repeat(4)).unwrap();
+    let out = scene.join("out");
+    let grid = "-2,-2,-0.2,0.2,20,20,12";
+    let summary = run_ok(&scene, &out, &["--label-map", TSV, &format!("--grid={grid}")]);
+    assert_eq!(summary["frames"]["read"], 6);
+    assert_eq!(summary["frames"]["fused"], 5);
+    let reason = summary["frames"]["skipped_frames"][0]["reason"].as_str().unwrap();
+    assert!(reason.contains("pose/2.txt") && reason.contains("non-finite"), "{reason}");
+
+    // Through the table and the alignment, the floor is EmbodiedScan "floor" (1) at the
+    // bottom of the room and the table (6) stands where the room has it.
+    let (shape, semantic): (_, Vec<u8>) = read_npy(&out.join("semantic.npy")).unwrap();
+    assert_eq!(shape, vec![20, 20, 12]);
+    let g = Room::grid();
+    let floor = g.voxel_of_point([0.1, -1.0, 0.05]).unwrap(); // floor points at z = 0 fall in the layer above
+    let table = g.voxel_of_point([0.6, 0.0, 0.65]).unwrap();
+    assert_eq!(semantic[g.voxel_index(floor[0], floor[1], floor[2])], 1, "floor voxel");
+    assert_eq!(semantic[g.voxel_index(table[0], table[1], table[2])], 6, "table top voxel");
+    let classes: std::collections::BTreeSet<u8> = semantic.iter().copied().filter(|&l| l != 0 && l != 255).collect();
+    assert!(classes.is_subset(&[1, 2, 4, 6, 20, 81].into()), "{classes:?}");
+    no_temp_files(&out);
+    std::fs::remove_dir_all(&scene).unwrap();
+}
+
+#[test]
+fn bad_frames_are_skipped_and_counted_or_stop_a_strict_run() {
+    let (scene, _) = scannet_fixture("scene0002_00", 8);
+    let grid = ["--grid=-2,-2,-0.2,0.2,20,20,12", "--no-labels"];
+    // One bad file of each kind (the labels are off: geometry only).
+    std::fs::write(scene.join("color/1.jpg"), &std::fs::read(scene.join("color/1.jpg")).unwrap()[..200]).unwrap();
+    image::GrayImage::from_pixel(64, 48, image::Luma([9])).save(scene.join("depth/3.png")).unwrap();
+    std::fs::write(scene.join("pose/4.txt"), "1 0 0 0\n0 1 0 0\n0 0 1 0\n").unwrap();
+    std::fs::write(scene.join("pose/5.txt"), "1 0 0 0\n0 1 0 0\n0 0 1 NaN\n0 0 0 1\n").unwrap();
+    std::fs::remove_file(scene.join("depth/6.png")).unwrap();
+    let out = scene.join("out");
+    let summary = run_ok(&scene, &out, &grid);
+    assert_eq!((summary["frames"]["read"].as_u64(), summary["frames"]["fused"].as_u64()), (Some(8), Some(3)));
+    let reasons: Vec<String> = summary["frames"]["skipped_frames"].as_array().unwrap().iter().map(|s| s["reason"].as_str().unwrap().to_string()).collect();
+    let expect = [("color/1.jpg", "decode"), ("depth/3.png", "16-bit"), ("pose/4.txt", "expected 16 numbers, found 12"), ("pose/5.txt", "non-finite"), ("depth/6.png", "missing")];
+    for ((file, problem), reason) in expect.iter().zip(&reasons) {
+        assert!(reason.contains(file) && reason.contains(problem), "'{reason}' should name {file} and '{problem}'");
+    }
+    for f in ["occupancy.npy", "semantic.npy", "confidence.npy", "map.ply", "topdown.png", "slices.png", "summary.json"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    no_temp_files(&out);
+
+    // --strict stops at the first bad frame, names it, and writes nothing.
+    let strict_out = scene.join("strict");
+    let err = run_err(&scene, &strict_out, &[&grid[..], &["--strict"]].concat());
+    assert!(err.contains("color/1.jpg") && err.contains("--strict"), "{err}");
+    assert!(!strict_out.join("summary.json").exists() && !strict_out.join("occupancy.npy").exists());
+    no_temp_files(&strict_out);
+    std::fs::remove_dir_all(&scene).unwrap();
+}
+
+#[test]
+fn bad_folders_and_labels_are_refused_with_the_file_named() {
+    let empty = temp("empty");
+    let err = run_err(&empty, &empty.join("out"), &[]);
+    assert!(err.contains(empty.to_str().unwrap()) && err.contains("not a ScanNet"), "{err}");
+
+    let (scene, _) = scannet_fixture("scene0003_00", 3);
+    std::fs::remove_file(scene.join("intrinsic/intrinsic_depth.txt")).unwrap();
+    let err = run_err(&scene, &scene.join("out"), &["--no-labels"]);
+    assert!(err.contains("intrinsic_depth.txt"), "{err}");
+
+    // Raw ScanNet ids without a table are refused rather than read as classes.
+    let (scene, _) = scannet_fixture("scene0004_00", 3);
+    let err = run_err(&scene, &scene.join("out"), &[]);
+    assert!(err.contains("label-filt") && err.contains("--label-map"), "{err}");
+
+    if Path::new(TSV).exists() {
+        // A label image of the wrong shape, and an id the table does not have.
+        image::ImageBuffer::<image::Luma<u16>, _>::from_pixel(30, 30, image::Luma([4u16])).save(scene.join("label-filt/0.png")).unwrap();
+        write_png16(&scene.join("label-filt/1.png"), 64, 48, vec![9999; 64 * 48]);
+        let summary = run_ok(&scene, &scene.join("out"), &["--label-map", TSV, "--grid=-2,-2,-0.2,0.2,20,20,12"]);
+        let reasons: Vec<&str> = summary["frames"]["skipped_frames"].as_array().unwrap().iter().map(|s| s["reason"].as_str().unwrap()).collect();
+        assert!(reasons[0].contains("label-filt/0.png") && reasons[0].contains("30x30"), "{}", reasons[0]);
+        assert!(reasons[1].contains("label-filt/1.png") && reasons[1].contains("9999"), "{}", reasons[1]);
+        // Labels at half resolution (same aspect) are resampled, not refused.
+        let half: Vec<u16> = vec![4; 32 * 24];
+        write_png16(&scene.join("label-filt/0.png"), 32, 24, half);
+        write_png16(&scene.join("label-filt/1.png"), 64, 48, vec![4; 64 * 48]);
+        let summary = run_ok(&scene, &scene.join("out2"), &["--label-map", TSV, "--grid=-2,-2,-0.2,0.2,20,20,12"]);
+        assert_eq!(summary["frames"]["fused"], 3);
+    }
+    std::fs::remove_dir_all(&empty).unwrap();
+}
+
+#[test]
+fn seven_scenes_redkitchen_maps_all_frames_with_an_auto_grid() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/7scenes-redkitchen");
+    if !dir.exists() {
+        assert!(std::env::var("CI").is_err(), "CI needs ../shared/data");
+        return eprintln!("SKIPPED: {} is absent", dir.display());
+    }
+    let out = temp("redkitchen");
+    let mut args = vec!["run", dir.to_str().unwrap(), "--grid", "auto", "--voxel", "0.05", "--out", out.to_str().unwrap()];
+    if support::gpu().is_none() {
+        args.extend(["--backend", "cpu"]);
+    }
+    let o = memocc(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!((summary["frames"]["read"].as_u64(), summary["frames"]["fused"].as_u64()), (Some(1000), Some(1000)));
+    let (shape, rows): (_, Vec<i64>) = read_npy(&out.join("occupancy.npy")).unwrap();
+    let occupied = shape[0] as usize;
+    assert!(occupied > 1000, "only {occupied} occupied voxels");
+
+    // map.ply: a valid binary PLY with a cube (8 vertices) per occupied voxel, inside
+    // the bounds of the depth points of the frames.
+    let ply = std::fs::read(out.join("map.ply")).unwrap();
+    let end = ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let header = std::str::from_utf8(&ply[..end]).unwrap();
+    assert!(header.contains("format binary_little_endian 1.0"));
+    assert!(header.contains(&format!("element vertex {}\n", occupied * 8)), "{header}");
+    assert_eq!(ply.len() - end, occupied * 8 * 16 + occupied * 12 * 13);
+    let grid = &summary["grid"];
+    let voxel = grid["voxel"].as_f64().unwrap() as f32;
+    let source = memocc_io::FrameFolder::open(&dir, &Default::default()).unwrap();
+    let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+    for i in (0..1000).step_by(50) {
+        use memocc_io::FrameSource;
+        let f = source.load(i).unwrap();
+        let rows_sc = source.scene_from_world().mul(&f.camera_to_world).rows_f32();
+        for (p, &d) in f.depth.as_ref().unwrap().iter().enumerate().step_by(13) {
+            if d > 0.0 && d <= 5.0 {
+                let (x, y) = ((p % 640) as f32, (p / 640) as f32);
+                let s = memocc_core::Pose::apply_rows(&rows_sc, [(x - 320.0) / 585.0 * d, (y - 240.0) / 585.0 * d, d]);
+                for a in 0..3 {
+                    lo[a] = lo[a].min(s[a]);
+                    hi[a] = hi[a].max(s[a]);
+                }
+            }
+        }
+    }
+    for v in 0..occupied * 8 {
+        for a in 0..3 {
+            let at = end + v * 16 + a * 4;
+            let x = f32::from_le_bytes(ply[at..at + 4].try_into().unwrap());
+            assert!(x >= lo[a] - 2.0 * voxel && x <= hi[a] + 2.0 * voxel, "vertex {v} axis {a} at {x} outside the points' [{}, {}]", lo[a], hi[a]);
+        }
+    }
+    // Occupied voxels are where the points are: their rows index the auto grid.
+    assert!(rows.chunks(4).all(|r| r[3] == 1), "geometry only: every occupied voxel is class 1");
+    for f in ["semantic.npy", "confidence.npy", "topdown.png", "slices.png"] {
+        assert!(out.join(f).is_file());
+    }
+    std::fs::remove_dir_all(&out).unwrap();
+}
