@@ -2,13 +2,21 @@
 // visibility v and weight w (depth points behind a surface observation, else 1 where
 // seen), written as (C + 2) x N planes: x, then v, then w.
 // Depth mode: hits make a surface observation (even where the centre projects off the
-// image); else the centre is projected: free when more than mu in front of the
-// measured depth, unseen otherwise. Ray mode: the frustum sees its pixel's label.
+// image): each channel's share, or the mean feature. Else the centre is projected: free
+// (one-hot free; zero features) when more than mu in front of the measured depth,
+// unseen otherwise. Ray mode: the frustum sees its pixel's labels, probs or features.
 
 @group(0) @binding(1) var<storage, read> depth: array<f32>;
 @group(0) @binding(2) var<storage, read> labels: array<u32>;
-@group(0) @binding(3) var<storage, read> hits: array<u32>;
-@group(0) @binding(4) var<storage, read_write> obs: array<f32>;
+@group(0) @binding(3) var<storage, read> values: array<f32>;
+@group(0) @binding(4) var<storage, read> hits: array<u32>;
+@group(0) @binding(5) var<storage, read_write> obs: array<f32>;
+
+fn seen(voxel: u32, w: f32) {
+    let n = voxel_count();
+    obs[channel_count() * n + voxel] = 1.0;
+    obs[(channel_count() + 1u) * n + voxel] = w;
+}
 
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
@@ -19,37 +27,56 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     let c = channel_count();
-    for (var k = 0u; k <= c + 1u; k++) {
-        obs[k * n + voxel] = 0.0;
+    let classes = params.channels.y;
+    let kind = params.image.z;
+    for (var ch = 0u; ch <= c + 1u; ch++) {
+        obs[ch * n + voxel] = 0.0;
     }
     if (params.image.w != 0u) {
         let proj = project_voxel(voxel, true);
         if (proj.pixel >= 0) {
-            obs[label_channel(labels[u32(proj.pixel)]) * n + voxel] = 1.0;
-            obs[c * n + voxel] = 1.0;
-            obs[(c + 1u) * n + voxel] = 1.0;
+            let pixel = u32(proj.pixel);
+            if (kind == SEM_PROBS) {
+                for (var class_index = 0u; class_index < classes; class_index++) {
+                    obs[(1u + class_index) * n + voxel] = values[pixel * classes + class_index];
+                }
+            } else if (kind == SEM_FEATURES) {
+                for (var ch = 0u; ch < c; ch++) {
+                    obs[ch * n + voxel] = values[pixel * c + ch];
+                }
+            } else {
+                obs[label_channel(labels[pixel]) * n + voxel] = 1.0;
+            }
+            seen(voxel, 1.0);
         }
         return;
     }
-    var total = 0u;
-    for (var k = 0u; k < c; k++) {
-        total += hits[k * n + voxel];
-    }
-    if (total > 0u) {
-        for (var k = 0u; k < c; k++) {
-            obs[k * n + voxel] = f32(hits[k * n + voxel]) / f32(total);
+    let points = hits[c * n + voxel];
+    if (points > 0u) {
+        if (kind == SEM_FEATURES) {
+            for (var ch = 0u; ch < c; ch++) {
+                obs[ch * n + voxel] = f32(bitcast<i32>(hits[ch * n + voxel])) / f32(points);
+            }
+        } else {
+            var total = 0u;
+            for (var ch = 0u; ch < c; ch++) {
+                total += hits[ch * n + voxel];
+            }
+            for (var ch = 0u; ch < c; ch++) {
+                obs[ch * n + voxel] = f32(hits[ch * n + voxel]) / f32(total);
+            }
         }
-        obs[c * n + voxel] = 1.0;
-        obs[(c + 1u) * n + voxel] = f32(total);
+        seen(voxel, f32(points) / f32(HIT_UNIT));
         return;
     }
     let proj = project_voxel(voxel, false);
     if (proj.pixel >= 0) {
         let d = depth[u32(proj.pixel)];
         if (d > 0.0 && d - proj.z > params.depth.z) {
-            obs[voxel] = 1.0;
-            obs[c * n + voxel] = 1.0;
-            obs[(c + 1u) * n + voxel] = 1.0;
+            if (kind != SEM_FEATURES) {
+                obs[voxel] = 1.0;
+            }
+            seen(voxel, 1.0);
         }
     }
 }

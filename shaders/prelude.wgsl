@@ -9,7 +9,7 @@ struct Params {
     scene_from_camera: array<vec4<f32>, 3>,
     camera_from_scene: array<vec4<f32>, 3>,
     intrinsics: vec4<f32>,                 // fx, fy, cx, cy
-    image: vec4<u32>,                      // width, height, has_labels, lift mode (1 = ray)
+    image: vec4<u32>,                      // width, height, semantics (SEM_*), lift mode (1 = ray)
     depth: vec4<f32>,                      // depth_min, depth_max, mu, fixed beta
     channels: vec4<u32>,                   // C, K, H, fusion mode
     memory: vec4<f32>,                     // tau, c_max, has_head, -
@@ -33,6 +33,24 @@ const MODE_BAYES: u32 = 9u;
 const MODE_LOGODDS: u32 = 10u;
 
 const WG: u32 = 64u; // memocc_core::params::WORKGROUP_SIZE
+
+// Semantics codes: memocc_core::Semantics::code.
+const SEM_LABELS: u32 = 1u;
+const SEM_PROBS: u32 = 2u;
+const SEM_FEATURES: u32 = 3u;
+// Splat counters count 1/256 of a point (memocc_core::params::HIT_UNIT, FEATURE_LIMIT).
+const HIT_UNIT: u32 = 256u;
+const FEATURE_LIMIT: f32 = 65536.0;
+
+// memocc_core::cpu::quantise_prob.
+fn quantise_prob(p: f32) -> u32 {
+    return u32(floor(clamp(p, 0.0, 1.0) * f32(HIT_UNIT) + 0.5));
+}
+
+// memocc_core::cpu::quantise_feature: signed units in a u32 (two's complement adds wrap right).
+fn quantise_feature(f: f32) -> u32 {
+    return bitcast<u32>(i32(floor(clamp(f, -FEATURE_LIMIT, FEATURE_LIMIT) * f32(HIT_UNIT) + 0.5)));
+}
 const UNOBSERVED: u32 = 255u;
 
 // 1-D thread id over a 2-D dispatch (the host splits past 65535 workgroups).
@@ -89,7 +107,7 @@ fn apply_rows(r: array<vec4<f32>, 3>, p: vec3<f32>) -> vec3<f32> {
 // memocc_core::cpu::label_channel: 1..K are classes, anything else "class unknown" (K+1).
 fn label_channel(label: u32) -> u32 {
     let classes = params.channels.y;
-    if (params.image.z != 0u && label >= 1u && label <= classes) {
+    if (params.image.z == SEM_LABELS && label >= 1u && label <= classes) {
         return label;
     }
     return classes + 1u;

@@ -1,10 +1,17 @@
 // Pass 1, per pixel (CPU twin: memocc_core::cpu::splat): back-project each valid depth
-// pixel to the scene frame and add one hit to its voxel's counter for the pixel's
-// channel. Counters are cleared by the host before every frame.
+// pixel to the scene frame and add its evidence to its voxel's counters, in 1/256 of a
+// point: a label adds a point to its channel, probabilities their share to each class
+// (none: to "class unknown"), features their signed values; plane C counts points.
+// Counters are cleared by the host before every frame.
 
 @group(0) @binding(1) var<storage, read> depth: array<f32>;
 @group(0) @binding(2) var<storage, read> labels: array<u32>;
-@group(0) @binding(3) var<storage, read_write> hits: array<atomic<u32>>;
+@group(0) @binding(3) var<storage, read> values: array<f32>;
+@group(0) @binding(4) var<storage, read_write> hits: array<atomic<u32>>;
+
+fn add(channel: u32, voxel: u32, units: u32) {
+    atomicAdd(&hits[channel * voxel_count() + voxel], units);
+}
 
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
@@ -22,10 +29,32 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let px = f32(pixel % width);
     let py = f32(pixel / width);
     let camera = vec3<f32>((px - k.z) / k.x * d, (py - k.w) / k.y * d, d);
-    let voxel = voxel_of_point(apply_rows(params.scene_from_camera, camera));
-    if (voxel < 0) {
+    let found = voxel_of_point(apply_rows(params.scene_from_camera, camera));
+    if (found < 0) {
         return;
     }
-    let channel = label_channel(labels[pixel]);
-    atomicAdd(&hits[channel * voxel_count() + u32(voxel)], 1u);
+    let voxel = u32(found);
+    let c = channel_count();
+    let classes = params.channels.y;
+    let kind = params.image.z;
+    if (kind == SEM_PROBS) {
+        var any = false;
+        for (var class_index = 0u; class_index < classes; class_index++) {
+            let q = quantise_prob(values[pixel * classes + class_index]);
+            if (q > 0u) {
+                add(1u + class_index, voxel, q);
+                any = true;
+            }
+        }
+        if (!any) {
+            add(classes + 1u, voxel, HIT_UNIT);
+        }
+    } else if (kind == SEM_FEATURES) {
+        for (var ch = 0u; ch < c; ch++) {
+            add(ch, voxel, quantise_feature(values[pixel * c + ch]));
+        }
+    } else {
+        add(label_channel(labels[pixel]), voxel, HIT_UNIT);
+    }
+    add(c, voxel, HIT_UNIT);
 }

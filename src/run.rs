@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context as _, Result};
 use memocc_core::{ClassList, Frame, FusionMode, GridSpec, MapperConfig, Semantics, Weights};
 use memocc_io::npy::write_npy;
-use memocc_io::{write_map_outputs, FrameFolder, FrameSource, LabelMap, LabelSpace, Layout, Prefetch, SourceOptions};
+use memocc_io::{write_map_outputs, FrameFolder, FrameSource, LabelMap, LabelSpace, Layout, PixelValues, Prefetch, SourceOptions};
 use serde_json::json;
 
 use crate::engine::Backend;
@@ -58,8 +58,16 @@ pub struct Args {
     #[arg(long)]
     labels: Option<PathBuf>,
     /// Map only geometry, even where labels exist.
-    #[arg(long, conflicts_with = "labels")]
+    #[arg(long, conflicts_with_all = ["labels", "probs", "features"])]
     no_labels: bool,
+    /// Per-frame class probabilities instead of labels: FRAME.npy files, float32
+    /// (H, W, K) or (K, H, W) over the classes of --label-space (no void channel).
+    #[arg(long, conflicts_with_all = ["labels", "features"])]
+    probs: Option<PathBuf>,
+    /// Per-frame feature maps: FRAME.npy files, float32 (H, W, D) or (D, H, W). The
+    /// mapper fuses the D channels; --weights must hold a head mapping them to classes.
+    #[arg(long, conflicts_with = "labels")]
+    features: Option<PathBuf>,
     /// ScanNet's scannetv2-labels.combined.tsv, to map raw label ids.
     #[arg(long)]
     label_map: Option<PathBuf>,
@@ -123,6 +131,14 @@ fn labelling(scene: &Path, args: &Args, grid_file: Option<&memocc_io::grid_file:
     });
     if args.no_labels {
         return geometry();
+    }
+    if let Some(dir) = &args.probs {
+        options.values = Some((dir.clone(), PixelValues::Probs));
+        return Ok(Labelling { options, classes, description: format!("probabilities from {}, {} classes", dir.display(), space.classes()) });
+    }
+    if let Some(dir) = &args.features {
+        options.values = Some((dir.clone(), PixelValues::Features));
+        return Ok(Labelling { options, classes, description: format!("features from {}, mapped to {} classes by the head", dir.display(), space.classes()) });
     }
     // memocc-synth scenes store class ids directly; real ScanNet stores raw ids.
     let direct = grid_file.is_some_and(|g| g.label_space == "embodiedscan-80") && space == LabelSpace::EmbodiedScan;
@@ -218,9 +234,17 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         None => auto_grid(&source, &order, args.voxel, &config)?,
     };
     config.truncation = config.grid.half_diagonal();
+    if args.features.is_some() {
+        // The feature width comes from the first frame whose features load.
+        let dim = order.iter().find_map(|&i| match source.load(i) {
+            Ok(Frame { semantics: Semantics::Features { dim, .. }, .. }) => Some(dim),
+            _ => None,
+        });
+        config.features = Some(dim.with_context(|| format!("{}: no frame's features could be read", scene.display()))?);
+    }
     let mut mapper = backend.mapper(&config)?;
 
-    let geometry_only = labelling.options.labels.is_none();
+    let geometry_only = labelling.options.labels.is_none() && labelling.options.values.is_none();
     let source: Arc<dyn FrameSource> = Arc::new(source);
     let frames = Prefetch::new(source.clone(), order.clone(), 2, args.prefetch);
     let progress = bar(order.len(), "mapping");

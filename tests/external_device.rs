@@ -27,7 +27,10 @@ fn mapper_runs_on_a_device_the_host_created() {
     let room = Room::new();
     let mut rng = Rng(2);
     for pose in orbit(6) {
-        let frame = render(&room, pose, &RenderOptions::default(), &mut rng);
+        // Noisy depth, as sensors give it: noise-free renders of walls that sit exactly on
+        // voxel faces put points on cell boundaries, where a GPU that fuses a*b+c (even
+        // lavapipe does, at times) may pick the neighbouring voxel.
+        let frame = render(&room, pose, &RenderOptions { depth_sigma: 0.005, ..Default::default() }, &mut rng);
         mapper.integrate(&frame).unwrap();
         reference.integrate(&frame).unwrap();
     }

@@ -254,13 +254,13 @@ fn counting_baselines_match_their_definitions() {
                 let v = obs[C * N + i];
                 let x: Vec<f32> = (0..C).map(|k| obs[k * N + i]).collect();
                 let w = obs[(C + 1) * N + i];
-                let total_hits = inter.hits.iter().skip(i).step_by(N).sum::<u32>() as f32;
+                let total_hits = inter.hits[C * N + i] as f32 / 256.0; // points, in 1/256 units
                 assert_eq!(w, if total_hits > 0.0 { total_hits } else { v }, "{name} frame {t}: weight of voxel {i}");
                 for k in 0..C {
                     let add = match fusion {
                         FusionMode::Bayes => x[k] * 0.9f32.ln() + (1.0 - x[k]) * 0.1f32.ln(),
                         // Hit counts of the classes; one vote for free per free view.
-                        _ if total_hits > 0.0 => inter.hits[k * N + i] as f32,
+                        _ if total_hits > 0.0 => inter.hits[k * N + i] as f32 / 256.0,
                         _ => x[k],
                     };
                     let add = if matches!(fusion, FusionMode::Bayes) { w * add } else { add };

@@ -6,7 +6,7 @@ mod support;
 
 use memocc_core::cpu;
 use memocc_core::params::PassParams;
-use memocc_core::{CpuMapper, FusionMode, GateWeights, Head, LiftMode, MapperConfig, Weights};
+use memocc_core::{CpuMapper, Frame, FusionMode, GateWeights, Head, LiftMode, MapperConfig, Semantics, Weights};
 use memocc_gpu::Mapper;
 use support::*;
 
@@ -78,7 +78,49 @@ fn cover(p: &PassParams, depth: &[f32], obs: &[f32], cov: &mut Coverage) {
     }
 }
 
+/// What the frames carry per pixel.
+#[derive(Clone, Copy, PartialEq)]
+enum PixelInput {
+    Labels,
+    /// Soft class probabilities from the labels (some pixels all zero).
+    Probs,
+    /// Signed features of this width: a per-class embedding plus noise.
+    Features(u32),
+}
+
+fn with_input(frame: &mut Frame, input: PixelInput, rng: &mut Rng) {
+    let Semantics::Labels(labels) = &frame.semantics else { return };
+    let k = ROOM_CLASSES as usize;
+    frame.semantics = match input {
+        PixelInput::Labels => return,
+        PixelInput::Probs => Semantics::Probs(
+            labels
+                .iter()
+                .flat_map(|&l| {
+                    let none = rng.uniform() < 0.05;
+                    let mut p: Vec<f32> = (0..k).map(|_| if none { 0.0 } else { 0.3 * rng.uniform() / k as f32 }).collect();
+                    if !none && (1..=k).contains(&(l as usize)) {
+                        p[l as usize - 1] += 0.7;
+                    }
+                    p
+                })
+                .collect(),
+        ),
+        PixelInput::Features(dim) => Semantics::Features {
+            dim,
+            data: labels
+                .iter()
+                .flat_map(|&l| (0..dim).map(|j| ((l as u32 * 7 + j * 3) % 5) as f32 - 2.0 + 0.3 * rng.normal()).collect::<Vec<_>>())
+                .collect(),
+        },
+    };
+}
+
 fn check_mode(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize) {
+    check_input(ctx, config, frames, PixelInput::Labels)
+}
+
+fn check_input(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: PixelInput) {
     let name = format!("{} ({:?} lift)", config.fusion, config.lift);
     let mut gpu = Mapper::new(ctx, config.clone()).unwrap();
     let mut reference = CpuMapper::new(config.clone()).unwrap();
@@ -88,6 +130,7 @@ fn check_mode(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize) {
     let mut cov = Coverage::default();
     for (t, pose) in orbit(frames).into_iter().enumerate() {
         let mut frame = render(&room, pose, &opts, &mut rng);
+        with_input(&mut frame, input, &mut rng);
         if config.lift == LiftMode::Ray {
             frame.depth = None;
         }
@@ -99,11 +142,12 @@ fn check_mode(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize) {
         let p = PassParams::new(&config, &frame, t as u32);
         let depth = frame.sanitized_depth(config.depth_max);
         let labels = frame.label_ids();
+        let values = frame.pixel_values();
         let pass = |what: &str| format!("{name}, frame {t}, {what}");
         let n = config.grid.voxel_count();
 
         if config.lift == LiftMode::Depth {
-            let want = cpu::splat::splat(&p, &depth, &labels);
+            let want = cpu::splat::splat(&p, &depth, &labels, values);
             if ctx.is_software() {
                 assert_equal(&pass("splat hits"), &got.hits, &want);
             } else {
@@ -114,7 +158,7 @@ fn check_mode(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize) {
                 assert!(differ * 1000 <= cells, "{}: {differ} of {cells} hit cells differ", pass("splat hits"));
             }
         }
-        assert_close(&pass("lift"), &got.obs, &cpu::lift::lift(&p, &depth, &labels, &got.hits), n, TOL, TOL);
+        assert_close(&pass("lift"), &got.obs, &cpu::lift::lift(&p, &depth, &labels, values, &got.hits), n, TOL, TOL);
         if config.fusion.uses_gates() {
             let w = &config.weights;
             let hidden = cpu::gates::hidden(&p, w, &got.obs, &before.memory, &before.confidence);
@@ -189,4 +233,20 @@ fn ray_lift_matches() {
     let c = ROOM_CLASSES as usize + 2;
     check_mode(&ctx, config(FusionMode::Smec, LiftMode::Ray, random_weights(c, 4, ROOM_CLASSES as usize, false, 3)), 4);
     check_mode(&ctx, config(FusionMode::Mean, LiftMode::Ray, Weights::prior(c)), 3);
+}
+
+#[test]
+fn probabilities_and_features_match() {
+    let Some(ctx) = gpu() else { return };
+    let c = ROOM_CLASSES as usize + 2;
+    let k = ROOM_CLASSES as usize;
+    check_input(&ctx, config(FusionMode::Smec, LiftMode::Depth, random_weights(c, 4, k, false, 21)), 4, PixelInput::Probs);
+    check_input(&ctx, config(FusionMode::Vote, LiftMode::Depth, Weights::prior(c)), 3, PixelInput::Probs);
+    check_input(&ctx, config(FusionMode::Mean, LiftMode::Ray, Weights::prior(c)), 3, PixelInput::Probs);
+    // Five signed feature channels, mapped to classes by a head.
+    let mut features = config(FusionMode::Smec, LiftMode::Depth, random_weights(5, 4, k, true, 22));
+    features.features = Some(5);
+    check_input(&ctx, features.clone(), 4, PixelInput::Features(5));
+    features.lift = LiftMode::Ray;
+    check_input(&ctx, features, 3, PixelInput::Features(5));
 }

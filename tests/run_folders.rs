@@ -264,3 +264,63 @@ fn seven_scenes_redkitchen_maps_all_frames_with_an_auto_grid() {
     }
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+#[test]
+fn probabilities_and_features_from_npy_folders() {
+    let (scene, frames) = scannet_fixture("scene0005_00", 4);
+    let (w, h, k) = (64usize, 48usize, 80usize);
+    // EmbodiedScan ids of the room's classes, and a feature slot for each.
+    let embodied = |l: u16| [0usize, 1, 2, 6, 4, 20, 0][l as usize];
+    std::fs::create_dir_all(scene.join("probs")).unwrap();
+    std::fs::create_dir_all(scene.join("features")).unwrap();
+    for (i, f) in frames.iter().enumerate() {
+        let Semantics::Labels(labels) = &f.semantics else { unreachable!() };
+        // Probabilities as (K, H, W): 0.8 on the true class, the rest spread thin.
+        let mut probs = vec![0.2f32 / k as f32; k * h * w];
+        for (p, &l) in labels.iter().enumerate() {
+            if embodied(l) > 0 {
+                probs[(embodied(l) - 1) * h * w + p] += 0.8;
+            }
+        }
+        memocc_io::npy::write_npy(&scene.join(format!("probs/{i}.npy")), &[k as u64, h as u64, w as u64], &probs).unwrap();
+        // Features as (H, W, 4): one-hot of floor, wall, table, anything else.
+        let features: Vec<f32> = labels.iter().flat_map(|&l| {
+            let slot = match l { 1 => 0, 2 => 1, 3 => 2, _ => 3 };
+            (0..4).map(move |j| if j == slot { 2.0 } else { 0.0 })
+        }).collect();
+        memocc_io::npy::write_npy(&scene.join(format!("features/{i}.npy")), &[h as u64, w as u64, 4], &features).unwrap();
+    }
+    let grid = "--grid=-2,-2,-0.2,0.2,20,20,12";
+    let g = Room::grid();
+    let table = g.voxel_of_point([0.6, 0.0, 0.65]).unwrap();
+    let table = g.voxel_index(table[0], table[1], table[2]);
+
+    let summary = run_ok(&scene, &scene.join("out-probs"), &["--probs", "probs", grid]);
+    assert_eq!(summary["frames"]["fused"], 4);
+    let (_, semantic): (_, Vec<u8>) = read_npy(&scene.join("out-probs/semantic.npy")).unwrap();
+    assert_eq!(semantic[table], 6, "probabilities put the table top in class table");
+
+    // A head that maps the four features to floor, wall, table, box; free space (zero
+    // features) falls to the empty class through the biases.
+    let mut weights = memocc_core::Weights::prior(4);
+    let mut head = memocc_core::Head { w: vec![0.0; 81 * 4], b: vec![0.0; 81] };
+    head.b[0] = 0.5;
+    for (slot, class) in [1usize, 2, 6, 20].into_iter().enumerate() {
+        head.w[class * 4 + slot] = 1.0;
+    }
+    weights.head = Some(head);
+    weights.meta.kind = memocc_core::WeightsKind::Trained;
+    let weights_path = scene.join("head.safetensors");
+    weights.save(&weights_path).unwrap();
+    let summary = run_ok(&scene, &scene.join("out-features"), &["--features", "features", "--weights", weights_path.to_str().unwrap(), grid]);
+    assert_eq!(summary["frames"]["fused"], 4);
+    let (_, semantic): (_, Vec<u8>) = read_npy(&scene.join("out-features/semantic.npy")).unwrap();
+    assert_eq!(semantic[table], 6, "the head maps the table's features to class table");
+    let floor = g.voxel_of_point([0.1, -1.0, 0.05]).unwrap();
+    assert_eq!(semantic[g.voxel_index(floor[0], floor[1], floor[2])], 1);
+
+    // Features without a head are refused, naming the need.
+    let err = run_err(&scene, &scene.join("out-nohead"), &["--features", "features", grid]);
+    assert!(err.contains("head"), "{err}");
+    std::fs::remove_dir_all(&scene).unwrap();
+}

@@ -128,6 +128,9 @@ pub struct MapperConfig {
     pub truncation: f32,
     /// Read-gate value of `smec-fixed-beta`.
     pub fixed_beta: f32,
+    /// Fuse D external feature channels instead of class evidence (frames then carry
+    /// `Semantics::Features` of width D, and the weights need a head: C = D).
+    pub features: Option<u32>,
 }
 
 impl MapperConfig {
@@ -145,12 +148,31 @@ impl MapperConfig {
             depth_min: 0.1,
             truncation: grid.half_diagonal(),
             fixed_beta: 0.3,
+            features: None,
         }
     }
 
-    /// Evidence channels C = K + 2.
+    /// Channels C: K + 2 of class evidence, or the feature width D.
     pub fn channels(&self) -> u32 {
-        self.classes + 2
+        self.features.unwrap_or(self.classes + 2)
+    }
+
+    /// Refuse a frame whose semantics do not fit this mapper (K probabilities per
+    /// pixel, D features, or class evidence vs feature channels).
+    pub fn check_frame(&self, frame: &crate::Frame) -> Result<()> {
+        frame.validate(self.lift)?;
+        let per_pixel = frame.semantics.values_per_pixel(frame.pixel_count());
+        let bad = |what: String| Err(Error::InvalidFrame(what));
+        match (&frame.semantics, self.features) {
+            (crate::Semantics::Features { dim, .. }, Some(d)) if *dim != d => bad(format!("features are {dim} wide, the mapper fuses {d}")),
+            (crate::Semantics::Features { .. }, Some(_)) => Ok(()),
+            (_, Some(d)) => bad(format!("this mapper fuses {d} feature channels: frames must carry features")),
+            (crate::Semantics::Features { .. }, None) => bad("features need a mapper configured for them (MapperConfig::features)".into()),
+            (crate::Semantics::Probs(_), None) if per_pixel != self.classes as usize => {
+                bad(format!("{per_pixel} probabilities per pixel, the mapper has K = {} classes", self.classes))
+            }
+            _ => Ok(()),
+        }
     }
 
     pub fn validate(&self) -> Result<()> {
@@ -160,6 +182,14 @@ impl MapperConfig {
                 "{} classes: expected 1..=253 (labels are u8: K + 1 marks an unknown class, 255 unobserved)",
                 self.classes
             )));
+        }
+        if let Some(d) = self.features {
+            if d == 0 || self.weights.head.is_none() {
+                return Err(Error::Config(format!("fusing {d} feature channels needs a head in the weights to map them to classes")));
+            }
+            if matches!(self.fusion, FusionMode::Vote | FusionMode::Bayes | FusionMode::LogOdds) {
+                return Err(Error::Config(format!("{} counts class evidence; it cannot fuse feature channels", self.fusion)));
+            }
         }
         if !(0.0..=1.0).contains(&self.fixed_beta) {
             return Err(Error::Config(format!("fixed beta {} must be in [0, 1]", self.fixed_beta)));

@@ -10,6 +10,33 @@ pub enum Semantics {
     /// One class id per pixel, row-major. Ids 1..=K are classes; 0 (void, unlabelled)
     /// and ids above K still mark the voxel occupied, as "class unknown".
     Labels(Vec<u16>),
+    /// Class probabilities of classes 1..=K per pixel, pixel-major (`[pixel * K + k]`):
+    /// a 2D network's softmax. Splatted as soft evidence.
+    Probs(Vec<f32>),
+    /// External feature maps of any width D per pixel, pixel-major: the mapper then
+    /// fuses D feature channels and a head in the weights maps them to classes.
+    Features { dim: u32, data: Vec<f32> },
+}
+
+impl Semantics {
+    /// The code the passes switch on (`SEM_*` in prelude.wgsl).
+    pub fn code(&self) -> u32 {
+        match self {
+            Semantics::None => 0,
+            Semantics::Labels(_) => 1,
+            Semantics::Probs(_) => 2,
+            Semantics::Features { .. } => 3,
+        }
+    }
+
+    /// Values per pixel of `Probs` / `Features` (0 for the others).
+    pub fn values_per_pixel(&self, pixels: usize) -> usize {
+        match self {
+            Semantics::Probs(p) => p.len() / pixels.max(1),
+            Semantics::Features { dim, .. } => *dim as usize,
+            _ => 0,
+        }
+    }
 }
 
 /// A colour image with its own intrinsics (ScanNet's colour camera is 1296 x 968 beside
@@ -69,10 +96,21 @@ impl Frame {
                 return Err(Error::InvalidFrame(format!("depth has {} values for {}x{} pixels", d.len(), self.width, self.height)));
             }
         }
-        if let Semantics::Labels(l) = &self.semantics {
-            if l.len() != n {
-                return Err(Error::InvalidFrame(format!("labels have {} values for {}x{} pixels", l.len(), self.width, self.height)));
+        let values = match &self.semantics {
+            Semantics::Labels(l) if l.len() != n => {
+                return Err(Error::InvalidFrame(format!("labels have {} values for {}x{} pixels", l.len(), self.width, self.height)))
             }
+            Semantics::Probs(p) if p.is_empty() || p.len() % n != 0 => {
+                return Err(Error::InvalidFrame(format!("{} probabilities are not K per pixel of {}x{}", p.len(), self.width, self.height)))
+            }
+            Semantics::Features { dim, data } if *dim == 0 || data.len() != n * *dim as usize => {
+                return Err(Error::InvalidFrame(format!("{} feature values are not {dim} per pixel of {}x{}", data.len(), self.width, self.height)))
+            }
+            Semantics::Probs(v) | Semantics::Features { data: v, .. } => v.as_slice(),
+            _ => &[],
+        };
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(Error::InvalidFrame(format!("per-pixel value {i} is {}", values[i])));
         }
         Ok(())
     }
@@ -90,7 +128,16 @@ impl Frame {
     pub fn label_ids(&self) -> Vec<u32> {
         match &self.semantics {
             Semantics::Labels(l) => l.iter().map(|&v| v as u32).collect(),
-            Semantics::None => vec![0; self.pixel_count()],
+            _ => vec![0; self.pixel_count()],
+        }
+    }
+
+    /// Probabilities or features as the passes read them (one 0 when there are none,
+    /// so a buffer can still be bound).
+    pub fn pixel_values(&self) -> &[f32] {
+        match &self.semantics {
+            Semantics::Probs(v) | Semantics::Features { data: v, .. } => v,
+            _ => &[0.0],
         }
     }
 }

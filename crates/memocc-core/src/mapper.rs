@@ -11,7 +11,7 @@ use crate::{Frame, MapperConfig, Result};
 /// The per-frame buffers of the last integrated frame, for parity tests and debugging.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Intermediates {
-    /// splat: hit counters, C x N (empty in ray mode).
+    /// splat: counters in 1/256 point, (C + 1) x N, plane C the point count (empty in ray mode).
     pub hits: Vec<u32>,
     /// lift: x, then v, then w, (C + 2) x N.
     pub obs: Vec<f32>,
@@ -72,15 +72,16 @@ impl CpuMapper {
             clock = now;
             elapsed
         };
-        frame.validate(self.config.lift)?;
+        self.config.check_frame(frame)?;
         let p = PassParams::new(&self.config, frame, self.frames);
         let depth = frame.sanitized_depth(self.config.depth_max);
         let labels = frame.label_ids();
         let mut times = StageTimes { upload: lap(), ..Default::default() };
         let ray = p.image[3] != 0;
-        let hits = if ray { Vec::new() } else { cpu::splat::splat(&p, &depth, &labels) };
+        let values = frame.pixel_values();
+        let hits = if ray { Vec::new() } else { cpu::splat::splat(&p, &depth, &labels, values) };
         times.splat = lap();
-        let obs = cpu::lift::lift(&p, &depth, &labels, &hits);
+        let obs = cpu::lift::lift(&p, &depth, &labels, values, &hits);
         times.lift = lap();
         let (hidden, gates) = if self.config.fusion.uses_gates() {
             let w = &self.config.weights;

@@ -8,6 +8,12 @@ use crate::{Frame, LiftMode, MapperConfig, Pose};
 
 /// Workgroup size of every 1-D pass (`WG` in prelude.wgsl).
 pub const WORKGROUP_SIZE: u32 = 64;
+/// Splat counters count in 1/256 of a point, so soft (probability) and signed
+/// (feature) evidence fit the same u32 atomics (`HIT_UNIT` in prelude.wgsl).
+pub const HIT_UNIT: u32 = 256;
+/// Feature values are clamped to +-this before they are quantised to 1/256.
+pub const FEATURE_LIMIT: f32 = 65536.0;
+
 /// Label of a voxel never observed, in dense outputs.
 pub const UNOBSERVED: u8 = 255;
 
@@ -24,7 +30,8 @@ pub struct PassParams {
     pub camera_from_scene: [[f32; 4]; 3],
     /// fx, fy, cx, cy of the depth image.
     pub intrinsics: [f32; 4],
-    /// width, height, has_labels (0/1), lift mode (0 depth, 1 ray).
+    /// width, height, semantics code (`Semantics::code`: 0 none, 1 labels, 2 probs,
+    /// 3 features), lift mode (0 depth, 1 ray).
     pub image: [u32; 4],
     /// depth_min, depth_max, truncation mu, fixed beta.
     pub depth: [f32; 4],
@@ -57,7 +64,7 @@ impl PassParams {
             image: [
                 frame.width,
                 frame.height,
-                matches!(frame.semantics, crate::Semantics::Labels(_)) as u32,
+                frame.semantics.code(),
                 matches!(config.lift, LiftMode::Ray) as u32,
             ],
             depth: [config.depth_min, config.depth_max, config.truncation, config.fixed_beta],

@@ -30,8 +30,11 @@ pub enum Element {
 
 struct FrameInputs {
     pixels: usize,
+    /// Floats in `values` (probabilities or features per pixel; 1 when there are none).
+    values_len: usize,
     depth: wgpu::Buffer,
     labels: wgpu::Buffer,
+    values: wgpu::Buffer,
     splat: wgpu::BindGroup,
     lift: wgpu::BindGroup,
 }
@@ -90,7 +93,7 @@ impl Mapper {
             mapped_at_creation: false,
         });
         let weights = buffers::storage_init(&ctx, "weights", bytemuck::cast_slice(&config.weights.packed()));
-        let hits = storage(&ctx, "hits", c * n)?;
+        let hits = storage(&ctx, "hits", (c + 1) * n)?;
         let obs = storage(&ctx, "observation", (c + 2) * n)?;
         let gated = config.fusion.uses_gates();
         let hidden = storage(&ctx, "gate hidden units", if gated { 2 * h * n } else { 1 })?;
@@ -148,7 +151,7 @@ impl Mapper {
     /// Fuse one frame: upload it and submit every pass, without waiting for the GPU.
     /// A frame that must not be fused is refused with `InvalidFrame`, map untouched.
     pub fn integrate(&mut self, frame: &Frame) -> Result<()> {
-        frame.validate(self.config.lift)?;
+        self.config.check_frame(frame)?;
         if self.in_flight.len() >= MAX_FRAMES_IN_FLIGHT {
             let oldest = self.in_flight.pop_front().expect("non-empty");
             self.ctx.device.poll(wgpu::PollType::Wait { submission_index: Some(oldest), timeout: Some(crate::POLL_TIMEOUT) })?;
@@ -197,22 +200,25 @@ impl Mapper {
     /// Write the frame's uniform, depth and labels; (re)allocate the per-pixel buffers
     /// when the image size changes.
     fn upload(&mut self, frame: &Frame) -> Result<()> {
-        frame.validate(self.config.lift)?;
+        self.config.check_frame(frame)?;
         let params = PassParams::new(&self.config, frame, self.frames);
         let pixels = frame.pixel_count();
-        if self.inputs.as_ref().is_none_or(|i| i.pixels != pixels) {
+        let values_len = frame.pixel_values().len();
+        if self.inputs.as_ref().is_none_or(|i| i.pixels != pixels || i.values_len != values_len) {
             let depth = storage(&self.ctx, "depth", pixels)?;
             let labels = storage(&self.ctx, "pixel labels", pixels)?;
+            let values = storage(&self.ctx, "pixel probabilities or features", values_len)?;
             let d = &self.ctx.device;
-            let splat = self.pipelines.splat.bind(d, &self.params, &[&depth, &labels, &self.hits]);
-            let lift = self.pipelines.lift.bind(d, &self.params, &[&depth, &labels, &self.hits, &self.obs]);
-            self.inputs = Some(FrameInputs { pixels, depth, labels, splat, lift });
+            let splat = self.pipelines.splat.bind(d, &self.params, &[&depth, &labels, &values, &self.hits]);
+            let lift = self.pipelines.lift.bind(d, &self.params, &[&depth, &labels, &values, &self.hits, &self.obs]);
+            self.inputs = Some(FrameInputs { pixels, values_len, depth, labels, values, splat, lift });
         }
         let inputs = self.inputs.as_ref().expect("allocated above");
         let q = &self.ctx.queue;
         q.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
         q.write_buffer(&inputs.depth, 0, bytemuck::cast_slice(&frame.sanitized_depth(self.config.depth_max)));
         q.write_buffer(&inputs.labels, 0, bytemuck::cast_slice(&frame.label_ids()));
+        q.write_buffer(&inputs.values, 0, bytemuck::cast_slice(frame.pixel_values()));
         Ok(())
     }
 
@@ -315,7 +321,7 @@ impl Mapper {
         let gated = self.config.fusion.uses_gates();
         let ray = self.config.lift == LiftMode::Ray;
         Ok(Intermediates {
-            hits: buffers::read(&self.ctx, "hits", &self.hits, if ray { 0 } else { c * n })?,
+            hits: buffers::read(&self.ctx, "hits", &self.hits, if ray { 0 } else { (c + 1) * n })?,
             obs: buffers::read(&self.ctx, "observation", &self.obs, (c + 2) * n)?,
             hidden: buffers::read(&self.ctx, "gate hidden units", &self.hidden, if gated { 2 * h * n } else { 0 })?,
             gates: buffers::read(&self.ctx, "gates", &self.gates, if gated { 2 * n } else { 0 })?,

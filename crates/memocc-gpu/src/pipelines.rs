@@ -106,10 +106,10 @@ impl Pipelines {
         let fuse = module("fuse", shader_source!("fuse"));
         let decode = module("decode", shader_source!("decode"));
         Pipelines {
-            // depth, labels, hits
-            splat: Pass::new(device, &splat, "splat", "main", &[R, R, W]),
-            // depth, labels, hits, obs
-            lift: Pass::new(device, &lift, "lift", "main", &[R, R, R, W]),
+            // depth, labels, values, hits
+            splat: Pass::new(device, &splat, "splat", "main", &[R, R, R, W]),
+            // depth, labels, values, hits, obs
+            lift: Pass::new(device, &lift, "lift", "main", &[R, R, R, R, W]),
             // weights, obs, memory, confidence, hidden, gates
             gates_hidden: Pass::new(device, &gates, "gates.hidden", "hidden", &[R, R, R, R, W, W]),
             gates_conv: Pass::new(device, &gates, "gates.conv", "conv", &[R, R, R, R, W, W]),

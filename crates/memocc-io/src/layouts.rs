@@ -37,6 +37,7 @@ fn source(layout: Layout, dir: &Path, intrinsics: Intrinsics, depth_scale: f32, 
         scene_from_world: Pose::IDENTITY,
         gravity: None,
         label_map: None,
+        values: None,
     }
 }
 
@@ -71,6 +72,7 @@ pub fn scannet(dir: &Path) -> Result<FrameFolder> {
             pose: PoseFile::Matrix(dir.join(format!("pose/{i}.txt"))),
             color: Some(dir.join(format!("color/{i}.jpg"))),
             labels: None,
+            values: None,
         })
         .collect();
     let mut s = source(Layout::ScanNet, dir, read_k(&k_path)?, 1000.0, frames);
@@ -130,6 +132,7 @@ pub fn seven_scenes(dir: &Path) -> Result<FrameFolder> {
                 pose: PoseFile::Matrix(folder.join(format!("frame-{i:06}.pose.txt"))),
                 color: Some(color),
                 labels: None,
+                values: None,
             }
         }));
     }
@@ -176,6 +179,7 @@ pub fn replica(dir: &Path) -> Result<FrameFolder> {
             pose: PoseFile::TrajectoryLine(traj.clone(), i as usize),
             color: Some(results.join(format!("frame{i:06}.jpg"))),
             labels: None,
+            values: None,
         })
         .collect();
     let params_path = [dir.join("cam_params.json"), dir.join("../cam_params.json")]

@@ -20,4 +20,4 @@ pub use image_files::{read_depth_png, read_label_png};
 pub use label_map::{LabelMap, LabelSpace};
 pub use map_outputs::{occupancy_rows, write_map_outputs, write_png};
 pub use prefetch::Prefetch;
-pub use source::{FrameFiles, FrameFolder, FrameSource, Layout, PoseFile, SourceOptions};
+pub use source::{FrameFiles, FrameFolder, FrameSource, Layout, PixelValues, PoseFile, SourceOptions};

@@ -49,6 +49,17 @@ pub struct FrameFiles {
     pub pose: PoseFile,
     pub color: Option<PathBuf>,
     pub labels: Option<PathBuf>,
+    /// Per-pixel probabilities or features (`.npy`, (H, W, D) or (D, H, W) float32).
+    pub values: Option<PathBuf>,
+}
+
+/// What the per-pixel `.npy` files of a folder hold.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PixelValues {
+    /// Class probabilities of classes 1..=K (a softmax over the label space, without void).
+    Probs,
+    /// Feature maps of any width.
+    Features,
 }
 
 /// What the user asked for beyond the layout's defaults.
@@ -60,6 +71,9 @@ pub struct SourceOptions {
     pub labels: Option<PathBuf>,
     /// Map label ids through this table (ScanNet's raw ids).
     pub label_map: Option<LabelMap>,
+    /// A folder of per-frame `.npy` files named after the frames (`12.npy`,
+    /// `frame-000012.npy`), and what they hold; they replace labels.
+    pub values: Option<(PathBuf, PixelValues)>,
 }
 
 /// A sequence of frames the pipeline can decode in any order, from any thread.
@@ -94,6 +108,7 @@ pub struct FrameFolder {
     /// 7-Scenes' gravity direction, when the folder gives one.
     pub gravity: Option<[f64; 3]>,
     pub label_map: Option<LabelMap>,
+    pub values: Option<PixelValues>,
 }
 
 impl FrameFolder {
@@ -121,6 +136,17 @@ impl FrameFolder {
             }
         }
         source.label_map = options.label_map.clone();
+        if let Some((folder, kind)) = &options.values {
+            let folder = if folder.is_absolute() { folder.clone() } else { dir.join(folder) };
+            if !folder.is_dir() {
+                return Err(Error::invalid(&folder, "folder of per-pixel .npy files does not exist"));
+            }
+            for f in &mut source.frames {
+                f.values = Some(folder.join(format!("{}.npy", f.name)));
+                f.labels = None;
+            }
+            source.values = Some(*kind);
+        }
         if source.frames.is_empty() {
             return Err(Error::invalid(dir, format!("no frames found ({layout:?} layout)")));
         }
@@ -156,11 +182,19 @@ impl FrameSource for FrameFolder {
         }
         let (width, height, depth) = read_depth_png(&files.depth, self.depth_scale)?;
         let camera_to_world = read_pose(&files.pose)?;
-        let semantics = match &files.labels {
-            None => Semantics::None,
-            Some(path) => {
+        let semantics = match (&files.labels, &files.values) {
+            (_, Some(path)) => {
+                let (w, h, dim, values) = read_pixel_values(path)?;
+                let data = resample_nearest(path, &values, dim, (w, h), (width, height))?;
+                match self.values {
+                    Some(PixelValues::Features) => Semantics::Features { dim: dim as u32, data },
+                    _ => Semantics::Probs(data),
+                }
+            }
+            (None, None) => Semantics::None,
+            (Some(path), None) => {
                 let (w, h, ids) = crate::image_files::read_label_png(path)?;
-                let mut ids = resample_nearest(path, &ids, (w, h), (width, height))?;
+                let mut ids = resample_nearest(path, &ids, 1, (w, h), (width, height))?;
                 if let Some(map) = &self.label_map {
                     map.apply(&mut ids, path)?;
                 }
@@ -237,9 +271,32 @@ fn read_pose(pose: &PoseFile) -> Result<Pose> {
     Ok(pose)
 }
 
-/// Labels at another resolution of the same aspect ratio are resampled nearest to the
-/// depth resolution; a different aspect ratio means the wrong image.
-fn resample_nearest(path: &Path, ids: &[u16], from: (u32, u32), to: (u32, u32)) -> Result<Vec<u16>> {
+/// A per-pixel `.npy` of float32, (H, W, D) or (D, H, W) (D taken as the axis smaller
+/// than both image axes): (width, height, D, pixel-major values).
+fn read_pixel_values(path: &Path) -> Result<(u32, u32, usize, Vec<f32>)> {
+    let (shape, values): (_, Vec<f32>) = crate::npy::read_npy(path)?;
+    let [a, b, c] = shape[..] else {
+        return Err(Error::invalid(path, format!("expected a 3-D array (H, W, D) or (D, H, W), found shape {shape:?}")));
+    };
+    let (a, b, c) = (a as usize, b as usize, c as usize);
+    if c <= a && c <= b {
+        return Ok((b as u32, a as u32, c, values));
+    }
+    // (D, H, W): transpose to pixel-major.
+    let (d, h, w) = (a, b, c);
+    let mut out = vec![0.0; values.len()];
+    for ch in 0..d {
+        for p in 0..h * w {
+            out[p * d + ch] = values[ch * h * w + p];
+        }
+    }
+    Ok((w as u32, h as u32, d, out))
+}
+
+/// Labels (or per-pixel vectors of `per_pixel` values) at another resolution of the
+/// same aspect ratio are resampled nearest to the depth resolution; a different aspect
+/// ratio means the wrong image.
+fn resample_nearest<T: Copy>(path: &Path, ids: &[T], per_pixel: usize, from: (u32, u32), to: (u32, u32)) -> Result<Vec<T>> {
     if from == to {
         return Ok(ids.to_vec());
     }
@@ -248,12 +305,13 @@ fn resample_nearest(path: &Path, ids: &[u16], from: (u32, u32), to: (u32, u32)) 
         return Err(Error::invalid(path, format!("labels are {}x{}, depth is {}x{}: not the same image", from.0, from.1, to.0, to.1)));
     }
     let (sx, sy) = (from.0 as f64 / to.0 as f64, from.1 as f64 / to.1 as f64);
-    let mut out = Vec::with_capacity((to.0 * to.1) as usize);
+    let mut out = Vec::with_capacity((to.0 * to.1) as usize * per_pixel);
     for y in 0..to.1 {
         let fy = (((y as f64 + 0.5) * sy) as u32).min(from.1 - 1);
         for x in 0..to.0 {
             let fx = (((x as f64 + 0.5) * sx) as u32).min(from.0 - 1);
-            out.push(ids[(fy * from.0 + fx) as usize]);
+            let at = (fy * from.0 + fx) as usize * per_pixel;
+            out.extend_from_slice(&ids[at..at + per_pixel]);
         }
     }
     Ok(out)

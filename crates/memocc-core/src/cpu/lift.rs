@@ -1,7 +1,7 @@
 //! CPU twin of shaders/lift.wgsl.
 
-use super::{label_channel, project_voxel};
-use crate::params::PassParams;
+use super::{label_channel, project_voxel, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
+use crate::params::{PassParams, HIT_UNIT};
 
 /// Per voxel: the observation `x_t` (C channels), visibility `v_t` and the weight of the
 /// observation `w_t`, returned as (C + 2) x N channel-major: planes 0..C are x, plane C
@@ -10,41 +10,57 @@ use crate::params::PassParams;
 /// use it).
 ///
 /// Depth mode: a voxel with hits this frame is a surface observation (hits are measured
-/// points inside it, so they count even where the centre projects off the image);
-/// otherwise its centre is projected, and it is observed free when it lies more than
-/// `mu` in front of the measured depth, unseen when behind it, off-image, nearer than
-/// `depth_min`, or where the depth is invalid.
-/// Ray mode: every voxel in the frustum (depth_min..depth_max) sees its pixel's label.
-pub fn lift(p: &PassParams, depth: &[f32], labels: &[u32], hits: &[u32]) -> Vec<f32> {
+/// points inside it, so they count even where the centre projects off the image): x is
+/// the share of each channel (class evidence) or the mean feature. Otherwise its centre
+/// is projected, and it is observed free (one-hot free; zero features) when it lies more
+/// than `mu` in front of the measured depth, unseen when behind it, off-image, nearer
+/// than `depth_min`, or where the depth is invalid.
+/// Ray mode: every voxel in the frustum (depth_min..depth_max) sees its pixel's
+/// label, probabilities or features.
+pub fn lift(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32], hits: &[u32]) -> Vec<f32> {
     let n = p.voxel_count();
-    let c = p.channels();
+    let (c, k) = (p.channels(), p.classes());
+    let kind = p.image[2];
     let ray_mode = p.image[3] != 0;
     let mut obs = vec![0.0f32; (c + 2) * n];
+    let seen = |obs: &mut [f32], voxel: usize, w: f32| {
+        obs[c * n + voxel] = 1.0;
+        obs[(c + 1) * n + voxel] = w;
+    };
     for voxel in 0..n {
         if ray_mode {
             if let (Some(pixel), _) = project_voxel(p, voxel, true) {
-                let channel = label_channel(labels[pixel], p.image[2] != 0, p.classes() as u32) as usize;
-                obs[channel * n + voxel] = 1.0;
-                obs[c * n + voxel] = 1.0;
-                obs[(c + 1) * n + voxel] = 1.0;
+                match kind {
+                    SEM_PROBS => (0..k).for_each(|class| obs[(1 + class) * n + voxel] = values[pixel * k + class]),
+                    SEM_FEATURES => (0..c).for_each(|ch| obs[ch * n + voxel] = values[pixel * c + ch]),
+                    _ => obs[label_channel(labels[pixel], kind == SEM_LABELS, k as u32) as usize * n + voxel] = 1.0,
+                }
+                seen(&mut obs, voxel, 1.0);
             }
             continue;
         }
-        let total: u32 = (0..c).map(|k| hits[k * n + voxel]).sum();
-        if total > 0 {
-            for k in 0..c {
-                obs[k * n + voxel] = hits[k * n + voxel] as f32 / total as f32;
+        let points = hits[c * n + voxel];
+        if points > 0 {
+            if kind == SEM_FEATURES {
+                for ch in 0..c {
+                    obs[ch * n + voxel] = hits[ch * n + voxel] as i32 as f32 / points as f32;
+                }
+            } else {
+                let total: u32 = (0..c).map(|ch| hits[ch * n + voxel]).sum();
+                for ch in 0..c {
+                    obs[ch * n + voxel] = hits[ch * n + voxel] as f32 / total as f32;
+                }
             }
-            obs[c * n + voxel] = 1.0;
-            obs[(c + 1) * n + voxel] = total as f32;
+            seen(&mut obs, voxel, points as f32 / HIT_UNIT as f32);
             continue;
         }
         if let (Some(pixel), z) = project_voxel(p, voxel, false) {
             let d = depth[pixel];
             if d > 0.0 && d - z > p.depth[2] {
-                obs[voxel] = 1.0; // one-hot(free)
-                obs[c * n + voxel] = 1.0;
-                obs[(c + 1) * n + voxel] = 1.0;
+                if kind != SEM_FEATURES {
+                    obs[voxel] = 1.0; // one-hot(free)
+                }
+                seen(&mut obs, voxel, 1.0);
             }
         }
     }

@@ -9,6 +9,26 @@ pub mod gates;
 pub mod lift;
 pub mod splat;
 
+use crate::params::{FEATURE_LIMIT, HIT_UNIT};
+
+/// Semantics codes (`Semantics::code`, `SEM_*` in prelude.wgsl).
+pub const SEM_LABELS: u32 = 1;
+pub const SEM_PROBS: u32 = 2;
+pub const SEM_FEATURES: u32 = 3;
+
+/// A probability as splat units. Mirrors `quantise_prob` in prelude.wgsl.
+#[inline]
+pub fn quantise_prob(p: f32) -> u32 {
+    (p.clamp(0.0, 1.0) * HIT_UNIT as f32 + 0.5).floor() as u32
+}
+
+/// A feature value as signed splat units, in a u32 (two's complement adds wrap right).
+/// Mirrors `quantise_feature` in prelude.wgsl.
+#[inline]
+pub fn quantise_feature(f: f32) -> u32 {
+    ((f.clamp(-FEATURE_LIMIT, FEATURE_LIMIT) * HIT_UNIT as f32 + 0.5).floor() as i32) as u32
+}
+
 /// Evidence channel of a pixel's label: 1..=K are classes; void (0) and ids above K
 /// are "occupied, class unknown" (K + 1). Mirrors `label_channel` in prelude.wgsl.
 #[inline]

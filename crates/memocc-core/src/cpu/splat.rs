@@ -1,18 +1,22 @@
 //! CPU twin of shaders/splat.wgsl.
 
-use super::label_channel;
-use crate::params::PassParams;
+use super::{label_channel, quantise_feature, quantise_prob, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
+use crate::params::{PassParams, HIT_UNIT};
 use crate::Pose;
 
-/// Per pixel: back-project the (sanitised) depth to the scene frame and add one hit to
-/// the counter of the pixel's channel in the voxel it falls in. Returns the counters,
-/// C x N channel-major (channel 0, free, stays 0).
-pub fn splat(p: &PassParams, depth: &[f32], labels: &[u32]) -> Vec<u32> {
+/// Per pixel: back-project the (sanitised) depth to the scene frame and add the pixel's
+/// evidence to the counters of the voxel it falls in, in units of 1/256 point:
+/// a label adds a whole point to its channel, probabilities add their share to each
+/// class (a pixel with none adds to "class unknown"), features add their signed values.
+/// Plane C counts the points. Returns (C + 1) x N counters, channel-major.
+pub fn splat(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32]) -> Vec<u32> {
     let n = p.voxel_count();
+    let (c, k) = (p.channels(), p.classes());
     let grid = p.grid();
     let width = p.image[0] as usize;
+    let kind = p.image[2];
     let [fx, fy, cx, cy] = p.intrinsics;
-    let mut hits = vec![0u32; p.channels() * n];
+    let mut hits = vec![0u32; (c + 1) * n];
     for (pixel, &d) in depth.iter().enumerate() {
         if !(d > 0.0) {
             continue;
@@ -21,11 +25,31 @@ pub fn splat(p: &PassParams, depth: &[f32], labels: &[u32]) -> Vec<u32> {
         let py = (pixel / width) as f32;
         let camera = [(px - cx) / fx * d, (py - cy) / fy * d, d];
         let scene = Pose::apply_rows(&p.scene_from_camera, camera);
-        if let Some(coords) = grid.voxel_of_point(scene) {
-            let voxel = grid.voxel_index(coords[0], coords[1], coords[2]);
-            let channel = label_channel(labels[pixel], p.image[2] != 0, p.classes() as u32) as usize;
-            hits[channel * n + voxel] += 1;
+        let Some(coords) = grid.voxel_of_point(scene) else { continue };
+        let voxel = grid.voxel_index(coords[0], coords[1], coords[2]);
+        let mut add = |channel: usize, units: u32| hits[channel * n + voxel] = hits[channel * n + voxel].wrapping_add(units);
+        match kind {
+            SEM_PROBS => {
+                let mut any = false;
+                for class in 0..k {
+                    let q = quantise_prob(values[pixel * k + class]);
+                    if q > 0 {
+                        add(1 + class, q);
+                        any = true;
+                    }
+                }
+                if !any {
+                    add(k + 1, HIT_UNIT);
+                }
+            }
+            SEM_FEATURES => {
+                for ch in 0..c {
+                    add(ch, quantise_feature(values[pixel * c + ch]));
+                }
+            }
+            _ => add(label_channel(labels[pixel], kind == SEM_LABELS, k as u32) as usize, HIT_UNIT),
         }
+        add(c, HIT_UNIT);
     }
     hits
 }
