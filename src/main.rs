@@ -3,6 +3,7 @@
 mod bench;
 // SYNTH mod demo;
 mod engine;
+mod eval;
 mod info;
 mod progress;
 mod run;
@@ -34,6 +35,9 @@ enum Command {
     /// Map a scene folder (or a list of them) into occupancy, labels, confidence, a PLY
     /// map, pictures and summary.json.
     Run(run::Args),
+    /// Score a run against EmbodiedScan-style ground truth: per-class and macro IoU,
+    /// precision, recall, F1, Dice, accuracy; continuous metrics with --record-steps.
+    Eval(eval::Args),
     /// Print the GPU adapters, the one memocc picks, and the limits that matter.
     Info,
     /// Milliseconds per frame of each pass and of the whole step, GPU against the CPU
@@ -64,6 +68,7 @@ fn main() -> Result<()> {
         // SYNTH Command::Demo(args) => demo::run(args),
         // SYNTH Command::Synth(args) => synth::run(args),
         Command::Run(args) => run::run(args),
+        Command::Eval(args) => eval::run(args),
         Command::Info => info::run(),
         Command::Bench(args) => bench::run(args),
         Command::Weights(WeightsCommand::Prior { classes, out }) => {

@@ -251,6 +251,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     let (mut waited, mut fusing) = (Duration::ZERO, Duration::ZERO);
     let mut skipped: Vec<Skip> = Vec::new();
     let mut steps: Vec<u8> = Vec::new();
+    let mut fused_indices: Vec<usize> = Vec::new();
     let mut clock = Instant::now();
     for (index, frame) in frames {
         waited += clock.elapsed();
@@ -271,8 +272,11 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
             }
             progress.println(format!("skipped frame {}: {}", skip.frame, skip.reason));
             skipped.push(skip);
-        } else if args.record_steps {
-            steps.extend(mapper.read_labels()?);
+        } else {
+            fused_indices.push(index);
+            if args.record_steps {
+                steps.extend(mapper.read_labels()?);
+            }
         }
         progress.inc(1);
         clock = Instant::now();
@@ -310,7 +314,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     let summary = json!({
         "scene": scene,
         "source": source.describe(),
-        "frames": { "read": order.len(), "fused": fused, "skipped": skipped.len(),
+        "frames": { "read": order.len(), "fused": fused, "skipped": skipped.len(), "fused_indices": fused_indices,
                     "skipped_frames": skipped.iter().map(|s| json!({ "frame": s.frame, "reason": s.reason })).collect::<Vec<_>>(),
                     "skip_reasons": reasons },
         "backend": backend.describe(),

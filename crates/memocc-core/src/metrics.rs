@@ -40,12 +40,27 @@ pub struct OccupancyCounts {
     pub tp: Vec<u64>,
     pub gt: Vec<u64>,
     pub pred: Vec<u64>,
+    /// Voxels inside the mask whose predicted label equals the true one, and all of them.
+    pub correct: u64,
+    pub evaluated: u64,
+}
+
+/// Per-entry scores derived from the counts (None where undefined: nothing predicted
+/// for precision, nothing true for recall, neither for F1).
+#[derive(Clone, Debug, PartialEq)]
+pub struct EntryScores {
+    pub iou: Option<f64>,
+    pub precision: Option<f64>,
+    pub recall: Option<f64>,
+    /// F1 of the voxel sets; for sets it equals the Dice coefficient 2|A∩B| / (|A|+|B|).
+    pub f1: Option<f64>,
+    pub dice: Option<f64>,
 }
 
 impl OccupancyCounts {
     pub fn new(classes: u32) -> Self {
         let n = classes as usize + 1;
-        OccupancyCounts { tp: vec![0; n], gt: vec![0; n], pred: vec![0; n] }
+        OccupancyCounts { tp: vec![0; n], gt: vec![0; n], pred: vec![0; n], correct: 0, evaluated: 0 }
     }
 
     pub fn classes(&self) -> u32 {
@@ -65,6 +80,8 @@ impl OccupancyCounts {
                 continue;
             }
             let p = if p == IGNORED { 0 } else { p };
+            self.evaluated += 1;
+            self.correct += (g == p) as u64;
             let (g_occ, p_occ) = (g != 0, p != 0);
             self.tp[0] += (g_occ && p_occ) as u64;
             self.gt[0] += g_occ as u64;
@@ -78,6 +95,43 @@ impl OccupancyCounts {
             }
         }
         Ok(())
+    }
+
+    /// Sum another set of counts into this one (counts add over scenes).
+    pub fn merge(&mut self, other: &OccupancyCounts) {
+        for j in 0..self.tp.len().min(other.tp.len()) {
+            self.tp[j] += other.tp[j];
+            self.gt[j] += other.gt[j];
+            self.pred[j] += other.pred[j];
+        }
+        self.correct += other.correct;
+        self.evaluated += other.evaluated;
+    }
+
+    /// Precision, recall, F1 and Dice per entry (entry 0: occupied vs empty).
+    pub fn scores(&self) -> Vec<EntryScores> {
+        let ratio = |a: u64, b: u64| (b > 0).then(|| a as f64 / b as f64);
+        self.iou()
+            .into_iter()
+            .enumerate()
+            .map(|(j, iou)| {
+                let (tp, gt, pred) = (self.tp[j], self.gt[j], self.pred[j]);
+                let dice = ratio(2 * tp, gt + pred);
+                EntryScores { iou, precision: ratio(tp, pred), recall: ratio(tp, gt), f1: dice, dice }
+            })
+            .collect()
+    }
+
+    /// Macro average of a score over the entries where it is defined (entry 0 included,
+    /// as the mean IoU).
+    pub fn macro_average(&self, score: impl Fn(&EntryScores) -> Option<f64>) -> f64 {
+        let kept: Vec<f64> = self.scores().iter().filter_map(score).collect();
+        kept.iter().sum::<f64>() / kept.len().max(1) as f64
+    }
+
+    /// Share of evaluated voxels whose label is right.
+    pub fn accuracy(&self) -> f64 {
+        self.correct as f64 / self.evaluated.max(1) as f64
     }
 
     /// IoU per entry, None where the union is empty (EmbodiedScan skips those).
@@ -98,5 +152,76 @@ impl OccupancyCounts {
         } else {
             kept.iter().sum::<f64>() / kept.len() as f64
         }
+    }
+}
+
+/// Continuous evaluation over a sequence (DESIGN.md section 8): the occupancy metric at
+/// every step over the OR of the visibility masks so far, the error propagation rate and
+/// the flicker. Feed the labels after each step with that step's visibility mask.
+#[derive(Clone, Debug)]
+pub struct ContinuousEval {
+    classes: u32,
+    truth: Vec<u8>,
+    seen_so_far: Vec<bool>,
+    previous: Option<Vec<u8>>,
+    /// mIoU after each step.
+    pub miou_per_step: Vec<f64>,
+    /// Voxels visible at t that were observed and wrong at t-1 (denominator), and those
+    /// still wrong at t.
+    pub wrong_before: u64,
+    pub still_wrong: u64,
+    /// Observed voxels at t-1 and t whose truth is static (denominator), and how many changed label.
+    pub observed_pairs: u64,
+    pub changed: u64,
+}
+
+impl ContinuousEval {
+    /// `truth`: dense labels without a mask (0 empty, 1..=K classes).
+    pub fn new(classes: u32, truth: Vec<u8>) -> Self {
+        let n = truth.len();
+        ContinuousEval { classes, truth, seen_so_far: vec![false; n], previous: None, miou_per_step: Vec::new(), wrong_before: 0, still_wrong: 0, observed_pairs: 0, changed: 0 }
+    }
+
+    pub fn step(&mut self, labels: &[u8], visible: &[bool]) -> Result<()> {
+        let n = self.truth.len();
+        if labels.len() != n || visible.len() != n {
+            return Err(Error::Config(format!("step has {} labels and {} mask voxels for a {n}-voxel truth", labels.len(), visible.len())));
+        }
+        let as_pred = |l: u8| if l == IGNORED { 0 } else { l };
+        if let Some(prev) = &self.previous {
+            for i in 0..n {
+                // Only errors the map had made count: a voxel never observed before is
+                // absent, not wrong.
+                let wrong_prev = prev[i] != IGNORED && as_pred(prev[i]) != self.truth[i];
+                if visible[i] && wrong_prev {
+                    self.wrong_before += 1;
+                    self.still_wrong += (as_pred(labels[i]) != self.truth[i]) as u64;
+                }
+                // The ground truth is one static scene here, so every label change of an
+                // observed voxel is flicker.
+                if prev[i] != IGNORED && labels[i] != IGNORED {
+                    self.observed_pairs += 1;
+                    self.changed += (prev[i] != labels[i]) as u64;
+                }
+            }
+        }
+        for (s, &v) in self.seen_so_far.iter_mut().zip(visible) {
+            *s |= v;
+        }
+        let masked: Vec<u8> = self.truth.iter().zip(&self.seen_so_far).map(|(&t, &s)| if s { t } else { IGNORED }).collect();
+        let mut counts = OccupancyCounts::new(self.classes);
+        counts.add(&masked, labels)?;
+        self.miou_per_step.push(counts.mean_iou());
+        self.previous = Some(labels.to_vec());
+        Ok(())
+    }
+
+    /// Lower is better: the share of errors that survive a new view of the voxel.
+    pub fn error_propagation_rate(&self) -> f64 {
+        self.still_wrong as f64 / self.wrong_before.max(1) as f64
+    }
+
+    pub fn flicker(&self) -> f64 {
+        self.changed as f64 / self.observed_pairs.max(1) as f64
     }
 }

@@ -1,34 +1,86 @@
-//! EmbodiedScan-style ground truth of a scene folder (`gt/occupancy.npy`,
-//! `gt/visible_occupancy.npy`, `gt/grid.json`), as the benchmark evaluates it.
+//! EmbodiedScan-style ground truth, from a scene folder (`gt/occupancy.npy`,
+//! `gt/visible_occupancy.npy`, `gt/grid.json`) or from an `occupancy.npy` file with its
+//! siblings; grids without a `grid.json` are the EmbodiedScan preset.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use memocc_core::metrics::dense_ground_truth;
+use memocc_core::GridSpec;
 
 use crate::grid_file::GridFile;
 use crate::npy::read_npy;
 use crate::{Error, Result};
 
-/// Dense labels of the scene's grid, 255 outside the union of the frames' visibility
-/// masks (the mask of a whole sequence is the OR of its images' masks).
-pub fn scene_ground_truth(scene: &Path, grid: &GridFile) -> Result<Vec<u8>> {
-    let rows_path = scene.join("gt/occupancy.npy");
-    let (shape, rows): (_, Vec<i64>) = read_npy(&rows_path)?;
-    if shape.len() != 2 || shape[1] != 4 {
-        return Err(Error::invalid(&rows_path, format!("expected shape (N, 4), found {shape:?}")));
-    }
-    let rows: Vec<[i64; 4]> = rows.chunks_exact(4).map(|r| [r[0], r[1], r[2], r[3]]).collect();
-    let masks_path = scene.join("gt/visible_occupancy.npy");
-    let (shape, masks): (_, Vec<bool>) = read_npy(&masks_path)?;
-    let n: usize = grid.dims.iter().map(|&d| d as usize).product();
-    if shape.len() != 4 || shape[1..] != grid.dims.map(|d| d as u64) {
-        return Err(Error::invalid(&masks_path, format!("masks of shape {shape:?} do not fit the grid {:?}", grid.dims)));
-    }
-    let mut visible = vec![false; n];
-    for mask in masks.chunks_exact(n) {
-        for (v, &m) in visible.iter_mut().zip(mask) {
-            *v |= m;
+pub struct GroundTruth {
+    pub grid: GridSpec,
+    /// Dense labels, no mask: 0 empty, 1..=K classes.
+    pub dense: Vec<u8>,
+    /// One visibility mask per image (T x N), when given.
+    pub masks: Option<Vec<bool>>,
+    pub source: PathBuf,
+}
+
+impl GroundTruth {
+    /// `path`: a scene folder with `gt/`, or an `occupancy.npy`.
+    pub fn read(path: &Path) -> Result<GroundTruth> {
+        let rows_path = if path.is_dir() { path.join("gt/occupancy.npy") } else { path.to_path_buf() };
+        let dir = rows_path.parent().unwrap_or(Path::new("."));
+        let grid_path = dir.join("grid.json");
+        let grid = if grid_path.exists() { GridFile::read(&grid_path)?.grid() } else { GridSpec::EMBODIEDSCAN };
+        let (shape, rows): (_, Vec<i64>) = read_npy(&rows_path)?;
+        if shape.len() != 2 || shape[1] != 4 {
+            return Err(Error::invalid(&rows_path, format!("expected shape (N, 4), found {shape:?}")));
         }
+        let rows: Vec<[i64; 4]> = rows.chunks_exact(4).map(|r| [r[0], r[1], r[2], r[3]]).collect();
+        let dense = dense_ground_truth(grid.dims, &rows, None).map_err(|e| Error::invalid(&rows_path, e.to_string()))?;
+        let masks_path = dir.join("visible_occupancy.npy");
+        let masks = if masks_path.exists() {
+            let (shape, masks): (_, Vec<bool>) = read_npy(&masks_path)?;
+            let dims = grid.dims.map(|d| d as u64);
+            let fits = (shape.len() == 4 && shape[1..] == dims) || (shape.len() == 3 && shape[..] == dims);
+            if !fits {
+                return Err(Error::invalid(&masks_path, format!("masks of shape {shape:?} do not fit the grid {:?}", grid.dims)));
+            }
+            Some(masks)
+        } else {
+            None
+        };
+        Ok(GroundTruth { grid, dense, masks, source: rows_path })
     }
-    dense_ground_truth(grid.dims, &rows, Some(&visible)).map_err(|e| Error::invalid(&rows_path, e.to_string()))
+
+    pub fn frames(&self) -> usize {
+        self.masks.as_ref().map_or(0, |m| m.len() / self.dense.len())
+    }
+
+    /// The mask of image `t`.
+    pub fn mask(&self, t: usize) -> Option<&[bool]> {
+        let n = self.dense.len();
+        self.masks.as_ref().and_then(|m| m.get(t * n..(t + 1) * n))
+    }
+
+    /// Dense labels, 255 outside the union of the masks of `frames` (all when None); no
+    /// masks: everything is evaluated.
+    pub fn masked(&self, frames: Option<&[usize]>) -> Vec<u8> {
+        let Some(masks) = &self.masks else { return self.dense.clone() };
+        let n = self.dense.len();
+        let all: Vec<usize> = (0..masks.len() / n).collect();
+        let mut visible = vec![false; n];
+        for &t in frames.unwrap_or(&all) {
+            if let Some(mask) = masks.get(t * n..(t + 1) * n) {
+                for (v, &m) in visible.iter_mut().zip(mask) {
+                    *v |= m;
+                }
+            }
+        }
+        self.dense.iter().zip(&visible).map(|(&d, &v)| if v { d } else { memocc_core::metrics::IGNORED }).collect()
+    }
+}
+
+/// Dense labels of a scene folder's grid, 255 outside the union of the frames' masks.
+pub fn scene_ground_truth(scene: &Path, grid: &GridFile) -> Result<Vec<u8>> {
+    let truth = GroundTruth::read(scene)?;
+    if truth.grid != grid.grid() {
+        return Err(Error::invalid(&truth.source, "the ground truth's grid differs from the scene's grid.json"));
+    }
+    Ok(truth.masked(None))
 }

@@ -137,3 +137,42 @@ pub fn slices(grid: &GridSpec, labels: &[u8], classes: &ClassList, title: &str) 
     draw_legend(&mut img, columns * tile_w + 12, header, &entries, classes);
     img
 }
+
+/// A line plot of one or more series over steps (x: step index), y in [0, 1], with a
+/// legend: e.g. mIoU over the frames of a sequence, one line per fusion mode.
+pub fn line_plot(title: &str, y_label: &str, series: &[(String, Vec<f64>)]) -> RgbImage {
+    let (w, h, left, top, bottom, right) = (720u32, 420u32, 56u32, 32u32, 40u32, 170u32);
+    let mut img = RgbImage::from_pixel(w, h, BACKGROUND);
+    draw_text(&mut img, 8, 10, title, 1, [0, 0, 0]);
+    let (pw, ph) = (w - left - right, h - top - bottom);
+    let steps = series.iter().map(|(_, v)| v.len()).max().unwrap_or(1).max(2);
+    for tick in 0..=4 {
+        let y = top + ph - tick * ph / 4;
+        fill(&mut img, left, y, pw, 1, [225, 225, 225]);
+        draw_text(&mut img, 8, y.saturating_sub(4), &format!("{:.2}", tick as f64 / 4.0), 1, [0, 0, 0]);
+    }
+    fill(&mut img, left, top, 1, ph, [0, 0, 0]);
+    fill(&mut img, left, top + ph, pw, 1, [0, 0, 0]);
+    draw_text(&mut img, left, h - 16, &format!("step (0..{})", steps - 1), 1, [0, 0, 0]);
+    draw_text(&mut img, left + pw / 2, h - 16, y_label, 1, [0, 0, 0]);
+    let at = |i: usize, v: f64| {
+        let x = left as f64 + i as f64 / (steps - 1) as f64 * pw as f64;
+        let y = (top + ph) as f64 - v.clamp(0.0, 1.0) * ph as f64;
+        (x, y)
+    };
+    for (s, (name, values)) in series.iter().enumerate() {
+        let colour = class_colour(3 + s as u32 * 5);
+        for i in 1..values.len() {
+            let ((x0, y0), (x1, y1)) = (at(i - 1, values[i - 1]), at(i, values[i]));
+            let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as u32).max(1);
+            for t in 0..=n {
+                let f = t as f64 / n as f64;
+                fill(&mut img, (x0 + f * (x1 - x0)) as u32, (y0 + f * (y1 - y0)) as u32, 2, 2, colour);
+            }
+        }
+        let ly = top + s as u32 * 14;
+        fill(&mut img, w - right + 10, ly + 4, 14, 3, colour);
+        draw_text(&mut img, w - right + 28, ly, name, 1, [0, 0, 0]);
+    }
+    img
+}
