@@ -57,3 +57,42 @@ fn dense_ground_truth_from_rows_and_mask() {
     assert!(dense_ground_truth([2, 2, 2], &[[2, 0, 0, 1]], None).unwrap_err().to_string().contains("outside"));
     assert!(dense_ground_truth([2, 2, 2], &rows, Some(&mask[..3])).is_err());
 }
+
+#[test]
+fn precision_recall_f1_dice_and_accuracy_by_hand() {
+    // Class 1: gt {0,1,2}, pred {0,1,3}: tp 2 -> precision 2/3, recall 2/3, F1 = Dice = 2/3.
+    // Class 2: gt {3}, pred {2}: tp 0 -> all 0.
+    let mut c = OccupancyCounts::new(2);
+    c.add(&[1, 1, 1, 2, 0], &[1, 1, 2, 1, 0]).unwrap();
+    let s = c.scores();
+    assert_eq!((s[1].precision, s[1].recall, s[1].f1, s[1].dice), (Some(2.0 / 3.0), Some(2.0 / 3.0), Some(2.0 / 3.0), Some(2.0 / 3.0)));
+    assert_eq!((s[2].precision, s[2].recall, s[2].f1), (Some(0.0), Some(0.0), Some(0.0)));
+    // Geometry: all four occupied voxels predicted occupied.
+    assert_eq!((s[0].precision, s[0].recall), (Some(1.0), Some(1.0)));
+    assert_eq!(c.accuracy(), 3.0 / 5.0);
+    let mut merged = OccupancyCounts::new(2);
+    merged.merge(&c);
+    merged.merge(&c);
+    assert_eq!(merged.tp, vec![8, 4, 0]);
+    assert_eq!(merged.accuracy(), 3.0 / 5.0);
+}
+
+#[test]
+fn error_propagation_and_flicker_by_hand() {
+    use memocc_core::metrics::ContinuousEval;
+    // Four voxels, truth [1, 1, 2, 0]. Step 0 sees voxels 0-2; step 1 sees 0-3.
+    let mut e = ContinuousEval::new(2, vec![1, 1, 2, 0]);
+    e.step(&[2, 1, 1, 255], &[true, true, true, false]).unwrap(); // 0 and 2 wrong, 3 unobserved
+    e.step(&[1, 1, 1, 0], &[true, true, true, true]).unwrap(); // 0 fixed, 2 still wrong
+    // Wrong at t-1 and visible at t: voxels 0 and 2 (3 was unobserved, not wrong); still wrong: 2.
+    assert_eq!((e.wrong_before, e.still_wrong), (2, 1));
+    assert_eq!(e.error_propagation_rate(), 0.5);
+    // Observed at both steps: 0, 1, 2; changed: 0.
+    assert_eq!((e.observed_pairs, e.changed), (3, 1));
+    assert!((e.flicker() - 1.0 / 3.0).abs() < 1e-12);
+    // Step 1 mIoU over the OR of the masks (all four voxels): geometry 3/3... recomputed.
+    let mut c = OccupancyCounts::new(2);
+    c.add(&[1, 1, 2, 0], &[1, 1, 1, 0]).unwrap();
+    assert_eq!(e.miou_per_step[1], c.mean_iou());
+    assert!(e.step(&[0; 3], &[true; 3]).is_err());
+}
