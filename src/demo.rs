@@ -11,10 +11,9 @@ use memocc_core::{ClassList, Frame, FusionMode, MapperConfig};
 use memocc_io::grid_file::GridFile;
 use memocc_io::ground_truth::scene_ground_truth;
 use memocc_io::{pictures, write_map_outputs, write_png, FrameFolder, FrameSource, SourceOptions};
-use rayon::prelude::*;
 use serde_json::json;
 
-use crate::engine::{map_frames, Backend, MapResult};
+use crate::engine::{decode_frames, map_frames, Backend, MapResult};
 use crate::progress::bar;
 
 #[derive(clap::Args)]
@@ -32,21 +31,6 @@ pub struct Args {
     /// Map on the CPU twins even when there is a GPU.
     #[arg(long)]
     cpu: bool,
-}
-
-/// Decode every frame on all cores.
-pub fn decode_frames(folder: &FrameFolder) -> Result<Vec<Frame>> {
-    let progress = bar(folder.len(), "decoding");
-    let frames = (0..folder.len())
-        .into_par_iter()
-        .map(|i| {
-            let frame = folder.load(i);
-            progress.inc(1);
-            frame
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    progress.finish_and_clear();
-    Ok(frames)
 }
 
 fn score(result: &MapResult, truth: &[u8], classes: &ClassList) -> Result<serde_json::Value> {

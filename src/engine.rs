@@ -95,3 +95,20 @@ pub fn map_frames(backend: &Backend, config: &MapperConfig, frames: &[Frame], mu
     let (labels, confidence) = (mapper.read_labels()?, mapper.read_confidence()?);
     Ok(MapResult { labels, confidence, fused: frames.len() - skipped.len(), skipped, elapsed: start.elapsed() })
 }
+
+/// Decode every frame of a folder on all cores, in order (decode once, fuse many).
+pub fn decode_frames(folder: &memocc_io::FrameFolder) -> Result<Vec<Frame>> {
+    use memocc_io::FrameSource;
+    use rayon::prelude::*;
+    let progress = crate::progress::bar(folder.len(), "decoding");
+    let frames = (0..folder.len())
+        .into_par_iter()
+        .map(|i| {
+            let frame = folder.load(i);
+            progress.inc(1);
+            frame
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    progress.finish_and_clear();
+    Ok(frames)
+}

@@ -2,6 +2,7 @@
 
 mod bench;
 // SYNTH mod demo;
+mod compare;
 mod engine;
 mod eval;
 mod info;
@@ -38,6 +39,9 @@ enum Command {
     /// Score a run against EmbodiedScan-style ground truth: per-class and macro IoU,
     /// precision, recall, F1, Dice, accuracy; continuous metrics with --record-steps.
     Eval(eval::Args),
+    /// Run every fusion mode over the same decoded frames of synthetic scenes and print
+    /// one table per input: mIoU, geometric IoU, error propagation rate, flicker, speed.
+    Compare(compare::Args),
     /// Print the GPU adapters, the one memocc picks, and the limits that matter.
     Info,
     /// Milliseconds per frame of each pass and of the whole step, GPU against the CPU
@@ -69,6 +73,7 @@ fn main() -> Result<()> {
         // SYNTH Command::Synth(args) => synth::run(args),
         Command::Run(args) => run::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Compare(args) => compare::run(args),
         Command::Info => info::run(),
         Command::Bench(args) => bench::run(args),
         Command::Weights(WeightsCommand::Prior { classes, out }) => {

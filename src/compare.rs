@@ -1,0 +1,121 @@
+//! `memocc compare`: every fusion mode over the same decoded frames (decode once, fuse
+//! many), scored with the EmbodiedScan metric and the continuous measures, one table per
+//! input, as text, Markdown and JSON.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context as _, Result};
+use memocc_core::metrics::{ContinuousEval, OccupancyCounts};
+use memocc_core::{ClassList, FusionMode, MapperConfig};
+use memocc_io::grid_file::GridFile;
+use memocc_io::ground_truth::GroundTruth;
+use memocc_io::{FrameFolder, SourceOptions};
+use serde_json::json;
+
+use crate::engine::{decode_frames, Backend};
+use crate::progress::bar;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Inputs: scene folders with gt/ (memocc synth), or files listing such folders (one
+    /// per line); each input gets one table, its scenes' counts summed.
+    #[arg(required = true)]
+    inputs: Vec<PathBuf>,
+    #[arg(long, default_value = "smec,mean,window:10,vote,bayes,logodds,smec-no-memory,smec-no-confidence,smec-write-only,smec-fixed-beta")]
+    fusion: String,
+    /// The label folder the mappers see.
+    #[arg(long, default_value = "label-pred")]
+    labels: String,
+    #[arg(long)]
+    backend: Option<String>,
+    /// Write the tables as JSON and Markdown (FILE.json, FILE.md).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+fn scenes_of(input: &Path) -> Result<Vec<PathBuf>> {
+    if input.is_dir() {
+        return Ok(vec![input.to_path_buf()]);
+    }
+    let text = std::fs::read_to_string(input).with_context(|| format!("reading {}", input.display()))?;
+    let base = input.parent().unwrap_or(Path::new("."));
+    Ok(text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(|l| base.join(l)).collect())
+}
+
+/// One mode's results over an input.
+struct Row {
+    fusion: FusionMode,
+    counts: OccupancyCounts,
+    epr: (u64, u64),
+    flicker: (u64, u64),
+    fusing: Duration,
+    frames: usize,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let modes: Vec<FusionMode> = args.fusion.split(',').map(|m| m.trim().parse()).collect::<Result<_, _>>()?;
+    let backend = Backend::pick(args.backend.as_deref())?;
+    let classes = ClassList::embodiedscan();
+    let mut tables = Vec::new();
+    let mut markdown = String::new();
+    for input in &args.inputs {
+        let scenes = scenes_of(input)?;
+        if scenes.is_empty() {
+            bail!("{}: no scenes", input.display());
+        }
+        let mut rows: Vec<Row> = modes
+            .iter()
+            .map(|&fusion| Row { fusion, counts: OccupancyCounts::new(classes.classes()), epr: (0, 0), flicker: (0, 0), fusing: Duration::ZERO, frames: 0 })
+            .collect();
+        for scene in &scenes {
+            let grid_file = GridFile::read(&scene.join("gt/grid.json"))?;
+            let truth = GroundTruth::read(scene)?;
+            let source = FrameFolder::open(scene, &SourceOptions { labels: Some(args.labels.clone().into()), ..Default::default() })?;
+            let frames = decode_frames(&source)?;
+            let mut config = MapperConfig::new(grid_file.grid(), classes.classes(), crate::weights::prior(classes.classes()));
+            config.scene_from_world = grid_file.scene_from_world();
+            let masked = truth.masked(None);
+            for row in rows.iter_mut() {
+                config.fusion = row.fusion;
+                let mut mapper = backend.mapper(&config)?;
+                let mut continuous = ContinuousEval::new(classes.classes(), truth.dense.clone());
+                let progress = bar(frames.len(), &format!("{}", row.fusion));
+                for (t, frame) in frames.iter().enumerate() {
+                    let start = Instant::now();
+                    mapper.integrate(frame)?;
+                    let labels = mapper.read_labels()?; // also waits for the GPU
+                    row.fusing += start.elapsed();
+                    let mask = truth.mask(t).with_context(|| format!("{}: no visibility mask for frame {t}", scene.display()))?;
+                    continuous.step(&labels, mask)?;
+                    progress.inc(1);
+                }
+                progress.finish_and_clear();
+                row.counts.add(&masked, &mapper.read_labels()?)?;
+                row.epr = (row.epr.0 + continuous.still_wrong, row.epr.1 + continuous.wrong_before);
+                row.flicker = (row.flicker.0 + continuous.changed, row.flicker.1 + continuous.observed_pairs);
+                row.frames += frames.len();
+            }
+        }
+        let title = format!("{} ({} scene{}, labels {}, {})", input.display(), scenes.len(), if scenes.len() == 1 { "" } else { "s" }, args.labels, backend.describe());
+        let ratio = |(a, b): (u64, u64)| a as f64 / b.max(1) as f64;
+        println!("\n{title}");
+        println!("{:<20} {:>7} {:>9} {:>7} {:>8} {:>9}", "fusion", "mIoU", "geom IoU", "EPR", "flicker", "ms/frame");
+        markdown += &format!("\n### {title}\n\n| fusion | mIoU | geometric IoU | error propagation rate | flicker | ms / frame |\n|---|---|---|---|---|---|\n");
+        let mut json_rows = Vec::new();
+        for r in &rows {
+            let (miou, geom, epr, flicker) = (r.counts.mean_iou(), r.counts.iou()[0].unwrap_or(f64::NAN), ratio(r.epr), ratio(r.flicker));
+            let ms = r.fusing.as_secs_f64() * 1e3 / r.frames.max(1) as f64;
+            println!("{:<20} {miou:>7.4} {geom:>9.4} {epr:>7.4} {flicker:>8.4} {ms:>9.1}", r.fusion.to_string());
+            markdown += &format!("| {} | {miou:.4} | {geom:.4} | {epr:.4} | {flicker:.4} | {ms:.1} |\n", r.fusion);
+            json_rows.push(json!({ "fusion": r.fusion.to_string(), "miou": miou, "geometric_iou": geom, "error_propagation_rate": epr, "flicker": flicker, "ms_per_frame": ms }));
+        }
+        tables.push(json!({ "input": input, "scenes": scenes, "labels": args.labels, "backend": backend.describe(), "rows": json_rows }));
+    }
+    println!("\n(ms/frame includes the per-frame label readback that continuous evaluation needs)");
+    if let Some(out) = &args.out {
+        memocc_io::write_bytes(&out.with_extension("json"), serde_json::to_string_pretty(&json!({ "tables": tables }))?.as_bytes())?;
+        memocc_io::write_bytes(&out.with_extension("md"), markdown.as_bytes())?;
+    }
+    Ok(())
+}
