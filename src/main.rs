@@ -5,6 +5,7 @@ mod bench;
 mod compare;
 mod engine;
 mod eval;
+mod eval_motion;
 mod info;
 mod progress;
 mod run;
@@ -42,11 +43,20 @@ enum Command {
     /// Run every fusion mode over the same decoded frames of synthetic scenes and print
     /// one table per input: mIoU, geometric IoU, error propagation rate, flicker, speed.
     Compare(compare::Args),
+    /// `run`, plus the fused (R, G, B, occupancy) volume (4, nx, ny, nz) and the label
+    /// volume as .npy: the input and target of a 3D U-Net trained on fused RGB-D.
+    ExportVolume(run::Args),
     /// Print the GPU adapters, the one memocc picks, and the limits that matter.
     Info,
     /// Milliseconds per frame of each pass and of the whole step, GPU against the CPU
     /// twins, on real RGB-D frames, in one run.
     Bench(bench::Args),
+    /// Trajectory errors against ground truth, as the TUM RGB-D benchmark defines them:
+    /// ATE after rigid alignment, RPE, mean translation and rotation errors.
+    EvalTraj(eval_motion::TrajArgs),
+    /// Depth-map errors (RMSE, MAE, REL) of a folder of 16-bit depth PNGs against
+    /// ground truth with the same file names, over pixels valid in both.
+    EvalDepth(eval_motion::DepthArgs),
     /// Weights files: write the hand-set prior.
     #[command(subcommand)]
     Weights(WeightsCommand),
@@ -72,8 +82,14 @@ fn main() -> Result<()> {
         // SYNTH Command::Demo(args) => demo::run(args),
         // SYNTH Command::Synth(args) => synth::run(args),
         Command::Run(args) => run::run(args),
+        Command::ExportVolume(mut args) => {
+            args.export_volume = true;
+            run::run(args)
+        }
         Command::Eval(args) => eval::run(args),
         Command::Compare(args) => compare::run(args),
+        Command::EvalTraj(args) => eval_motion::run_traj(args),
+        Command::EvalDepth(args) => eval_motion::run_depth(args),
         Command::Info => info::run(),
         Command::Bench(args) => bench::run(args),
         Command::Weights(WeightsCommand::Prior { classes, out }) => {

@@ -77,6 +77,57 @@ pub struct Args {
     /// Frames decoded ahead of the mapper, on worker threads.
     #[arg(long, default_value_t = 8)]
     prefetch: usize,
+    /// Set by `memocc export-volume`: also write volume.npy and labels.npy.
+    #[arg(skip)]
+    pub export_volume: bool,
+}
+
+/// Mean colour of the depth points in each voxel: each point looked up in the colour
+/// image through the colour camera's intrinsics (same pose: ScanNet registers the two,
+/// 7-Scenes users assume it).
+struct ColorVolume {
+    sums: Vec<[f64; 4]>,
+}
+
+impl ColorVolume {
+    fn add(&mut self, config: &MapperConfig, frame: &Frame) {
+        let (Some(depth), Some(color)) = (&frame.depth, &frame.color) else { return };
+        let rows = config.scene_from_world.mul(&frame.camera_to_world).rows_f32();
+        let (k, kc) = (frame.intrinsics, color.intrinsics);
+        for (p, &d) in depth.iter().enumerate() {
+            if !(d > 0.0 && d <= config.depth_max) {
+                continue;
+            }
+            let (x, y) = ((p as u32 % frame.width) as f32, (p as u32 / frame.width) as f32);
+            let camera = [(x - k.cx) / k.fx * d, (y - k.cy) / k.fy * d, d];
+            let (u, v) = ((kc.fx * camera[0] / d + kc.cx + 0.5).floor(), (kc.fy * camera[1] / d + kc.cy + 0.5).floor());
+            if !(u >= 0.0 && v >= 0.0 && u < color.width as f32 && v < color.height as f32) {
+                continue;
+            }
+            let Some(c) = config.grid.voxel_of_point(memocc_core::Pose::apply_rows(&rows, camera)) else { continue };
+            let at = (v as usize * color.width as usize + u as usize) * 3;
+            let s = &mut self.sums[config.grid.voxel_index(c[0], c[1], c[2])];
+            for ch in 0..3 {
+                s[ch] += color.rgb[at + ch] as f64 / 255.0;
+            }
+            s[3] += 1.0;
+        }
+    }
+
+    /// (R, G, B, occupancy) x (nx, ny, nz), channel-first as PyTorch's Conv3d takes it.
+    fn volume(&self, labels: &[u8]) -> Vec<f32> {
+        let n = labels.len();
+        let mut out = vec![0.0f32; 4 * n];
+        for (i, s) in self.sums.iter().enumerate() {
+            if s[3] > 0.0 {
+                for ch in 0..3 {
+                    out[ch * n + i] = (s[ch] / s[3]) as f32;
+                }
+            }
+            out[3 * n + i] = (labels[i] != 0 && labels[i] != 255) as u8 as f32;
+        }
+        out
+    }
 }
 
 /// `START:END:STEP` applied to `0..len`.
@@ -252,6 +303,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     let mut skipped: Vec<Skip> = Vec::new();
     let mut steps: Vec<u8> = Vec::new();
     let mut fused_indices: Vec<usize> = Vec::new();
+    let mut colors = args.export_volume.then(|| ColorVolume { sums: vec![[0.0; 4]; config.grid.voxel_count()] });
     let mut clock = Instant::now();
     for (index, frame) in frames {
         waited += clock.elapsed();
@@ -262,6 +314,9 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
             let fuse_start = Instant::now();
             let r = mapper.integrate(&frame);
             fusing += fuse_start.elapsed();
+            if let (Ok(()), Some(colors)) = (&r, colors.as_mut()) {
+                colors.add(&config, &frame);
+            }
             r
         });
         if let Err(e) = result {
@@ -291,6 +346,13 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     let write_start = Instant::now();
     let title = format!("{} ({}, {fused} frames)", scene.file_name().unwrap_or_default().to_string_lossy(), config.fusion);
     let mut outputs = write_map_outputs(out, &config.grid, &labels, &confidence, &labelling.classes, &title)?;
+    if let Some(colors) = &colors {
+        let d = config.grid.dims.map(|d| d as u64);
+        let (volume, labels_path) = (out.join("volume.npy"), out.join("labels.npy"));
+        write_npy(&volume, &[4, d[0], d[1], d[2]], &colors.volume(&labels))?;
+        write_npy(&labels_path, &d, &labels)?;
+        outputs.extend([volume, labels_path]);
+    }
     if args.record_steps {
         let path = out.join("steps.npy");
         let d = config.grid.dims;

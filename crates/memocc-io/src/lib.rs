@@ -13,6 +13,7 @@ pub mod pictures;
 pub mod ply;
 mod prefetch;
 mod source;
+pub mod trajectory_files;
 
 pub use atomic::{write_atomic, write_bytes};
 pub use error::{Error, Result};
@@ -21,3 +22,4 @@ pub use label_map::{LabelMap, LabelSpace};
 pub use map_outputs::{occupancy_rows, write_map_outputs, write_png};
 pub use prefetch::Prefetch;
 pub use source::{FrameFiles, FrameFolder, FrameSource, Layout, PixelValues, PoseFile, SourceOptions};
+pub use trajectory_files::{associate, read_trajectory};
