@@ -2,15 +2,15 @@
 //! mean-over-views baseline on the same noisy labels, scored as EmbodiedScan scores
 //! occupancy, with pictures. The first thing a new user runs.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context as _, Result};
 use memocc_core::metrics::OccupancyCounts;
-use memocc_core::{ClassList, Frame, FusionMode, MapperConfig};
+use memocc_core::{ClassList, FusionMode, MapperConfig};
 use memocc_io::grid_file::GridFile;
 use memocc_io::ground_truth::scene_ground_truth;
-use memocc_io::{pictures, write_map_outputs, write_png, FrameFolder, FrameSource, SourceOptions};
+use memocc_io::{pictures, write_map_outputs, write_png, FrameFolder, SourceOptions};
 use serde_json::json;
 
 use crate::engine::{decode_frames, map_frames, Backend, MapResult};

@@ -1,7 +1,7 @@
 //! memocc: semantic voxel occupancy mapping with hierarchical memory (MemOcc) on the GPU.
 
 mod bench;
-// SYNTH mod demo;
+mod demo;
 mod compare;
 mod engine;
 mod eval;
@@ -9,7 +9,7 @@ mod eval_motion;
 mod info;
 mod progress;
 mod run;
-// SYNTH mod synth;
+mod synth;
 mod weights;
 
 use std::path::PathBuf;
@@ -30,10 +30,10 @@ enum Command {
     /// Generate a synthetic room, map it with SmeC and with the mean baseline on noisy
     /// labels, score both against the ground truth, and write maps, pictures and
     /// summary.json.
-    // SYNTH Demo(demo::Args),
+    Demo(demo::Args),
     /// Write one procedural room as a ScanNet-style frame folder with EmbodiedScan
     /// ground truth.
-    // SYNTH Synth(synth::Args),
+    Synth(synth::Args),
     /// Map a scene folder (or a list of them) into occupancy, labels, confidence, a PLY
     /// map, pictures and summary.json.
     Run(run::Args),
@@ -79,8 +79,8 @@ fn main() -> Result<()> {
         std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     }
     match Cli::parse().command {
-        // SYNTH Command::Demo(args) => demo::run(args),
-        // SYNTH Command::Synth(args) => synth::run(args),
+        Command::Demo(args) => demo::run(args),
+        Command::Synth(args) => synth::run(args),
         Command::Run(args) => run::run(args),
         Command::ExportVolume(mut args) => {
             args.export_volume = true;
