@@ -1,0 +1,106 @@
+//! The first-user path end to end on synthetic scenes: `demo`, `synth` + `run` (the
+//! scene's grid by default), `eval` (grid check, continuous metrics, plot) and
+//! `compare`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn memocc(args: &[&str]) -> std::process::Output {
+    let o = Command::new(env!("CARGO_BIN_EXE_memocc")).args(args).env("XDG_RUNTIME_DIR", std::env::temp_dir()).output().unwrap();
+    o
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = memocc(args);
+    assert!(o.status.success(), "memocc {args:?} failed:\n{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("memocc-e2e-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+/// The CPU backend keeps these fast; the GPU engine is checked against it elsewhere.
+const CPU: [&str; 2] = ["--backend", "cpu"];
+
+#[test]
+fn demo_writes_both_scores_and_the_pictures() {
+    let out = temp("demo");
+    let stdout = ok(&["demo", "--out", out.to_str().unwrap(), "--frames", "12", "--cpu"]);
+    assert!(stdout.contains("smec") && stdout.contains("mean") && stdout.contains("mIoU"), "{stdout}");
+    let summary = json(&out.join("summary.json"));
+    for fusion in ["smec", "mean"] {
+        let miou = summary["fusion"][fusion]["miou"].as_f64().unwrap();
+        assert!(miou > 0.05 && miou <= 1.0, "{fusion} mIoU {miou}");
+    }
+    for f in ["occupancy.npy", "semantic.npy", "confidence.npy", "map.ply", "topdown.png", "slices.png", "topdown-truth.png", "scene/gt/grid.json"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn run_uses_the_scene_grid_and_eval_scores_it_continuously() {
+    let dir = temp("run-eval");
+    let scene = dir.join("scene");
+    ok(&["synth", "--seed", "3", "--frames", "10", "--out", scene.to_str().unwrap(), "--seg-noise", "0.2"]);
+    let out = dir.join("run");
+    let mut args = vec!["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--labels", "label-pred", "--record-steps"];
+    args.extend(CPU);
+    ok(&args);
+    let summary = json(&out.join("summary.json"));
+    let grid = json(&scene.join("gt/grid.json"));
+    assert_eq!(summary["grid"]["dims"], grid["dims"], "run must default to the scene's grid");
+    let run_miou = summary["metrics"]["miou"].as_f64().unwrap();
+
+    let plot = dir.join("steps.png");
+    let stdout = ok(&["eval", out.to_str().unwrap(), scene.to_str().unwrap(), "--plot", plot.to_str().unwrap()]);
+    assert!(stdout.contains("mean (macro)") && stdout.contains("error propagation rate"), "{stdout}");
+    let eval = json(&out.join("eval.json"));
+    assert!((eval["miou"].as_f64().unwrap() - run_miou).abs() < 1e-12, "eval and run disagree");
+    let steps = eval["continuous"][0]["miou_per_step"].as_array().unwrap();
+    assert_eq!(steps.len(), 10);
+    assert!((steps.last().unwrap().as_f64().unwrap() - run_miou).abs() < 1e-12, "the last step is the final map");
+    assert!(image::open(&plot).unwrap().width() > 100);
+
+    // A prediction on another grid is refused.
+    let other = dir.join("other");
+    let mut args = vec!["run", scene.to_str().unwrap(), "--out", other.to_str().unwrap(), "--labels", "label-pred", "--grid=-3.2,-3.2,-0.78,0.32,20,20,8"];
+    args.extend(CPU);
+    ok(&args);
+    let o = memocc(&["eval", other.to_str().unwrap(), scene.to_str().unwrap()]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("grid"), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn compare_prints_one_table_per_input() {
+    let dir = temp("compare");
+    for seed in [5, 6] {
+        ok(&["synth", "--seed", &seed.to_string(), "--frames", "6", "--out", dir.join(format!("s{seed}")).to_str().unwrap()]);
+    }
+    std::fs::write(dir.join("scenes.txt"), "s5\ns6\n").unwrap();
+    let out = dir.join("table");
+    let (list, single) = (dir.join("scenes.txt"), dir.join("s5"));
+    let mut args = vec!["compare", list.to_str().unwrap(), single.to_str().unwrap(), "--fusion", "smec,mean,window:3,vote,logodds", "--out", out.to_str().unwrap()];
+    args.extend(CPU);
+    let stdout = ok(&args);
+    assert_eq!(stdout.matches("geom IoU").count(), 2, "{stdout}");
+    let tables = json(&out.with_extension("json"));
+    assert_eq!(tables["tables"].as_array().unwrap().len(), 2);
+    assert_eq!(tables["tables"][0]["scenes"].as_array().unwrap().len(), 2);
+    for row in tables["tables"][0]["rows"].as_array().unwrap() {
+        for key in ["miou", "geometric_iou", "error_propagation_rate", "flicker", "ms_per_frame"] {
+            assert!(row[key].as_f64().is_some_and(f64::is_finite), "{key} in {row}");
+        }
+    }
+    let md = std::fs::read_to_string(out.with_extension("md")).unwrap();
+    assert!(md.contains("| smec |") && md.contains("| logodds |"), "{md}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
