@@ -370,7 +370,9 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     };
     let mut reasons = std::collections::BTreeMap::<String, usize>::new();
     for s in &skipped {
-        *reasons.entry(s.reason.split(':').next_back().unwrap_or("").trim().to_string()).or_default() += 1;
+        // Group by the problem, without the file it happened in.
+        let problem = s.reason.split_once(": ").map_or(s.reason.as_str(), |(_, p)| p);
+        *reasons.entry(problem.trim().to_string()).or_default() += 1;
     }
     let g = config.grid;
     let summary = json!({

@@ -95,3 +95,29 @@ fn three_d_match_reads_intrinsics_from_the_folder_above() {
     let max = depth.iter().cloned().fold(0.0, f32::max);
     assert!((max - 7.835).abs() < 1e-4, "3DMatch seq-01 frame 0 max depth is 7.835 m, read {max}");
 }
+
+#[test]
+fn replica_reader_applies_the_depth_scale_and_reads_traj() {
+    let Some(dir) = shared_data("nvblox-testdata/replica/office0") else { return };
+    let source = memocc_io::FrameFolder::open(&dir, &Default::default()).unwrap();
+    assert_eq!(source.layout, memocc_io::Layout::Replica);
+    assert_eq!(source.len(), 4);
+    assert_eq!(source.depth_scale, 6553.5);
+    assert_eq!((source.intrinsics.fx, source.intrinsics.cx, source.intrinsics.cy), (600.0, 599.5, 339.5));
+    let frame = source.load(0).unwrap();
+    assert_eq!((frame.width, frame.height), (1200, 680));
+    // Pose 0 is line 1 of traj.txt.
+    let first_line = std::fs::read_to_string(dir.join("traj.txt")).unwrap().lines().next().unwrap().to_string();
+    let v: Vec<f64> = first_line.split_whitespace().map(|t| t.parse().unwrap()).collect();
+    assert_eq!(frame.camera_to_world.0[0][3], v[3]);
+    assert_eq!(frame.camera_to_world.0[2][1], v[9]);
+    // Raw 16-bit values over 6553.5: a synthetic office is 0.5-10 m deep, not 6553 m.
+    let depth = frame.depth.unwrap();
+    let valid: Vec<f32> = depth.into_iter().filter(|&d| d > 0.0).collect();
+    let max = valid.iter().cloned().fold(0.0, f32::max);
+    assert!(valid.len() > 500_000 && max > 1.0 && max < 10.0, "{} valid pixels, max {max} m", valid.len());
+    let raw = image::open(dir.join("results/depth000000.png")).unwrap().into_luma16();
+    let (x, y) = (600, 340);
+    let d = source.load(0).unwrap().depth.unwrap()[(y * 1200 + x) as usize];
+    assert_eq!(d, raw.get_pixel(x, y).0[0] as f32 / 6553.5);
+}

@@ -324,3 +324,65 @@ fn probabilities_and_features_from_npy_folders() {
     assert!(err.contains("head"), "{err}");
     std::fs::remove_dir_all(&scene).unwrap();
 }
+
+#[test]
+fn half_the_frames_without_depth_are_counted_and_shards_split_scene_lists() {
+    let (scene, _) = scannet_fixture("scene0006_00", 6);
+    for i in [1, 3, 5] {
+        std::fs::remove_file(scene.join(format!("depth/{i}.png"))).unwrap();
+    }
+    let summary = run_ok(&scene, &scene.join("out"), &["--no-labels", "--grid=-2,-2,-0.2,0.2,20,20,12"]);
+    assert_eq!((summary["frames"]["read"].as_u64(), summary["frames"]["fused"].as_u64()), (Some(6), Some(3)));
+    assert_eq!(summary["frames"]["skip_reasons"]["missing: this frame has no depth image"], 3, "{}", summary["frames"]);
+
+    // Three scenes in two shards: shard 0 takes scenes 0 and 2, shard 1 scene 1.
+    let (b, _) = scannet_fixture("scene0007_00", 2);
+    let (c, _) = scannet_fixture("scene0008_00", 2);
+    let list = scene.join("scenes.txt");
+    std::fs::write(&list, format!("# three scenes\n{}\n{}\n{}\n", scene.display(), b.display(), c.display())).unwrap();
+    let out = scene.join("shards");
+    for shard in ["0/2", "1/2"] {
+        let o = memocc(&["run", "--scenes", list.to_str().unwrap(), "--shard", shard, "--out", out.to_str().unwrap(), "--backend", "cpu", "--no-labels", "--grid=-2,-2,-0.2,0.2,20,20,12"]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        let expect = if shard == "0/2" { "2 of 3 scenes" } else { "1 of 3 scenes" };
+        assert!(stderr.contains(expect), "{stderr}");
+    }
+    for d in [&scene, &b, &c] {
+        let name = d.file_name().unwrap();
+        assert!(out.join(name).join("summary.json").is_file(), "{name:?} has no output");
+    }
+    let o = memocc(&["run", "--scenes", list.to_str().unwrap(), "--shard", "2/2", "--out", out.to_str().unwrap()]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("0 <= i < n"));
+    for d in [&scene, &b, &c] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+#[test]
+fn export_volume_writes_colour_occupancy_and_labels() {
+    let (scene, _) = scannet_fixture("scene0009_00", 4);
+    let out = scene.join("volume");
+    let o = memocc(&["export-volume", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--backend", "cpu", "--no-labels", "--grid=-2,-2,-0.2,0.2,20,20,12"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (shape, volume): (_, Vec<f32>) = read_npy(&out.join("volume.npy")).unwrap();
+    assert_eq!(shape, vec![4, 20, 20, 12]);
+    let (_, labels): (_, Vec<u8>) = read_npy(&out.join("labels.npy")).unwrap();
+    let (_, semantic): (_, Vec<u8>) = read_npy(&out.join("semantic.npy")).unwrap();
+    assert_eq!(labels, semantic);
+    let n = 20 * 20 * 12;
+    let mut coloured = 0;
+    for i in 0..n {
+        let occupied = labels[i] != 0 && labels[i] != 255;
+        assert_eq!(volume[3 * n + i], occupied as u8 as f32, "occupancy channel at {i}");
+        if volume[i] > 0.0 {
+            coloured += 1;
+            // The fixture's colour images are all (120, 90, 60); JPEG moves them a little.
+            for (ch, want) in [120.0, 90.0, 60.0].into_iter().enumerate() {
+                assert!((volume[ch * n + i] * 255.0 - want).abs() < 6.0, "colour {ch} at {i}: {}", volume[ch * n + i] * 255.0);
+            }
+        }
+    }
+    assert!(coloured > 100, "only {coloured} coloured voxels");
+    std::fs::remove_dir_all(&scene).unwrap();
+}
