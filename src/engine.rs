@@ -37,14 +37,14 @@ impl Backend {
     pub fn mapper(&self, config: &MapperConfig) -> Result<AnyMapper> {
         Ok(match self {
             Backend::Gpu(ctx) => AnyMapper::Gpu(Box::new(memocc_gpu::Mapper::new(ctx, config.clone())?)),
-            Backend::Cpu => AnyMapper::Cpu(CpuMapper::new(config.clone())?),
+            Backend::Cpu => AnyMapper::Cpu(Box::new(CpuMapper::new(config.clone())?)),
         })
     }
 }
 
 pub enum AnyMapper {
     Gpu(Box<memocc_gpu::Mapper>),
-    Cpu(CpuMapper),
+    Cpu(Box<CpuMapper>),
 }
 
 impl AnyMapper {

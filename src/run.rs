@@ -107,8 +107,8 @@ impl ColorVolume {
             let Some(c) = config.grid.voxel_of_point(memocc_core::Pose::apply_rows(&rows, camera)) else { continue };
             let at = (v as usize * color.width as usize + u as usize) * 3;
             let s = &mut self.sums[config.grid.voxel_index(c[0], c[1], c[2])];
-            for ch in 0..3 {
-                s[ch] += color.rgb[at + ch] as f64 / 255.0;
+            for (sum, &value) in s.iter_mut().zip(&color.rgb[at..at + 3]) {
+                *sum += value as f64 / 255.0;
             }
             s[3] += 1.0;
         }

@@ -18,7 +18,7 @@ impl Lcg {
 fn write_u8_npy(path: &std::path::Path, data: &[u8]) {
     let header = "{'descr': '|u1', 'fortran_order': False, 'shape': (8, 6, 5), }";
     let mut h = header.to_string();
-    while (10 + h.len() + 1) % 64 != 0 {
+    while !(10 + h.len() + 1).is_multiple_of(64) {
         h.push(' ');
     }
     h.push('\n');
