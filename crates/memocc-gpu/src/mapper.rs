@@ -171,6 +171,7 @@ impl Mapper {
     pub fn integrate_profiled(&mut self, frame: &Frame) -> Result<StageTimes> {
         let mut times = StageTimes::default();
         let start = Instant::now();
+        self.config.check_frame(frame)?;
         self.upload(frame)?;
         self.ctx.queue.submit([]);
         self.ctx.wait()?;
@@ -199,8 +200,8 @@ impl Mapper {
 
     /// Write the frame's uniform, depth and labels; (re)allocate the per-pixel buffers
     /// when the image size changes.
+    /// Callers check the frame first (`MapperConfig::check_frame`).
     fn upload(&mut self, frame: &Frame) -> Result<()> {
-        self.config.check_frame(frame)?;
         let params = PassParams::new(&self.config, frame, self.frames);
         let pixels = frame.pixel_count();
         let values_len = frame.pixel_values().len();
