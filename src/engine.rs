@@ -70,6 +70,31 @@ impl AnyMapper {
             AnyMapper::Cpu(m) => m.read_confidence(),
         })
     }
+
+    /// Use a long-term memory bank for this scene (before its first frame).
+    pub fn attach_bank(&mut self, session: memocc_core::bank::BankSession) -> Result<()> {
+        match self {
+            AnyMapper::Gpu(m) => m.attach_bank(session)?,
+            AnyMapper::Cpu(m) => m.attach_bank(session)?,
+        }
+        Ok(())
+    }
+
+    /// What the scene's first frame retrieved.
+    pub fn bank_recall(&self) -> Option<&memocc_core::bank::Recall> {
+        match self {
+            AnyMapper::Gpu(m) => m.bank_recall(),
+            AnyMapper::Cpu(m) => m.bank_recall(),
+        }
+    }
+
+    /// End of the scene: the entry it contributes to the bank.
+    pub fn finish_scene(&mut self) -> Result<Option<memocc_core::bank::SceneMemory>> {
+        Ok(match self {
+            AnyMapper::Gpu(m) => m.finish_scene()?,
+            AnyMapper::Cpu(m) => m.finish_scene(),
+        })
+    }
 }
 
 /// The map after a sequence: labels, confidence, and what was skipped.

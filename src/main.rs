@@ -1,5 +1,6 @@
 //! memocc: semantic voxel occupancy mapping with hierarchical memory (MemOcc) on the GPU.
 
+mod bank;
 mod bench;
 mod demo;
 mod compare;
@@ -10,6 +11,7 @@ mod info;
 mod progress;
 mod run;
 mod synth;
+mod table7;
 mod weights;
 
 use std::path::PathBuf;
@@ -60,6 +62,10 @@ enum Command {
     /// Weights files: write the hand-set prior.
     #[command(subcommand)]
     Weights(WeightsCommand),
+    /// Long-term memory bank files: list, show, remove, compact; the lookup benchmark
+    /// and the Table VII experiment (TGI, w/o TGI, Neg-TGI) on synthetic rooms.
+    #[command(subcommand)]
+    Bank(bank::BankCommand),
 }
 
 #[derive(Subcommand)]
@@ -92,6 +98,7 @@ fn main() -> Result<()> {
         Command::EvalDepth(args) => eval_motion::run_depth(args),
         Command::Info => info::run(),
         Command::Bench(args) => bench::run(args),
+        Command::Bank(command) => bank::run(command),
         Command::Weights(WeightsCommand::Prior { classes, out }) => {
             weights::prior(classes).save(&out)?;
             println!("wrote the hand-set prior for {classes} classes to {}", out.display());

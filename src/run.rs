@@ -77,6 +77,8 @@ pub struct Args {
     /// Frames decoded ahead of the mapper, on worker threads.
     #[arg(long, default_value_t = 8)]
     prefetch: usize,
+    #[command(flatten)]
+    bank: crate::bank::RunBankArgs,
     /// Set by `memocc export-volume`: also write volume.npy and labels.npy.
     #[arg(skip)]
     pub export_volume: bool,
@@ -294,6 +296,10 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         config.features = Some(dim.with_context(|| format!("{}: no frame's features could be read", scene.display()))?);
     }
     let mut mapper = backend.mapper(&config)?;
+    let scene_bank = crate::bank::SceneBank::open(&args.bank, &config)?;
+    if let Some(b) = &scene_bank {
+        mapper.attach_bank(b.session()?)?;
+    }
 
     let geometry_only = labelling.options.labels.is_none() && labelling.options.values.is_none();
     let source: Arc<dyn FrameSource> = Arc::new(source);
@@ -337,6 +343,11 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         clock = Instant::now();
     }
     progress.finish_and_clear();
+    let scene_id = scene.file_name().unwrap_or(scene.as_os_str()).to_string_lossy().into_owned();
+    let bank_summary = match scene_bank {
+        Some(b) => b.finish(&mut mapper, &scene_id)?,
+        None => serde_json::Value::Null,
+    };
     let fused = order.len() - skipped.len();
     let finish_start = Instant::now();
     let (labels, confidence) = (mapper.read_labels()?, mapper.read_confidence()?);
@@ -390,6 +401,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
                      "total": start.elapsed().as_secs_f64() },
         "frames_per_second": fused as f64 / map_seconds.as_secs_f64(),
         "metrics": metrics,
+        "bank": bank_summary,
         "outputs": outputs,
     });
     memocc_io::write_bytes(&out.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
@@ -455,5 +467,18 @@ fn print_summary(s: &serde_json::Value) {
     );
     if let Some(miou) = s["metrics"]["miou"].as_f64() {
         println!("  mIoU {miou:.3} against gt/");
+    }
+    let b = &s["bank"];
+    if !b.is_null() {
+        let nearest = match b["nearest"]["similarity"].as_f64() {
+            Some(sim) => format!("nearest {} at similarity {sim:.3}", b["nearest"]["scene"].as_str().unwrap_or("?")),
+            None => "no entry to compare".into(),
+        };
+        let warm = b["warm_started_from"].as_str().map_or("no warm start".to_string(), |s| format!("warm-started from {s}"));
+        let written = match b["written"]["entry"].as_u64() {
+            Some(e) => format!("written back as entry {e} of {}", b["written"]["entries"]),
+            None => "not written back".into(),
+        };
+        println!("  bank {}: {nearest}, {warm}, {written}", b["file"].as_str().unwrap_or("?"));
     }
 }

@@ -19,6 +19,13 @@ pub enum Error {
     /// A frame that must not be fused; the caller skips and counts it.
     #[error("frame rejected: {0}")]
     InvalidFrame(String),
+    /// A long-term memory bank file that cannot be used (unreadable, wrong shapes, a
+    /// non-finite key, ...); `problem` says why. The file is left as it was.
+    #[error("memory bank {origin}: {problem}")]
+    Bank { origin: String, problem: String },
+    /// A well-formed bank made for another grid, channel count, key or token layout.
+    #[error("memory bank {origin} does not fit this mapper: {problem}")]
+    BankMismatch { origin: String, problem: String },
     /// A configuration that cannot work (grid too large, unknown fusion mode, ...).
     #[error("invalid configuration: {0}")]
     Config(String),

@@ -5,6 +5,7 @@
 // `!(a > b)` is deliberate throughout: it reads NaN as "no", as the shaders do.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod bank;
 pub mod camera;
 pub mod classes;
 pub mod config;
@@ -26,6 +27,6 @@ pub use depth_metrics::{depth_errors, DepthAccumulator, DepthErrors};
 pub use error::{Error, Result};
 pub use frame::{ColorImage, Frame, Semantics};
 pub use grid::GridSpec;
-pub use mapper::{CpuMapper, Intermediates, StageTimes};
+pub use mapper::{check_bank, CpuMapper, Intermediates, StageTimes};
 pub use trajectory::{align_rigid, trajectory_errors, TrajectoryErrors};
 pub use weights::{GateWeights, Head, Weights, WeightsKind, WeightsMeta};

@@ -4,6 +4,7 @@
 
 use std::time::{Duration, Instant};
 
+use crate::bank::{BankLayout, BankSession, Recall, SceneMemory};
 use crate::cpu::{self, fuse::MemoryState};
 use crate::params::{PassParams, UNOBSERVED};
 use crate::{Frame, MapperConfig, Result};
@@ -48,6 +49,7 @@ pub struct CpuMapper {
     frames: u32,
     last: Intermediates,
     times: StageTimes,
+    bank: Option<BankSession>,
 }
 
 impl CpuMapper {
@@ -55,7 +57,7 @@ impl CpuMapper {
         config.validate()?;
         let n = config.grid.voxel_count();
         let state = MemoryState::empty(n, config.channels() as usize, config.fusion.window_len() as usize);
-        Ok(CpuMapper { config, state, labels: vec![UNOBSERVED as u32; n], frames: 0, last: Intermediates::default(), times: StageTimes::default() })
+        Ok(CpuMapper { config, state, labels: vec![UNOBSERVED as u32; n], frames: 0, last: Intermediates::default(), times: StageTimes::default(), bank: None })
     }
 
     pub fn config(&self) -> &MapperConfig {
@@ -82,6 +84,17 @@ impl CpuMapper {
         let hits = if ray { Vec::new() } else { cpu::splat::splat(&p, &depth, &labels, values) };
         times.splat = lap();
         let obs = cpu::lift::lift(&p, &depth, &labels, values, &hits);
+        if let Some(session) = self.bank.as_mut() {
+            // The bank's key pool (and, at the scene's first frame, retrieval and the
+            // warm start) sit between lift and the gates, as on the GPU.
+            let layout = session.layout().clone();
+            let pooled = cpu::pool::pool(&layout.key_pool_params(0), &obs);
+            if let Some(token) = session.frame(&pooled)? {
+                let tau = session.options().tau_ret;
+                self.state.memory = cpu::upsample::upsample(&layout.upsample_params(Some(tau)), &token, Some(&obs));
+                self.state.confidence.iter_mut().for_each(|c| *c = 0.0);
+            }
+        }
         times.lift = lap();
         let (hidden, gates) = if self.config.fusion.uses_gates() {
             let w = &self.config.weights;
@@ -151,4 +164,44 @@ impl CpuMapper {
     pub fn intermediates(&self) -> &Intermediates {
         &self.last
     }
+
+    /// Use a long-term memory bank for this scene (DESIGN.md section 5; what happens is
+    /// in `bank::session`). Must come before the first frame; refused for a fusion mode
+    /// whose memory a token cannot warm-start, or a session made for another layout.
+    pub fn attach_bank(&mut self, session: BankSession) -> Result<()> {
+        check_bank(&self.config, self.frames, &session)?;
+        self.bank = Some(session);
+        Ok(())
+    }
+
+    /// The first frame's retrieval, once it ran.
+    pub fn bank_recall(&self) -> Option<&Recall> {
+        self.bank.as_ref().and_then(|s| s.recall())
+    }
+
+    /// End of the scene: the bank entry it contributes (scene key and `F_E(h)`), for the
+    /// caller to write back. None without a bank or when no frame saw anything; the
+    /// bank is detached either way.
+    pub fn finish_scene(&mut self) -> Option<SceneMemory> {
+        let session = self.bank.take()?;
+        let token = cpu::pool::pool(&session.layout().token_pool_params(), &self.state.memory);
+        session.finish(token)
+    }
+}
+
+/// Shared by both mappers: a bank fits when attached before the first frame, to a mode
+/// whose memory it can warm-start, with the mapper's grid and channels.
+pub fn check_bank(config: &MapperConfig, frames: u32, session: &BankSession) -> Result<()> {
+    if frames > 0 {
+        return Err(crate::Error::Config(format!("a memory bank must be attached before the first frame ({frames} already fused)")));
+    }
+    if !crate::bank::supports(config.fusion) {
+        return Err(crate::Error::Config(format!(
+            "fusion mode {} keeps no memory estimate a bank token can warm-start; use smec, smec-no-confidence, smec-write-only, smec-fixed-beta, mean or last",
+            config.fusion
+        )));
+    }
+    let layout = session.layout();
+    let want = BankLayout { grid: config.grid, channels: config.channels(), ..layout.clone() };
+    layout.check_same(&want, "(the bank given to the mapper)")
 }

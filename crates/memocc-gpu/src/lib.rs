@@ -2,6 +2,7 @@
 //! application's), pipelines built from `shaders/`, and the [`Mapper`] whose grids stay
 //! on the GPU between frames. Every pass has a CPU twin in `memocc_core::cpu`.
 
+pub mod bank_passes;
 mod buffers;
 mod context;
 mod error;

@@ -4,10 +4,12 @@
 
 use std::time::Instant;
 
+use memocc_core::bank::{BankSession, Recall, SceneMemory};
 use memocc_core::cpu::fuse::MemoryState;
 use memocc_core::params::PassParams;
 use memocc_core::{Frame, GridSpec, Intermediates, LiftMode, MapperConfig, StageTimes};
 
+use crate::bank_passes::GpuBank;
 use crate::buffers::{self, storage};
 use crate::pipelines::Pipelines;
 use crate::{Context, Result};
@@ -61,6 +63,7 @@ pub struct Mapper {
     inputs: Option<FrameInputs>,
     frames: u32,
     in_flight: std::collections::VecDeque<wgpu::SubmissionIndex>,
+    bank: Option<Box<GpuBank>>,
 }
 
 /// Frames queued on the GPU before `integrate` waits for the oldest: enough to keep
@@ -133,6 +136,7 @@ impl Mapper {
             inputs: None,
             frames: 0,
             in_flight: Default::default(),
+            bank: None,
         })
     }
 
@@ -158,7 +162,13 @@ impl Mapper {
         }
         self.upload(frame)?;
         let mut encoder = self.encoder();
-        for stage in [Stage::Splat, Stage::Lift, Stage::Gates, Stage::Fuse, Stage::Decode] {
+        for stage in [Stage::Splat, Stage::Lift] {
+            self.record(stage, &mut encoder);
+        }
+        if self.bank.is_some() {
+            self.record_bank(&mut encoder)?;
+        }
+        for stage in [Stage::Gates, Stage::Fuse, Stage::Decode] {
             self.record(stage, &mut encoder);
         }
         self.in_flight.push_back(self.ctx.queue.submit([encoder.finish()]));
@@ -169,6 +179,9 @@ impl Mapper {
     /// `integrate`, but each stage submitted and waited for on its own and timed: for
     /// benchmarks (the extra waits make the whole frame slower than `integrate`).
     pub fn integrate_profiled(&mut self, frame: &Frame) -> Result<StageTimes> {
+        if self.bank.is_some() {
+            return Err(memocc_core::Error::Config("integrate_profiled times the per-frame passes only; profile without a memory bank".into()).into());
+        }
         let mut times = StageTimes::default();
         let start = Instant::now();
         self.config.check_frame(frame)?;
@@ -192,6 +205,49 @@ impl Mapper {
         }
         self.frames += 1;
         Ok(times)
+    }
+
+    /// Between lift and the gates: pool this frame's key into its row; at the scene's
+    /// first frame, also retrieve (which needs the key on the host, so the frame so far
+    /// is submitted and the key read back) and, on a hit, warm-start the memory and
+    /// reset the confidence before the gates read them.
+    fn record_bank(&mut self, encoder: &mut wgpu::CommandEncoder) -> Result<()> {
+        let bank = self.bank.as_mut().expect("called with a bank");
+        bank.record_key_pool(&self.ctx, &self.params, &self.obs, encoder)?;
+        if !bank.session.awaits_first_frame() {
+            return Ok(());
+        }
+        let fresh = self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("memocc frame") });
+        self.ctx.queue.submit([std::mem::replace(encoder, fresh).finish()]);
+        let pooled: Vec<f32> = buffers::read(&self.ctx, "bank key rows", &bank.rows, bank.pooled_len())?;
+        if let Some(token) = bank.session.frame(&pooled)? {
+            bank.record_warm_start(&self.ctx, &token, encoder);
+            encoder.clear_buffer(&self.confidence, 0, None);
+        }
+        Ok(())
+    }
+
+    /// Use a long-term memory bank for this scene (DESIGN.md section 5; what happens is
+    /// in `memocc_core::bank::session`). Must come before the first frame.
+    pub fn attach_bank(&mut self, session: BankSession) -> Result<()> {
+        memocc_core::check_bank(&self.config, self.frames, &session)?;
+        self.bank = Some(Box::new(GpuBank::new(&self.ctx, session, &self.params, &self.obs, &self.memory)?));
+        Ok(())
+    }
+
+    /// The first frame's retrieval, once it ran.
+    pub fn bank_recall(&self) -> Option<&Recall> {
+        self.bank.as_ref().and_then(|b| b.session.recall())
+    }
+
+    /// End of the scene: the bank entry it contributes (scene key and `F_E(h)`), for the
+    /// caller to write back. None without a bank or when no frame saw anything; the bank
+    /// is detached either way.
+    pub fn finish_scene(&mut self) -> Result<Option<SceneMemory>> {
+        match self.bank.take() {
+            Some(bank) => bank.finish(&self.ctx),
+            None => Ok(None),
+        }
     }
 
     fn encoder(&self) -> wgpu::CommandEncoder {

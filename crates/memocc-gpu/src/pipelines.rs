@@ -12,12 +12,15 @@ macro_rules! shader_source {
         )
     };
 }
+pub(crate) use shader_source;
 
 /// How a pass uses binding i (binding 0 is always the `Params` uniform).
 #[derive(Clone, Copy)]
 pub(crate) enum Access {
     Read,
     ReadWrite,
+    /// A second uniform of the pass's own (the bank passes' `ResampleParams`).
+    Uniform,
 }
 
 pub(crate) struct Pass {
@@ -27,7 +30,7 @@ pub(crate) struct Pass {
 }
 
 impl Pass {
-    fn new(device: &wgpu::Device, module: &wgpu::ShaderModule, label: &'static str, entry: &str, storage: &[Access]) -> Pass {
+    pub(crate) fn new(device: &wgpu::Device, module: &wgpu::ShaderModule, label: &'static str, entry: &str, storage: &[Access]) -> Pass {
         let mut entries = vec![wgpu::BindGroupLayoutEntry {
             binding: 0,
             visibility: wgpu::ShaderStages::COMPUTE,
@@ -35,14 +38,14 @@ impl Pass {
             count: None,
         }];
         for (i, access) in storage.iter().enumerate() {
+            let ty = match access {
+                Access::Uniform => wgpu::BufferBindingType::Uniform,
+                _ => wgpu::BufferBindingType::Storage { read_only: matches!(access, Access::Read) },
+            };
             entries.push(wgpu::BindGroupLayoutEntry {
                 binding: i as u32 + 1,
                 visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Storage { read_only: matches!(access, Access::Read) },
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
+                ty: wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None },
                 count: None,
             });
         }

@@ -7,7 +7,9 @@ pub mod decode;
 pub mod fuse;
 pub mod gates;
 pub mod lift;
+pub mod pool;
 pub mod splat;
+pub mod upsample;
 
 use crate::params::{FEATURE_LIMIT, HIT_UNIT};
 

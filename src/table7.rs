@@ -1,0 +1,191 @@
+//! `memocc bank table7`: the paper's Table VII experiment (TGI, w/o TGI, Neg-TGI) on
+//! memocc-synth rooms.
+//!
+//! Each room is one `memocc_synth::generate` scene (its seed picks the room, the walk
+//! and the noise; labels are `label-pred/`, the segmentation-noise images). The walk
+//! goes about 1.3 times round the room, so its last frames come back to where it
+//! started: frames `0..revisit` are the first visit, mapped and written into one bank
+//! shared by all rooms; frames `revisit..revisit + first` are the re-entry, mapped
+//! three ways on the same decoded frames:
+//! - w/o TGI: a fresh start;
+//! - TGI: retrieve at the first re-entry frame, warm-start on a hit (delta, tau_ret);
+//! - Neg-TGI: warm-start from the least similar entry, always: another room's token.
+//!
+//! The score after each re-entry frame t is the EmbodiedScan occupancy mIoU (geometry
+//! entry included) over the union of the visibility masks of the re-entry frames so
+//! far, counts summed over the rooms; the table shows each step and their mean.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::{bail, Context as _, Result};
+use memocc_core::bank::{Bank, BankConfig, BankLayout, BankSession, RecallMode, RecallOptions};
+use memocc_core::metrics::OccupancyCounts;
+use memocc_core::{ClassList, FusionMode, MapperConfig};
+use memocc_io::grid_file::GridFile;
+use memocc_io::ground_truth::GroundTruth;
+use memocc_io::{FrameFolder, SourceOptions};
+use serde_json::json;
+
+use crate::engine::{decode_frames, Backend};
+use crate::progress::bar;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[arg(long, default_value_t = 8)]
+    rooms: usize,
+    /// Frames of each room's walk.
+    #[arg(long, default_value_t = 40)]
+    frames: usize,
+    /// First frame of the re-entry (default: 4/5 of the walk, back near its start).
+    #[arg(long)]
+    revisit: Option<usize>,
+    /// Re-entry frames scored.
+    #[arg(long, default_value_t = 4)]
+    first: usize,
+    #[arg(long, default_value = "smec")]
+    fusion: String,
+    #[arg(long, default_value_t = memocc_core::bank::DEFAULT_TAU_RET)]
+    tgi_tau: f32,
+    #[arg(long, default_value_t = memocc_core::bank::DEFAULT_THRESHOLD)]
+    bank_threshold: f32,
+    /// Token pooling X,Y,Z (voxels per token cell).
+    #[arg(long, default_value = "4,4,4")]
+    token_factor: String,
+    /// Share of labelled pixels the label-pred/ images get wrong.
+    #[arg(long, default_value_t = 0.25)]
+    seg_noise: f32,
+    /// Room r is memocc-synth seed `seed * 100 + r`.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    #[arg(long, default_value_t = 320)]
+    width: u32,
+    #[arg(long, default_value_t = 240)]
+    height: u32,
+    #[arg(long)]
+    backend: Option<String>,
+    /// Keep the generated rooms in this folder (default: a temporary one, removed).
+    #[arg(long)]
+    keep: Option<PathBuf>,
+    /// Also write the table as FILE.md and FILE.json.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+const SETTINGS: [&str; 3] = ["w/o TGI (fresh start)", "TGI (retrieved token)", "Neg-TGI (mismatched token)"];
+
+struct Scene {
+    frames: Vec<memocc_core::Frame>,
+    truth: GroundTruth,
+    config: MapperConfig,
+}
+
+fn make_room(args: &Args, r: usize, dir: &std::path::Path, classes: &ClassList) -> Result<Scene> {
+    let opts = memocc_synth::SynthOptions { seed: args.seed * 100 + r as u64, frames: args.frames, seg_noise: args.seg_noise, width: args.width, height: args.height, ..Default::default() };
+    memocc_synth::generate(&opts, dir, &|_, _| {})?;
+    let grid_file = GridFile::read(&dir.join("gt/grid.json"))?;
+    let folder = FrameFolder::open(dir, &SourceOptions { labels: Some("label-pred".into()), ..Default::default() })?;
+    let mut config = MapperConfig::new(grid_file.grid(), classes.classes(), crate::weights::prior(classes.classes()));
+    config.scene_from_world = grid_file.scene_from_world();
+    config.fusion = args.fusion.parse::<FusionMode>()?;
+    Ok(Scene { frames: decode_frames(&folder)?, truth: GroundTruth::read(dir)?, config })
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let revisit = args.revisit.unwrap_or(args.frames * 4 / 5);
+    if revisit == 0 || revisit + args.first > args.frames || args.first == 0 {
+        bail!("--revisit {revisit} + --first {} must fit in --frames {} after at least one first-visit frame", args.first, args.frames);
+    }
+    let backend = Backend::pick(args.backend.as_deref())?;
+    let classes = ClassList::embodiedscan();
+    let work = args.keep.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("memocc-table7-{}", std::process::id())));
+    let progress = bar(args.rooms, "generating rooms");
+    let scenes: Vec<Scene> = (0..args.rooms)
+        .map(|r| {
+            let s = make_room(&args, r, &work.join(format!("room-{r}")), &classes).with_context(|| format!("room {r}"));
+            progress.inc(1);
+            s
+        })
+        .collect::<Result<_>>()?;
+    progress.finish_and_clear();
+    if args.keep.is_none() {
+        let _ = std::fs::remove_dir_all(&work);
+    }
+    let config0 = &scenes.first().context("--rooms must be at least 1")?.config;
+    let token_factor = crate::bank::triple(&args.token_factor, "--token-factor")?;
+    let bank_config = BankConfig { threshold: args.bank_threshold, tau_ret: args.tgi_tau, token_factor, ..Default::default() };
+    let layout = BankLayout::new(config0.grid, config0.channels(), &bank_config)?;
+    let recall = |mode| RecallOptions { mode, ..RecallOptions::from_config(&bank_config) };
+
+    // First visits, written into one bank (each from an empty snapshot: no warm start).
+    let mut bank = Bank::new(layout.clone(), bank_config.capacity);
+    let empty = Arc::new(Bank::new(layout.clone(), bank_config.capacity));
+    let progress = bar(args.rooms * (revisit + 3 * args.first), "mapping");
+    for (r, scene) in scenes.iter().enumerate() {
+        let mut mapper = backend.mapper(&scene.config)?;
+        mapper.attach_bank(BankSession::new(empty.clone(), &layout, recall(RecallMode::Nearest))?)?;
+        for frame in &scene.frames[..revisit] {
+            mapper.integrate(frame)?;
+            progress.inc(1);
+        }
+        let mut memory = mapper.finish_scene()?.with_context(|| format!("room {r}: the first visit saw nothing"))?;
+        memory.scene_id = format!("room-{r}");
+        memory.apply(&mut bank)?;
+    }
+    let bank = Arc::new(bank);
+
+    // Re-entries, three ways each.
+    let steps = args.first;
+    let mut counts: Vec<Vec<OccupancyCounts>> = (0..3).map(|_| (0..steps).map(|_| OccupancyCounts::new(classes.classes())).collect()).collect();
+    let (mut hits, mut correct, mut sims) = (0usize, 0usize, Vec::new());
+    for (r, scene) in scenes.iter().enumerate() {
+        for (s, setting) in [None, Some(RecallMode::Nearest), Some(RecallMode::Mismatched)].into_iter().enumerate() {
+            let mut mapper = backend.mapper(&scene.config)?;
+            if let Some(mode) = setting {
+                mapper.attach_bank(BankSession::new(bank.clone(), &layout, recall(mode))?)?;
+            }
+            for (t, step_counts) in counts[s].iter_mut().enumerate() {
+                mapper.integrate(&scene.frames[revisit + t])?;
+                progress.inc(1);
+                if t == 0 && setting == Some(RecallMode::Nearest) {
+                    let rec = mapper.bank_recall().context("retrieval runs at the first frame")?;
+                    sims.push(rec.nearest.as_ref().map_or(f32::NAN, |h| h.similarity));
+                    hits += rec.used.is_some() as usize;
+                    correct += (rec.used_scene.as_deref() == Some(format!("room-{r}").as_str())) as usize;
+                }
+                let seen: Vec<usize> = (revisit..=revisit + t).collect();
+                step_counts.add(&scene.truth.masked(Some(&seen)), &mapper.read_labels()?)?;
+            }
+        }
+    }
+    progress.finish_and_clear();
+
+    let miou: Vec<Vec<f64>> = counts.iter().map(|per_step| per_step.iter().map(|c| c.mean_iou()).collect()).collect();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let title = format!(
+        "Table VII (memocc-synth): {} rooms re-entered at frame {revisit} of {}, mIoU over the first {steps} frames ({}, tau_ret {}, delta {}, tokens pooled by {:?}, label-pred at seg noise {}, {})",
+        args.rooms, args.frames, config0.fusion, args.tgi_tau, args.bank_threshold, token_factor, args.seg_noise, backend.describe()
+    );
+    let heads: String = (1..=steps).map(|t| format!(" step {t} |")).collect();
+    let mut md = format!("{title}\n\n| setting | mIoU (mean of steps 1..{steps}) |{heads}\n|---|---|{}\n", "---|".repeat(steps));
+    for (s, name) in SETTINGS.iter().enumerate() {
+        let cells: String = miou[s].iter().map(|m| format!(" {:.2} |", 100.0 * m)).collect();
+        md += &format!("| {name} | {:.2} |{cells}\n", 100.0 * mean(&miou[s]));
+    }
+    let finite: Vec<f32> = sims.iter().copied().filter(|s| s.is_finite()).collect();
+    md += &format!(
+        "\nTGI retrieval at the first re-entry frame: {hits} of {} hit (similarity >= {}), {correct} the right room; nearest similarity min {:.3}, mean {:.3}\n",
+        args.rooms,
+        args.bank_threshold,
+        finite.iter().copied().fold(f32::INFINITY, f32::min),
+        finite.iter().sum::<f32>() / finite.len().max(1) as f32
+    );
+    println!("{md}");
+    if let Some(out) = &args.out {
+        memocc_io::write_bytes(&out.with_extension("md"), md.as_bytes())?;
+        let rows: Vec<_> = SETTINGS.iter().enumerate().map(|(s, name)| json!({ "setting": name, "miou_mean": mean(&miou[s]), "miou_per_step": miou[s] })).collect();
+        let summary = json!({ "title": title, "rows": rows, "retrieval": { "hits": hits, "correct_room": correct, "similarities": sims } });
+        memocc_io::write_bytes(&out.with_extension("json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
+    }
+    Ok(())
+}
