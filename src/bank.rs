@@ -276,6 +276,7 @@ fn avx2() -> bool {
 }
 
 fn bench(sizes: &str, lookups: usize, dir: Option<&Path>) -> Result<()> {
+    anyhow::ensure!(lookups > 0, "--lookups must be at least 1");
     let sizes: Vec<usize> = sizes.split(',').map(|s| s.trim().parse()).collect::<Result<_, _>>().context("--sizes: expected N,N,...")?;
     // Tokens do not take part in a lookup: the smallest layout keeps the bench about keys.
     let grid = GridSpec { min: [0.0; 3], voxel: 1.0, dims: [4, 4, 2] };

@@ -119,11 +119,13 @@ fn a_writer_killed_mid_save_leaves_the_previous_bank_loadable_and_unchanged() {
         // was printed) or not at all; every key and token is the one written.
         let bank = Bank::load(&path).unwrap_or_else(|e| panic!("after kill {kills}: {e}"));
         expect.extend((0..saved).map(|i| format!("{tag}-{i}")));
-        if bank.len() == expect.len() + 1 {
+        // The kill may land after a save's rename but before its "saved" line.
+        let extra = bank.len() == expect.len() + 1;
+        if extra {
             expect.push(format!("{tag}-{saved}"));
         }
         check_entries(&bank, &expect);
-        if saved == 0 && bank.len() == expect.len() && std::fs::read(&path).unwrap() != before {
+        if saved == 0 && !extra && std::fs::read(&path).unwrap() != before {
             panic!("after kill {kills}: no save completed, yet the bank changed");
         }
     }

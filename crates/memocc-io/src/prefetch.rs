@@ -55,7 +55,9 @@ impl Prefetch {
                         s.next += 1;
                         s.next - 1
                     };
-                    let frame = source.load(order[position]);
+                    // A panic in a decoder must not leave the consumer waiting forever.
+                    let frame = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| source.load(order[position])))
+                        .unwrap_or_else(|_| Err(crate::Error::invalid(source.frame_name(order[position]), "the decoder panicked on this frame")));
                     shared.state.lock().unwrap().ready.insert(position, frame);
                     shared.changed.notify_all();
                 })

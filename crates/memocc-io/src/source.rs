@@ -132,7 +132,7 @@ impl FrameFolder {
                 return Err(Error::invalid(&folder, "label folder does not exist"));
             }
             for f in &mut source.frames {
-                f.labels = Some(folder.join(label_file_name(layout, &f.depth)));
+                f.labels = Some(folder.join(label_file_name(layout, &f.name, &f.depth)));
             }
         }
         source.label_map = options.label_map.clone();
@@ -224,11 +224,12 @@ fn detect(dir: &Path) -> Result<Layout> {
 
 /// The label image of a depth frame: ScanNet `depth/12.png` -> `12.png`, 7-Scenes
 /// `frame-000012.depth.png` -> `frame-000012.label.png`, Replica `depth000012.png` -> `label000012.png`.
-fn label_file_name(layout: Layout, depth: &Path) -> String {
+fn label_file_name(layout: Layout, frame_name: &str, depth: &Path) -> String {
     let name = depth.file_name().and_then(|n| n.to_str()).unwrap_or("");
     match layout {
         Layout::ScanNet => name.to_string(),
-        Layout::SevenScenes => name.replace(".depth.png", ".label.png"),
+        // The frame name keeps a `seq-XX/` prefix, so sequences do not share labels.
+        Layout::SevenScenes => format!("{frame_name}.label.png"),
         Layout::Replica => name.replacen("depth", "label", 1),
     }
 }
@@ -299,6 +300,9 @@ fn read_pixel_values(path: &Path) -> Result<(u32, u32, usize, Vec<f32>)> {
 fn resample_nearest<T: Copy>(path: &Path, ids: &[T], per_pixel: usize, from: (u32, u32), to: (u32, u32)) -> Result<Vec<T>> {
     if from == to {
         return Ok(ids.to_vec());
+    }
+    if from.0 == 0 || from.1 == 0 {
+        return Err(Error::invalid(path, format!("image is {}x{}: empty", from.0, from.1)));
     }
     let aspect = |(w, h): (u32, u32)| w as f64 / h as f64;
     if (aspect(from) / aspect(to) - 1.0).abs() > 0.01 {

@@ -156,6 +156,9 @@ impl Bank {
             }
             spans.insert(name, (data_start + info.data_offsets.0, data_start + info.data_offsets.1));
         }
+        if capacity == 0 {
+            return Err(bad("capacity 0: a bank holds at least one entry".to_string()));
+        }
         if m > capacity {
             return Err(bad(format!("{m} entries, more than its capacity {capacity}")));
         }
