@@ -6,6 +6,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod bank;
+mod atomic;
 pub mod camera;
 pub mod classes;
 pub mod config;

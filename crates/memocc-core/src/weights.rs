@@ -308,41 +308,17 @@ impl Weights {
         out
     }
 
-    /// Atomic save: write `<name>.tmp-<pid>` in the same folder, fsync, rename over the
-    /// target, fsync the folder, so a crash leaves the old file or the new one, never half
-    /// of one. Refuses weights that `load` would refuse, so no unloadable file is written.
+    /// Atomic save (`crate::atomic::replace_file`), so a crash leaves the old file or the
+    /// new one, never half of one. Refuses weights that `load` would refuse, so no
+    /// unloadable file is written.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let io = |p: &Path| {
-            let p = p.to_path_buf();
-            move |source| Error::Io { path: p, source }
-        };
         self.validate(&path.display().to_string())?;
-        let Some(name) = path.file_name() else {
-            let e = std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file name");
-            return Err(io(path)(e));
-        };
-        let dir = match path.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d,
-            _ => Path::new("."),
-        };
-        let mut tmp_name = name.to_os_string();
-        tmp_name.push(format!(".tmp-{}", std::process::id()));
-        let tmp = dir.join(tmp_name);
-        let written = (|| {
-            let mut f = File::create(&tmp)?;
-            f.write_all(&self.to_bytes())?;
-            f.sync_all()?;
-            drop(f);
-            std::fs::rename(&tmp, path)
-        })();
-        if let Err(e) = written {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(io(path)(e));
-        }
-        // The rename itself is only durable once the folder's entry is on disk.
-        #[cfg(unix)]
-        File::open(dir).and_then(|d| d.sync_all()).map_err(io(dir))?;
-        Ok(())
+        let bytes = self.to_bytes();
+        crate::atomic::replace_file(path, |tmp| {
+            let mut f = File::create(tmp)?;
+            f.write_all(&bytes)?;
+            f.sync_all()
+        })
     }
 
     /// Catches weights trained for another class set before they produce a garbage map.

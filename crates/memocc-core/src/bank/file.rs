@@ -21,7 +21,6 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
 
 use memmap2::Mmap;
@@ -74,12 +73,7 @@ pub fn lock_path(path: &Path) -> PathBuf {
     path.with_file_name(name)
 }
 
-fn folder(path: &Path) -> &Path {
-    match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    }
-}
+use crate::atomic::folder;
 
 impl Bank {
     /// Load and validate a bank file. See the module docs for what is checked.
@@ -218,21 +212,7 @@ impl Bank {
     /// Atomic save (module docs). Streams the tensors, copying mapped tokens straight
     /// from the old file, so saving a large bank needs no second copy in memory.
     pub fn save(&self, path: &Path) -> Result<()> {
-        static SAVES: AtomicU32 = AtomicU32::new(0);
-        let name = path.file_name().ok_or_else(|| io(path)(std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file name")))?;
-        let dir = folder(path);
-        let mut tmp_name = name.to_os_string();
-        tmp_name.push(format!(".tmp-{}-{}", std::process::id(), SAVES.fetch_add(1, Ordering::Relaxed)));
-        let tmp = dir.join(tmp_name);
-        let written = self.write_to(&tmp).and_then(|()| std::fs::rename(&tmp, path));
-        if let Err(e) = written {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(io(path)(e));
-        }
-        // The rename is durable only once the folder's entry is on disk.
-        #[cfg(unix)]
-        File::open(dir).and_then(|d| d.sync_all()).map_err(io(dir))?;
-        Ok(())
+        crate::atomic::replace_file(path, |tmp| self.write_to(tmp))
     }
 
     fn write_to(&self, tmp: &Path) -> std::io::Result<()> {
