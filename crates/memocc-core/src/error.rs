@@ -29,6 +29,13 @@ pub enum Error {
     /// A configuration that cannot work (grid too large, unknown fusion mode, ...).
     #[error("invalid configuration: {0}")]
     Config(String),
+    /// A brick coordinate that the 10-bit brick key cannot hold. Never wrapped: a wrapped
+    /// key would fuse a far-away surface into a brick near the origin.
+    #[error("brick {brick:?} lies more than {limit} bricks ({span_m} m) from the origin brick {origin:?}: use a larger voxel or move the origin brick")]
+    BrickOutOfRange { brick: [i32; 3], origin: [i32; 3], limit: i32, span_m: f32 },
+    /// A brick hash table or pool that cannot grow any further.
+    #[error("brick capacity: {0}")]
+    Capacity(String),
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

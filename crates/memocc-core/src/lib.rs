@@ -7,6 +7,7 @@
 
 pub mod bank;
 mod atomic;
+pub mod bricks;
 pub mod camera;
 pub mod classes;
 pub mod config;
@@ -19,6 +20,7 @@ mod mapper;
 pub mod metrics;
 pub mod params;
 pub mod trajectory;
+pub mod tsdf;
 pub mod weights;
 
 pub use camera::{Intrinsics, Pose};

@@ -7,8 +7,12 @@ pub mod decode;
 pub mod fuse;
 pub mod gates;
 pub mod lift;
+pub mod marching_cubes;
+pub mod marching_cubes_tables;
 pub mod pool;
 pub mod splat;
+pub mod tsdf_allocate;
+pub mod tsdf_integrate;
 pub mod upsample;
 
 use crate::params::{FEATURE_LIMIT, HIT_UNIT};

@@ -1,0 +1,111 @@
+//! CPU twin of shaders/tsdf_integrate.wgsl (one invocation per voxel of the frame's
+//! active bricks: workgroup = brick, 512 voxels).
+//!
+//! Per voxel (DESIGN.md 4b): the centre `brick * (8 voxel) + (local + 0.5) * voxel` goes
+//! to the camera and is projected with section 2's rounding; a centre closer than
+//! `depth_min`, outside the image, or on an invalid depth pixel is skipped, as is one
+//! more than `trunc` behind the measured depth (`sdf < -trunc`: occluded, unknown).
+//! Otherwise `tsdf_obs = min(1, sdf / trunc)` (so the fused value stays in [-1, 1]),
+//! `tsdf = (w * tsdf + tsdf_obs) / (w + 1)`, `w = min(w + 1, w_max)`. Every observation
+//! counts 1, as in Open3D's VoxelBlockGrid and KinectFusion. Once `w` reaches the cap the
+//! update keeps weighing the new sample 1 / (w_max + 1), so the volume can still follow
+//! a scene that changes (nvblox caps its weights for the same reason).
+//!
+//! Colour: the centre in the depth camera goes through `color_from_depth` (the frame's
+//! colour extrinsics; identity where the dataset registers colour to depth, as 7-Scenes
+//! is used in practice and memocc's `Frame` carries no extrinsics today) and the colour
+//! intrinsics. A projection behind the colour camera or outside the colour image (and
+//! every voxel of a frame without colour, whose colour size is 0 x 0) leaves the colour
+//! untouched while the TSDF is still updated. The colour is a running mean with its own
+//! count (see [`crate::bricks::TsdfLayers::color`]), capped like the weight.
+//!
+//! Colour pixels come as one `u32` per pixel, `r | g << 8 | b << 16` (what a shader
+//! reads from an RGBA8 upload), unpacked with shifts so both sides see the same bytes.
+
+use crate::bricks::{local_coords, BRICK_VOXELS};
+use crate::tsdf::TsdfParams;
+use crate::Pose;
+
+/// Pack an RGB byte image as the pass reads it (one u32 per pixel).
+pub fn pack_rgb(rgb: &[u8]) -> Vec<u32> {
+    rgb.chunks_exact(3).map(|c| c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16).collect()
+}
+
+/// Fuse one frame into the voxels of the `active` bricks (table entries from
+/// `tsdf_allocate`). `depth` is sanitised (0 = invalid); `color` is [`pack_rgb`] of the
+/// colour image (may be empty when the colour size in `p` is 0 x 0).
+#[allow(clippy::too_many_arguments)]
+pub fn tsdf_integrate(
+    p: &TsdfParams,
+    depth: &[f32],
+    color: &[u32],
+    table: &[u32],
+    coords: &[[i32; 4]],
+    active: &[u32],
+    tsdf: &mut [f32],
+    weight: &mut [f32],
+    rgbw: &mut [[f32; 4]],
+) {
+    let voxel = p.voxel[0];
+    let brick = p.voxel[2];
+    let [trunc, depth_min, _, w_max] = p.tsdf;
+    let [fx, fy, cx, cy] = p.depth_intrinsics;
+    let [cfx, cfy, ccx, ccy] = p.color_intrinsics;
+    let [width, height, cwidth, cheight] = p.image;
+    for &entry in active {
+        let slot = table[2 * entry as usize + 1] as usize;
+        let b = coords[slot];
+        let base = [b[0] as f32 * brick, b[1] as f32 * brick, b[2] as f32 * brick];
+        for local in 0..BRICK_VOXELS {
+            let l = local_coords(local);
+            let centre = [
+                base[0] + (l[0] as f32 + 0.5) * voxel,
+                base[1] + (l[1] as f32 + 0.5) * voxel,
+                base[2] + (l[2] as f32 + 0.5) * voxel,
+            ];
+            let c = Pose::apply_rows(&p.camera_from_scene, centre);
+            let z = c[2];
+            if !(z >= depth_min) {
+                continue;
+            }
+            let px = (fx * c[0] / z + cx + 0.5).floor();
+            let py = (fy * c[1] / z + cy + 0.5).floor();
+            if !(px >= 0.0 && px < width as f32 && py >= 0.0 && py < height as f32) {
+                continue;
+            }
+            let d = depth[py as usize * width as usize + px as usize];
+            if !(d > 0.0) {
+                continue;
+            }
+            let sdf = d - z;
+            if sdf < -trunc {
+                continue;
+            }
+            let obs = (sdf / trunc).min(1.0);
+            let v = slot * BRICK_VOXELS + local;
+            let w = weight[v];
+            tsdf[v] = (w * tsdf[v] + obs) / (w + 1.0);
+            weight[v] = (w + 1.0).min(w_max);
+
+            let k = Pose::apply_rows(&p.color_from_depth, c);
+            if !(k[2] > 0.0) {
+                continue;
+            }
+            let qx = (cfx * k[0] / k[2] + ccx + 0.5).floor();
+            let qy = (cfy * k[1] / k[2] + ccy + 0.5).floor();
+            if !(qx >= 0.0 && qx < cwidth as f32 && qy >= 0.0 && qy < cheight as f32) {
+                continue;
+            }
+            let rgb = color[qy as usize * cwidth as usize + qx as usize];
+            let sample = [(rgb & 0xFF) as f32, ((rgb >> 8) & 0xFF) as f32, ((rgb >> 16) & 0xFF) as f32];
+            let cur = rgbw[v];
+            let wc = cur[3];
+            rgbw[v] = [
+                (wc * cur[0] + sample[0]) / (wc + 1.0),
+                (wc * cur[1] + sample[1]) / (wc + 1.0),
+                (wc * cur[2] + sample[2]) / (wc + 1.0),
+                (wc + 1.0).min(w_max),
+            ];
+        }
+    }
+}

@@ -1,0 +1,252 @@
+//! The geometry layer's host side (DESIGN.md 4b): the configuration, the per-frame
+//! uniform [`TsdfParams`] every TSDF pass reads, the [`Mesh`] marching cubes produces,
+//! and [`TsdfVolume`], which drives the CPU twins frame by frame the way the GPU engine
+//! drives the shaders: allocate, grow and retry on overflow, integrate, extract.
+//!
+//! Choices, as Open3D's VoxelBlockGrid and nvblox make them unless said otherwise:
+//! bricks of 8^3 voxels; truncation in metres (the seed pipeline's 5 cm at 4.8 cm voxels,
+//! not Open3D's "4 voxels"); unit weight per observation capped at 255; colour a running
+//! mean with its own count; depth beyond `depth_max` (5 m) invalid; voxels closer than
+//! `depth_min` (0.1 m) to the camera not integrated.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::bricks::{BrickIndex, TsdfLayers, FLAG_OUT_OF_RANGE, FLAG_POOL_FULL, FLAG_TABLE_FULL};
+use crate::cpu::{marching_cubes, tsdf_allocate, tsdf_integrate};
+use crate::{Error, Frame, Pose, Result};
+
+/// What the geometry layer is asked to do.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TsdfConfig {
+    /// Voxel edge, metres (`--voxel`, default 0.048).
+    pub voxel: f32,
+    /// Truncation, metres (`--trunc`, default 0.05).
+    pub trunc: f32,
+    pub depth_min: f32,
+    /// `--depth-max`, default 5 m.
+    pub depth_max: f32,
+    /// Observation cap of the weights (default 255).
+    pub weight_max: f32,
+    /// Initial hash-table entries and pool bricks; both grow on demand.
+    pub table_capacity: u32,
+    pub pool_capacity: u32,
+    /// The brick keys are relative to (keys reach +-511 bricks from it).
+    pub origin_brick: [i32; 3],
+}
+
+impl Default for TsdfConfig {
+    fn default() -> Self {
+        TsdfConfig {
+            voxel: 0.048,
+            trunc: 0.05,
+            depth_min: 0.1,
+            depth_max: 5.0,
+            weight_max: 255.0,
+            table_capacity: 1 << 15,
+            pool_capacity: 1 << 13,
+            origin_brick: [0, 0, 0],
+        }
+    }
+}
+
+impl TsdfConfig {
+    /// Refuse settings that cannot give a surface: voxels outside 1 mm..1 m, a
+    /// truncation shorter than a voxel (the two voxels around a surface would not both
+    /// fall inside the band, and the mesh gets holes) or longer than 2 m, an empty depth
+    /// range, a weight cap below 1.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.voxel >= 0.001 && self.voxel <= 1.0) {
+            return Err(Error::Config(format!("--voxel {} m is outside 0.001..1 m", self.voxel)));
+        }
+        if !(self.trunc >= self.voxel && self.trunc <= 2.0) {
+            return Err(Error::Config(format!(
+                "--trunc {} m must lie between one voxel ({} m) and 2 m",
+                self.trunc, self.voxel
+            )));
+        }
+        if !(self.depth_min >= 0.0 && self.depth_max > self.depth_min && self.depth_max.is_finite()) {
+            return Err(Error::Config(format!("depth range [{}, {}] m is empty", self.depth_min, self.depth_max)));
+        }
+        if !(self.weight_max >= 1.0 && self.weight_max.is_finite()) {
+            return Err(Error::Config(format!("weight cap {} must be at least 1", self.weight_max)));
+        }
+        Ok(())
+    }
+}
+
+/// The per-frame uniform of the TSDF passes (`struct TsdfParams` in the shaders' prelude:
+/// change both together). Every field is a 16-byte row so std140 and std430 agree.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct TsdfParams {
+    /// voxel, 1 / voxel, brick edge (8 voxel), 1 / brick edge.
+    pub voxel: [f32; 4],
+    /// truncation (m), depth_min, depth_max, weight cap.
+    pub tsdf: [f32; 4],
+    /// fx, fy, cx, cy of the depth image.
+    pub depth_intrinsics: [f32; 4],
+    /// fx, fy, cx, cy of the colour image.
+    pub color_intrinsics: [f32; 4],
+    /// Rows of `T_cs`, scene to depth camera (integration).
+    pub camera_from_scene: [[f32; 4]; 3],
+    /// Rows of `T_sc`, depth camera to scene (allocation).
+    pub scene_from_camera: [[f32; 4]; 3],
+    /// Rows of the depth-to-colour camera extrinsics (identity for registered frames).
+    pub color_from_depth: [[f32; 4]; 3],
+    /// depth width, depth height, colour width, colour height (0 x 0: no colour).
+    pub image: [u32; 4],
+    /// hash capacity (a power of two), pool capacity (bricks), frame stamp, max probes.
+    pub table: [u32; 4],
+    /// origin brick x, y, z; unused.
+    pub origin: [i32; 4],
+}
+
+impl TsdfParams {
+    /// The uniform for `frame` over `index`. `stamp` must differ from every earlier
+    /// allocation's (it dedupes the active list); colour extrinsics are the identity
+    /// because `Frame` carries none.
+    pub fn new(config: &TsdfConfig, index: &BrickIndex, frame: &Frame, scene_from_world: &Pose, stamp: u32) -> TsdfParams {
+        let scene_from_camera = scene_from_world.mul(&frame.camera_to_world);
+        let camera_from_scene = scene_from_camera.rigid_inverse();
+        let k = &frame.intrinsics;
+        let (color_k, cw, ch) = match &frame.color {
+            Some(c) => (c.intrinsics, c.width, c.height),
+            None => (frame.intrinsics, 0, 0),
+        };
+        let brick = 8.0 * config.voxel;
+        TsdfParams {
+            voxel: [config.voxel, 1.0 / config.voxel, brick, 1.0 / brick],
+            tsdf: [config.trunc, config.depth_min, config.depth_max, config.weight_max],
+            depth_intrinsics: [k.fx, k.fy, k.cx, k.cy],
+            color_intrinsics: [color_k.fx, color_k.fy, color_k.cx, color_k.cy],
+            camera_from_scene: camera_from_scene.rows_f32(),
+            scene_from_camera: scene_from_camera.rows_f32(),
+            color_from_depth: Pose::IDENTITY.rows_f32(),
+            image: [frame.width, frame.height, cw, ch],
+            table: [index.capacity(), index.pool_capacity, stamp, crate::bricks::MAX_PROBES],
+            origin: [index.origin[0], index.origin[1], index.origin[2], 0],
+        }
+    }
+
+    /// Only the fields marching cubes reads (voxel sizes, table, origin).
+    pub fn for_mesh(config: &TsdfConfig, index: &BrickIndex) -> TsdfParams {
+        let brick = 8.0 * config.voxel;
+        TsdfParams {
+            voxel: [config.voxel, 1.0 / config.voxel, brick, 1.0 / brick],
+            tsdf: [config.trunc, config.depth_min, config.depth_max, config.weight_max],
+            table: [index.capacity(), index.pool_capacity, 0, crate::bricks::MAX_PROBES],
+            origin: [index.origin[0], index.origin[1], index.origin[2], 0],
+            ..TsdfParams::default()
+        }
+    }
+}
+
+/// A triangle mesh in the scene frame: per-vertex position, unit normal (toward free
+/// space) and colour; triangles counter-clockwise seen from free space.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Mesh {
+    pub positions: Vec<[f32; 3]>,
+    pub normals: Vec<[f32; 3]>,
+    pub colors: Vec<[u8; 3]>,
+    pub triangles: Vec<[u32; 3]>,
+}
+
+/// What integrating one frame did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FrameStats {
+    /// Bricks the frame touched (its active list).
+    pub active_bricks: usize,
+    /// Bricks allocated for the first time by this frame.
+    pub new_bricks: u32,
+    /// Allocation reruns after the hash table grew.
+    pub table_growths: u32,
+    /// Pool reallocations.
+    pub pool_growths: u32,
+}
+
+/// A TSDF + colour volume on sparse bricks, driven through the CPU twins.
+#[derive(Clone, Debug)]
+pub struct TsdfVolume {
+    pub config: TsdfConfig,
+    pub index: BrickIndex,
+    pub layers: TsdfLayers,
+    /// Allocation passes run so far (the stamp of the next one is this + 1).
+    passes: u32,
+}
+
+impl TsdfVolume {
+    pub fn new(config: TsdfConfig) -> Result<TsdfVolume> {
+        config.validate()?;
+        let index = BrickIndex::new(config.origin_brick, config.table_capacity, config.pool_capacity)?;
+        let layers = TsdfLayers::new(index.pool_capacity);
+        Ok(TsdfVolume { config, index, layers, passes: 0 })
+    }
+
+    /// Allocate and integrate one frame. A frame that must not be fused (lost tracking,
+    /// buffers of the wrong size) or that reaches beyond the key range is refused with
+    /// an error and leaves the TSDF untouched (bricks it allocated before the refusal
+    /// stay allocated and unobserved). Table and pool grow as needed: nothing is dropped.
+    pub fn integrate(&mut self, frame: &Frame, scene_from_world: &Pose) -> Result<FrameStats> {
+        frame.validate(crate::LiftMode::Depth)?;
+        let color = match &frame.color {
+            Some(c) => {
+                if c.rgb.len() != c.width as usize * c.height as usize * 3 {
+                    return Err(Error::InvalidFrame(format!("colour has {} bytes for {}x{} RGB", c.rgb.len(), c.width, c.height)));
+                }
+                tsdf_integrate::pack_rgb(&c.rgb)
+            }
+            None => Vec::new(),
+        };
+        let depth = frame.sanitized_depth(self.config.depth_max);
+        let mut stats = FrameStats::default();
+        let before = self.index.count;
+        self.index.keep_load_low()?;
+        let (params, active) = loop {
+            self.passes += 1;
+            let params = TsdfParams::new(&self.config, &self.index, frame, scene_from_world, self.passes);
+            let out = tsdf_allocate::tsdf_allocate(&params, &depth, &mut self.index);
+            if out.flags & FLAG_OUT_OF_RANGE != 0 {
+                let b = out.out_of_range.unwrap_or_default();
+                return Err(self.index.out_of_range(b, self.config.voxel));
+            }
+            if out.flags & FLAG_POOL_FULL != 0 {
+                self.index.grow_pool(self.index.count)?;
+                self.layers.grow(self.index.pool_capacity);
+                stats.pool_growths += 1;
+            }
+            if out.flags & FLAG_TABLE_FULL != 0 {
+                // Keys that found no entry are missing: grow and rerun (inserts are idempotent).
+                self.index.grow_table(self.index.capacity() * 2)?;
+                stats.table_growths += 1;
+                continue;
+            }
+            // The pool may have grown: the uniform must carry the capacity integration sees.
+            let params = TsdfParams::new(&self.config, &self.index, frame, scene_from_world, self.passes);
+            break (params, out.active);
+        };
+        let TsdfLayers { tsdf, weight, color: rgbw } = &mut self.layers;
+        tsdf_integrate::tsdf_integrate(&params, &depth, &color, &self.index.table, &self.index.coords, &active, tsdf, weight, rgbw);
+        stats.active_bricks = active.len();
+        stats.new_bricks = self.index.count - before;
+        Ok(stats)
+    }
+
+    /// Marching cubes over every allocated brick.
+    pub fn mesh(&self) -> Mesh {
+        let params = TsdfParams::for_mesh(&self.config, &self.index);
+        marching_cubes::marching_cubes(&params, &self.index, &self.layers)
+    }
+
+    /// Bricks allocated.
+    pub fn bricks(&self) -> u32 {
+        self.index.allocated()
+    }
+
+    /// Bytes the index and layers would take on the GPU, per allocated voxel.
+    pub fn bytes_per_voxel(&self) -> f64 {
+        let voxels = self.index.allocated() as f64 * 512.0;
+        let index = self.index.table.len() * 4 + self.index.stamps.len() * 4 + self.index.coords.len() * 16;
+        let layers = self.index.pool_capacity as usize * 512 * TsdfLayers::BYTES_PER_VOXEL;
+        (index + layers) as f64 / voxels.max(1.0)
+    }
+}
