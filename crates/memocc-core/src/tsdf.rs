@@ -42,8 +42,8 @@ impl Default for TsdfConfig {
             depth_min: 0.1,
             depth_max: 5.0,
             weight_max: 255.0,
-            table_capacity: 1 << 15,
-            pool_capacity: 1 << 13,
+            table_capacity: 1 << 12,
+            pool_capacity: 1 << 10,
             origin_brick: [0, 0, 0],
         }
     }

@@ -8,6 +8,7 @@ mod image_files;
 pub mod label_map;
 mod layouts;
 mod map_outputs;
+pub mod mesh_ply;
 pub mod npy;
 pub mod pictures;
 pub mod ply;

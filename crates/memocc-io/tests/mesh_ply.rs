@@ -1,0 +1,62 @@
+//! `mesh.ply` reads back as a PLY reader parses it: header, counts, records.
+
+use memocc_core::tsdf::Mesh;
+use memocc_io::mesh_ply::write_mesh_ply;
+
+fn tetrahedron() -> Mesh {
+    Mesh {
+        positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        normals: vec![[-0.577, -0.577, -0.577], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        colors: vec![[255, 0, 0], [0, 255, 0], [0, 0, 255], [7, 8, 9]],
+        triangles: vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+    }
+}
+
+#[test]
+fn mesh_ply_reads_back() {
+    let dir = std::env::temp_dir().join(format!("memocc-io-mesh-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("mesh.ply");
+    let mesh = tetrahedron();
+    write_mesh_ply(&path, &mesh, "voxel 0.048 m, scene frame").unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let end = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let header = std::str::from_utf8(&bytes[..end]).unwrap();
+    let lines: Vec<&str> = header.lines().collect();
+    assert_eq!(&lines[..2], &["ply", "format binary_little_endian 1.0"]);
+    let count = |element: &str| -> usize {
+        let line = lines.iter().find(|l| l.starts_with(&format!("element {element} "))).unwrap();
+        line.split_whitespace().nth(2).unwrap().parse().unwrap()
+    };
+    assert_eq!((count("vertex"), count("face")), (4, 4));
+    let props: Vec<&str> = lines.iter().filter(|l| l.starts_with("property")).copied().collect();
+    assert_eq!(
+        props,
+        [
+            "property float x", "property float y", "property float z",
+            "property float nx", "property float ny", "property float nz",
+            "property uchar red", "property uchar green", "property uchar blue",
+            "property list uchar int vertex_indices",
+        ]
+    );
+    let body = &bytes[end..];
+    assert_eq!(body.len(), 4 * 27 + 4 * 13);
+    let f32_at = |o: usize| f32::from_le_bytes(body[o..o + 4].try_into().unwrap());
+    assert_eq!((f32_at(27), f32_at(27 + 12)), (1.0, 1.0));
+    assert_eq!(&body[3 * 27 + 24..3 * 27 + 27], &[7, 8, 9]);
+    let faces = &body[4 * 27..];
+    for (i, t) in mesh.triangles.iter().enumerate() {
+        let f = &faces[13 * i..13 * i + 13];
+        assert_eq!(f[0], 3);
+        let idx: Vec<u32> = (0..3).map(|k| i32::from_le_bytes(f[1 + 4 * k..5 + 4 * k].try_into().unwrap()) as u32).collect();
+        assert_eq!(idx, t.to_vec());
+    }
+    // A mesh whose triangles index past its vertices is refused, and the old file stays.
+    let mut bad = mesh.clone();
+    bad.triangles.push([0, 1, 4]);
+    assert!(write_mesh_ply(&path, &bad, "").is_err());
+    assert_eq!(std::fs::read(&path).unwrap(), bytes);
+    let leftovers = std::fs::read_dir(&dir).unwrap().count();
+    assert_eq!(leftovers, 1, "a temporary file was left behind");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
