@@ -352,7 +352,9 @@ fn tsdf_allocate_marks_every_brick_the_band_crosses() {
 }
 
 /// Brick coordinates to (tsdf, weight, colour) of all 512 voxels.
-fn voxel_map(volume: &TsdfVolume) -> BTreeMap<[i32; 3], Vec<(f32, f32, [f32; 4])>> {
+type VoxelMap = BTreeMap<[i32; 3], Vec<(f32, f32, [f32; 4])>>;
+
+fn voxel_map(volume: &TsdfVolume) -> VoxelMap {
     let l = &volume.layers;
     volume
         .index

@@ -78,8 +78,8 @@ pub fn marching_cubes_classify(
     let t = tables();
     let mut cases = vec![0u32; bricks * BRICK_VOXELS];
     let mut edges = vec![0u32; bricks * BRICK_VOXELS];
-    for slot in 0..bricks {
-        let nb = neighbour_slots(p, table, coords[slot]);
+    for (slot, &b) in coords.iter().enumerate().take(bricks) {
+        let nb = neighbour_slots(p, table, b);
         'voxel: for local in 0..BRICK_VOXELS {
             let l = local_coords(local);
             let mut case = 0usize;
@@ -159,8 +159,7 @@ pub fn marching_cubes_emit(
     let t = tables();
     let (voxel, brick) = (p.voxel[0], p.voxel[2]);
     let (tsdf, weight, rgbw) = (&layers.tsdf, &layers.weight, &layers.color);
-    for slot in 0..cases.len() / BRICK_VOXELS {
-        let b = coords[slot];
+    for (slot, &b) in coords.iter().enumerate().take(cases.len() / BRICK_VOXELS) {
         let nb = neighbour_slots(p, table, b);
         let base = [b[0] as f32 * brick, b[1] as f32 * brick, b[2] as f32 * brick];
         for local in 0..BRICK_VOXELS {

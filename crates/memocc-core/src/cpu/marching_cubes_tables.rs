@@ -159,14 +159,14 @@ mod tests {
             let used: u16 = tris.iter().flatten().fold(0, |m, &e| m | 1 << e);
             assert_eq!(used, t.edge_mask[case], "case {case}");
         }
-        for corner in 0..8 {
+        for (corner, at) in CORNERS.iter().enumerate() {
             let case = 1 << corner;
             let tri: [usize; 3] = std::array::from_fn(|k| t.triangles[case][k] as usize);
             let [a, b, c] = tri.map(midpoint);
             let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
             let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
             let n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
-            let away: f32 = (0..3).map(|k| n[k] * (a[k] - CORNERS[corner][k] as f32)).sum();
+            let away: f32 = (0..3).map(|k| n[k] * (a[k] - at[k] as f32)).sum();
             assert!(away > 0.0, "corner {corner}: triangle {tri:?} faces the inside");
             let flipped = 0xFF ^ case;
             let f: [usize; 3] = std::array::from_fn(|k| t.triangles[flipped][k] as usize);
@@ -174,7 +174,7 @@ mod tests {
             let u2 = [b2[0] - a2[0], b2[1] - a2[1], b2[2] - a2[2]];
             let v2 = [c2[0] - a2[0], c2[1] - a2[1], c2[2] - a2[2]];
             let n2 = [u2[1] * v2[2] - u2[2] * v2[1], u2[2] * v2[0] - u2[0] * v2[2], u2[0] * v2[1] - u2[1] * v2[0]];
-            let toward: f32 = (0..3).map(|k| n2[k] * (a2[k] - CORNERS[corner][k] as f32)).sum();
+            let toward: f32 = (0..3).map(|k| n2[k] * (a2[k] - at[k] as f32)).sum();
             assert!(toward < 0.0, "corner {corner} alone outside: triangle faces the inside");
         }
     }
