@@ -1,5 +1,7 @@
-// Pass 5, per voxel (CPU twin: memocc_core::cpu::decode): the label of each voxel:
-// 0 free, 1..K a class, K+1 occupied with unknown class, 255 never observed (c = 0).
+// Pass 5, per word of LABELS_PER_WORD voxels (CPU twin: memocc_core::cpu::decode): the
+// label of each voxel: 0 free, 1..K a class, K+1 occupied with unknown class, 255 never
+// observed (c = 0), as bytes packed four to a u32 (voxel i in byte i % 4, little end
+// first), so a readback moves a byte per voxel and the buffer reads as u8 on the host.
 // With a head: argmax of Conv3d(C -> K+1, 1x1x1)(r). Without: occupied when occupied
 // evidence beats free evidence (logodds: log-odds > 0), label the strongest class;
 // bayes holds log-scores and takes the plain argmax.
@@ -8,7 +10,7 @@
 @group(0) @binding(2) var<storage, read> readout: array<f32>;
 @group(0) @binding(3) var<storage, read> confidence: array<f32>;
 @group(0) @binding(4) var<storage, read> aux: array<f32>;
-@group(0) @binding(5) var<storage, read_write> labels: array<u32>;
+@group(0) @binding(5) var<storage, read_write> labels: array<u32>; // packed, see above
 
 fn r_at(k: u32, voxel: u32) -> f32 {
     return readout[k * voxel_count() + voxel];
@@ -69,18 +71,27 @@ fn decode_evidence(voxel: u32) -> u32 {
     return best;
 }
 
+fn decode_voxel(voxel: u32) -> u32 {
+    if (!(confidence[voxel] > 0.0)) {
+        return UNOBSERVED;
+    }
+    if (params.memory.z != 0.0) {
+        return decode_head(voxel);
+    }
+    return decode_evidence(voxel);
+}
+
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
-    let voxel = thread_index(wg, num_wg, local);
-    if (voxel >= voxel_count()) {
+    let word = thread_index(wg, num_wg, local);
+    let first = word * LABELS_PER_WORD;
+    if (first >= voxel_count()) {
         return;
     }
-    if (!(confidence[voxel] > 0.0)) {
-        labels[voxel] = UNOBSERVED;
-    } else if (params.memory.z != 0.0) {
-        labels[voxel] = decode_head(voxel);
-    } else {
-        labels[voxel] = decode_evidence(voxel);
+    var packed = 0u;
+    for (var i = 0u; i < LABELS_PER_WORD && first + i < voxel_count(); i++) {
+        packed |= decode_voxel(first + i) << (8u * i);
     }
+    labels[word] = packed;
 }

@@ -3,14 +3,7 @@
 // weighted by v over 4x4x2 cells) and for the token F_E(h) (memory by 4 per axis).
 // Voxel i of an axis of n belongs to cell floor(i * o / n); sums run in grid order.
 
-// Twin of memocc_core::cpu::pool::ResampleParams (also declared in upsample.wgsl):
-// change all three together. Every field is a 16-byte row.
-struct ResampleParams {
-    fine: vec4<u32>,    // nx, ny, nz, N
-    coarse: vec4<u32>,  // ox, oy, oz, M
-    planes: vec4<u32>,  // C, weight plane (NO_WEIGHT: none), first output float, blend flag
-    scale: vec4<f32>,   // o/n per axis, tau_ret
-}
+// ResampleParams: shaders/prelude.wgsl.
 
 const NO_WEIGHT: u32 = 0xffffffffu; // memocc_core::cpu::pool::NO_WEIGHT
 

@@ -1,8 +1,8 @@
 // Shared by every pass: prepended to each shaders/NAME.wgsl when it is compiled
 // (crates/memocc-gpu/build.rs validates the pair; src/pipelines.rs loads it).
 
-// Twin of memocc_core::params::PassParams (crates/memocc-core/src/params.rs):
-// change both together. Every field is a 16-byte row, so the layouts agree.
+// Twin of memocc_core::params::PassParams (crates/memocc-core/src/params.rs); the
+// build checks that size and offsets agree. Every field is a 16-byte row.
 struct Params {
     grid_min: vec4<f32>,                   // xyz corner, w voxel size
     grid_dims: vec4<u32>,                  // nx, ny, nz, N
@@ -18,6 +18,15 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
+
+// The uniform of the bank's pool and upsample passes. Twin of
+// memocc_core::cpu::pool::ResampleParams; build.rs checks size and offsets.
+struct ResampleParams {
+    fine: vec4<u32>,    // nx, ny, nz, N
+    coarse: vec4<u32>,  // ox, oy, oz, M
+    planes: vec4<u32>,  // C, weight plane (NO_WEIGHT: none), first output float, blend flag
+    scale: vec4<f32>,   // o/n per axis, tau_ret
+}
 
 // Fusion mode codes: memocc_core::params::mode.
 const MODE_SMEC: u32 = 0u;
@@ -52,6 +61,8 @@ fn quantise_feature(f: f32) -> u32 {
     return bitcast<u32>(i32(floor(clamp(f, -FEATURE_LIMIT, FEATURE_LIMIT) * f32(HIT_UNIT) + 0.5)));
 }
 const UNOBSERVED: u32 = 255u;
+// Labels are bytes, packed four to a u32 (memocc_core::params::LABELS_PER_WORD).
+const LABELS_PER_WORD: u32 = 4u;
 
 // 1-D thread id over a 2-D dispatch (the host splits past 65535 workgroups).
 fn thread_index(wg: vec3<u32>, num_wg: vec3<u32>, local: u32) -> u32 {

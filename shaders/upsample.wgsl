@@ -3,14 +3,7 @@
 // alignment (align_corners=False: voxel i samples s = max((i + 0.5) o / n - 0.5, 0)),
 // optionally blended into the warm start h_init = (1 - tau_ret) x_0 + tau_ret F_D(m).
 
-// Twin of memocc_core::cpu::pool::ResampleParams (also declared in pool.wgsl): change
-// all three together. Every field is a 16-byte row.
-struct ResampleParams {
-    fine: vec4<u32>,    // nx, ny, nz, N
-    coarse: vec4<u32>,  // ox, oy, oz, M
-    planes: vec4<u32>,  // C, weight plane, first output float, blend flag (1: blend with x)
-    scale: vec4<f32>,   // o/n per axis, tau_ret
-}
+// ResampleParams: shaders/prelude.wgsl.
 
 @group(0) @binding(1) var<uniform> rp: ResampleParams;
 @group(0) @binding(2) var<storage, read> token: array<f32>;

@@ -8,9 +8,8 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context as _, Result};
 use memocc_core::bank::{file, keys, Bank, BankConfig, BankLayout, BankSession, RecallOptions};
 use memocc_core::{GridSpec, MapperConfig};
-use serde_json::json;
 
-use crate::engine::AnyMapper;
+use crate::engine::Mapper;
 
 /// `memocc run` options of the bank (DESIGN.md section 5).
 #[derive(clap::Args, Clone, Debug)]
@@ -94,21 +93,19 @@ impl SceneBank {
 
     /// End of the scene: write it back (unless --no-bank-write) and say what happened,
     /// for summary.json.
-    pub fn finish(self, mapper: &mut AnyMapper, scene_id: &str) -> Result<serde_json::Value> {
+    pub fn finish(self, mapper: &mut dyn Mapper, scene_id: &str) -> Result<BankSummary> {
         let recall = mapper.bank_recall().cloned();
         let memory = mapper.finish_scene()?;
-        let mut out = json!({
-            "file": self.path,
-            "entries_at_start": self.snapshot.len(),
-            "threshold": self.options.threshold,
-            "tau_ret": self.options.tau_ret,
-            "nearest": recall.as_ref().and_then(|r| r.nearest.as_ref()).map(|h| json!({ "entry": h.entry, "scene": self.snapshot.scene_id(h.entry), "similarity": h.similarity })),
-            "warm_started_from": recall.as_ref().and_then(|r| r.used_scene.clone()),
-        });
-        let (Some(mut memory), true) = (memory, self.write) else {
-            out["written"] = json!(null);
-            return Ok(out);
+        let mut out = BankSummary {
+            file: self.path.clone(),
+            entries_at_start: self.snapshot.len(),
+            threshold: self.options.threshold,
+            tau_ret: self.options.tau_ret,
+            nearest: recall.as_ref().and_then(|r| r.nearest.as_ref()).map(|h| NearestEntry { entry: h.entry, scene: self.snapshot.scene_id(h.entry).to_string(), similarity: h.similarity }),
+            warm_started_from: recall.as_ref().and_then(|r| r.used_scene.clone()),
+            written: None,
         };
+        let (Some(mut memory), true) = (memory, self.write) else { return Ok(out) };
         memory.scene_id = scene_id.to_string();
         let capacity = self.capacity.unwrap_or(self.snapshot.capacity());
         let written = file::update(&self.path, &self.layout, capacity, |bank| {
@@ -117,9 +114,39 @@ impl SceneBank {
             }
             memory.apply(bank)
         })?;
-        out["written"] = json!({ "entry": written.entry, "replaced": written.replaced, "refreshed": written.refreshed, "entries": written.entries, "frames_in_key": memory.frames });
+        out.written = Some(WrittenBack { entry: written.entry, replaced: written.replaced, refreshed: written.refreshed, entries: written.entries, frames_in_key: memory.frames });
         Ok(out)
     }
+}
+
+/// The `bank` object of summary.json.
+#[derive(serde::Serialize)]
+pub struct BankSummary {
+    pub file: PathBuf,
+    pub entries_at_start: usize,
+    pub threshold: f32,
+    pub tau_ret: f32,
+    /// None: an empty bank, or a first frame that saw nothing.
+    pub nearest: Option<NearestEntry>,
+    pub warm_started_from: Option<String>,
+    /// None: --no-bank-write, or a scene that left nothing to write.
+    pub written: Option<WrittenBack>,
+}
+
+#[derive(serde::Serialize)]
+pub struct NearestEntry {
+    pub entry: usize,
+    pub scene: String,
+    pub similarity: f32,
+}
+
+#[derive(serde::Serialize)]
+pub struct WrittenBack {
+    pub entry: usize,
+    pub replaced: Option<String>,
+    pub refreshed: Option<usize>,
+    pub entries: usize,
+    pub frames_in_key: usize,
 }
 
 #[derive(clap::Subcommand)]

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _, Result};
-use memocc_core::{CpuMapper, Frame, FusionMode, GridSpec, MapperConfig, Pose, Semantics, StageTimes};
+use memocc_core::{schedule, CpuMapper, Frame, FusionMode, GridSpec, MapperConfig, Pose, Semantics, StageTimes, Timing};
 use memocc_io::{FrameFolder, FrameSource, SourceOptions};
 
 use crate::progress::bar as progress;
@@ -57,15 +57,6 @@ fn ms(d: Duration, frames: usize) -> f64 {
     d.as_secs_f64() * 1e3 / frames as f64
 }
 
-fn add(sum: &mut StageTimes, t: StageTimes) {
-    sum.upload += t.upload;
-    sum.splat += t.splat;
-    sum.lift += t.lift;
-    sum.gates += t.gates;
-    sum.fuse += t.fuse;
-    sum.decode += t.decode;
-}
-
 pub fn run(args: Args) -> Result<()> {
     let source = FrameFolder::open(&args.data, &SourceOptions::default())
         .with_context(|| format!("bench needs RGB-D frames (--data {})", args.data.display()))?;
@@ -91,19 +82,19 @@ pub fn run(args: Args) -> Result<()> {
 
     let ctx = memocc_gpu::Context::headless()?;
     let gpu_stages = {
-        let mut mapper = memocc_gpu::Mapper::new(&ctx, config.clone())?;
+        let mut mapper = memocc_gpu::GpuMapper::new(&ctx, config.clone())?;
         mapper.integrate_profiled(&frames[0])?; // warm-up: first submissions compile pipelines on some drivers
         let bar = progress(n, "GPU per pass");
         let mut sum = StageTimes::default();
         for f in &frames {
-            add(&mut sum, mapper.integrate_profiled(f)?);
+            sum.add(&mapper.integrate_profiled(f)?);
             bar.inc(1);
         }
         bar.finish_and_clear();
         sum
     };
     let (gpu_step, observed) = {
-        let mut mapper = memocc_gpu::Mapper::new(&ctx, config.clone())?;
+        let mut mapper = memocc_gpu::GpuMapper::new(&ctx, config.clone())?;
         mapper.integrate(&frames[0])?;
         ctx.wait()?;
         let bar = progress(n, "GPU step");
@@ -124,7 +115,7 @@ pub fn run(args: Args) -> Result<()> {
         let start = Instant::now();
         for f in &frames {
             mapper.integrate(f)?;
-            add(&mut sum, mapper.stage_times());
+            sum.add(mapper.stage_times());
             bar.inc(1);
         }
         let elapsed = start.elapsed();
@@ -138,16 +129,12 @@ pub fn run(args: Args) -> Result<()> {
     println!("GPU: {}", ctx.describe());
     println!();
     println!("{:<26} {:>10} {:>10} {:>9}", "ms per frame", "GPU", "CPU twin", "CPU/GPU");
-    let rows = [
-        ("upload / prepare", gpu_stages.upload, cpu_stages.upload),
-        ("splat", gpu_stages.splat, cpu_stages.splat),
-        ("lift", gpu_stages.lift, cpu_stages.lift),
-        ("gates (hidden + conv)", gpu_stages.gates, cpu_stages.gates),
-        ("fuse", gpu_stages.fuse, cpu_stages.fuse),
-        ("decode", gpu_stages.decode, cpu_stages.decode),
-        ("sum of passes, one by one", gpu_stages.total(), cpu_stages.total()),
-        ("whole step, one submission", gpu_step, cpu_step),
-    ];
+    let mut rows = vec![("upload / prepare".to_string(), gpu_stages.upload, cpu_stages.upload)];
+    for stage in schedule(&config, false) {
+        rows.push((stage.name().to_string(), gpu_stages.get(stage), cpu_stages.get(stage)));
+    }
+    rows.push(("sum of passes".into(), gpu_stages.total(), cpu_stages.total()));
+    rows.push(("whole step, one submission".into(), gpu_step, cpu_step));
     let mut json_rows = Vec::new();
     for (name, gpu, cpu) in rows {
         let (gm, cm) = (ms(gpu, n), ms(cpu, n));
@@ -155,11 +142,14 @@ pub fn run(args: Args) -> Result<()> {
         json_rows.push(serde_json::json!({ "stage": name, "gpu_ms": gm, "cpu_ms": cm }));
     }
     println!("\nframes per second: GPU {:.1}, CPU {:.1}", n as f64 / gpu_step.as_secs_f64(), n as f64 / cpu_step.as_secs_f64());
-    println!("(per-pass GPU times wait for the GPU after every pass; the whole step submits once)");
+    match gpu_stages.timing {
+        Timing::GpuTimestamps => println!("(per-pass GPU times: timestamp queries around each pass, one submission per frame; the whole step is wall time)"),
+        _ => println!("(per-pass GPU times: each pass submitted and waited for on its own, the adapter has no timestamp queries; the whole step submits once)"),
+    }
     if let Some(path) = args.json {
         let json = serde_json::json!({
             "frames": n, "data": args.data, "fusion": config.fusion.to_string(), "classes": args.classes,
-            "grid": { "dims": g.dims, "voxel": g.voxel, "min": g.min }, "gpu": ctx.describe(), "stages": json_rows,
+            "grid": { "dims": g.dims, "voxel": g.voxel, "min": g.min }, "gpu": ctx.describe(), "stages": json_rows, "gpu_stage_timing": format!("{:?}", gpu_stages.timing),
         });
         std::fs::write(&path, serde_json::to_string_pretty(&json)?).with_context(|| format!("writing {}", path.display()))?;
     }

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _, Result};
 use memocc_core::metrics::{ContinuousEval, OccupancyCounts};
-use memocc_core::{ClassList, FusionMode, MapperConfig};
+use memocc_core::{ClassList, FusionMode};
 use memocc_io::grid_file::GridFile;
 use memocc_io::ground_truth::GroundTruth;
 use memocc_io::{FrameFolder, SourceOptions};
@@ -38,9 +38,7 @@ fn scenes_of(input: &Path) -> Result<Vec<PathBuf>> {
     if input.is_dir() {
         return Ok(vec![input.to_path_buf()]);
     }
-    let text = std::fs::read_to_string(input).with_context(|| format!("reading {}", input.display()))?;
-    let base = input.parent().unwrap_or(Path::new("."));
-    Ok(text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(|l| base.join(l)).collect())
+    Ok(memocc_io::scene_list::read_scene_list(input)?)
 }
 
 /// One mode's results over an input.
@@ -73,23 +71,29 @@ pub fn run(args: Args) -> Result<()> {
             let truth = GroundTruth::read(scene)?;
             let source = FrameFolder::open(scene, &SourceOptions { labels: Some(args.labels.clone().into()), ..Default::default() })?;
             let frames = decode_frames(&source)?;
-            let mut config = MapperConfig::new(grid_file.grid(), classes.classes(), crate::weights::prior(classes.classes()));
-            config.scene_from_world = grid_file.scene_from_world();
+            let mut config = grid_file.mapper_config(classes.classes(), crate::weights::prior(classes.classes()));
             let masked = truth.masked(None);
             for row in rows.iter_mut() {
                 config.fusion = row.fusion;
                 let mut mapper = backend.mapper(&config)?;
                 let mut continuous = ContinuousEval::new(classes.classes(), truth.dense.clone());
                 let progress = bar(frames.len(), &format!("{}", row.fusion));
+                // Each frame's labels come back asynchronously while later frames run;
+                // steps are scored in frame order as they arrive.
+                let start = Instant::now();
+                let mut scored = 0;
                 for (t, frame) in frames.iter().enumerate() {
-                    let start = Instant::now();
                     mapper.integrate(frame)?;
-                    let labels = mapper.read_labels()?; // also waits for the GPU
-                    row.fusing += start.elapsed();
-                    let mask = truth.mask(t).with_context(|| format!("{}: no visibility mask for frame {t}", scene.display()))?;
-                    continuous.step(&labels, mask)?;
-                    progress.inc(1);
+                    mapper.request_labels();
+                    let last = t + 1 == frames.len();
+                    while let Some(labels) = mapper.next_labels(last)? {
+                        let mask = truth.mask(scored).with_context(|| format!("{}: no visibility mask for frame {scored}", scene.display()))?;
+                        continuous.step(&labels, mask)?;
+                        scored += 1;
+                        progress.inc(1);
+                    }
                 }
+                row.fusing += start.elapsed();
                 progress.finish_and_clear();
                 row.counts.add(&masked, &mapper.read_labels()?)?;
                 row.epr = (row.epr.0 + continuous.still_wrong, row.epr.1 + continuous.wrong_before);
@@ -112,9 +116,12 @@ pub fn run(args: Args) -> Result<()> {
         }
         tables.push(json!({ "input": input, "scenes": scenes, "labels": args.labels, "backend": backend.describe(), "rows": json_rows }));
     }
-    println!("\n(ms/frame includes the per-frame label readback that continuous evaluation needs)");
+    println!("\n(ms/frame includes the per-frame label readback and scoring that continuous evaluation needs)");
+    if let Some(built) = backend.0.pipelines_built() {
+        println!("GPU pipelines built: {built} (each pass once, shared by every mode and scene)");
+    }
     if let Some(out) = &args.out {
-        memocc_io::write_bytes(&out.with_extension("json"), serde_json::to_string_pretty(&json!({ "tables": tables }))?.as_bytes())?;
+        memocc_io::write_bytes(&out.with_extension("json"), serde_json::to_string_pretty(&json!({ "tables": tables, "pipelines_built": backend.0.pipelines_built() }))?.as_bytes())?;
         memocc_io::write_bytes(&out.with_extension("md"), markdown.as_bytes())?;
     }
     Ok(())

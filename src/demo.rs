@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context as _, Result};
 use memocc_core::metrics::OccupancyCounts;
-use memocc_core::{ClassList, FusionMode, MapperConfig};
+use memocc_core::{ClassList, FusionMode};
 use memocc_io::grid_file::GridFile;
 use memocc_io::ground_truth::scene_ground_truth;
 use memocc_io::{pictures, write_map_outputs, write_png, FrameFolder, SourceOptions};
@@ -68,8 +68,7 @@ pub fn run(args: Args) -> Result<()> {
     let classes = ClassList::embodiedscan();
     let backend = Backend::pick(args.cpu.then_some("cpu"))?;
 
-    let mut config = MapperConfig::new(grid_file.grid(), classes.classes(), crate::weights::prior(classes.classes()));
-    config.scene_from_world = grid_file.scene_from_world();
+    let mut config = grid_file.mapper_config(classes.classes(), crate::weights::prior(classes.classes()));
     let mut results = Vec::new();
     for fusion in [FusionMode::Smec, FusionMode::Mean] {
         config.fusion = fusion;

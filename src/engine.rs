@@ -1,99 +1,38 @@
 //! The backend a command maps with: the GPU engine when wgpu finds an adapter, else the
-//! CPU twins, with a notice saying so. Both sit behind [`AnyMapper`].
+//! CPU twins, with a notice saying so. Mappers of either come as `Box<dyn Mapper>`.
 
 use anyhow::{bail, Result};
-use memocc_core::{CpuMapper, Frame, MapperConfig};
+use memocc_core::{Frame, MapperConfig};
+pub use memocc_gpu::Mapper;
 
-pub enum Backend {
-    Gpu(Box<memocc_gpu::Context>),
-    Cpu,
-}
+/// `memocc_gpu::Backend`, picked from the command line.
+pub struct Backend(pub memocc_gpu::Backend);
 
 impl Backend {
     /// `--backend`: "gpu" insists on an adapter, "cpu" uses the twins, None tries the
     /// GPU and falls back to the CPU with a notice.
     pub fn pick(choice: Option<&str>) -> Result<Backend> {
-        match choice {
-            Some("cpu") => Ok(Backend::Cpu),
-            Some("gpu") => Ok(Backend::Gpu(Box::new(memocc_gpu::Context::headless()?))),
+        use memocc_gpu::{Backend as B, Context};
+        Ok(Backend(match choice {
+            Some("cpu") => B::Cpu,
+            Some("gpu") => B::Gpu(Box::new(Context::headless()?)),
             Some(other) => bail!("--backend {other}: expected gpu or cpu"),
-            None => match memocc_gpu::Context::headless() {
-                Ok(ctx) => Ok(Backend::Gpu(Box::new(ctx))),
+            None => match Context::headless() {
+                Ok(ctx) => B::Gpu(Box::new(ctx)),
                 Err(e) => {
                     eprintln!("notice: {e}; mapping on the CPU backend instead (same results, slower)");
-                    Ok(Backend::Cpu)
+                    B::Cpu
                 }
             },
-        }
+        }))
     }
 
     pub fn describe(&self) -> String {
-        match self {
-            Backend::Gpu(ctx) => format!("gpu: {}", ctx.describe()),
-            Backend::Cpu => "cpu (CPU twins)".into(),
-        }
+        self.0.describe()
     }
 
-    pub fn mapper(&self, config: &MapperConfig) -> Result<AnyMapper> {
-        Ok(match self {
-            Backend::Gpu(ctx) => AnyMapper::Gpu(Box::new(memocc_gpu::Mapper::new(ctx, config.clone())?)),
-            Backend::Cpu => AnyMapper::Cpu(Box::new(CpuMapper::new(config.clone())?)),
-        })
-    }
-}
-
-pub enum AnyMapper {
-    Gpu(Box<memocc_gpu::Mapper>),
-    Cpu(Box<CpuMapper>),
-}
-
-impl AnyMapper {
-    /// Err carries the reason a frame was refused (the map is untouched).
-    pub fn integrate(&mut self, frame: &Frame) -> Result<()> {
-        match self {
-            AnyMapper::Gpu(m) => m.integrate(frame)?,
-            AnyMapper::Cpu(m) => m.integrate(frame)?,
-        }
-        Ok(())
-    }
-
-    pub fn read_labels(&self) -> Result<Vec<u8>> {
-        Ok(match self {
-            AnyMapper::Gpu(m) => m.read_labels()?,
-            AnyMapper::Cpu(m) => m.read_labels(),
-        })
-    }
-
-    pub fn read_confidence(&self) -> Result<Vec<f32>> {
-        Ok(match self {
-            AnyMapper::Gpu(m) => m.read_confidence()?,
-            AnyMapper::Cpu(m) => m.read_confidence(),
-        })
-    }
-
-    /// Use a long-term memory bank for this scene (before its first frame).
-    pub fn attach_bank(&mut self, session: memocc_core::bank::BankSession) -> Result<()> {
-        match self {
-            AnyMapper::Gpu(m) => m.attach_bank(session)?,
-            AnyMapper::Cpu(m) => m.attach_bank(session)?,
-        }
-        Ok(())
-    }
-
-    /// What the scene's first frame retrieved.
-    pub fn bank_recall(&self) -> Option<&memocc_core::bank::Recall> {
-        match self {
-            AnyMapper::Gpu(m) => m.bank_recall(),
-            AnyMapper::Cpu(m) => m.bank_recall(),
-        }
-    }
-
-    /// End of the scene: the entry it contributes to the bank.
-    pub fn finish_scene(&mut self) -> Result<Option<memocc_core::bank::SceneMemory>> {
-        Ok(match self {
-            AnyMapper::Gpu(m) => m.finish_scene()?,
-            AnyMapper::Cpu(m) => m.finish_scene(),
-        })
+    pub fn mapper(&self, config: &MapperConfig) -> Result<Box<dyn Mapper>> {
+        Ok(self.0.mapper(config)?)
     }
 }
 

@@ -119,9 +119,9 @@ pub fn run(args: Args) -> Result<()> {
     let classes = ClassList::embodiedscan();
     let pairs: Vec<(PathBuf, PathBuf)> = match (&args.list, &args.pred, &args.gt) {
         (Some(list), _, _) => {
-            let text = std::fs::read_to_string(list).with_context(|| format!("reading {}", list.display()))?;
-            text.lines()
-                .filter(|l| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
+            // Paths relative to the working directory, not the list (unlike scene lists).
+            memocc_io::scene_list::read_list_lines(list)?
+                .iter()
                 .map(|l| match l.split_whitespace().collect::<Vec<_>>()[..] {
                     [p, g] => Ok((PathBuf::from(p), PathBuf::from(g))),
                     _ => bail!("{}: expected `PRED GT` per line, found '{l}'", list.display()),

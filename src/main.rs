@@ -10,6 +10,7 @@ mod eval_motion;
 mod info;
 mod progress;
 mod run;
+mod summary;
 mod synth;
 mod table7;
 mod weights;

@@ -8,10 +8,10 @@ use anyhow::{bail, Context as _, Result};
 use memocc_core::{ClassList, Frame, FusionMode, GridSpec, MapperConfig, Semantics, Weights};
 use memocc_io::npy::write_npy;
 use memocc_io::{write_map_outputs, FrameFolder, FrameSource, LabelMap, LabelSpace, Layout, PixelValues, Prefetch, SourceOptions};
-use serde_json::json;
 
 use crate::engine::Backend;
 use crate::progress::bar;
+use crate::summary::{print_summary, write_summary, FrameCounts, Metrics, RunSummary, Seconds, SkippedFrame};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -101,7 +101,7 @@ impl ColorVolume {
                 continue;
             }
             let (x, y) = ((p as u32 % frame.width) as f32, (p as u32 / frame.width) as f32);
-            let camera = [(x - k.cx) / k.fx * d, (y - k.cy) / k.fy * d, d];
+            let camera = k.back_project(x, y, d);
             let (u, v) = ((kc.fx * camera[0] / d + kc.cx + 0.5).floor(), (kc.fy * camera[1] / d + kc.cy + 0.5).floor());
             if !(u >= 0.0 && v >= 0.0 && u < color.width as f32 && v < color.height as f32) {
                 continue;
@@ -225,7 +225,7 @@ fn auto_grid(source: &FrameFolder, order: &[usize], voxel: f32, config: &MapperC
         for (p, &d) in depth.iter().enumerate().step_by(8) {
             if d > 0.0 && d <= config.depth_max {
                 let (x, y) = ((p as u32 % frame.width) as f32, (p as u32 / frame.width) as f32);
-                let s = memocc_core::Pose::apply_rows(&scene_from_camera, [(x - k.cx) / k.fx * d, (y - k.cy) / k.fy * d, d]);
+                let s = memocc_core::Pose::apply_rows(&scene_from_camera, k.back_project(x, y, d));
                 for a in 0..3 {
                     points[a].push(s[a]);
                 }
@@ -249,22 +249,8 @@ fn auto_grid(source: &FrameFolder, order: &[usize], voxel: f32, config: &MapperC
     Ok(grid)
 }
 
-/// The grid asked for; None for `auto`.
-fn grid_for(args: &Args, grid_file: Option<&memocc_io::grid_file::GridFile>) -> Result<Option<GridSpec>> {
-    Ok(match args.grid.as_deref() {
-        Some("auto") => None,
-        Some(text) => Some(text.parse::<GridSpec>()?),
-        None => Some(grid_file.map(|g| g.grid()).unwrap_or(GridSpec::EMBODIEDSCAN)),
-    })
-}
-
-struct Skip {
-    frame: String,
-    reason: String,
-}
-
 /// Map one scene into `out`. Returns the summary written to `out/summary.json`.
-fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result<serde_json::Value> {
+fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result<RunSummary> {
     let start = Instant::now();
     let grid_path = scene.join("gt/grid.json");
     let grid_file = if grid_path.exists() { Some(memocc_io::grid_file::GridFile::read(&grid_path)?) } else { None };
@@ -279,13 +265,16 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         Some(path) => Weights::load(path)?,
         None => crate::weights::prior(classes),
     };
-    let mut config = MapperConfig::new(GridSpec::EMBODIEDSCAN, classes, weights);
-    config.scene_from_world = grid_file.as_ref().map(|g| g.scene_from_world()).unwrap_or_else(|| source.scene_from_world());
-    config.fusion = args.fusion.parse::<FusionMode>()?;
-    config.grid = match grid_for(args, grid_file.as_ref())? {
-        Some(grid) => grid,
-        None => auto_grid(&source, &order, args.voxel, &config)?,
+    let mut config = match &grid_file {
+        Some(g) => g.mapper_config(classes, weights),
+        None => MapperConfig { scene_from_world: source.scene_from_world(), ..MapperConfig::new(GridSpec::EMBODIEDSCAN, classes, weights) },
     };
+    config.fusion = args.fusion.parse::<FusionMode>()?;
+    match args.grid.as_deref() {
+        Some("auto") => config.grid = auto_grid(&source, &order, args.voxel, &config)?,
+        Some(text) => config.grid = text.parse::<GridSpec>()?,
+        None => {} // the scene's grid file's, else EmbodiedScan's
+    }
     config.truncation = config.grid.half_diagonal();
     if args.features.is_some() {
         // The feature width comes from the first frame whose features load.
@@ -306,7 +295,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     let frames = Prefetch::new(source.clone(), order.clone(), 2, args.prefetch);
     let progress = bar(order.len(), "mapping");
     let (mut waited, mut fusing) = (Duration::ZERO, Duration::ZERO);
-    let mut skipped: Vec<Skip> = Vec::new();
+    let mut skipped: Vec<SkippedFrame> = Vec::new();
     let mut steps: Vec<u8> = Vec::new();
     let mut fused_indices: Vec<usize> = Vec::new();
     let mut colors = args.export_volume.then(|| ColorVolume { sums: vec![[0.0; 4]; config.grid.voxel_count()] });
@@ -318,7 +307,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
                 frame.semantics = Semantics::Labels(vec![1; frame.pixel_count()]);
             }
             let fuse_start = Instant::now();
-            let r = mapper.integrate(&frame);
+            let r = mapper.integrate(&frame).map_err(anyhow::Error::from);
             fusing += fuse_start.elapsed();
             if let (Ok(()), Some(colors)) = (&r, colors.as_mut()) {
                 colors.add(&config, &frame);
@@ -326,7 +315,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
             r
         });
         if let Err(e) = result {
-            let skip = Skip { frame: source.frame_name(index), reason: format!("{e:#}") };
+            let skip = SkippedFrame { frame: source.frame_name(index), reason: format!("{e:#}") };
             if args.strict {
                 progress.abandon();
                 bail!("frame {} of {}: {} (--strict stops at the first bad frame)", skip.frame, scene.display(), skip.reason);
@@ -336,18 +325,22 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         } else {
             fused_indices.push(index);
             if args.record_steps {
-                steps.extend(mapper.read_labels()?);
+                // Read back while later frames run (see the drain after the loop).
+                mapper.request_labels();
+                while let Some(labels) = mapper.next_labels(false)? {
+                    steps.extend(labels);
+                }
             }
         }
         progress.inc(1);
         clock = Instant::now();
     }
     progress.finish_and_clear();
+    while let Some(labels) = mapper.next_labels(true)? {
+        steps.extend(labels);
+    }
     let scene_id = scene.file_name().unwrap_or(scene.as_os_str()).to_string_lossy().into_owned();
-    let bank_summary = match scene_bank {
-        Some(b) => b.finish(&mut mapper, &scene_id)?,
-        None => serde_json::Value::Null,
-    };
+    let bank_summary = scene_bank.map(|b| b.finish(mapper.as_mut(), &scene_id)).transpose()?;
     let fused = order.len() - skipped.len();
     let finish_start = Instant::now();
     let (labels, confidence) = (mapper.read_labels()?, mapper.read_confidence()?);
@@ -375,9 +368,9 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
             let truth = memocc_io::ground_truth::scene_ground_truth(scene, g)?;
             let mut counts = memocc_core::metrics::OccupancyCounts::new(classes);
             counts.add(&truth, &labels)?;
-            json!({ "miou": counts.mean_iou(), "geometric_iou": counts.iou()[0], "per_class_iou": counts.iou() })
+            Some(Metrics { miou: counts.mean_iou(), geometric_iou: counts.iou()[0], per_class_iou: counts.iou() })
         }
-        _ => serde_json::Value::Null,
+        _ => None,
     };
     let mut reasons = std::collections::BTreeMap::<String, usize>::new();
     for s in &skipped {
@@ -385,26 +378,34 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         let problem = s.reason.split_once(": ").map_or(s.reason.as_str(), |(_, p)| p);
         *reasons.entry(problem.trim().to_string()).or_default() += 1;
     }
-    let g = config.grid;
-    let summary = json!({
-        "scene": scene,
-        "source": source.describe(),
-        "frames": { "read": order.len(), "fused": fused, "skipped": skipped.len(), "fused_indices": fused_indices,
-                    "skipped_frames": skipped.iter().map(|s| json!({ "frame": s.frame, "reason": s.reason })).collect::<Vec<_>>(),
-                    "skip_reasons": reasons },
-        "backend": backend.describe(),
-        "fusion": config.fusion.to_string(),
-        "labels": labelling.description,
-        "grid": { "min": g.min, "voxel": g.voxel, "dims": g.dims },
-        "seconds": { "waiting_for_frames": waited.as_secs_f64(), "fusing": fusing.as_secs_f64(),
-                     "finishing_and_readback": finishing.as_secs_f64(), "writing_outputs": write_start.elapsed().as_secs_f64(),
-                     "total": start.elapsed().as_secs_f64() },
-        "frames_per_second": fused as f64 / map_seconds.as_secs_f64(),
-        "metrics": metrics,
-        "bank": bank_summary,
-        "outputs": outputs,
-    });
-    memocc_io::write_bytes(&out.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
+    let summary = RunSummary {
+        scene: scene.to_path_buf(),
+        source: source.describe(),
+        frames: FrameCounts {
+            read: order.len(),
+            fused,
+            skipped: skipped.len(),
+            fused_indices,
+            skipped_frames: skipped,
+            skip_reasons: reasons,
+        },
+        backend: backend.describe(),
+        fusion: config.fusion.to_string(),
+        labels: labelling.description,
+        grid: config.grid.into(),
+        seconds: Seconds {
+            waiting_for_frames: waited.as_secs_f64(),
+            fusing: fusing.as_secs_f64(),
+            finishing_and_readback: finishing.as_secs_f64(),
+            writing_outputs: write_start.elapsed().as_secs_f64(),
+            total: start.elapsed().as_secs_f64(),
+        },
+        frames_per_second: fused as f64 / map_seconds.as_secs_f64(),
+        metrics,
+        bank: bank_summary,
+        outputs,
+    };
+    write_summary(&out.join("summary.json"), &summary)?;
     Ok(summary)
 }
 
@@ -425,14 +426,7 @@ pub fn run(args: Args) -> Result<()> {
         print_summary(&summary);
         return Ok(());
     };
-    let text = std::fs::read_to_string(list).with_context(|| format!("reading {}", list.display()))?;
-    let base = list.parent().unwrap_or(Path::new("."));
-    let scenes: Vec<PathBuf> = text
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty() && !l.starts_with('#'))
-        .map(|l| if Path::new(l).is_absolute() { PathBuf::from(l) } else { base.join(l) })
-        .collect();
+    let scenes = memocc_io::scene_list::read_scene_list(list)?;
     let (shard, shards) = args.shard.as_deref().map(parse_shard).transpose()?.unwrap_or((0, 1));
     let mine: Vec<&PathBuf> = scenes.iter().enumerate().filter(|(i, _)| i % shards == shard).map(|(_, s)| s).collect();
     eprintln!("{} of {} scenes in shard {shard}/{shards}", mine.len(), scenes.len());
@@ -452,33 +446,4 @@ pub fn run(args: Args) -> Result<()> {
         bail!("{failed} scene(s) failed");
     }
     Ok(())
-}
-
-fn print_summary(s: &serde_json::Value) {
-    let f = &s["frames"];
-    println!(
-        "{}: fused {} of {} frames ({} skipped), {:.1} frames/s, {}",
-        s["scene"].as_str().unwrap_or("?"),
-        f["fused"],
-        f["read"],
-        f["skipped"],
-        s["frames_per_second"].as_f64().unwrap_or(0.0),
-        s["backend"].as_str().unwrap_or("?")
-    );
-    if let Some(miou) = s["metrics"]["miou"].as_f64() {
-        println!("  mIoU {miou:.3} against gt/");
-    }
-    let b = &s["bank"];
-    if !b.is_null() {
-        let nearest = match b["nearest"]["similarity"].as_f64() {
-            Some(sim) => format!("nearest {} at similarity {sim:.3}", b["nearest"]["scene"].as_str().unwrap_or("?")),
-            None => "no entry to compare".into(),
-        };
-        let warm = b["warm_started_from"].as_str().map_or("no warm start".to_string(), |s| format!("warm-started from {s}"));
-        let written = match b["written"]["entry"].as_u64() {
-            Some(e) => format!("written back as entry {e} of {}", b["written"]["entries"]),
-            None => "not written back".into(),
-        };
-        println!("  bank {}: {nearest}, {warm}, {written}", b["file"].as_str().unwrap_or("?"));
-    }
 }

@@ -85,8 +85,7 @@ fn make_room(args: &Args, r: usize, dir: &std::path::Path, classes: &ClassList) 
     memocc_synth::generate(&opts, dir, &|_, _| {})?;
     let grid_file = GridFile::read(&dir.join("gt/grid.json"))?;
     let folder = FrameFolder::open(dir, &SourceOptions { labels: Some("label-pred".into()), ..Default::default() })?;
-    let mut config = MapperConfig::new(grid_file.grid(), classes.classes(), crate::weights::prior(classes.classes()));
-    config.scene_from_world = grid_file.scene_from_world();
+    let mut config = grid_file.mapper_config(classes.classes(), crate::weights::prior(classes.classes()));
     config.fusion = args.fusion.parse::<FusionMode>()?;
     Ok(Scene { frames: decode_frames(&folder)?, truth: GroundTruth::read(dir)?, config })
 }
@@ -144,7 +143,7 @@ pub fn run(args: Args) -> Result<()> {
             if let Some(mode) = setting {
                 mapper.attach_bank(BankSession::new(bank.clone(), &layout, recall(mode))?)?;
             }
-            for (t, step_counts) in counts[s].iter_mut().enumerate() {
+            for t in 0..steps {
                 mapper.integrate(&scene.frames[revisit + t])?;
                 progress.inc(1);
                 if t == 0 && setting == Some(RecallMode::Nearest) {
@@ -153,8 +152,12 @@ pub fn run(args: Args) -> Result<()> {
                     hits += rec.used.is_some() as usize;
                     correct += (rec.used_scene.as_deref() == Some(format!("room-{r}").as_str())) as usize;
                 }
+                mapper.request_labels(); // read back while the next steps run
+            }
+            for (t, step_counts) in counts[s].iter_mut().enumerate() {
+                let labels = mapper.next_labels(true)?.context("one label readback per step")?;
                 let seen: Vec<usize> = (revisit..=revisit + t).collect();
-                step_counts.add(&scene.truth.masked(Some(&seen)), &mapper.read_labels()?)?;
+                step_counts.add(&scene.truth.masked(Some(&seen)), &labels)?;
             }
         }
     }

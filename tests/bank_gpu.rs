@@ -11,7 +11,7 @@ use memocc_core::bank::{Bank, BankConfig, BankLayout, BankSession, RecallMode, R
 use memocc_core::cpu::pool::{self, ResampleParams};
 use memocc_core::cpu::upsample;
 use memocc_core::{CpuMapper, FusionMode, MapperConfig, Weights};
-use memocc_gpu::{bank_passes, Mapper};
+use memocc_gpu::{bank_passes, GpuMapper};
 use support::*;
 
 const TOL: f32 = 1e-5;
@@ -108,7 +108,7 @@ fn gpu_and_cpu_mappers_retrieve_warm_start_and_write_back_alike() {
     let second: Vec<_> = frames(9, &poses.iter().skip(1).step_by(2).copied().collect::<Vec<_>>());
     for mode in [RecallMode::Nearest, RecallMode::Mismatched] {
         let mut cpu = CpuMapper::new(config.clone()).unwrap();
-        let mut gpu = Mapper::new(&ctx, config.clone()).unwrap();
+        let mut gpu = GpuMapper::new(&ctx, config.clone()).unwrap();
         cpu.attach_bank(session(&bank, &config, mode)).unwrap();
         gpu.attach_bank(session(&bank, &config, mode)).unwrap();
         for (t, f) in second.iter().enumerate().take(4) {
@@ -156,11 +156,11 @@ fn a_bank_is_refused_where_it_cannot_work() {
         mapper_config.validate().unwrap();
         let e = CpuMapper::new(mapper_config.clone()).unwrap().attach_bank(session(&bank, &config, RecallMode::Nearest)).unwrap_err().to_string();
         assert!(e.contains(words), "{what} (cpu): {e}");
-        let e = Mapper::new(&ctx, mapper_config).unwrap().attach_bank(session(&bank, &config, RecallMode::Nearest)).unwrap_err().to_string();
+        let e = GpuMapper::new(&ctx, mapper_config).unwrap().attach_bank(session(&bank, &config, RecallMode::Nearest)).unwrap_err().to_string();
         assert!(e.contains(words), "{what} (gpu): {e}");
     }
     // Too late: the scene has begun.
-    let mut gpu = Mapper::new(&ctx, config.clone()).unwrap();
+    let mut gpu = GpuMapper::new(&ctx, config.clone()).unwrap();
     gpu.integrate(frame).unwrap();
     let e = gpu.attach_bank(session(&bank, &config, RecallMode::Nearest)).unwrap_err().to_string();
     assert!(e.contains("before the first frame"), "{e}");

@@ -2,6 +2,8 @@
 //! scene's grid by default), `eval` (grid check, continuous metrics, plot) and
 //! `compare`.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -102,5 +104,25 @@ fn compare_prints_one_table_per_input() {
     }
     let md = std::fs::read_to_string(out.with_extension("md")).unwrap();
     assert!(md.contains("| smec |") && md.contains("| logodds |"), "{md}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Pipelines are built once per device: ten modes over two scenes on the GPU build each
+/// per-frame pass once (splat, lift, gates.hidden, gates.conv, fuse, decode).
+#[test]
+fn compare_builds_each_gpu_pipeline_once_over_modes_and_scenes() {
+    if support::gpu().is_none() {
+        return;
+    }
+    let dir = temp("compare-gpu");
+    for seed in [7, 8] {
+        ok(&["synth", "--seed", &seed.to_string(), "--frames", "4", "--out", dir.join(format!("s{seed}")).to_str().unwrap()]);
+    }
+    std::fs::write(dir.join("scenes.txt"), "s7\ns8\n").unwrap();
+    let out = dir.join("table");
+    ok(&["compare", dir.join("scenes.txt").to_str().unwrap(), "--backend", "gpu", "--out", out.to_str().unwrap()]);
+    let tables = json(&out.with_extension("json"));
+    assert_eq!(tables["tables"][0]["rows"].as_array().unwrap().len(), 10, "the default compares ten modes");
+    assert_eq!(tables["pipelines_built"], 6, "each per-frame pass built once: {tables}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -4,7 +4,7 @@
 mod support;
 
 use memocc_core::{MapperConfig, Weights};
-use memocc_gpu::{Context, Element, Mapper};
+use memocc_gpu::{Context, Element, GpuMapper};
 use support::*;
 
 /// What a renderer would do: its own instance, adapter and device, no memocc code.
@@ -22,7 +22,7 @@ fn mapper_runs_on_a_device_the_host_created() {
     let Some((device, queue)) = host_device() else { return };
     let ctx = Context::from_device(device.clone(), queue.clone());
     let config = MapperConfig::new(Room::grid(), ROOM_CLASSES, Weights::prior(ROOM_CLASSES as usize + 2));
-    let mut mapper = Mapper::new(&ctx, config.clone()).unwrap();
+    let mut mapper = GpuMapper::new(&ctx, config.clone()).unwrap();
     let mut reference = memocc_core::CpuMapper::new(config).unwrap();
     let room = Room::new();
     let mut rng = Rng(2);
@@ -37,8 +37,9 @@ fn mapper_runs_on_a_device_the_host_created() {
 
     // The host copies the accessor's buffer with its own encoder and maps it.
     let (labels, layout) = mapper.labels_buffer();
-    assert_eq!((layout.grid, layout.channels, layout.element), (Room::grid(), 1, Element::LabelU32));
-    let size = layout.grid.voxel_count() as u64 * 4;
+    assert_eq!((layout.grid, layout.channels, layout.element), (Room::grid(), 1, Element::LabelU8Packed));
+    // One byte per voxel, four to a u32 word.
+    let size = layout.grid.voxel_count().div_ceil(4) as u64 * 4;
     assert_eq!(labels.size(), size);
     let staging = device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("host staging"),
@@ -53,11 +54,12 @@ fn mapper_runs_on_a_device_the_host_created() {
     device.poll(wgpu::PollType::wait_indefinitely()).unwrap();
     let host_view: Vec<u32> = bytemuck::cast_slice(&staging.slice(..).get_mapped_range().unwrap()).to_vec();
 
-    let host_labels: Vec<u8> = host_view.iter().map(|&l| l as u8).collect();
+    // Voxel i is byte i % 4 of word i / 4, least significant first.
+    let host_labels: Vec<u8> = (0..layout.grid.voxel_count()).map(|i| (host_view[i / 4] >> (8 * (i % 4))) as u8).collect();
     assert_eq!(host_labels, mapper.read_labels().unwrap(), "accessor buffer and read_labels disagree");
     let same = host_labels.iter().zip(reference.read_labels()).filter(|(a, b)| **a == *b).count();
     assert!(same as f64 >= 0.999 * host_labels.len() as f64, "GPU on the host's device vs CPU: {same} of {} agree", host_labels.len());
-    assert!(host_view.iter().any(|&l| (1..=ROOM_CLASSES).contains(&l)), "the map must hold some classes");
+    assert!(host_labels.iter().any(|&l| (1..=ROOM_CLASSES as u8).contains(&l)), "the map must hold some classes");
     let (confidence, layout) = mapper.confidence_buffer();
-    assert_eq!((confidence.size(), layout.element), (size, Element::F32));
+    assert_eq!((confidence.size(), layout.element), (layout.grid.voxel_count() as u64 * 4, Element::F32));
 }

@@ -19,17 +19,14 @@ fn lost_tracking_and_wrong_sizes_are_refused_and_change_nothing() {
     lost.camera_to_world.0[1][3] = f64::NEG_INFINITY; // ScanNet's lost-tracking pose
     let mut short = good.clone();
     short.depth.as_mut().unwrap().pop();
-    for mut mapper in AnyMapper::both(&config) {
-        mapper.integrate(&good);
-        let before = (mapper.state(), mapper.labels());
+    for mut mapper in both_mappers(&config) {
+        mapper.integrate(&good).unwrap();
+        let before = (mapper.read_state().unwrap(), mapper.read_labels().unwrap());
         for (bad, why) in [(&lost, "non-finite"), (&short, "depth has")] {
-            let err = match &mut mapper {
-                AnyMapper::Cpu(m) => m.integrate(bad).unwrap_err().to_string(),
-                AnyMapper::Gpu(m) => m.integrate(bad).unwrap_err().to_string(),
-            };
-            assert!(err.contains(why), "{}: error '{err}' should say '{why}'", mapper.name());
+            let err = mapper.integrate(bad).unwrap_err().to_string();
+            assert!(err.contains(why), "{}: error '{err}' should say '{why}'", mapper.backend());
         }
-        assert!(before == (mapper.state(), mapper.labels()), "{}: a refused frame changed the map", mapper.name());
+        assert!(before == (mapper.read_state().unwrap(), mapper.read_labels().unwrap()), "{}: a refused frame changed the map", mapper.backend());
     }
 }
 

@@ -30,13 +30,13 @@ fn smec_converges_toward_the_true_labels_under_label_noise() {
     let truth = surface_truth(&room, &Room::grid(), &poses);
     let mut finals = Vec::new();
     for fusion in [FusionMode::Smec, FusionMode::Last] {
-        for mut mapper in AnyMapper::both(&config(fusion)) {
+        for mut mapper in both_mappers(&config(fusion)) {
             let mut rng = Rng(11);
             let mut watched: Vec<usize> = Vec::new();
             let mut accuracy = Vec::new();
             for (t, &pose) in poses.iter().enumerate() {
-                mapper.integrate(&render(&room, pose, &noisy(), &mut rng));
-                let labels = mapper.labels();
+                mapper.integrate(&render(&room, pose, &noisy(), &mut rng)).unwrap();
+                let labels = mapper.read_labels().unwrap();
                 if t == 2 {
                     // The surface voxels the first three frames saw: their labels must improve.
                     watched = (0..truth.len()).filter(|&i| truth[i] != 0 && labels[i] != 255).collect();
@@ -45,13 +45,13 @@ fn smec_converges_toward_the_true_labels_under_label_noise() {
                     accuracy.push(watched.iter().filter(|&&i| labels[i] == truth[i]).count() as f64 / watched.len() as f64);
                 }
             }
-            eprintln!("{fusion} {}: accuracy on {} voxels seen by frame 3: {:.3?}", mapper.name(), watched.len(), accuracy);
+            eprintln!("{fusion} {}: accuracy on {} voxels seen by frame 3: {:.3?}", mapper.backend(), watched.len(), accuracy);
             let (early, late) = (accuracy[0], *accuracy.last().unwrap());
             if fusion == FusionMode::Smec {
                 assert!(watched.len() > 100, "too few voxels watched");
-                assert!(late >= early + 0.1 && late >= 0.85, "{}: accuracy {early:.3} at frame 3, {late:.3} at frame 36", mapper.name());
+                assert!(late >= early + 0.1 && late >= 0.85, "{}: accuracy {early:.3} at frame 3, {late:.3} at frame 36", mapper.backend());
             }
-            finals.push((fusion, mapper.name(), late));
+            finals.push((fusion, mapper.backend(), late));
         }
     }
     // Memory is what helps: keeping only the last observation does clearly worse.
@@ -77,33 +77,33 @@ fn unseen_voxels_keep_memory_and_confidence() {
         FusionMode::LogOdds,
     ];
     for fusion in keeping {
-        for mut mapper in AnyMapper::both(&config(fusion)) {
+        for mut mapper in both_mappers(&config(fusion)) {
             let mut rng = Rng(5);
             for pose in orbit(8) {
-                mapper.integrate(&render(&room, pose, &noisy(), &mut rng));
+                mapper.integrate(&render(&room, pose, &noisy(), &mut rng)).unwrap();
             }
-            let before = mapper.state();
+            let before = mapper.read_state().unwrap();
             // Many frames from a corner, facing a wall: the rest of the room is occluded
             // or out of view the whole time.
             let corner = look_at([-1.5, -1.5, 1.0], [-1.9, -1.0, 0.8]);
             let n = Room::grid().voxel_count();
             let mut seen = vec![false; n];
             for _ in 0..10 {
-                mapper.integrate(&render(&room, corner, &noisy(), &mut rng));
-                let obs = mapper.intermediates().obs;
+                mapper.integrate(&render(&room, corner, &noisy(), &mut rng)).unwrap();
+                let obs = mapper.read_intermediates().unwrap().obs;
                 for (i, s) in seen.iter_mut().enumerate() {
                     *s |= obs[C * n + i] > 0.0;
                 }
             }
-            let after = mapper.state();
+            let after = mapper.read_state().unwrap();
             let unseen: Vec<usize> = (0..n).filter(|&i| !seen[i] && before.confidence[i] > 0.0).collect();
-            assert!(unseen.len() > 200, "{fusion} {}: the test needs occluded memory, found {}", mapper.name(), unseen.len());
+            assert!(unseen.len() > 200, "{fusion} {}: the test needs occluded memory, found {}", mapper.backend(), unseen.len());
             for &i in &unseen {
-                assert_eq!(after.confidence[i].to_bits(), before.confidence[i].to_bits(), "{fusion} {}: c of voxel {i} changed", mapper.name());
-                assert_eq!(after.aux[i].to_bits(), before.aux[i].to_bits(), "{fusion} {}: log-odds of voxel {i} changed", mapper.name());
+                assert_eq!(after.confidence[i].to_bits(), before.confidence[i].to_bits(), "{fusion} {}: c of voxel {i} changed", mapper.backend());
+                assert_eq!(after.aux[i].to_bits(), before.aux[i].to_bits(), "{fusion} {}: log-odds of voxel {i} changed", mapper.backend());
                 for k in 0..C {
                     let (a, b) = (after.memory[k * n + i], before.memory[k * n + i]);
-                    assert_eq!(a.to_bits(), b.to_bits(), "{fusion} {}: h[{k}] of voxel {i} changed from {b} to {a}", mapper.name());
+                    assert_eq!(a.to_bits(), b.to_bits(), "{fusion} {}: h[{k}] of voxel {i} changed from {b} to {a}", mapper.backend());
                 }
             }
         }
@@ -114,14 +114,14 @@ fn unseen_voxels_keep_memory_and_confidence() {
 /// intermediates) to `check`.
 fn each_frame(fusion: FusionMode, frames: usize, mut check: impl FnMut(&str, usize, &[f32], &Snapshot, &Snapshot, &memocc_core::Intermediates)) {
     let room = Room::new();
-    for mut mapper in AnyMapper::both(&config(fusion)) {
+    for mut mapper in both_mappers(&config(fusion)) {
         let mut rng = Rng(21);
         for (t, pose) in orbit(frames).into_iter().enumerate() {
-            let before = Snapshot { state: mapper.state(), labels: mapper.labels() };
-            mapper.integrate(&render(&room, pose, &noisy(), &mut rng));
-            let after = Snapshot { state: mapper.state(), labels: mapper.labels() };
-            let inter = mapper.intermediates();
-            check(mapper.name(), t, &inter.obs, &before, &after, &inter);
+            let before = Snapshot { state: mapper.read_state().unwrap(), labels: mapper.read_labels().unwrap() };
+            mapper.integrate(&render(&room, pose, &noisy(), &mut rng)).unwrap();
+            let after = Snapshot { state: mapper.read_state().unwrap(), labels: mapper.read_labels().unwrap() };
+            let inter = mapper.read_intermediates().unwrap();
+            check(mapper.backend(), t, &inter.obs, &before, &after, &inter);
         }
     }
 }
@@ -222,12 +222,12 @@ fn mean_caps_its_weight_at_c_max() {
     let mut config = config(FusionMode::Mean);
     config.weights.meta.c_max = 3.0;
     let room = Room::new();
-    for mut mapper in AnyMapper::both(&config) {
+    for mut mapper in both_mappers(&config) {
         let mut rng = Rng(8);
         for (t, pose) in orbit(8).into_iter().enumerate() {
-            let before = mapper.state();
-            mapper.integrate(&render(&room, pose, &noisy(), &mut rng));
-            let (after, obs) = (mapper.state(), mapper.intermediates().obs);
+            let before = mapper.read_state().unwrap();
+            mapper.integrate(&render(&room, pose, &noisy(), &mut rng)).unwrap();
+            let (after, obs) = (mapper.read_state().unwrap(), mapper.read_intermediates().unwrap().obs);
             for i in 0..N {
                 let v = obs[C * N + i];
                 let alpha = 1.0 / (before.confidence[i] + 1.0);
@@ -235,11 +235,11 @@ fn mean_caps_its_weight_at_c_max() {
                 for k in 0..C {
                     let h = before.memory[k * N + i];
                     let want = h + v * alpha * (obs[k * N + i] - h);
-                    assert!((after.memory[k * N + i] - want).abs() <= 1e-5, "{} frame {t}: h[{k}] of voxel {i}", mapper.name());
+                    assert!((after.memory[k * N + i] - want).abs() <= 1e-5, "{} frame {t}: h[{k}] of voxel {i}", mapper.backend());
                 }
             }
         }
-        assert!(mapper.state().confidence.contains(&3.0), "{}: some voxel must reach c_max", mapper.name());
+        assert!(mapper.read_state().unwrap().confidence.contains(&3.0), "{}: some voxel must reach c_max", mapper.backend());
     }
 }
 

@@ -1,13 +1,14 @@
-//! Every pass on the GPU against its CPU twin on the same inputs (DESIGN.md section 9):
-//! integers exactly, floats within 1e-5 + 1e-5 |c|. Each frame feeds the twins the
-//! GPU's own inputs for that pass (read back), so a failure points at one pass.
+//! Every pass on the GPU against its CPU twin on the same inputs (docs/ARCHITECTURE.md,
+//! "Tests"): integers exactly, floats within 1e-5 + 1e-5 |c|. Each frame feeds the twins
+//! the GPU's own inputs for that pass (read back), so a failure points at one pass; each
+//! test is named after its pass, so `cargo test splat` runs the splat parity test.
 
 mod support;
 
 use memocc_core::cpu;
 use memocc_core::params::PassParams;
 use memocc_core::{CpuMapper, Frame, FusionMode, GateWeights, Head, LiftMode, MapperConfig, Semantics, Weights};
-use memocc_gpu::Mapper;
+use memocc_gpu::GpuMapper;
 use support::*;
 
 const TOL: f32 = 1e-5;
@@ -116,13 +117,36 @@ fn with_input(frame: &mut Frame, input: PixelInput, rng: &mut Rng) {
     };
 }
 
-fn check_mode(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize) {
-    check_input(ctx, config, frames, PixelInput::Labels)
+/// The passes a test compares (each frame still runs them all, on both sides).
+#[derive(Clone, Copy, PartialEq)]
+enum Check {
+    Splat,
+    Lift,
+    Gates,
+    Fuse,
+    Decode,
+    /// Each mapper on its own state: labels and mIoU agree.
+    EndToEnd,
 }
 
-fn check_input(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: PixelInput) {
+const ALL_MODES: [FusionMode; 11] = [
+    FusionMode::Smec,
+    FusionMode::SmecNoMemory,
+    FusionMode::SmecNoConfidence,
+    FusionMode::SmecWriteOnly,
+    FusionMode::SmecFixedBeta,
+    FusionMode::Mean,
+    FusionMode::Window(3),
+    FusionMode::Last,
+    FusionMode::Vote,
+    FusionMode::Bayes,
+    FusionMode::LogOdds,
+];
+
+/// Run `frames` frames through the GPU mapper and the CPU twins; compare the `checks`.
+fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: PixelInput, checks: &[Check]) {
     let name = format!("{} ({:?} lift)", config.fusion, config.lift);
-    let mut gpu = Mapper::new(ctx, config.clone()).unwrap();
+    let mut gpu = GpuMapper::new(ctx, config.clone()).unwrap();
     let mut reference = CpuMapper::new(config.clone()).unwrap();
     let room = Room::new();
     let mut rng = Rng(7);
@@ -146,7 +170,8 @@ fn check_input(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, i
         let pass = |what: &str| format!("{name}, frame {t}, {what}");
         let n = config.grid.voxel_count();
 
-        if config.lift == LiftMode::Depth {
+        if checks.contains(&Check::Splat) {
+            assert_eq!(config.lift, LiftMode::Depth, "splat runs in depth mode only");
             let want = cpu::splat::splat(&p, &depth, &labels, values);
             if ctx.is_software() {
                 assert_equal(&pass("splat hits"), &got.hits, &want);
@@ -158,25 +183,29 @@ fn check_input(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, i
                 assert!(differ * 1000 <= cells, "{}: {differ} of {cells} hit cells differ", pass("splat hits"));
             }
         }
-        assert_close(&pass("lift"), &got.obs, &cpu::lift::lift(&p, &depth, &labels, values, &got.hits), n, TOL, TOL);
-        if config.fusion.uses_gates() {
+        if checks.contains(&Check::Lift) {
+            assert_close(&pass("lift"), &got.obs, &cpu::lift::lift(&p, &depth, &labels, values, &got.hits), n, TOL, TOL);
+        }
+        if checks.contains(&Check::Gates) {
+            assert!(config.fusion.uses_gates(), "{name} has no gates to compare");
             let w = &config.weights;
             let hidden = cpu::gates::hidden(&p, w, &got.obs, &before.memory, &before.confidence);
             assert_close(&pass("gates.hidden"), &got.hidden, &hidden, n, TOL, TOL);
             assert_close(&pass("gates.conv (alpha, beta)"), &got.gates, &cpu::gates::conv(&p, w, &got.obs, &got.hidden), n, TOL, 0.0);
         }
-        let mut state = before.clone();
-        let readout = cpu::fuse::fuse(&p, &got.obs, &got.gates, &mut state);
-        assert_close(&pass("fuse readout"), &got.readout, &readout, n, TOL, TOL);
-        assert_close(&pass("fuse memory"), &after.memory, &state.memory, n, TOL, TOL);
-        assert_close(&pass("fuse confidence"), &after.confidence, &state.confidence, n, TOL, TOL);
-        assert_close(&pass("fuse log-odds"), &after.aux, &state.aux, n, TOL, TOL);
-        assert_close(&pass("fuse window ring"), &after.ring, &state.ring, n, TOL, TOL);
-        let labels_cpu: Vec<u8> = cpu::decode::decode(&p, config.weights.head.as_ref(), &got.readout, &after.confidence, &after.aux)
-            .into_iter()
-            .map(|l| l as u8)
-            .collect();
-        assert_equal(&pass("decode"), &gpu.read_labels().unwrap(), &labels_cpu);
+        if checks.contains(&Check::Fuse) {
+            let mut state = before.clone();
+            let readout = cpu::fuse::fuse(&p, &got.obs, &got.gates, &mut state);
+            assert_close(&pass("fuse readout"), &got.readout, &readout, n, TOL, TOL);
+            assert_close(&pass("fuse memory"), &after.memory, &state.memory, n, TOL, TOL);
+            assert_close(&pass("fuse confidence"), &after.confidence, &state.confidence, n, TOL, TOL);
+            assert_close(&pass("fuse log-odds"), &after.aux, &state.aux, n, TOL, TOL);
+            assert_close(&pass("fuse window ring"), &after.ring, &state.ring, n, TOL, TOL);
+        }
+        if checks.contains(&Check::Decode) {
+            let words = cpu::decode::decode(&p, config.weights.head.as_ref(), &got.readout, &after.confidence, &after.aux);
+            assert_equal(&pass("decode"), &gpu.read_labels().unwrap(), &cpu::decode::unpack_labels(&words, n));
+        }
         cover(&p, &depth, &got.obs, &mut cov);
     }
     assert!(
@@ -187,66 +216,102 @@ fn check_input(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, i
             && (config.lift == LiftMode::Ray || cov.invalid_depth > 0),
         "{name}: the frames missed an edge case: {cov:?}"
     );
-    // End to end, each side on its own state: labels agree on >= 99.9 % of voxels.
-    let (g, c) = (gpu.read_labels().unwrap(), reference.read_labels());
-    let same = g.iter().zip(&c).filter(|(a, b)| a == b).count();
-    assert!(same as f64 >= 0.999 * g.len() as f64, "{name}: end to end, labels agree on only {same} of {} voxels", g.len());
-    let truth = truth(&room, &config.grid);
-    let (miou_gpu, miou_cpu) = (mean_iou(&g, &truth), mean_iou(&c, &truth));
-    assert!((miou_gpu - miou_cpu).abs() <= 1e-4, "{name}: mIoU GPU {miou_gpu} vs CPU {miou_cpu}");
+    if checks.contains(&Check::EndToEnd) {
+        let (g, c) = (gpu.read_labels().unwrap(), reference.read_labels());
+        let same = g.iter().zip(&c).filter(|(a, b)| a == b).count();
+        assert!(same as f64 >= 0.999 * g.len() as f64, "{name}: end to end, labels agree on only {same} of {} voxels", g.len());
+        let truth = truth(&room, &config.grid);
+        let (miou_gpu, miou_cpu) = (mean_iou(&g, &truth), mean_iou(&c, &truth));
+        assert!((miou_gpu - miou_cpu).abs() <= 1e-4, "{name}: mIoU GPU {miou_gpu} vs CPU {miou_cpu}");
+    }
+}
+
+const C: usize = ROOM_CLASSES as usize + 2;
+const K: usize = ROOM_CLASSES as usize;
+
+/// The feature-input config: five signed channels, mapped to classes by a head.
+fn features_config(lift: LiftMode) -> MapperConfig {
+    let mut features = config(FusionMode::Smec, lift, random_weights(5, 4, K, true, 22));
+    features.features = Some(5);
+    features
 }
 
 #[test]
-fn every_pass_matches_its_cpu_twin_in_every_mode() {
+fn splat_matches_its_cpu_twin_for_labels_probabilities_and_features() {
     let Some(ctx) = gpu() else { return };
-    let c = ROOM_CLASSES as usize + 2;
-    let modes = [
-        FusionMode::Smec,
-        FusionMode::SmecNoMemory,
-        FusionMode::SmecNoConfidence,
-        FusionMode::SmecWriteOnly,
-        FusionMode::SmecFixedBeta,
-        FusionMode::Mean,
-        FusionMode::Window(3),
-        FusionMode::Last,
-        FusionMode::Vote,
-        FusionMode::Bayes,
-        FusionMode::LogOdds,
-    ];
-    for (i, mode) in modes.into_iter().enumerate() {
-        check_mode(&ctx, config(mode, LiftMode::Depth, random_weights(c, 5, ROOM_CLASSES as usize, false, 100 + i as u64)), 5);
+    let only = &[Check::Splat];
+    check(&ctx, config(FusionMode::Smec, LiftMode::Depth, Weights::prior(C)), 4, PixelInput::Labels, only);
+    check(&ctx, config(FusionMode::Vote, LiftMode::Depth, Weights::prior(C)), 3, PixelInput::Probs, only);
+    check(&ctx, features_config(LiftMode::Depth), 3, PixelInput::Features(5), only);
+}
+
+#[test]
+fn lift_matches_its_cpu_twin_in_depth_and_ray_mode_for_every_input() {
+    let Some(ctx) = gpu() else { return };
+    let only = &[Check::Lift];
+    for lift in [LiftMode::Depth, LiftMode::Ray] {
+        check(&ctx, config(FusionMode::Smec, lift, random_weights(C, 4, K, false, 3)), 4, PixelInput::Labels, only);
+        check(&ctx, config(FusionMode::Mean, lift, Weights::prior(C)), 3, PixelInput::Probs, only);
+        check(&ctx, features_config(lift), 3, PixelInput::Features(5), only);
     }
 }
 
 #[test]
-fn default_prior_and_a_head_match() {
+fn gates_match_their_cpu_twin_in_every_gated_mode_with_random_and_prior_weights() {
     let Some(ctx) = gpu() else { return };
-    let c = ROOM_CLASSES as usize + 2;
+    for (i, mode) in ALL_MODES.into_iter().filter(|m| m.uses_gates()).enumerate() {
+        check(&ctx, config(mode, LiftMode::Depth, random_weights(C, 5, K, false, 100 + i as u64)), 5, PixelInput::Labels, &[Check::Gates]);
+    }
     // 12 frames: enough views for the confidence (and so rho) to saturate.
-    check_mode(&ctx, config(FusionMode::Smec, LiftMode::Depth, Weights::prior(c)), 12);
-    check_mode(&ctx, config(FusionMode::Smec, LiftMode::Depth, random_weights(c, 16, ROOM_CLASSES as usize, true, 9)), 4);
+    check(&ctx, config(FusionMode::Smec, LiftMode::Depth, Weights::prior(C)), 12, PixelInput::Labels, &[Check::Gates]);
+    check(&ctx, config(FusionMode::Smec, LiftMode::Ray, random_weights(C, 4, K, false, 3)), 4, PixelInput::Labels, &[Check::Gates]);
 }
 
 #[test]
-fn ray_lift_matches() {
+fn fuse_matches_its_cpu_twin_in_every_mode() {
     let Some(ctx) = gpu() else { return };
-    let c = ROOM_CLASSES as usize + 2;
-    check_mode(&ctx, config(FusionMode::Smec, LiftMode::Ray, random_weights(c, 4, ROOM_CLASSES as usize, false, 3)), 4);
-    check_mode(&ctx, config(FusionMode::Mean, LiftMode::Ray, Weights::prior(c)), 3);
+    for (i, mode) in ALL_MODES.into_iter().enumerate() {
+        check(&ctx, config(mode, LiftMode::Depth, random_weights(C, 5, K, false, 100 + i as u64)), 5, PixelInput::Labels, &[Check::Fuse]);
+    }
+    check(&ctx, config(FusionMode::Vote, LiftMode::Depth, Weights::prior(C)), 3, PixelInput::Probs, &[Check::Fuse]);
 }
 
 #[test]
-fn probabilities_and_features_match() {
+fn decode_matches_its_cpu_twin_in_every_mode_and_with_a_head() {
     let Some(ctx) = gpu() else { return };
-    let c = ROOM_CLASSES as usize + 2;
-    let k = ROOM_CLASSES as usize;
-    check_input(&ctx, config(FusionMode::Smec, LiftMode::Depth, random_weights(c, 4, k, false, 21)), 4, PixelInput::Probs);
-    check_input(&ctx, config(FusionMode::Vote, LiftMode::Depth, Weights::prior(c)), 3, PixelInput::Probs);
-    check_input(&ctx, config(FusionMode::Mean, LiftMode::Ray, Weights::prior(c)), 3, PixelInput::Probs);
-    // Five signed feature channels, mapped to classes by a head.
-    let mut features = config(FusionMode::Smec, LiftMode::Depth, random_weights(5, 4, k, true, 22));
-    features.features = Some(5);
-    check_input(&ctx, features.clone(), 4, PixelInput::Features(5));
-    features.lift = LiftMode::Ray;
-    check_input(&ctx, features, 3, PixelInput::Features(5));
+    for (i, mode) in ALL_MODES.into_iter().enumerate() {
+        check(&ctx, config(mode, LiftMode::Depth, random_weights(C, 5, K, false, 100 + i as u64)), 5, PixelInput::Labels, &[Check::Decode]);
+    }
+    check(&ctx, config(FusionMode::Smec, LiftMode::Depth, random_weights(C, 16, K, true, 9)), 4, PixelInput::Labels, &[Check::Decode]);
+    check(&ctx, features_config(LiftMode::Ray), 3, PixelInput::Features(5), &[Check::Decode]);
+}
+
+#[test]
+fn gpu_and_cpu_mappers_agree_end_to_end_in_every_mode_and_input() {
+    let Some(ctx) = gpu() else { return };
+    for (i, mode) in ALL_MODES.into_iter().enumerate() {
+        check(&ctx, config(mode, LiftMode::Depth, random_weights(C, 5, K, false, 100 + i as u64)), 5, PixelInput::Labels, &[Check::EndToEnd]);
+    }
+    check(&ctx, config(FusionMode::Smec, LiftMode::Depth, Weights::prior(C)), 12, PixelInput::Labels, &[Check::EndToEnd]);
+    check(&ctx, config(FusionMode::Mean, LiftMode::Ray, Weights::prior(C)), 3, PixelInput::Probs, &[Check::EndToEnd]);
+    check(&ctx, features_config(LiftMode::Depth), 4, PixelInput::Features(5), &[Check::EndToEnd]);
+}
+
+/// Every mapper made from one context shares its pipelines: a second mapper, and
+/// every mode, builds nothing new.
+#[test]
+fn pipelines_are_built_once_per_context() {
+    let Some(ctx) = gpu() else { return };
+    let frame = render(&Room::new(), orbit(1)[0], &RenderOptions::default(), &mut Rng(1));
+    for mode in ALL_MODES {
+        let mut mapper = GpuMapper::new(&ctx, config(mode, LiftMode::Depth, Weights::prior(C))).unwrap();
+        mapper.integrate(&frame).unwrap();
+    }
+    let built = ctx.pipelines_built();
+    assert_eq!(built, 6, "splat, lift, gates.hidden, gates.conv, fuse, decode: each once");
+    let mut again = GpuMapper::new(&ctx, config(FusionMode::Smec, LiftMode::Depth, Weights::prior(C))).unwrap();
+    again.integrate(&frame).unwrap();
+    memocc_gpu::bank_passes::pool(&ctx, &memocc_core::cpu::pool::ResampleParams::new([4, 4, 4], [2, 2, 2], 1), &[1.0; 64]).unwrap();
+    memocc_gpu::bank_passes::pool(&ctx, &memocc_core::cpu::pool::ResampleParams::new([4, 4, 4], [2, 2, 2], 1), &[1.0; 64]).unwrap();
+    assert_eq!(ctx.pipelines_built(), built + 1, "a second mapper builds nothing; the pool pass once");
 }

@@ -54,10 +54,10 @@ fn first_layer_reads_x_v_h_rho_in_that_order() {
     // Looking at the table and the wall behind it: surface voxels of several classes.
     let opts = RenderOptions { label_noise: 0.3, ..Default::default() };
     let frame = render(&Room::new(), look_at([-1.0, 0.1, 1.4], [0.6, 0.0, 0.7]), &opts, &mut Rng(3));
-    for mut mapper in AnyMapper::both(&mapper_config(gate.clone())) {
-        mapper.load_state(state.clone());
-        mapper.integrate(&frame);
-        let inter = mapper.intermediates();
+    for mut mapper in both_mappers(&mapper_config(gate.clone())) {
+        mapper.load_state(state.clone()).unwrap();
+        mapper.integrate(&frame).unwrap();
+        let inter = mapper.read_intermediates().unwrap();
         let mut surfaces = 0;
         for voxel in 0..n {
             let x: Vec<f32> = (0..C).map(|k| inter.obs[k * n + voxel]).collect();
@@ -70,10 +70,10 @@ fn first_layer_reads_x_v_h_rho_in_that_order() {
             for unit in 0..H {
                 let want = (b1[unit] + (0..INPUTS).map(|j| w1[unit * INPUTS + j] * z[j]).sum::<f32>()).max(0.0);
                 let got = inter.hidden[unit * n + voxel];
-                assert!((got - want).abs() < 1e-5, "{}: hidden unit {unit} at voxel {voxel} is {got}, the [x, v, h, rho] layout gives {want}", mapper.name());
+                assert!((got - want).abs() < 1e-5, "{}: hidden unit {unit} at voxel {voxel} is {got}, the [x, v, h, rho] layout gives {want}", mapper.backend());
             }
         }
-        assert!(surfaces >= 10, "{}: the frame must see voxels holding several classes, saw {surfaces}", mapper.name());
+        assert!(surfaces >= 10, "{}: the frame must see voxels holding several classes, saw {surfaces}", mapper.backend());
     }
 }
 
@@ -92,10 +92,10 @@ fn kernel_axes_are_grid_x_y_z() {
     let grid = Room::grid();
     let n = grid.voxel_count();
     let q = grid.voxel_coords(qi);
-    for mut mapper in AnyMapper::both(&mapper_config(gate)) {
-        mapper.load_state(state.clone());
-        mapper.integrate(&frame);
-        let inter = mapper.intermediates();
+    for mut mapper in both_mappers(&mapper_config(gate)) {
+        mapper.load_state(state.clone()).unwrap();
+        mapper.integrate(&frame).unwrap();
+        let inter = mapper.read_intermediates().unwrap();
         let mut checked = 0;
         for i in 0..n {
             let v = inter.obs[C * n + i];
@@ -112,8 +112,8 @@ fn kernel_axes_are_grid_x_y_z() {
                 b2
             };
             let got = inter.gates[i];
-            assert!((got - sigmoid(pre)).abs() < 1e-6, "{}: alpha at offset {:?} from the probe is {got}, the layout gives {}", mapper.name(), d.map(|x| -x), sigmoid(pre));
+            assert!((got - sigmoid(pre)).abs() < 1e-6, "{}: alpha at offset {:?} from the probe is {got}, the layout gives {}", mapper.backend(), d.map(|x| -x), sigmoid(pre));
         }
-        assert!(checked >= 20, "{}: only {checked} of the 27 taps were visible", mapper.name());
+        assert!(checked >= 20, "{}: only {checked} of the 27 taps were visible", mapper.backend());
     }
 }

@@ -1,29 +1,61 @@
-//! Validates every shaders/*.wgsl (with the shared prelude prepended, exactly as the
-//! engine loads it) with naga, so an invalid shader fails `cargo build`, not a run.
+//! Reflects every shaders/NAME.wgsl (with shaders/prelude.wgsl prepended, exactly as the
+//! engine loads it) into `$OUT_DIR/shaders.rs` through memocc-reflect: naga validates
+//! each module (an invalid shader fails `cargo build`), and the generated Rust carries
+//! each entry point's bindings, workgroup size and the constant and struct checks below
+//! (a Rust twin that drifts from its WGSL fails `cargo build`, not a run).
 
 use std::path::Path;
+
+/// WGSL structs that Rust uploads as bytes, and their Rust twins.
+const STRUCTS: &[(&str, &str)] = &[("Params", "memocc_core::params::PassParams"), ("ResampleParams", "memocc_core::cpu::pool::ResampleParams")];
+
+/// WGSL constants that the CPU twins and the host use too.
+const CONSTANTS: &[(&str, &str)] = &[
+    ("WG", "memocc_core::params::WORKGROUP_SIZE"),
+    ("HIT_UNIT", "memocc_core::params::HIT_UNIT"),
+    ("FEATURE_LIMIT", "memocc_core::params::FEATURE_LIMIT"),
+    ("UNOBSERVED", "(memocc_core::params::UNOBSERVED as u32)"),
+    ("LABELS_PER_WORD", "memocc_core::params::LABELS_PER_WORD"),
+    ("SEM_LABELS", "memocc_core::cpu::SEM_LABELS"),
+    ("SEM_PROBS", "memocc_core::cpu::SEM_PROBS"),
+    ("SEM_FEATURES", "memocc_core::cpu::SEM_FEATURES"),
+    ("NO_WEIGHT", "memocc_core::cpu::pool::NO_WEIGHT"),
+    ("MODE_SMEC", "memocc_core::params::mode::SMEC"),
+    ("MODE_NO_MEMORY", "memocc_core::params::mode::NO_MEMORY"),
+    ("MODE_NO_CONFIDENCE", "memocc_core::params::mode::NO_CONFIDENCE"),
+    ("MODE_WRITE_ONLY", "memocc_core::params::mode::WRITE_ONLY"),
+    ("MODE_FIXED_BETA", "memocc_core::params::mode::FIXED_BETA"),
+    ("MODE_MEAN", "memocc_core::params::mode::MEAN"),
+    ("MODE_WINDOW", "memocc_core::params::mode::WINDOW"),
+    ("MODE_LAST", "memocc_core::params::mode::LAST"),
+    ("MODE_VOTE", "memocc_core::params::mode::VOTE"),
+    ("MODE_BAYES", "memocc_core::params::mode::BAYES"),
+    ("MODE_LOGODDS", "memocc_core::params::mode::LOGODDS"),
+];
 
 fn main() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders");
     println!("cargo:rerun-if-changed={}", dir.display());
     let prelude = std::fs::read_to_string(dir.join("prelude.wgsl")).expect("shaders/prelude.wgsl");
-    let mut entries: Vec<_> = std::fs::read_dir(&dir).expect("shaders/").map(|e| e.unwrap().path()).collect();
-    entries.sort();
-    for path in entries {
+    let mut paths: Vec<_> = std::fs::read_dir(&dir).expect("shaders/").map(|e| e.unwrap().path()).collect();
+    paths.sort();
+    let mut sources = Vec::new();
+    for path in paths {
         if path.extension().is_none_or(|e| e != "wgsl") || path.file_stem().unwrap() == "prelude" {
             continue;
         }
         println!("cargo:rerun-if-changed={}", path.display());
-        let source = format!("{prelude}\n{}", std::fs::read_to_string(&path).unwrap());
-        let module = naga::front::wgsl::parse_str(&source).unwrap_or_else(|e| fail(&path, e.emit_to_string(&source)));
-        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
-            .validate(&module)
-            .unwrap_or_else(|e| fail(&path, e.emit_to_string(&source)));
+        let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+        sources.push((name, format!("{prelude}\n{}", std::fs::read_to_string(&path).unwrap())));
     }
-}
-
-/// Line numbers in the message count from the top of prelude.wgsl.
-fn fail(path: &Path, message: String) -> ! {
-    eprintln!("invalid shader {} (prelude.wgsl prepended):\n{message}", path.display());
-    std::process::exit(1);
+    let shaders: Vec<_> = sources.iter().map(|(name, source)| memocc_reflect::Shader { name, source }).collect();
+    let twins = memocc_reflect::Twins { structs: STRUCTS, constants: CONSTANTS };
+    match memocc_reflect::generate(&shaders, &twins) {
+        // Line numbers in a message count from the top of prelude.wgsl.
+        Err(message) => {
+            eprintln!("{message}\n(prelude.wgsl is prepended to every shader)");
+            std::process::exit(1);
+        }
+        Ok(code) => std::fs::write(Path::new(&std::env::var("OUT_DIR").unwrap()).join("shaders.rs"), code).unwrap(),
+    }
 }

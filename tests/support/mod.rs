@@ -1,7 +1,7 @@
 //! Shared by the integration tests: a small box room rendered by ray casting (known
 //! truth, noise from a seeded generator), the GPU context rule, and comparisons that
 //! name the worst voxel.
-#![allow(dead_code, clippy::neg_cmp_op_on_partial_ord, clippy::large_enum_variant)]
+#![allow(dead_code, clippy::neg_cmp_op_on_partial_ord)]
 
 use memocc_core::{Frame, GridSpec, Intrinsics, Pose, Semantics};
 
@@ -260,57 +260,16 @@ pub fn assert_equal<T: PartialEq + std::fmt::Debug>(pass: &str, gpu: &[T], cpu: 
     }
 }
 
-/// Either backend behind one interface, so behaviour tests run on both.
-pub enum AnyMapper {
-    Cpu(memocc_core::CpuMapper),
-    Gpu(memocc_gpu::Mapper),
-}
+pub use memocc_gpu::Mapper;
 
-impl AnyMapper {
-    /// The CPU mapper always, the GPU one where there is an adapter (see [`gpu`]).
-    pub fn both(config: &memocc_core::MapperConfig) -> Vec<AnyMapper> {
-        let mut out = vec![AnyMapper::Cpu(memocc_core::CpuMapper::new(config.clone()).unwrap())];
-        if let Some(ctx) = gpu() {
-            out.push(AnyMapper::Gpu(memocc_gpu::Mapper::new(&ctx, config.clone()).unwrap()));
-        }
-        out
+/// The CPU mapper always, the GPU one where there is an adapter (see [`gpu`]), behind
+/// the one interface, so behaviour tests run on both.
+pub fn both_mappers(config: &memocc_core::MapperConfig) -> Vec<Box<dyn Mapper>> {
+    let mut out: Vec<Box<dyn Mapper>> = vec![Box::new(memocc_core::CpuMapper::new(config.clone()).unwrap())];
+    if let Some(ctx) = gpu() {
+        out.push(Box::new(memocc_gpu::GpuMapper::new(&ctx, config.clone()).unwrap()));
     }
-    pub fn name(&self) -> &'static str {
-        match self {
-            AnyMapper::Cpu(_) => "cpu",
-            AnyMapper::Gpu(_) => "gpu",
-        }
-    }
-    pub fn integrate(&mut self, frame: &Frame) {
-        match self {
-            AnyMapper::Cpu(m) => m.integrate(frame).unwrap(),
-            AnyMapper::Gpu(m) => m.integrate(frame).unwrap(),
-        }
-    }
-    pub fn labels(&self) -> Vec<u8> {
-        match self {
-            AnyMapper::Cpu(m) => m.read_labels(),
-            AnyMapper::Gpu(m) => m.read_labels().unwrap(),
-        }
-    }
-    pub fn state(&self) -> memocc_core::cpu::fuse::MemoryState {
-        match self {
-            AnyMapper::Cpu(m) => m.state().clone(),
-            AnyMapper::Gpu(m) => m.read_state().unwrap(),
-        }
-    }
-    pub fn load_state(&mut self, state: memocc_core::cpu::fuse::MemoryState) {
-        match self {
-            AnyMapper::Cpu(m) => m.load_state(state).unwrap(),
-            AnyMapper::Gpu(m) => m.load_state(&state).unwrap(),
-        }
-    }
-    pub fn intermediates(&self) -> memocc_core::Intermediates {
-        match self {
-            AnyMapper::Cpu(m) => m.intermediates().clone(),
-            AnyMapper::Gpu(m) => m.read_intermediates().unwrap(),
-        }
-    }
+    out
 }
 
 /// Surface truth: the majority true label of the noiseless depth points in each voxel
@@ -329,7 +288,7 @@ pub fn surface_truth(room: &Room, grid: &GridSpec, poses: &[Pose]) -> Vec<u8> {
             }
             let (px, py) = ((i as u32 % frame.width) as f32, (i as u32 / frame.width) as f32);
             let k = frame.intrinsics;
-            let p = Pose::apply_rows(&rows, [(px - k.cx) / k.fx * d, (py - k.cy) / k.fy * d, d]);
+            let p = Pose::apply_rows(&rows, k.back_project(px, py, d));
             if let Some(c) = grid.voxel_of_point(p) {
                 counts[grid.voxel_index(c[0], c[1], c[2])][l as usize] += 1;
             }

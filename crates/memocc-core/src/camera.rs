@@ -11,6 +11,30 @@ pub struct Intrinsics {
     pub cy: f32,
 }
 
+impl Intrinsics {
+    /// `[fx, fy, cx, cy]`, the order of `PassParams::intrinsics`.
+    pub fn to_array(&self) -> [f32; 4] {
+        [self.fx, self.fy, self.cx, self.cy]
+    }
+
+    /// Pixel `(px, py)` at depth `d` into the camera frame; see [`back_project`].
+    #[inline]
+    pub fn back_project(&self, px: f32, py: f32, d: f32) -> [f32; 3] {
+        back_project(self.to_array(), px, py, d)
+    }
+}
+
+/// Pixel `(px, py)` at depth `d` into the camera frame, with intrinsics
+/// `[fx, fy, cx, cy]`. The operations are those of shaders/splat.wgsl in the same order
+/// (`(px - cx) / fx * d`, no reciprocal, no fused multiply-add): the splat parity test
+/// compares the voxels the two sides hit bit for bit, so every Rust back-projection goes
+/// through here and none may be rewritten on its own.
+#[inline]
+pub fn back_project(intrinsics: [f32; 4], px: f32, py: f32, d: f32) -> [f32; 3] {
+    let [fx, fy, cx, cy] = intrinsics;
+    [(px - cx) / fx * d, (py - cy) / fy * d, d]
+}
+
 /// A 4x4 rigid transform, row-major, f64.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose(pub [[f64; 4]; 4]);

@@ -1,12 +1,15 @@
-//! The CPU mapper: the twins chained in the order the GPU engine dispatches them, with
-//! the same API as `memocc_gpu::Mapper`. It is the reference the GPU is checked against
-//! and the backend for machines without Vulkan.
+//! The CPU mapper: the twins run in the order of [`schedule`], the order the GPU
+//! engine dispatches them in, with the same API as `memocc_gpu::GpuMapper` (both
+//! implement `memocc_gpu::Mapper`). It is the reference the GPU is checked against and
+//! the backend for machines without Vulkan.
 
-use std::time::{Duration, Instant};
+use std::collections::VecDeque;
+use std::time::Instant;
 
 use crate::bank::{BankLayout, BankSession, Recall, SceneMemory};
 use crate::cpu::{self, fuse::MemoryState};
-use crate::params::{PassParams, UNOBSERVED};
+use crate::params::{label_words, PassParams, UNOBSERVED};
+use crate::schedule::{schedule, Stage, StageTimes};
 use crate::{Frame, MapperConfig, Result};
 
 /// The per-frame buffers of the last integrated frame, for parity tests and debugging.
@@ -24,32 +27,17 @@ pub struct Intermediates {
     pub readout: Vec<f32>,
 }
 
-/// Wall time of each stage of one frame.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct StageTimes {
-    /// Host-side preparation: validation, depth sanitising, (GPU: the upload).
-    pub upload: Duration,
-    pub splat: Duration,
-    pub lift: Duration,
-    pub gates: Duration,
-    pub fuse: Duration,
-    pub decode: Duration,
-}
-
-impl StageTimes {
-    pub fn total(&self) -> Duration {
-        self.upload + self.splat + self.lift + self.gates + self.fuse + self.decode
-    }
-}
-
 pub struct CpuMapper {
     config: MapperConfig,
     state: MemoryState,
+    /// Packed four to a word, as `cpu::decode` gives them.
     labels: Vec<u32>,
     frames: u32,
     last: Intermediates,
     times: StageTimes,
     bank: Option<BankSession>,
+    /// Label snapshots asked for by `request_labels`, oldest first.
+    requested: VecDeque<Vec<u8>>,
 }
 
 impl CpuMapper {
@@ -57,7 +45,8 @@ impl CpuMapper {
         config.validate()?;
         let n = config.grid.voxel_count();
         let state = MemoryState::empty(n, config.channels() as usize, config.fusion.window_len() as usize);
-        Ok(CpuMapper { config, state, labels: vec![UNOBSERVED as u32; n], frames: 0, last: Intermediates::default(), times: StageTimes::default(), bank: None })
+        let labels = vec![u32::from_le_bytes([UNOBSERVED; 4]); label_words(n)];
+        Ok(CpuMapper { config, state, labels, frames: 0, last: Intermediates::default(), times: StageTimes::default(), bank: None, requested: VecDeque::new() })
     }
 
     pub fn config(&self) -> &MapperConfig {
@@ -79,45 +68,41 @@ impl CpuMapper {
         let depth = frame.sanitized_depth(self.config.depth_max);
         let labels = frame.label_ids();
         let mut times = StageTimes { upload: lap(), ..Default::default() };
-        let ray = p.image[3] != 0;
         let values = frame.pixel_values();
-        let hits = if ray { Vec::new() } else { cpu::splat::splat(&p, &depth, &labels, values) };
-        times.splat = lap();
-        let obs = cpu::lift::lift(&p, &depth, &labels, values, &hits);
-        if let Some(session) = self.bank.as_mut() {
-            // The bank's key pool (and, at the scene's first frame, retrieval and the
-            // warm start) sit between lift and the gates, as on the GPU.
-            let layout = session.layout().clone();
-            let pooled = cpu::pool::pool(&layout.key_pool_params(0), &obs);
-            if let Some(token) = session.frame(&pooled)? {
-                let tau = session.options().tau_ret;
-                self.state.memory = cpu::upsample::upsample(&layout.upsample_params(Some(tau)), &token, Some(&obs));
-                self.state.confidence.iter_mut().for_each(|c| *c = 0.0);
+        let mut last = Intermediates::default();
+        for stage in schedule(&self.config, self.bank.is_some()) {
+            match stage {
+                Stage::Splat => last.hits = cpu::splat::splat(&p, &depth, &labels, values),
+                Stage::Lift => last.obs = cpu::lift::lift(&p, &depth, &labels, values, &last.hits),
+                Stage::Bank => {
+                    let session = self.bank.as_mut().expect("scheduled with a bank");
+                    let layout = session.layout().clone();
+                    let pooled = cpu::pool::pool(&layout.key_pool_params(0), &last.obs);
+                    if let Some(token) = session.frame(&pooled)? {
+                        let tau = session.options().tau_ret;
+                        self.state.memory = cpu::upsample::upsample(&layout.upsample_params(Some(tau)), &token, Some(&last.obs));
+                        self.state.confidence.iter_mut().for_each(|c| *c = 0.0);
+                    }
+                }
+                Stage::GatesHidden => last.hidden = cpu::gates::hidden(&p, &self.config.weights, &last.obs, &self.state.memory, &self.state.confidence),
+                Stage::GatesConv => last.gates = cpu::gates::conv(&p, &self.config.weights, &last.obs, &last.hidden),
+                Stage::Fuse => last.readout = cpu::fuse::fuse(&p, &last.obs, &last.gates, &mut self.state),
+                Stage::Decode => {
+                    let head = self.config.weights.head.as_ref();
+                    self.labels = cpu::decode::decode(&p, head, &last.readout, &self.state.confidence, &self.state.aux);
+                }
             }
+            times.record(stage, lap());
         }
-        times.lift = lap();
-        let (hidden, gates) = if self.config.fusion.uses_gates() {
-            let w = &self.config.weights;
-            let hidden = cpu::gates::hidden(&p, w, &obs, &self.state.memory, &self.state.confidence);
-            let gates = cpu::gates::conv(&p, w, &obs, &hidden);
-            (hidden, gates)
-        } else {
-            (Vec::new(), Vec::new())
-        };
-        times.gates = lap();
-        let readout = cpu::fuse::fuse(&p, &obs, &gates, &mut self.state);
-        times.fuse = lap();
-        self.labels = cpu::decode::decode(&p, self.config.weights.head.as_ref(), &readout, &self.state.confidence, &self.state.aux);
-        times.decode = lap();
-        self.last = Intermediates { hits, obs, hidden, gates, readout };
+        self.last = last;
         self.times = times;
         self.frames += 1;
         Ok(())
     }
 
     /// How long each stage of the last frame took.
-    pub fn stage_times(&self) -> StageTimes {
-        self.times
+    pub fn stage_times(&self) -> &StageTimes {
+        &self.times
     }
 
     pub fn frames_integrated(&self) -> u32 {
@@ -127,7 +112,18 @@ impl CpuMapper {
     /// Labels, one per voxel in grid order: 0 free, 1..=K class, K+1 occupied with
     /// unknown class, 255 never observed.
     pub fn read_labels(&self) -> Vec<u8> {
-        self.labels.iter().map(|&l| l as u8).collect()
+        cpu::decode::unpack_labels(&self.labels, self.config.grid.voxel_count())
+    }
+
+    /// Queue a snapshot of the labels after the last frame, for [`Self::next_labels`]
+    /// (the GPU mapper reads these back without stalling its pipeline).
+    pub fn request_labels(&mut self) {
+        self.requested.push_back(self.read_labels());
+    }
+
+    /// The oldest snapshot queued by [`Self::request_labels`].
+    pub fn next_labels(&mut self) -> Option<Vec<u8>> {
+        self.requested.pop_front()
     }
 
     /// Confidence c per voxel (observation count, capped at c_max).

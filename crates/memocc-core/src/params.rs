@@ -6,7 +6,7 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::{Frame, LiftMode, MapperConfig, Pose};
 
-/// Workgroup size of every 1-D pass (`WG` in prelude.wgsl).
+/// Workgroup size of every 1-D pass (`WG` in prelude.wgsl; the build checks they agree).
 pub const WORKGROUP_SIZE: u32 = 64;
 /// Splat counters count in 1/256 of a point, so soft (probability) and signed
 /// (feature) evidence fit the same u32 atomics (`HIT_UNIT` in prelude.wgsl).
@@ -16,6 +16,15 @@ pub const FEATURE_LIMIT: f32 = 65536.0;
 
 /// Label of a voxel never observed, in dense outputs.
 pub const UNOBSERVED: u8 = 255;
+/// Labels are bytes, packed four to a u32 word (voxel i in byte i % 4, least
+/// significant first), so the word buffer reads as the label bytes on a little-endian
+/// host and a readback moves one byte per voxel (`LABELS_PER_WORD` in prelude.wgsl).
+pub const LABELS_PER_WORD: u32 = 4;
+
+/// Words of packed labels for `voxels` voxels.
+pub fn label_words(voxels: usize) -> usize {
+    voxels.div_ceil(LABELS_PER_WORD as usize)
+}
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]

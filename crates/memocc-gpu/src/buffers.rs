@@ -1,4 +1,4 @@
-//! GPU-resident grids and the one readback path.
+//! GPU-resident buffers: storage checked against the device's binding limit.
 
 use wgpu::util::DeviceExt;
 
@@ -23,33 +23,11 @@ pub(crate) fn storage_init(ctx: &Context, label: &'static str, data: &[u8]) -> w
     ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents: data, usage: STORAGE })
 }
 
-/// Copy a buffer back to the host (waits for the GPU, with the context's timeout).
-pub(crate) fn read<T: bytemuck::Pod>(ctx: &Context, what: &'static str, buffer: &wgpu::Buffer, len: usize) -> Result<Vec<T>> {
-    let size = (len * std::mem::size_of::<T>()) as u64;
-    if size == 0 {
-        return Ok(Vec::new());
-    }
-    let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("memocc readback"),
-        size,
-        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    });
-    let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("memocc readback") });
-    encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
-    ctx.queue.submit([encoder.finish()]);
-    let (sender, receiver) = std::sync::mpsc::channel();
-    staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-        let _ = sender.send(r);
-    });
-    ctx.wait()?;
-    receiver
-        .recv()
-        .map_err(|e| Error::Readback { what, detail: e.to_string() })?
-        .map_err(|e| Error::Readback { what, detail: e.to_string() })?;
-    let view = staging.slice(..).get_mapped_range().map_err(|e| Error::Readback { what, detail: e.to_string() })?;
-    let out = bytemuck::cast_slice(&view).to_vec();
-    drop(view);
-    staging.unmap();
-    Ok(out)
+/// A uniform buffer holding `value`, rewritable with `queue.write_buffer`.
+pub(crate) fn uniform<T: bytemuck::Pod>(ctx: &Context, label: &'static str, value: &T) -> wgpu::Buffer {
+    ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some(label),
+        contents: bytemuck::bytes_of(value),
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+    })
 }

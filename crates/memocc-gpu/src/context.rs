@@ -1,20 +1,27 @@
 //! The device memocc runs on: its own headless one, or one a host application made.
 
+use std::sync::Arc;
 use std::time::Duration;
 
+use crate::passes::PipelineCache;
+use crate::readback::StagingPool;
 use crate::{Error, Result};
 
 /// How long a readback waits for the GPU before it reports a hang instead of blocking
 /// forever (lavapipe on a loaded 2-core machine is the slowest device we meet).
 pub const POLL_TIMEOUT: Duration = Duration::from_secs(120);
 
-/// A wgpu device and queue, plus what is known about the adapter behind them.
+/// A wgpu device and queue, plus what is known about the adapter behind them, the
+/// pipelines built on the device (each pass once, shared by every clone) and the pool
+/// of staging buffers that readbacks reuse.
 #[derive(Clone, Debug)]
 pub struct Context {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
     /// None when the host application handed us its device without the adapter.
     pub adapter_info: Option<wgpu::AdapterInfo>,
+    pub(crate) pipelines: Arc<PipelineCache>,
+    pub(crate) staging: Arc<StagingPool>,
 }
 
 impl Context {
@@ -33,17 +40,20 @@ impl Context {
                 // Big grids need big storage bindings: take what the adapter offers
                 // rather than the 128/256 MiB defaults.
                 required_limits: adapter.limits(),
+                // Stage timing uses GPU timestamps where the adapter has them.
+                required_features: adapter.features() & wgpu::Features::TIMESTAMP_QUERY,
                 ..Default::default()
             })
             .await
             .map_err(|source| Error::RequestDevice { adapter: info.name.clone(), source })?;
-        Ok(Context { device, queue, adapter_info: Some(info) })
+        Ok(Context { device, queue, adapter_info: Some(info), pipelines: Default::default(), staging: Default::default() })
     }
 
     /// Use a device that a host application (a renderer) created, so the map's
     /// buffers live next to its own and can be drawn without a readback.
+    /// Enable `TIMESTAMP_QUERY` on it for GPU stage timing.
     pub fn from_device(device: wgpu::Device, queue: wgpu::Queue) -> Context {
-        Context { device, queue, adapter_info: None }
+        Context { device, queue, adapter_info: None, pipelines: Default::default(), staging: Default::default() }
     }
 
     pub fn is_software(&self) -> bool {

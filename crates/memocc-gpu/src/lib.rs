@@ -1,14 +1,21 @@
 //! memocc-gpu: the wgpu engine. A [`Context`] (its own headless device or a host
-//! application's), pipelines built from `shaders/`, and the [`Mapper`] whose grids stay
-//! on the GPU between frames. Every pass has a CPU twin in `memocc_core::cpu`.
+//! application's, with the pipelines built on it), the pass registry
+//! ([`passes::PASSES`]: shader, bindings generated from it, CPU twin), and the
+//! [`GpuMapper`] whose grids stay on the GPU between frames. [`Mapper`] is the one
+//! interface over it and the CPU twins' `CpuMapper`.
 
+mod backend;
 pub mod bank_passes;
 mod buffers;
 mod context;
 mod error;
 mod mapper;
-mod pipelines;
+pub mod passes;
+mod readback;
+mod timer;
 
+pub use backend::{Backend, Mapper};
 pub use context::{adapters, Context, POLL_TIMEOUT};
 pub use error::{Error, Result};
-pub use mapper::{Element, GridLayout, Mapper, MAX_FRAMES_IN_FLIGHT};
+pub use mapper::{Element, GpuMapper, GridLayout, MAX_FRAMES_IN_FLIGHT};
+pub use readback::PendingRead;

@@ -1,17 +1,20 @@
 //! The GPU mapper: memory, confidence and labels live on the device between frames; a
-//! frame is one upload and one submission of splat, lift, gates, fuse and decode.
-//! Nothing comes back unless a `read_*` method asks.
+//! frame is one upload and one submission of the passes of `memocc_core::schedule`.
+//! Nothing comes back unless a `read_*` method or [`GpuMapper::request_labels`] asks.
 
+use std::collections::VecDeque;
 use std::time::Instant;
 
 use memocc_core::bank::{BankSession, Recall, SceneMemory};
 use memocc_core::cpu::fuse::MemoryState;
-use memocc_core::params::PassParams;
-use memocc_core::{Frame, GridSpec, Intermediates, LiftMode, MapperConfig, StageTimes};
+use memocc_core::params::{label_words, PassParams, UNOBSERVED};
+use memocc_core::{schedule, Frame, GridSpec, Intermediates, LiftMode, MapperConfig, Stage, StageTimes, Timing};
 
 use crate::bank_passes::GpuBank;
 use crate::buffers::{self, storage};
-use crate::pipelines::Pipelines;
+use crate::passes::{shaders, PassId, Pipeline, Threads};
+use crate::readback::{read, PendingRead};
+use crate::timer::PassTimer;
 use crate::{Context, Result};
 
 /// What a GPU grid buffer holds, so a renderer can read it in its own shaders.
@@ -25,8 +28,9 @@ pub struct GridLayout {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Element {
-    /// u32 per voxel: 0 free, 1..=K class, K+1 occupied unknown class, 255 unobserved.
-    LabelU32,
+    /// One byte per voxel, four to a u32: voxel i is byte i % 4 (least significant
+    /// first) of word i / 4. 0 free, 1..=K class, K+1 occupied unknown class, 255 unobserved.
+    LabelU8Packed,
     F32,
 }
 
@@ -41,10 +45,17 @@ struct FrameInputs {
     lift: wgpu::BindGroup,
 }
 
-pub struct Mapper {
+/// The bind groups of the passes that read only grid buffers (made once).
+struct GridGroups {
+    gates_hidden: wgpu::BindGroup,
+    gates_conv: wgpu::BindGroup,
+    fuse: wgpu::BindGroup,
+    decode: wgpu::BindGroup,
+}
+
+pub struct GpuMapper {
     ctx: Context,
     config: MapperConfig,
-    pipelines: Pipelines,
     params: wgpu::Buffer,
     hits: wgpu::Buffer,
     obs: wgpu::Buffer,
@@ -55,14 +66,13 @@ pub struct Mapper {
     aux: wgpu::Buffer,
     ring: wgpu::Buffer,
     readout: wgpu::Buffer,
+    /// Packed four to a word ([`Element::LabelU8Packed`]).
     labels: wgpu::Buffer,
-    gates_hidden_group: wgpu::BindGroup,
-    gates_conv_group: wgpu::BindGroup,
-    fuse_group: wgpu::BindGroup,
-    decode_group: wgpu::BindGroup,
+    groups: GridGroups,
     inputs: Option<FrameInputs>,
     frames: u32,
-    in_flight: std::collections::VecDeque<wgpu::SubmissionIndex>,
+    in_flight: VecDeque<wgpu::SubmissionIndex>,
+    label_reads: VecDeque<PendingRead>,
     bank: Option<Box<GpuBank>>,
 }
 
@@ -71,53 +81,50 @@ pub struct Mapper {
 /// producer cannot pile up uploads without bound.
 pub const MAX_FRAMES_IN_FLIGHT: usize = 2;
 
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum Stage {
-    Splat,
-    Lift,
-    Gates,
-    Fuse,
-    Decode,
-}
-
-impl Mapper {
-    pub fn new(ctx: &Context, config: MapperConfig) -> Result<Mapper> {
+impl GpuMapper {
+    pub fn new(ctx: &Context, config: MapperConfig) -> Result<GpuMapper> {
         config.validate()?;
         let ctx = ctx.clone();
         let n = config.grid.voxel_count();
         let c = config.channels() as usize;
         let h = config.weights.hidden;
         let window = config.fusion.window_len() as usize;
-        let pipelines = Pipelines::new(&ctx.device);
-        let params = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("params"),
-            size: std::mem::size_of::<PassParams>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let params = buffers::uniform(&ctx, "params", &PassParams::default());
         let weights = buffers::storage_init(&ctx, "weights", bytemuck::cast_slice(&config.weights.packed()));
         let hits = storage(&ctx, "hits", (c + 1) * n)?;
         let obs = storage(&ctx, "observation", (c + 2) * n)?;
-        let gated = config.fusion.uses_gates();
-        let hidden = storage(&ctx, "gate hidden units", if gated { 2 * h * n } else { 1 })?;
+        let hidden = storage(&ctx, "gate hidden units", if config.fusion.uses_gates() { 2 * h * n } else { 1 })?;
         let gates = storage(&ctx, "gates", 2 * n)?;
         let memory = storage(&ctx, "memory", c * n)?;
         let confidence = storage(&ctx, "confidence", n)?;
         let aux = storage(&ctx, "log-odds", n)?;
         let ring = storage(&ctx, "window ring", window * (c + 1) * n)?;
         let readout = storage(&ctx, "readout", c * n)?;
-        let labels = storage(&ctx, "labels", n)?;
+        let labels = storage(&ctx, "labels", label_words(n))?;
         // Unobserved until the first frame says otherwise.
-        ctx.queue.write_buffer(&labels, 0, bytemuck::cast_slice(&vec![memocc_core::params::UNOBSERVED as u32; n]));
+        ctx.queue.write_buffer(&labels, 0, &vec![UNOBSERVED; 4 * label_words(n)]);
         let d = &ctx.device;
-        let gates_hidden_group = pipelines.gates_hidden.bind(d, &params, &[&weights, &obs, &memory, &confidence, &hidden, &gates]);
-        let gates_conv_group = pipelines.gates_conv.bind(d, &params, &[&weights, &obs, &memory, &confidence, &hidden, &gates]);
-        let fuse_group = pipelines.fuse.bind(d, &params, &[&obs, &gates, &memory, &confidence, &aux, &ring, &readout]);
-        let decode_group = pipelines.decode.bind(d, &params, &[&weights, &readout, &confidence, &aux, &labels]);
-        Ok(Mapper {
+        let (hidden_pass, conv_pass) = (ctx.pipeline(PassId::GatesHidden), ctx.pipeline(PassId::GatesConv));
+        let groups = GridGroups {
+            gates_hidden: hidden_pass.bind(
+                d,
+                &shaders::gates::hidden::Bindings { params: &params, weights: &weights, obs: &obs, memory: &memory, confidence: &confidence, hidden_units: &hidden }
+                    .in_order(),
+            ),
+            gates_conv: conv_pass.bind(d, &shaders::gates::conv::Bindings { params: &params, weights: &weights, obs: &obs, hidden_units: &hidden, gates: &gates }.in_order()),
+            fuse: ctx.pipeline(PassId::Fuse).bind(
+                d,
+                &shaders::fuse::main::Bindings { params: &params, obs: &obs, gates: &gates, memory: &memory, confidence: &confidence, aux: &aux, ring: &ring, readout: &readout }
+                    .in_order(),
+            ),
+            decode: ctx.pipeline(PassId::Decode).bind(
+                d,
+                &shaders::decode::main::Bindings { params: &params, weights: &weights, readout: &readout, confidence: &confidence, aux: &aux, labels: &labels }.in_order(),
+            ),
+        };
+        Ok(GpuMapper {
             ctx,
             config,
-            pipelines,
             params,
             hits,
             obs,
@@ -129,13 +136,11 @@ impl Mapper {
             ring,
             readout,
             labels,
-            gates_hidden_group,
-            gates_conv_group,
-            fuse_group,
-            decode_group,
+            groups,
             inputs: None,
             frames: 0,
             in_flight: Default::default(),
+            label_reads: Default::default(),
             bank: None,
         })
     }
@@ -162,22 +167,21 @@ impl Mapper {
         }
         self.upload(frame)?;
         let mut encoder = self.encoder();
-        for stage in [Stage::Splat, Stage::Lift] {
-            self.record(stage, &mut encoder);
-        }
-        if self.bank.is_some() {
-            self.record_bank(&mut encoder)?;
-        }
-        for stage in [Stage::Gates, Stage::Fuse, Stage::Decode] {
-            self.record(stage, &mut encoder);
+        for stage in schedule(&self.config, self.bank.is_some()) {
+            if stage == Stage::Bank {
+                self.record_bank(&mut encoder)?;
+            } else {
+                self.record(stage, &mut encoder, None);
+            }
         }
         self.in_flight.push_back(self.ctx.queue.submit([encoder.finish()]));
         self.frames += 1;
         Ok(())
     }
 
-    /// `integrate`, but each stage submitted and waited for on its own and timed: for
-    /// benchmarks (the extra waits make the whole frame slower than `integrate`).
+    /// `integrate`, with each stage timed: by GPU timestamps in one submission where
+    /// the device has them, else by submitting and waiting for each stage on its own.
+    /// For benchmarks; the result says which (`StageTimes::timing`).
     pub fn integrate_profiled(&mut self, frame: &Frame) -> Result<StageTimes> {
         if self.bank.is_some() {
             return Err(memocc_core::Error::Config("integrate_profiled times the per-frame passes only; profile without a memory bank".into()).into());
@@ -189,37 +193,47 @@ impl Mapper {
         self.ctx.queue.submit([]);
         self.ctx.wait()?;
         times.upload = start.elapsed();
-        for (stage, slot) in [
-            (Stage::Splat, &mut times.splat),
-            (Stage::Lift, &mut times.lift),
-            (Stage::Gates, &mut times.gates),
-            (Stage::Fuse, &mut times.fuse),
-            (Stage::Decode, &mut times.decode),
-        ] {
-            let start = Instant::now();
+        let stages = schedule(&self.config, false);
+        if let Some(mut timer) = PassTimer::new(&self.ctx, stages.len() as u32) {
+            times.timing = Timing::GpuTimestamps;
             let mut encoder = self.encoder();
-            self.record(stage, &mut encoder);
+            for &stage in &stages {
+                self.record(stage, &mut encoder, Some(&mut timer));
+            }
+            timer.resolve(&mut encoder);
             self.ctx.queue.submit([encoder.finish()]);
-            self.ctx.wait()?;
-            *slot = start.elapsed();
+            for (label, elapsed) in timer.durations(&self.ctx)? {
+                let stage = stages.iter().copied().find(|s| s.name() == label).expect("timed passes are stages");
+                times.record(stage, elapsed);
+            }
+        } else {
+            times.timing = Timing::SubmitAndWait;
+            for stage in stages {
+                let start = Instant::now();
+                let mut encoder = self.encoder();
+                self.record(stage, &mut encoder, None);
+                self.ctx.queue.submit([encoder.finish()]);
+                self.ctx.wait()?;
+                times.record(stage, start.elapsed());
+            }
         }
         self.frames += 1;
         Ok(times)
     }
 
-    /// Between lift and the gates: pool this frame's key into its row; at the scene's
-    /// first frame, also retrieve (which needs the key on the host, so the frame so far
-    /// is submitted and the key read back) and, on a hit, warm-start the memory and
-    /// reset the confidence before the gates read them.
+    /// The bank stage: pool this frame's key into its row; at the scene's first frame,
+    /// also retrieve (which needs the key on the host, so the frame so far is submitted
+    /// and the key read back) and, on a hit, warm-start the memory and reset the
+    /// confidence before the gates read them.
     fn record_bank(&mut self, encoder: &mut wgpu::CommandEncoder) -> Result<()> {
-        let bank = self.bank.as_mut().expect("called with a bank");
-        bank.record_key_pool(&self.ctx, &self.params, &self.obs, encoder)?;
+        let bank = self.bank.as_mut().expect("scheduled with a bank");
+        bank.record_key_pool(&self.ctx, &self.obs, encoder)?;
         if !bank.session.awaits_first_frame() {
             return Ok(());
         }
         let fresh = self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("memocc frame") });
         self.ctx.queue.submit([std::mem::replace(encoder, fresh).finish()]);
-        let pooled: Vec<f32> = buffers::read(&self.ctx, "bank key rows", &bank.rows, bank.pooled_len())?;
+        let pooled: Vec<f32> = read(&self.ctx, "bank key rows", &bank.rows, bank.pooled_len())?;
         if let Some(token) = bank.session.frame(&pooled)? {
             bank.record_warm_start(&self.ctx, &token, encoder);
             encoder.clear_buffer(&self.confidence, 0, None);
@@ -227,11 +241,11 @@ impl Mapper {
         Ok(())
     }
 
-    /// Use a long-term memory bank for this scene (DESIGN.md section 5; what happens is
-    /// in `memocc_core::bank::session`). Must come before the first frame.
+    /// Use a long-term memory bank for this scene (docs/ARCHITECTURE.md, "Long-term
+    /// memory"; what happens is in `memocc_core::bank::session`). Before the first frame.
     pub fn attach_bank(&mut self, session: BankSession) -> Result<()> {
         memocc_core::check_bank(&self.config, self.frames, &session)?;
-        self.bank = Some(Box::new(GpuBank::new(&self.ctx, session, &self.params, &self.obs, &self.memory)?));
+        self.bank = Some(Box::new(GpuBank::new(&self.ctx, session, &self.obs, &self.memory)?));
         Ok(())
     }
 
@@ -255,8 +269,7 @@ impl Mapper {
     }
 
     /// Write the frame's uniform, depth and labels; (re)allocate the per-pixel buffers
-    /// when the image size changes.
-    /// Callers check the frame first (`MapperConfig::check_frame`).
+    /// when the image size changes. Callers check the frame first.
     fn upload(&mut self, frame: &Frame) -> Result<()> {
         let params = PassParams::new(&self.config, frame, self.frames);
         let pixels = frame.pixel_count();
@@ -266,8 +279,14 @@ impl Mapper {
             let labels = storage(&self.ctx, "pixel labels", pixels)?;
             let values = storage(&self.ctx, "pixel probabilities or features", values_len)?;
             let d = &self.ctx.device;
-            let splat = self.pipelines.splat.bind(d, &self.params, &[&depth, &labels, &values, &self.hits]);
-            let lift = self.pipelines.lift.bind(d, &self.params, &[&depth, &labels, &values, &self.hits, &self.obs]);
+            let splat = self.ctx.pipeline(PassId::Splat).bind(
+                d,
+                &shaders::splat::main::Bindings { params: &self.params, depth: &depth, labels: &labels, values: &values, hits: &self.hits }.in_order(),
+            );
+            let lift = self.ctx.pipeline(PassId::Lift).bind(
+                d,
+                &shaders::lift::main::Bindings { params: &self.params, depth: &depth, labels: &labels, values: &values, hits: &self.hits, obs: &self.obs }.in_order(),
+            );
             self.inputs = Some(FrameInputs { pixels, values_len, depth, labels, values, splat, lift });
         }
         let inputs = self.inputs.as_ref().expect("allocated above");
@@ -279,35 +298,41 @@ impl Mapper {
         Ok(())
     }
 
-    fn record(&self, stage: Stage, encoder: &mut wgpu::CommandEncoder) {
-        let n = self.config.grid.voxel_count();
+    /// Record one stage's pass (the bank stage is `record_bank`).
+    fn record(&self, stage: Stage, encoder: &mut wgpu::CommandEncoder, timer: Option<&mut PassTimer>) {
         let inputs = self.inputs.as_ref().expect("upload() runs before record()");
-        let ray = self.config.lift == LiftMode::Ray;
-        let p = &self.pipelines;
-        match stage {
-            Stage::Splat if !ray => {
+        let g = &self.groups;
+        let (pass, group) = match stage {
+            Stage::Splat => {
                 encoder.clear_buffer(&self.hits, 0, None);
-                p.splat.dispatch(encoder, &inputs.splat, inputs.pixels);
+                (PassId::Splat, &inputs.splat)
             }
-            Stage::Splat => {}
-            Stage::Lift => p.lift.dispatch(encoder, &inputs.lift, n),
-            Stage::Gates if self.config.fusion.uses_gates() => {
-                p.gates_hidden.dispatch(encoder, &self.gates_hidden_group, n);
-                p.gates_conv.dispatch(encoder, &self.gates_conv_group, n);
-            }
-            Stage::Gates => {}
-            Stage::Fuse => p.fuse.dispatch(encoder, &self.fuse_group, n),
-            Stage::Decode => p.decode.dispatch(encoder, &self.decode_group, n),
-        }
+            Stage::Lift => (PassId::Lift, &inputs.lift),
+            Stage::GatesHidden => (PassId::GatesHidden, &g.gates_hidden),
+            Stage::GatesConv => (PassId::GatesConv, &g.gates_conv),
+            Stage::Fuse => (PassId::Fuse, &g.fuse),
+            Stage::Decode => (PassId::Decode, &g.decode),
+            Stage::Bank => unreachable!("the bank stage is recorded by record_bank"),
+        };
+        let pipeline: std::sync::Arc<Pipeline> = self.ctx.pipeline(pass);
+        let n = self.config.grid.voxel_count();
+        let threads = match pipeline.def.threads {
+            Threads::Pixels => inputs.pixels,
+            Threads::Voxels => n,
+            Threads::LabelWords => label_words(n),
+            Threads::Given => unreachable!("per-frame passes run over pixels or voxels"),
+        };
+        pipeline.dispatch(encoder, group, threads, timer.map(|t| t.next(stage.name())));
     }
 
     fn layout(&self, channels: u32, element: Element) -> GridLayout {
         GridLayout { grid: self.config.grid, channels, element }
     }
 
-    /// The label grid on the GPU (u32 per voxel), for a renderer to draw without a readback.
+    /// The label grid on the GPU (bytes packed four to a u32), for a renderer to draw
+    /// without a readback.
     pub fn labels_buffer(&self) -> (&wgpu::Buffer, GridLayout) {
-        (&self.labels, self.layout(1, Element::LabelU32))
+        (&self.labels, self.layout(1, Element::LabelU8Packed))
     }
 
     /// Confidence c on the GPU (f32 per voxel).
@@ -320,32 +345,52 @@ impl Mapper {
         (&self.memory, self.layout(self.config.channels(), Element::F32))
     }
 
-    /// Labels, one byte per voxel in grid order (see [`Element::LabelU32`]).
+    /// Labels, one byte per voxel in grid order (see [`Element::LabelU8Packed`]); waits.
     pub fn read_labels(&self) -> Result<Vec<u8>> {
-        let labels: Vec<u32> = buffers::read(&self.ctx, "labels", &self.labels, self.config.grid.voxel_count())?;
-        Ok(labels.into_iter().map(|l| l as u8).collect())
+        let n = self.config.grid.voxel_count();
+        let mut bytes = PendingRead::start(&self.ctx, "labels", &self.labels, 4 * label_words(n) as u64).wait(&self.ctx)?;
+        bytes.truncate(n);
+        Ok(bytes)
+    }
+
+    /// Start reading back the labels after the last submitted frame, without waiting;
+    /// [`Self::next_labels`] hands them over in request order. Per-frame evaluation
+    /// uses this so the frames in flight keep the GPU busy.
+    pub fn request_labels(&mut self) {
+        let size = 4 * label_words(self.config.grid.voxel_count()) as u64;
+        self.label_reads.push_back(PendingRead::start(&self.ctx, "labels", &self.labels, size));
+    }
+
+    /// The oldest requested labels: None when none are pending, or (with `wait` false)
+    /// when the oldest is not on the host yet.
+    pub fn next_labels(&mut self, wait: bool) -> Result<Option<Vec<u8>>> {
+        let Some(front) = self.label_reads.front_mut() else { return Ok(None) };
+        if !wait && !front.is_ready(&self.ctx)? {
+            return Ok(None);
+        }
+        let mut bytes = self.label_reads.pop_front().expect("non-empty").wait(&self.ctx)?;
+        bytes.truncate(self.config.grid.voxel_count());
+        Ok(Some(bytes))
     }
 
     pub fn read_confidence(&self) -> Result<Vec<f32>> {
-        buffers::read(&self.ctx, "confidence", &self.confidence, self.config.grid.voxel_count())
+        read(&self.ctx, "confidence", &self.confidence, self.config.grid.voxel_count())
     }
 
     /// Memory h, C x N channel-major.
     pub fn read_memory(&self) -> Result<Vec<f32>> {
-        let n = self.config.grid.voxel_count() * self.config.channels() as usize;
-        buffers::read(&self.ctx, "memory", &self.memory, n)
+        read(&self.ctx, "memory", &self.memory, self.config.grid.voxel_count() * self.config.channels() as usize)
     }
 
     /// The whole persistent state, laid out as `memocc_core::CpuMapper::state`.
     pub fn read_state(&self) -> Result<MemoryState> {
         let n = self.config.grid.voxel_count();
-        let c = self.config.channels() as usize;
         let window = self.config.fusion.window_len() as usize;
         Ok(MemoryState {
             memory: self.read_memory()?,
             confidence: self.read_confidence()?,
-            aux: buffers::read(&self.ctx, "log-odds", &self.aux, n)?,
-            ring: buffers::read(&self.ctx, "window ring", &self.ring, window * (c + 1) * n)?,
+            aux: read(&self.ctx, "log-odds", &self.aux, n)?,
+            ring: read(&self.ctx, "window ring", &self.ring, window * (self.config.channels() as usize + 1) * n)?,
         })
     }
 
@@ -378,17 +423,17 @@ impl Mapper {
         let gated = self.config.fusion.uses_gates();
         let ray = self.config.lift == LiftMode::Ray;
         Ok(Intermediates {
-            hits: buffers::read(&self.ctx, "hits", &self.hits, if ray { 0 } else { (c + 1) * n })?,
-            obs: buffers::read(&self.ctx, "observation", &self.obs, (c + 2) * n)?,
-            hidden: buffers::read(&self.ctx, "gate hidden units", &self.hidden, if gated { 2 * h * n } else { 0 })?,
-            gates: buffers::read(&self.ctx, "gates", &self.gates, if gated { 2 * n } else { 0 })?,
-            readout: buffers::read(&self.ctx, "readout", &self.readout, c * n)?,
+            hits: read(&self.ctx, "hits", &self.hits, if ray { 0 } else { (c + 1) * n })?,
+            obs: read(&self.ctx, "observation", &self.obs, (c + 2) * n)?,
+            hidden: read(&self.ctx, "gate hidden units", &self.hidden, if gated { 2 * h * n } else { 0 })?,
+            gates: read(&self.ctx, "gates", &self.gates, if gated { 2 * n } else { 0 })?,
+            readout: read(&self.ctx, "readout", &self.readout, c * n)?,
         })
     }
 }
 
-impl std::fmt::Debug for Mapper {
+impl std::fmt::Debug for GpuMapper {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Mapper").field("device", &self.ctx.describe()).field("fusion", &self.config.fusion).field("frames", &self.frames).finish()
+        f.debug_struct("GpuMapper").field("device", &self.ctx.describe()).field("fusion", &self.config.fusion).field("frames", &self.frames).finish()
     }
 }

@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-use memocc_core::{GridSpec, Pose};
+use memocc_core::{GridSpec, MapperConfig, Pose, Weights};
 use serde::{Deserialize, Serialize};
 
 use crate::atomic::write_bytes;
@@ -82,6 +82,13 @@ impl GridFile {
         Pose(self.scene_from_world)
     }
 
+    /// The default mapper for this scene: its grid (so every default derived from the
+    /// grid, such as the truncation, follows it) and its world-to-scene transform, which
+    /// the poses need for the map to land on the truth.
+    pub fn mapper_config(&self, classes: u32, weights: Weights) -> MapperConfig {
+        MapperConfig { scene_from_world: self.scene_from_world(), ..MapperConfig::new(self.grid(), classes, weights) }
+    }
+
     fn check(&self) -> std::result::Result<(), String> {
         if self.format != GRID_FORMAT {
             return Err(format!("format is {:?}, expected {GRID_FORMAT:?}", self.format));
@@ -113,6 +120,16 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("memocc-io-grid-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         dir.join(name)
+    }
+
+    #[test]
+    fn mapper_config_takes_grid_transform_and_grid_defaults() {
+        let grid = GridSpec { min: [-1.0, -2.0, 0.0], voxel: 0.1, dims: [10, 20, 5] };
+        let mut scene_from_world = Pose::IDENTITY;
+        scene_from_world.0[0][3] = 1.5;
+        let config = GridFile::new(&grid, &scene_from_world, "embodiedscan-80", 3).mapper_config(4, Weights::prior(6));
+        assert_eq!((config.grid, config.scene_from_world, config.classes), (grid, scene_from_world, 4));
+        assert_eq!(config.truncation, grid.half_diagonal());
     }
 
     #[test]

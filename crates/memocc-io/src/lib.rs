@@ -13,6 +13,7 @@ pub mod npy;
 pub mod pictures;
 pub mod ply;
 mod prefetch;
+pub mod scene_list;
 mod source;
 pub mod trajectory_files;
 

@@ -1,6 +1,6 @@
 //! CPU twin of shaders/decode.wgsl.
 
-use crate::params::{mode, PassParams, UNOBSERVED};
+use crate::params::{label_words, mode, PassParams, LABELS_PER_WORD, UNOBSERVED};
 use crate::weights::Head;
 
 /// Per voxel label: 0 free, 1..=K a class, K + 1 occupied with unknown class,
@@ -11,10 +11,13 @@ use crate::weights::Head;
 /// evidence (channel 0), or for `logodds` when the log-odds are positive; the label is
 /// the strongest class, K + 1 when no class has evidence. `bayes` holds log-scores, so
 /// it takes the plain argmax over every channel.
+///
+/// The labels come packed four to a u32, voxel i in byte i % 4 (least significant
+/// first), as the shader writes them; [`unpack_labels`] gives one byte per voxel.
 pub fn decode(p: &PassParams, head: Option<&Head>, readout: &[f32], confidence: &[f32], aux: &[f32]) -> Vec<u32> {
     let (n, c, k) = (p.voxel_count(), p.channels(), p.classes());
     let r = |voxel: usize, ch: usize| readout[ch * n + voxel];
-    (0..n)
+    let labels: Vec<u32> = (0..n)
         .map(|voxel| {
             if !(confidence[voxel] > 0.0) {
                 return UNOBSERVED as u32;
@@ -57,5 +60,12 @@ pub fn decode(p: &PassParams, head: Option<&Head>, readout: &[f32], confidence: 
             }
             best.0
         })
-        .collect()
+        .collect();
+    let per_word = LABELS_PER_WORD as usize;
+    (0..label_words(n)).map(|w| labels[w * per_word..n.min((w + 1) * per_word)].iter().enumerate().fold(0, |word, (i, &l)| word | l << (8 * i))).collect()
+}
+
+/// One byte per voxel from the packed words of [`decode`].
+pub fn unpack_labels(words: &[u32], voxels: usize) -> Vec<u8> {
+    words.iter().flat_map(|w| w.to_le_bytes()).take(voxels).collect()
 }

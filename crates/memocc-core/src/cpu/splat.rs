@@ -1,6 +1,7 @@
 //! CPU twin of shaders/splat.wgsl.
 
 use super::{label_channel, quantise_feature, quantise_prob, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
+use crate::camera::back_project;
 use crate::params::{PassParams, HIT_UNIT};
 use crate::Pose;
 
@@ -15,7 +16,6 @@ pub fn splat(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32]) -> V
     let grid = p.grid();
     let width = p.image[0] as usize;
     let kind = p.image[2];
-    let [fx, fy, cx, cy] = p.intrinsics;
     let mut hits = vec![0u32; (c + 1) * n];
     for (pixel, &d) in depth.iter().enumerate() {
         if !(d > 0.0) {
@@ -23,8 +23,7 @@ pub fn splat(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32]) -> V
         }
         let px = (pixel % width) as f32;
         let py = (pixel / width) as f32;
-        let camera = [(px - cx) / fx * d, (py - cy) / fy * d, d];
-        let scene = Pose::apply_rows(&p.scene_from_camera, camera);
+        let scene = Pose::apply_rows(&p.scene_from_camera, back_project(p.intrinsics, px, py, d));
         let Some(coords) = grid.voxel_of_point(scene) else { continue };
         let voxel = grid.voxel_index(coords[0], coords[1], coords[2]);
         let mut add = |channel: usize, units: u32| hits[channel * n + voxel] = hits[channel * n + voxel].wrapping_add(units);
