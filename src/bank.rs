@@ -11,7 +11,7 @@ use memocc_core::{GridSpec, MapperConfig};
 
 use crate::engine::Mapper;
 
-/// `memocc run` options of the bank (DESIGN.md section 5).
+/// `memocc run` options of the bank (docs/ARCHITECTURE.md section 5).
 #[derive(clap::Args, Clone, Debug)]
 pub struct RunBankArgs {
     /// A long-term memory bank (safetensors): each scene's first frame retrieves from it

@@ -1,5 +1,5 @@
 //! `memocc eval-traj` and `memocc eval-depth`: the trajectory and depth-map metrics of
-//! DESIGN.md section 8, on files, so a tracker's or a depth network's output can be
+//! docs/ARCHITECTURE.md section 8, on files, so a tracker's or a depth network's output can be
 //! scored against a dataset's ground truth. Trajectory errors follow the TUM RGB-D
 //! benchmark (`evaluate_ate.py`, `evaluate_rpe.py`, `associate.py`).
 

@@ -1,4 +1,4 @@
-//! The bank passes on the GPU against their CPU twins (DESIGN.md section 9 tolerances),
+//! The bank passes on the GPU against their CPU twins (docs/ARCHITECTURE.md section 9 tolerances),
 //! and the whole bank cycle through both mappers: a first visit writes the room into a
 //! bank, a second visit retrieves it at its first frame and warm-starts; GPU and CPU
 //! retrieve the same entry, warm-start the same memory and write back the same entry.

@@ -1,4 +1,4 @@
-//! What each fusion mode promises (DESIGN.md section 4), on the CPU mapper and, where
+//! What each fusion mode promises (docs/ARCHITECTURE.md section 4), on the CPU mapper and, where
 //! there is an adapter, the GPU one: convergence under label noise with the default
 //! prior, untouched memory where v = 0, and each ablation's and baseline's definition
 //! checked against a reference computed here from the lifted observations.
@@ -275,5 +275,40 @@ fn counting_baselines_match_their_definitions() {
                 }
             }
         });
+    }
+}
+
+/// project-vote is the seed pipeline's labelling: one voxel seen head-on by frames whose
+/// depth meets its centre votes for their labels (majority wins, ties to the lower id),
+/// and frames that see it well in front of their depth vote for free.
+#[test]
+fn project_vote_takes_the_majority_label_with_ties_to_the_lower_id() {
+    use memocc_core::{GridSpec, Intrinsics, Pose, Semantics};
+    let grid = GridSpec { min: [-0.05, -0.05, 0.95], voxel: 0.1, dims: [1, 1, 1] };
+    // Identity pose: the camera at the origin looks along +z at the voxel centre (0, 0, 1).
+    let frame = |depth: f32, label: u16| memocc_core::Frame {
+        width: 8,
+        height: 8,
+        intrinsics: Intrinsics { fx: 8.0, fy: 8.0, cx: 3.5, cy: 3.5 },
+        camera_to_world: Pose::IDENTITY,
+        depth: Some(vec![depth; 64]),
+        semantics: Semantics::Labels(vec![label; 64]),
+        color: None,
+    };
+    let mut config = MapperConfig::new(grid, ROOM_CLASSES, Weights::prior(C));
+    config.fusion = FusionMode::ProjectVote;
+    let cases: [(&[(f32, u16)], u8); 4] = [
+        (&[(1.0, 2), (1.0, 3), (1.02, 3)], 3),
+        (&[(1.0, 4), (1.0, 2)], 2),
+        (&[(2.0, 2), (2.0, 2), (1.0, 2)], 0),
+        (&[(0.5, 2)], 255),
+    ];
+    for (views, want) in cases {
+        for mut mapper in both_mappers(&config) {
+            for &(depth, label) in views {
+                mapper.integrate(&frame(depth, label)).unwrap();
+            }
+            assert_eq!(mapper.read_labels().unwrap(), [want], "{} after {views:?}", mapper.backend());
+        }
     }
 }

@@ -122,6 +122,7 @@ fn with_input(frame: &mut Frame, input: PixelInput, rng: &mut Rng) {
 enum Check {
     Splat,
     Lift,
+    ProjectVote,
     Gates,
     Fuse,
     Decode,
@@ -185,6 +186,9 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
         }
         if checks.contains(&Check::Lift) {
             assert_close(&pass("lift"), &got.obs, &cpu::lift::lift(&p, &depth, &labels, values, &got.hits), n, TOL, TOL);
+        }
+        if checks.contains(&Check::ProjectVote) {
+            assert_close(&pass("project_vote"), &got.obs, &cpu::project_vote::project_vote(&p, &depth, &labels, values), n, TOL, TOL);
         }
         if checks.contains(&Check::Gates) {
             assert!(config.fusion.uses_gates(), "{name} has no gates to compare");
@@ -254,6 +258,14 @@ fn lift_matches_its_cpu_twin_in_depth_and_ray_mode_for_every_input() {
         check(&ctx, config(FusionMode::Mean, lift, Weights::prior(C)), 3, PixelInput::Probs, only);
         check(&ctx, features_config(lift), 3, PixelInput::Features(5), only);
     }
+}
+
+#[test]
+fn project_vote_matches_its_cpu_twin_for_labels_and_probabilities() {
+    let Some(ctx) = gpu() else { return };
+    let checks = &[Check::ProjectVote, Check::Fuse, Check::Decode, Check::EndToEnd];
+    check(&ctx, config(FusionMode::ProjectVote, LiftMode::Depth, Weights::prior(C)), 5, PixelInput::Labels, checks);
+    check(&ctx, config(FusionMode::ProjectVote, LiftMode::Depth, Weights::prior(C)), 3, PixelInput::Probs, checks);
 }
 
 #[test]

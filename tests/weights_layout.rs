@@ -1,6 +1,6 @@
 //! Hand-built weights in a known layout prove that the first layer's input channels are
 //! `[x (C), v, h (C), rho]` and that the 3x3x3 kernel axes (kd, kh, kw) are the grid's
-//! (x, y, z), as DESIGN.md section 6 says, on the CPU and on the GPU.
+//! (x, y, z), as docs/ARCHITECTURE.md section 6 says, on the CPU and on the GPU.
 
 mod support;
 

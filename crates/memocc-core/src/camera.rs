@@ -1,4 +1,4 @@
-//! Camera conventions (DESIGN.md section 2): OpenCV pinhole (+x right, +y down,
+//! Camera conventions (docs/ARCHITECTURE.md section 2): OpenCV pinhole (+x right, +y down,
 //! +z forward) and camera-to-world poses `T_wc`. Poses are kept in f64 and turned into
 //! the f32 rigid transforms the passes use only once per frame, on the host, so the GPU
 //! and the CPU twins see bit-identical matrices.

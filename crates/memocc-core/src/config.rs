@@ -5,7 +5,7 @@ use std::str::FromStr;
 
 use crate::{Error, GridSpec, Pose, Result, Weights};
 
-/// How a frame becomes a per-voxel observation (DESIGN.md section 4, pass 2).
+/// How a frame becomes a per-voxel observation (docs/ARCHITECTURE.md section 4, pass 2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LiftMode {
     /// Project each voxel into the depth image: surface, observed free, or unseen.
@@ -14,7 +14,7 @@ pub enum LiftMode {
     Ray,
 }
 
-/// The fusion modes (DESIGN.md section 4). `Smec*` use the learned gates; the rest are
+/// The fusion modes (docs/ARCHITECTURE.md section 4). `Smec*` use the learned gates; the rest are
 /// the classic baselines users compare against on the same frames.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FusionMode {
@@ -29,18 +29,23 @@ pub enum FusionMode {
     Vote,
     Bayes,
     LogOdds,
+    /// The seed pipeline's labelling: voxel centres projected into each frame's labels,
+    /// counted where the depth agrees within `mu`; vote's histogram and argmax.
+    ProjectVote,
 }
 
 impl FusionMode {
     pub const ALL_NAMES: &'static str =
-        "smec, smec-no-memory, smec-no-confidence, smec-write-only, smec-fixed-beta, mean, window:N, last, vote, bayes, logodds";
+        "smec, smec-no-memory, smec-no-confidence, smec-write-only, smec-fixed-beta, mean, window:N, last, vote, bayes, logodds, project-vote";
 
     /// Whether the write/read gate networks run in this mode.
     pub fn uses_gates(self) -> bool {
         matches!(self, Self::Smec | Self::SmecNoConfidence | Self::SmecWriteOnly | Self::SmecFixedBeta)
     }
 
-    /// The code the shaders switch on (`MODE_*` in shaders/prelude.wgsl).
+    /// The code fuse and decode switch on (`MODE_*` in shaders/prelude.wgsl).
+    /// `project-vote` differs from `vote` in its observation pass only, so it runs
+    /// vote's fuse and decode.
     pub fn code(self) -> u32 {
         match self {
             Self::Smec => 0,
@@ -51,7 +56,7 @@ impl FusionMode {
             Self::Mean => 5,
             Self::Window(_) => 6,
             Self::Last => 7,
-            Self::Vote => 8,
+            Self::Vote | Self::ProjectVote => 8,
             Self::Bayes => 9,
             Self::LogOdds => 10,
         }
@@ -76,6 +81,7 @@ impl FromStr for FusionMode {
             "vote" => Self::Vote,
             "bayes" => Self::Bayes,
             "logodds" => Self::LogOdds,
+            "project-vote" => Self::ProjectVote,
             _ => match s.strip_prefix("window:").map(str::parse::<u32>) {
                 Some(Ok(n)) if (1..=64).contains(&n) => Self::Window(n),
                 _ => {
@@ -103,6 +109,7 @@ impl fmt::Display for FusionMode {
             Self::Vote => "vote",
             Self::Bayes => "bayes",
             Self::LogOdds => "logodds",
+            Self::ProjectVote => "project-vote",
         };
         f.write_str(s)
     }
@@ -134,7 +141,7 @@ pub struct MapperConfig {
 }
 
 impl MapperConfig {
-    /// Defaults of DESIGN.md: depth lift, smec, depth in [0.1, 5] m, mu = half a voxel
+    /// Defaults (docs/ARCHITECTURE.md): depth lift, smec, depth in [0.1, 5] m, mu = half a voxel
     /// diagonal, tau and c_max from the weights' metadata.
     pub fn new(grid: GridSpec, classes: u32, weights: Weights) -> Self {
         MapperConfig {
@@ -187,9 +194,12 @@ impl MapperConfig {
             if d == 0 || self.weights.head.is_none() {
                 return Err(Error::Config(format!("fusing {d} feature channels needs a head in the weights to map them to classes")));
             }
-            if matches!(self.fusion, FusionMode::Vote | FusionMode::Bayes | FusionMode::LogOdds) {
+            if matches!(self.fusion, FusionMode::Vote | FusionMode::Bayes | FusionMode::LogOdds | FusionMode::ProjectVote) {
                 return Err(Error::Config(format!("{} counts class evidence; it cannot fuse feature channels", self.fusion)));
             }
+        }
+        if self.fusion == FusionMode::ProjectVote && self.lift == LiftMode::Ray {
+            return Err(Error::Config("project-vote projects voxels into the depth image; it cannot run with the ray lift".into()));
         }
         if !(0.0..=1.0).contains(&self.fixed_beta) {
             return Err(Error::Config(format!("fixed beta {} must be in [0, 1]", self.fixed_beta)));

@@ -1,4 +1,4 @@
-//! Depth-map errors (DESIGN.md section 8): RMSE, MAE and REL (mean `|e - g| / g`, the
+//! Depth-map errors (docs/ARCHITECTURE.md section 8): RMSE, MAE and REL (mean `|e - g| / g`, the
 //! "Abs Rel" of the monocular-depth literature, Eigen et al. 2014) over the pixels valid
 //! in both maps. Depths are metres, already divided by the dataset's scale.
 //!

@@ -1,4 +1,4 @@
-//! The voxel grid (DESIGN.md section 3). One voxel order everywhere, on the GPU, in the
+//! The voxel grid (docs/ARCHITECTURE.md section 3). One voxel order everywhere, on the GPU, in the
 //! CPU twins and in files: `index = (ix * ny + iy) * nz + iz`, numpy C-order for shape
 //! (nx, ny, nz). Multi-channel grids are channel-major planes: channel k of voxel i
 //! lives at `k * N + i`.

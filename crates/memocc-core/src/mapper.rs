@@ -74,6 +74,7 @@ impl CpuMapper {
             match stage {
                 Stage::Splat => last.hits = cpu::splat::splat(&p, &depth, &labels, values),
                 Stage::Lift => last.obs = cpu::lift::lift(&p, &depth, &labels, values, &last.hits),
+                Stage::ProjectVote => last.obs = cpu::project_vote::project_vote(&p, &depth, &labels, values),
                 Stage::Bank => {
                     let session = self.bank.as_mut().expect("scheduled with a bank");
                     let layout = session.layout().clone();
@@ -161,7 +162,7 @@ impl CpuMapper {
         &self.last
     }
 
-    /// Use a long-term memory bank for this scene (DESIGN.md section 5; what happens is
+    /// Use a long-term memory bank for this scene (docs/ARCHITECTURE.md section 5; what happens is
     /// in `bank::session`). Must come before the first frame; refused for a fusion mode
     /// whose memory a token cannot warm-start, or a session made for another layout.
     pub fn attach_bank(&mut self, session: BankSession) -> Result<()> {

@@ -155,7 +155,7 @@ impl OccupancyCounts {
     }
 }
 
-/// Continuous evaluation over a sequence (DESIGN.md section 8): the occupancy metric at
+/// Continuous evaluation over a sequence (docs/ARCHITECTURE.md section 8): the occupancy metric at
 /// every step over the OR of the visibility masks so far, the error propagation rate and
 /// the flicker. Feed the labels after each step with that step's visibility mask.
 #[derive(Clone, Debug)]

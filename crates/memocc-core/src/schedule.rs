@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use crate::{LiftMode, MapperConfig};
+use crate::{FusionMode, LiftMode, MapperConfig};
 
 /// One step of a frame. Every stage but `Bank` is one pass (`shaders/NAME.wgsl`, entry
 /// point as named) with one twin; `Bank` is the long-term memory hook (key pool, and
@@ -15,6 +15,9 @@ pub enum Stage {
     Splat,
     /// `lift.wgsl` / `cpu::lift::lift`: the observation x and visibility v.
     Lift,
+    /// `project_vote.wgsl` / `cpu::project_vote::project_vote`: mode project-vote's
+    /// observation, in place of splat and lift.
+    ProjectVote,
     /// `pool.wgsl` (+ `upsample.wgsl` on a hit) / `cpu::pool`, `cpu::upsample`.
     Bank,
     /// `gates.wgsl::hidden` / `cpu::gates::hidden`: the gates' 1x1x1 layer.
@@ -28,12 +31,13 @@ pub enum Stage {
 }
 
 impl Stage {
-    pub const ALL: [Stage; 7] = [Stage::Splat, Stage::Lift, Stage::Bank, Stage::GatesHidden, Stage::GatesConv, Stage::Fuse, Stage::Decode];
+    pub const ALL: [Stage; 8] = [Stage::Splat, Stage::Lift, Stage::ProjectVote, Stage::Bank, Stage::GatesHidden, Stage::GatesConv, Stage::Fuse, Stage::Decode];
 
     pub fn name(self) -> &'static str {
         match self {
             Stage::Splat => "splat",
             Stage::Lift => "lift",
+            Stage::ProjectVote => "project_vote",
             Stage::Bank => "bank",
             Stage::GatesHidden => "gates.hidden",
             Stage::GatesConv => "gates.conv",
@@ -43,14 +47,17 @@ impl Stage {
     }
 }
 
-/// The stages of one frame, in order: ray lift has no splat, modes without gates skip
-/// them, and the bank hook sits between lift and the gates (it may warm-start the memory
-/// the gates read).
+/// The stages of one frame, in order: ray lift has no splat, project-vote replaces
+/// splat and lift with its own pass, modes without gates skip them, and the bank hook
+/// sits between lift and the gates (it may warm-start the memory the gates read).
 pub fn schedule(config: &MapperConfig, with_bank: bool) -> Vec<Stage> {
+    let project = config.fusion == FusionMode::ProjectVote;
     Stage::ALL
         .into_iter()
         .filter(|&stage| match stage {
-            Stage::Splat => config.lift != LiftMode::Ray,
+            Stage::Splat => config.lift != LiftMode::Ray && !project,
+            Stage::Lift => !project,
+            Stage::ProjectVote => project,
             Stage::Bank => with_bank,
             Stage::GatesHidden | Stage::GatesConv => config.fusion.uses_gates(),
             _ => true,

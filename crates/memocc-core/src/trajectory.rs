@@ -1,5 +1,5 @@
 //! Trajectory errors as the TUM RGB-D benchmark defines them (Sturm et al., IROS 2012;
-//! `evaluate_ate.py` and `evaluate_rpe.py`), on camera-to-world poses (DESIGN.md
+//! `evaluate_ate.py` and `evaluate_rpe.py`), on camera-to-world poses (docs/ARCHITECTURE.md
 //! section 2). Pure math: the readers live in `memocc_io::trajectory_files`.
 //!
 //! - ATE: the estimated positions are rigidly aligned to the ground truth (rotation and

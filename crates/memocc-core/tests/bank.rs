@@ -1,4 +1,4 @@
-//! The long-term memory bank in memory and on disk (DESIGN.md section 5): retrieval
+//! The long-term memory bank in memory and on disk (docs/ARCHITECTURE.md section 5): retrieval
 //! against the threshold, LRU replacement and hit refresh, unit keys after write-back
 //! (eq. 7), F_D(F_E(h)) of a constant, PyTorch's trilinear alignment, exact fast
 //! search, and refusal of corrupt or mismatching bank files.

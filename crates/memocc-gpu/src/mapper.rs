@@ -12,7 +12,7 @@ use memocc_core::{schedule, Frame, GridSpec, Intermediates, LiftMode, MapperConf
 
 use crate::bank_passes::GpuBank;
 use crate::buffers::{self, storage};
-use crate::passes::{shaders, PassId, Pipeline, Threads};
+use crate::passes::{shaders, PassId, Threads};
 use crate::readback::{read, PendingRead};
 use crate::timer::PassTimer;
 use crate::{Context, Result};
@@ -34,6 +34,8 @@ pub enum Element {
     F32,
 }
 
+/// The per-pixel buffers, sized for the current image, and the bind group of every
+/// scheduled stage (made again when the image size changes).
 struct FrameInputs {
     pixels: usize,
     /// Floats in `values` (probabilities or features per pixel; 1 when there are none).
@@ -41,16 +43,7 @@ struct FrameInputs {
     depth: wgpu::Buffer,
     labels: wgpu::Buffer,
     values: wgpu::Buffer,
-    splat: wgpu::BindGroup,
-    lift: wgpu::BindGroup,
-}
-
-/// The bind groups of the passes that read only grid buffers (made once).
-struct GridGroups {
-    gates_hidden: wgpu::BindGroup,
-    gates_conv: wgpu::BindGroup,
-    fuse: wgpu::BindGroup,
-    decode: wgpu::BindGroup,
+    groups: Vec<(Stage, PassId, wgpu::BindGroup)>,
 }
 
 pub struct GpuMapper {
@@ -68,7 +61,7 @@ pub struct GpuMapper {
     readout: wgpu::Buffer,
     /// Packed four to a word ([`Element::LabelU8Packed`]).
     labels: wgpu::Buffer,
-    groups: GridGroups,
+    weights: wgpu::Buffer,
     inputs: Option<FrameInputs>,
     frames: u32,
     in_flight: VecDeque<wgpu::SubmissionIndex>,
@@ -103,25 +96,6 @@ impl GpuMapper {
         let labels = storage(&ctx, "labels", label_words(n))?;
         // Unobserved until the first frame says otherwise.
         ctx.queue.write_buffer(&labels, 0, &vec![UNOBSERVED; 4 * label_words(n)]);
-        let d = &ctx.device;
-        let (hidden_pass, conv_pass) = (ctx.pipeline(PassId::GatesHidden), ctx.pipeline(PassId::GatesConv));
-        let groups = GridGroups {
-            gates_hidden: hidden_pass.bind(
-                d,
-                &shaders::gates::hidden::Bindings { params: &params, weights: &weights, obs: &obs, memory: &memory, confidence: &confidence, hidden_units: &hidden }
-                    .in_order(),
-            ),
-            gates_conv: conv_pass.bind(d, &shaders::gates::conv::Bindings { params: &params, weights: &weights, obs: &obs, hidden_units: &hidden, gates: &gates }.in_order()),
-            fuse: ctx.pipeline(PassId::Fuse).bind(
-                d,
-                &shaders::fuse::main::Bindings { params: &params, obs: &obs, gates: &gates, memory: &memory, confidence: &confidence, aux: &aux, ring: &ring, readout: &readout }
-                    .in_order(),
-            ),
-            decode: ctx.pipeline(PassId::Decode).bind(
-                d,
-                &shaders::decode::main::Bindings { params: &params, weights: &weights, readout: &readout, confidence: &confidence, aux: &aux, labels: &labels }.in_order(),
-            ),
-        };
         Ok(GpuMapper {
             ctx,
             config,
@@ -136,7 +110,7 @@ impl GpuMapper {
             ring,
             readout,
             labels,
-            groups,
+            weights,
             inputs: None,
             frames: 0,
             in_flight: Default::default(),
@@ -278,16 +252,12 @@ impl GpuMapper {
             let depth = storage(&self.ctx, "depth", pixels)?;
             let labels = storage(&self.ctx, "pixel labels", pixels)?;
             let values = storage(&self.ctx, "pixel probabilities or features", values_len)?;
-            let d = &self.ctx.device;
-            let splat = self.ctx.pipeline(PassId::Splat).bind(
-                d,
-                &shaders::splat::main::Bindings { params: &self.params, depth: &depth, labels: &labels, values: &values, hits: &self.hits }.in_order(),
-            );
-            let lift = self.ctx.pipeline(PassId::Lift).bind(
-                d,
-                &shaders::lift::main::Bindings { params: &self.params, depth: &depth, labels: &labels, values: &values, hits: &self.hits, obs: &self.obs }.in_order(),
-            );
-            self.inputs = Some(FrameInputs { pixels, values_len, depth, labels, values, splat, lift });
+            let mut inputs = FrameInputs { pixels, values_len, depth, labels, values, groups: Vec::new() };
+            for stage in schedule(&self.config, false) {
+                let (pass, group) = self.bind(stage, &inputs);
+                inputs.groups.push((stage, pass, group));
+            }
+            self.inputs = Some(inputs);
         }
         let inputs = self.inputs.as_ref().expect("allocated above");
         let q = &self.ctx.queue;
@@ -298,23 +268,45 @@ impl GpuMapper {
         Ok(())
     }
 
+    /// The pass of a stage and its bind group over this mapper's buffers: the one place
+    /// that says which buffer each binding of each pass gets.
+    fn bind(&self, stage: Stage, i: &FrameInputs) -> (PassId, wgpu::BindGroup) {
+        use shaders::*;
+        let (params, weights, obs, hits, memory, confidence) = (&self.params, &self.weights, &self.obs, &self.hits, &self.memory, &self.confidence);
+        let (depth, labels, values) = (&i.depth, &i.labels, &i.values);
+        let (pass, buffers) = match stage {
+            Stage::Splat => (PassId::Splat, splat::main::Bindings { params, depth, labels, values, hits }.in_order().to_vec()),
+            Stage::Lift => (PassId::Lift, lift::main::Bindings { params, depth, labels, values, hits, obs }.in_order().to_vec()),
+            Stage::ProjectVote => (PassId::ProjectVote, project_vote::main::Bindings { params, depth, labels, values, obs }.in_order().to_vec()),
+            Stage::GatesHidden => {
+                let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden };
+                (PassId::GatesHidden, bindings.in_order().to_vec())
+            }
+            Stage::GatesConv => {
+                let bindings = gates::conv::Bindings { params, weights, obs, hidden_units: &self.hidden, gates: &self.gates };
+                (PassId::GatesConv, bindings.in_order().to_vec())
+            }
+            Stage::Fuse => {
+                let (gates, aux, ring, readout) = (&self.gates, &self.aux, &self.ring, &self.readout);
+                (PassId::Fuse, fuse::main::Bindings { params, obs, gates, memory, confidence, aux, ring, readout }.in_order().to_vec())
+            }
+            Stage::Decode => {
+                let bindings = decode::main::Bindings { params, weights, readout: &self.readout, confidence, aux: &self.aux, labels: &self.labels };
+                (PassId::Decode, bindings.in_order().to_vec())
+            }
+            Stage::Bank => unreachable!("the bank's passes bind in bank_passes"),
+        };
+        (pass, self.ctx.pipeline(pass).bind(&self.ctx.device, &buffers))
+    }
+
     /// Record one stage's pass (the bank stage is `record_bank`).
     fn record(&self, stage: Stage, encoder: &mut wgpu::CommandEncoder, timer: Option<&mut PassTimer>) {
         let inputs = self.inputs.as_ref().expect("upload() runs before record()");
-        let g = &self.groups;
-        let (pass, group) = match stage {
-            Stage::Splat => {
-                encoder.clear_buffer(&self.hits, 0, None);
-                (PassId::Splat, &inputs.splat)
-            }
-            Stage::Lift => (PassId::Lift, &inputs.lift),
-            Stage::GatesHidden => (PassId::GatesHidden, &g.gates_hidden),
-            Stage::GatesConv => (PassId::GatesConv, &g.gates_conv),
-            Stage::Fuse => (PassId::Fuse, &g.fuse),
-            Stage::Decode => (PassId::Decode, &g.decode),
-            Stage::Bank => unreachable!("the bank stage is recorded by record_bank"),
-        };
-        let pipeline: std::sync::Arc<Pipeline> = self.ctx.pipeline(pass);
+        let (_, pass, group) = inputs.groups.iter().find(|g| g.0 == stage).expect("every scheduled stage is bound");
+        if stage == Stage::Splat {
+            encoder.clear_buffer(&self.hits, 0, None);
+        }
+        let pipeline = self.ctx.pipeline(*pass);
         let n = self.config.grid.voxel_count();
         let threads = match pipeline.def.threads {
             Threads::Pixels => inputs.pixels,

@@ -31,6 +31,7 @@ pub enum PassId {
     Decode,
     Pool,
     Upsample,
+    ProjectVote,
 }
 
 /// What one invocation of a pass works on; the host turns it into a thread count.
@@ -87,6 +88,7 @@ pub const PASSES: &[PassDef] = &[
     pass!(Decode, "decode", decode::main, LabelWords, memocc_core::cpu::decode::decode),
     pass!(Pool, "pool", pool::main, Given, memocc_core::cpu::pool::pool),
     pass!(Upsample, "upsample", upsample::main, Given, memocc_core::cpu::upsample::upsample),
+    pass!(ProjectVote, "project_vote", project_vote::main, Voxels, memocc_core::cpu::project_vote::project_vote),
 ];
 
 const _: () = {

@@ -1,5 +1,5 @@
 //! `gt/grid.json`: the description of a scene folder's ground-truth grid. It says which
-//! voxels `occupancy.npy` and `visible_occupancy.npy` index (DESIGN.md section 3), how
+//! voxels `occupancy.npy` and `visible_occupancy.npy` index (docs/ARCHITECTURE.md section 3), how
 //! the world frame of the poses maps to the z-up scene frame the grid lives in, which
 //! label space the class ids belong to, and who generated the scene.
 //!

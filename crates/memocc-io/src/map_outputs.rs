@@ -1,4 +1,4 @@
-//! Every file `memocc run --out DIR` writes about a map (DESIGN.md section 7), each
+//! Every file `memocc run --out DIR` writes about a map (docs/ARCHITECTURE.md section 7), each
 //! written atomically: `occupancy.npy`, `semantic.npy`, `confidence.npy`, `map.ply`,
 //! `topdown.png`, `slices.png`.
 

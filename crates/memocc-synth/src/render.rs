@@ -1,5 +1,5 @@
 //! CPU ray casting of a room: one ray per pixel through the pixel centre (integer
-//! coordinates, DESIGN.md section 2), rows in parallel with rayon. Noiseless: the sensor
+//! coordinates, docs/ARCHITECTURE.md section 2), rows in parallel with rayon. Noiseless: the sensor
 //! models in [`crate::noise`] start from this.
 //!
 //! Speed: per frame, each object's bounding box is projected once to a pixel rectangle

@@ -1,4 +1,4 @@
-//! The bank file (DESIGN.md section 5): safetensors with `keys [M, Dk] f32`,
+//! The bank file (docs/ARCHITECTURE.md section 5): safetensors with `keys [M, Dk] f32`,
 //! `stamps [M] u64` and `tokens [M, Dm] f32`, in that order in the data, plus JSON
 //! metadata (format, version, grid, channels, key and token layout, capacity, scene ids).
 //! Any safetensors reader opens it (`safetensors.torch.load_file` included).

@@ -1,4 +1,4 @@
-//! Key math of the long-term memory bank (DESIGN.md section 5): the fixed seeded random
+//! Key math of the long-term memory bank (docs/ARCHITECTURE.md section 5): the fixed seeded random
 //! projection that turns a pooled observation into a key, unit normalisation, the
 //! scene key of eq. 7, and the one f32 dot product every similarity is computed with.
 

@@ -1,4 +1,4 @@
-//! The long-term memory bank, LmeB (DESIGN.md section 5): entries `(k_i, m_i)` of a
+//! The long-term memory bank, LmeB (docs/ARCHITECTURE.md section 5): entries `(k_i, m_i)` of a
 //! unit-norm key and a compressed scene token, with a last-use stamp and a scene id;
 //! retrieval by cosine similarity at the first frame of a scene, and write-back with
 //! least-recently-used replacement when a scene ends.
@@ -25,7 +25,7 @@ use crate::{Error, FusionMode, GridSpec, Result};
 
 pub use session::{BankSession, Recall, RecallMode, RecallOptions, SceneMemory};
 
-/// Defaults of DESIGN.md section 5.
+/// Defaults of docs/ARCHITECTURE.md section 5.
 pub const DEFAULT_CAPACITY: usize = 300;
 pub const DEFAULT_THRESHOLD: f32 = 0.72;
 pub const DEFAULT_TAU_RET: f32 = 0.5;

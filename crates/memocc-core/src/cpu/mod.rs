@@ -10,6 +10,7 @@ pub mod lift;
 pub mod marching_cubes;
 pub mod marching_cubes_tables;
 pub mod pool;
+pub mod project_vote;
 pub mod splat;
 pub mod tsdf_allocate;
 pub mod tsdf_integrate;

@@ -1,5 +1,5 @@
 //! CPU twin of shaders/pool.wgsl: masked average pooling of channel-major voxel planes
-//! onto a coarse cell grid. The long-term memory bank uses it twice (DESIGN.md
+//! onto a coarse cell grid. The long-term memory bank uses it twice (docs/ARCHITECTURE.md
 //! section 5): for a frame's key (the observation x over 4 x 4 x 2 cells, weighted by
 //! the visibility v) and for the token `m = F_E(h)` (the memory over cells of 4 voxels
 //! per axis, unweighted).

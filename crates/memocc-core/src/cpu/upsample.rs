@@ -1,7 +1,7 @@
 //! CPU twin of shaders/upsample.wgsl: `F_D`, trilinear upsampling of a token (C planes
 //! over the coarse cell grid) back to the voxel grid, optionally blended with an
 //! observation into the warm-start memory `h_init = (1 - tau_ret) x_0 + tau_ret F_D(m)`
-//! (DESIGN.md section 5).
+//! (docs/ARCHITECTURE.md section 5).
 //!
 //! Alignment is PyTorch's default, `F.interpolate(m, size=(nx, ny, nz),
 //! mode="trilinear", align_corners=False)`: along an axis of o cells and n voxels, voxel
