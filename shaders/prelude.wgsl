@@ -150,3 +150,69 @@ fn project_voxel(voxel: u32, limit_far: bool) -> Projection {
     }
     return Projection(i32(u32(py) * params.image.x + u32(px)), z);
 }
+
+// ---- Sparse bricks (docs/ARCHITECTURE.md section 3; memocc_core::bricks, memocc_core::tsdf) ----
+
+// Twin of memocc_core::tsdf::TsdfParams: the uniform of the TSDF passes (build.rs
+// checks size and offsets). Every field is a 16-byte row.
+struct TsdfParams {
+    voxel: vec4<f32>,                       // voxel, 1 / voxel, brick edge, 1 / brick edge
+    tsdf: vec4<f32>,                        // trunc, depth_min, depth_max, weight cap
+    depth_intrinsics: vec4<f32>,            // fx, fy, cx, cy
+    color_intrinsics: vec4<f32>,
+    camera_from_scene: array<vec4<f32>, 3>,
+    scene_from_camera: array<vec4<f32>, 3>,
+    color_from_depth: array<vec4<f32>, 3>,
+    image: vec4<u32>,                       // depth w, h, colour w, h (0 x 0: none)
+    table: vec4<u32>,                       // hash capacity, pool capacity, stamp, max probes
+    origin: vec4<i32>,                      // origin brick xyz, -
+}
+
+const BRICK_VOXELS: u32 = 512u;             // memocc_core::bricks::BRICK_VOXELS
+const EMPTY_KEY: u32 = 0xFFFFFFFFu;         // memocc_core::bricks::EMPTY_KEY
+const NO_SLOT: u32 = 0xFFFFFFFFu;           // memocc_core::bricks::NO_SLOT
+const KEY_LIMIT: i32 = 511;                 // memocc_core::bricks::KEY_LIMIT
+const FLAG_TABLE_FULL: u32 = 1u;
+const FLAG_POOL_FULL: u32 = 2u;
+const FLAG_OUT_OF_RANGE: u32 = 4u;
+// Bricks per colour page: a vec4<f32> layer of 16384 bricks is exactly 128 MiB, the
+// storage-binding limit of lavapipe (memocc_gpu::tsdf::PAGE_BRICKS).
+const PAGE_BRICKS: u32 = 16384u;
+// Words of the TSDF state buffer (memocc_gpu::tsdf::state): slot counter (kept across
+// frames), flags, active count, "a refused brick is recorded", the refused brick xyz.
+const STATE_COUNT: u32 = 0u;
+const STATE_FLAGS: u32 = 1u;
+const STATE_ACTIVE: u32 = 2u;
+const STATE_REFUSED: u32 = 3u;
+
+// memocc_core::bricks::hash_key (lowbias32).
+fn hash_brick_key(key: u32) -> u32 {
+    var x = key;
+    x ^= x >> 16u;
+    x *= 0x7feb352du;
+    x ^= x >> 15u;
+    x *= 0x846ca68bu;
+    x ^= x >> 16u;
+    return x;
+}
+
+// memocc_core::bricks::pack_key: EMPTY_KEY when b lies beyond KEY_LIMIT of the origin.
+fn pack_brick_key(b: vec3<i32>, origin: vec3<i32>) -> u32 {
+    let r = b - origin;
+    if (any(r < vec3<i32>(-KEY_LIMIT)) || any(r > vec3<i32>(KEY_LIMIT))) {
+        return EMPTY_KEY;
+    }
+    let u = vec3<u32>(r + vec3<i32>(512));
+    return (u.x << 20u) | (u.y << 10u) | u.z;
+}
+
+// memocc_core::bricks::unpack_key.
+fn unpack_brick_key(key: u32, origin: vec3<i32>) -> vec3<i32> {
+    let f = vec3<i32>(vec3<u32>(key >> 20u, key >> 10u, key) & vec3<u32>(0x3FFu)) - vec3<i32>(512);
+    return origin + f;
+}
+
+// A workgroup per brick over a 1-D list split in 2-D past 65535 workgroups.
+fn group_index(wg: vec3<u32>, num_wg: vec3<u32>) -> u32 {
+    return wg.y * num_wg.x + wg.x;
+}

@@ -7,7 +7,9 @@
 use std::path::Path;
 
 /// WGSL structs that Rust uploads as bytes, and their Rust twins.
-const STRUCTS: &[(&str, &str)] = &[("Params", "memocc_core::params::PassParams"), ("ResampleParams", "memocc_core::cpu::pool::ResampleParams")];
+const STRUCTS: &[(&str, &str)] = &[("Params", "memocc_core::params::PassParams"), ("ResampleParams", "memocc_core::cpu::pool::ResampleParams"),
+    ("TsdfParams", "memocc_core::tsdf::TsdfParams"),
+];
 
 /// WGSL constants that the CPU twins and the host use too.
 const CONSTANTS: &[(&str, &str)] = &[
@@ -31,6 +33,18 @@ const CONSTANTS: &[(&str, &str)] = &[
     ("MODE_VOTE", "memocc_core::params::mode::VOTE"),
     ("MODE_BAYES", "memocc_core::params::mode::BAYES"),
     ("MODE_LOGODDS", "memocc_core::params::mode::LOGODDS"),
+    ("BRICK_VOXELS", "(memocc_core::bricks::BRICK_VOXELS as u32)"),
+    ("EMPTY_KEY", "memocc_core::bricks::EMPTY_KEY"),
+    ("NO_SLOT", "memocc_core::bricks::NO_SLOT"),
+    ("KEY_LIMIT", "memocc_core::bricks::KEY_LIMIT"),
+    ("FLAG_TABLE_FULL", "memocc_core::bricks::FLAG_TABLE_FULL"),
+    ("FLAG_POOL_FULL", "memocc_core::bricks::FLAG_POOL_FULL"),
+    ("FLAG_OUT_OF_RANGE", "memocc_core::bricks::FLAG_OUT_OF_RANGE"),
+    ("PAGE_BRICKS", "crate::tsdf::PAGE_BRICKS"),
+    ("STATE_COUNT", "crate::tsdf::state::COUNT"),
+    ("STATE_FLAGS", "crate::tsdf::state::FLAGS"),
+    ("STATE_ACTIVE", "crate::tsdf::state::ACTIVE"),
+    ("STATE_REFUSED", "crate::tsdf::state::REFUSED"),
 ];
 
 fn main() {

@@ -13,9 +13,12 @@ mod mapper;
 pub mod passes;
 mod readback;
 mod timer;
+mod tsdf;
+mod tsdf_mesh;
 
 pub use backend::{Backend, Mapper};
 pub use context::{adapters, Context, POLL_TIMEOUT};
 pub use error::{Error, Result};
 pub use mapper::{Element, GpuMapper, GridLayout, MAX_FRAMES_IN_FLIGHT};
 pub use readback::PendingRead;
+pub use tsdf::{GpuTsdf, TsdfTiming, MAX_BRICKS, PAGE_BRICKS};

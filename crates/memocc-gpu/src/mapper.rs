@@ -312,7 +312,7 @@ impl GpuMapper {
             Threads::Pixels => inputs.pixels,
             Threads::Voxels => n,
             Threads::LabelWords => label_words(n),
-            Threads::Given => unreachable!("per-frame passes run over pixels or voxels"),
+            _ => unreachable!("per-frame passes run over pixels or voxels"),
         };
         pipeline.dispatch(encoder, group, threads, timer.map(|t| t.next(stage.name())));
     }

@@ -32,6 +32,13 @@ pub enum PassId {
     Pool,
     Upsample,
     ProjectVote,
+    TsdfAllocate,
+    TsdfAllocateFinish,
+    TsdfRebuildCoords,
+    TsdfIntegrate,
+    MarchingCubesClassify,
+    MarchingCubesCount,
+    MarchingCubesEmit,
 }
 
 /// What one invocation of a pass works on; the host turns it into a thread count.
@@ -43,6 +50,15 @@ pub enum Threads {
     LabelWords,
     /// Given by the caller (the bank passes: channels x cells or voxels).
     Given,
+    /// One workgroup of 512 per allocated brick (slot).
+    Bricks,
+    /// One workgroup of 512 per brick of the frame's active list, dispatched indirectly
+    /// from the count the allocation left on the device.
+    ActiveBricks,
+    /// One per hash-table entry.
+    TableEntries,
+    /// A single invocation.
+    Single,
 }
 
 /// One compute pass.
@@ -89,6 +105,13 @@ pub const PASSES: &[PassDef] = &[
     pass!(Pool, "pool", pool::main, Given, memocc_core::cpu::pool::pool),
     pass!(Upsample, "upsample", upsample::main, Given, memocc_core::cpu::upsample::upsample),
     pass!(ProjectVote, "project_vote", project_vote::main, Voxels, memocc_core::cpu::project_vote::project_vote),
+    pass!(TsdfAllocate, "tsdf_allocate", tsdf_allocate::main, Pixels, memocc_core::cpu::tsdf_allocate::tsdf_allocate),
+    pass!(TsdfAllocateFinish, "tsdf_allocate.finish", tsdf_allocate::finish, Single, memocc_core::tsdf::TsdfVolume),
+    pass!(TsdfRebuildCoords, "tsdf_allocate.rebuild_coords", tsdf_allocate::rebuild_coords, TableEntries, memocc_core::bricks::BrickIndex),
+    pass!(TsdfIntegrate, "tsdf_integrate", tsdf_integrate::main, ActiveBricks, memocc_core::cpu::tsdf_integrate::tsdf_integrate),
+    pass!(MarchingCubesClassify, "marching_cubes.classify", marching_cubes::classify, Bricks, memocc_core::cpu::marching_cubes::marching_cubes_classify),
+    pass!(MarchingCubesCount, "marching_cubes.count", marching_cubes::count, Bricks, memocc_core::cpu::marching_cubes::exclusive_scan),
+    pass!(MarchingCubesEmit, "marching_cubes.emit", marching_cubes::emit, Bricks, memocc_core::cpu::marching_cubes::marching_cubes_emit),
 ];
 
 const _: () = {
@@ -167,6 +190,22 @@ impl Pipeline {
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, group, &[]);
         pass.dispatch_workgroups(x, y, 1);
+    }
+
+    /// Record one dispatch whose workgroup counts (three u32) a previous pass wrote at
+    /// byte `offset` of `args` (a buffer with `INDIRECT` usage): no readback in between.
+    pub fn dispatch_indirect(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        group: &wgpu::BindGroup,
+        args: &wgpu::Buffer,
+        offset: u64,
+        timestamps: Option<wgpu::ComputePassTimestampWrites>,
+    ) {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(self.def.label), timestamp_writes: timestamps });
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, group, &[]);
+        pass.dispatch_workgroups_indirect(args, offset);
     }
 }
 
