@@ -19,8 +19,29 @@ fn raise(flag: u32) {
     atomicOr(&state[STATE_FLAGS], flag);
 }
 
-// memocc_core::bricks::BrickIndex::insert_key + the stamp dedupe of tsdf_allocate.
+// Pixels per invocation: consecutive pixels of a row, whose bands cross nearly the same
+// bricks, so `seen` (the last cells this invocation visited) skips most hash probes and
+// atomics. Exact: inserting or stamping a brick twice changes nothing.
+const ALLOCATE_PIXELS: u32 = 8u;
+const NOT_A_CELL: vec3<i32> = vec3<i32>(2147483647);
+var<private> seen0: vec3<i32> = NOT_A_CELL;
+var<private> seen1: vec3<i32> = NOT_A_CELL;
+var<private> seen2: vec3<i32> = NOT_A_CELL;
+var<private> seen3: vec3<i32> = NOT_A_CELL;
+
 fn visit(cell: vec3<i32>) {
+    if (all(cell == seen0) || all(cell == seen1) || all(cell == seen2) || all(cell == seen3)) {
+        return;
+    }
+    seen3 = seen2;
+    seen2 = seen1;
+    seen1 = seen0;
+    seen0 = cell;
+    insert_brick(cell);
+}
+
+// memocc_core::bricks::BrickIndex::insert_key + the stamp dedupe of tsdf_allocate.
+fn insert_brick(cell: vec3<i32>) {
     let origin = tp.origin.xyz;
     let key = pack_brick_key(cell, origin);
     if (key == EMPTY_KEY) {
@@ -75,7 +96,9 @@ fn visit(cell: vec3<i32>) {
         raise(FLAG_TABLE_FULL);
         return;
     }
-    if (atomicExchange(&stamps[entry], tp.table.z) != tp.table.z) {
+    // A plain load first: nearly every visit finds the entry already stamped, and an
+    // uncontended load is far cheaper than a read-modify-write on a shared word.
+    if (atomicLoad(&stamps[entry]) != tp.table.z && atomicExchange(&stamps[entry], tp.table.z) != tp.table.z) {
         active_list[atomicAdd(&state[STATE_ACTIVE], 1u)] = entry;
     }
 }
@@ -125,14 +148,25 @@ fn walk_bricks(a: vec3<f32>, b: vec3<f32>) {
     }
 }
 
-@compute @workgroup_size(WG)
+// One invocation per ALLOCATE_PIXELS pixels (the host dispatches pixels / ALLOCATE_PIXELS
+// rounded up; the last run may cross into the next row, which only costs cache hits).
+// Large workgroups: lavapipe pays a fixed cost per workgroup that dwarfs a pixel's work.
+const ALLOCATE_WG: u32 = 256u;
+
+@compute @workgroup_size(ALLOCATE_WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
-    let pixel = thread_index(wg, num_wg, local);
-    let width = tp.image.x;
-    if (pixel >= width * tp.image.y) {
-        return;
+    let first = (group_index(wg, num_wg) * ALLOCATE_WG + local) * ALLOCATE_PIXELS;
+    let pixels = tp.image.x * tp.image.y;
+    for (var i = 0u; i < ALLOCATE_PIXELS; i++) {
+        if (first + i < pixels) {
+            allocate_pixel(first + i);
+        }
     }
+}
+
+fn allocate_pixel(pixel: u32) {
+    let width = tp.image.x;
     let d = depth[pixel];
     if (!(d > 0.0)) {
         return;

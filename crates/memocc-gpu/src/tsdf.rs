@@ -35,7 +35,7 @@ use memocc_core::{Frame, Pose};
 
 use crate::buffers::{storage, storage_init, uniform, STORAGE};
 use crate::passes::{shaders, PassId};
-use crate::readback::{read, PendingRead};
+use crate::readback::read;
 use crate::timer::PassTimer;
 use crate::{Context, Error, Result};
 
@@ -88,6 +88,8 @@ pub struct GpuTsdf {
     pub(crate) coords: wgpu::Buffer,
     pub(crate) state: wgpu::Buffer,
     indirect: wgpu::Buffer,
+    /// Mappable copy of `state`, filled by the frame's own submission (no second one).
+    state_staging: wgpu::Buffer,
     pub(crate) layers: Layers,
     groups: Option<[wgpu::BindGroup; 3]>,
     timer: Option<PassTimer>,
@@ -100,6 +102,20 @@ fn indirect_buffer(ctx: &Context) -> wgpu::Buffer {
         usage: STORAGE | wgpu::BufferUsages::INDIRECT,
         mapped_at_creation: false,
     })
+}
+
+/// Map the state's staging copy once `submission` is done and take its words.
+fn read_state(ctx: &Context, staging: &wgpu::Buffer, submission: wgpu::SubmissionIndex) -> Result<Vec<u32>> {
+    let (sender, mapped) = std::sync::mpsc::channel();
+    staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+        let _ = sender.send(r);
+    });
+    ctx.device.poll(wgpu::PollType::Wait { submission_index: Some(submission), timeout: Some(crate::POLL_TIMEOUT) })?;
+    let failed = |detail: String| Error::Readback { what: "tsdf state", detail };
+    mapped.recv_timeout(crate::POLL_TIMEOUT).map_err(|e| failed(e.to_string()))?.map_err(|e| failed(e.to_string()))?;
+    let words = bytemuck::pod_collect_to_vec(&staging.slice(..).get_mapped_range().map_err(|e| failed(e.to_string()))?);
+    staging.unmap();
+    Ok(words)
 }
 
 fn page_bricks(pool: u32, page: u32) -> u32 {
@@ -132,6 +148,12 @@ impl GpuTsdf {
             coords: storage(ctx, "tsdf brick coords", pool as usize * 4)?,
             state: storage(ctx, "tsdf state", state::WORDS)?,
             indirect: indirect_buffer(ctx),
+            state_staging: ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("tsdf state staging"),
+                size: (state::WORDS * 4) as u64,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
             layers,
             groups: None,
             timer: None,
@@ -247,6 +269,7 @@ impl GpuTsdf {
             self.grow_table(target)?;
         }
         let pixels = (frame.width * frame.height) as usize;
+        let allocate_threads = pixels.div_ceil(shaders::constants::ALLOCATE_PIXELS as usize);
         loop {
             self.passes += 1;
             let params = self.params(frame, scene_from_world);
@@ -261,14 +284,15 @@ impl GpuTsdf {
                 t.labels.clear();
             }
             let ctx = &self.ctx;
-            ctx.pipeline(PassId::TsdfAllocate).dispatch(&mut encoder, allocate, pixels, timer.as_mut().map(|t| t.next("tsdf_allocate")));
+            ctx.pipeline(PassId::TsdfAllocate).dispatch(&mut encoder, allocate, allocate_threads, timer.as_mut().map(|t| t.next("tsdf_allocate")));
             ctx.pipeline(PassId::TsdfAllocateFinish).dispatch(&mut encoder, finish, 1, None);
             ctx.pipeline(PassId::TsdfIntegrate).dispatch_indirect(&mut encoder, integrate, &self.indirect, 0, timer.as_mut().map(|t| t.next("tsdf_integrate")));
             if let Some(t) = timer.as_ref() {
                 t.resolve(&mut encoder);
             }
-            ctx.queue.submit([encoder.finish()]);
-            let words: Vec<u32> = bytemuck::pod_collect_to_vec(&PendingRead::start(ctx, "tsdf state", &self.state, (state::WORDS * 4) as u64).wait(ctx)?);
+            encoder.copy_buffer_to_buffer(&self.state, 0, &self.state_staging, 0, (state::WORDS * 4) as u64);
+            let submission = ctx.queue.submit([encoder.finish()]);
+            let words = read_state(ctx, &self.state_staging, submission)?;
             if let Some(t) = timer {
                 let d = t.durations(ctx);
                 self.timer = Some(t);
