@@ -11,6 +11,31 @@ use memocc_io::{FrameFolder, FrameSource, SourceOptions};
 
 use crate::progress::bar as progress;
 
+/// `memocc bench [flags]` is the semantic bench, `memocc bench tsdf [flags]` the
+/// geometry layer's.
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct BenchCli {
+    #[command(subcommand)]
+    mode: Option<Mode>,
+    #[command(flatten)]
+    semantic: Args,
+}
+
+#[derive(clap::Subcommand)]
+enum Mode {
+    /// TSDF allocation, integration and mesh milliseconds, memocc's backends beside
+    /// Open3D's VoxelBlockGrid (when it imports) on the same frames, with ratios.
+    Tsdf(crate::bench_tsdf::Args),
+}
+
+pub fn run_cli(cli: BenchCli) -> Result<()> {
+    match cli.mode {
+        Some(Mode::Tsdf(args)) => crate::bench_tsdf::run(args),
+        None => run(cli.semantic),
+    }
+}
+
 #[derive(clap::Args)]
 pub struct Args {
     /// A 7-Scenes / 3DMatch frame folder.

@@ -2,17 +2,23 @@
 
 mod bank;
 mod bench;
+mod bench_tsdf;
 mod demo;
 mod compare;
 mod engine;
 mod eval;
 mod eval_motion;
+mod eval_seg;
+mod frames;
+mod geometry;
 mod info;
 mod progress;
 mod run;
 mod summary;
 mod synth;
 mod table7;
+mod tsdf;
+mod volume;
 mod weights;
 
 use std::path::PathBuf;
@@ -46,14 +52,24 @@ enum Command {
     /// Run every fusion mode over the same decoded frames of synthetic scenes and print
     /// one table per input: mIoU, geometric IoU, error propagation rate, flicker, speed.
     Compare(compare::Args),
-    /// `run`, plus the fused (R, G, B, occupancy) volume (4, nx, ny, nz) and the label
-    /// volume as .npy: the input and target of a 3D U-Net trained on fused RGB-D.
-    ExportVolume(run::Args),
+    /// Integrate a scene into a TSDF with colour on sparse bricks and write mesh.ply,
+    /// the bricks (tsdf.npy, weight.npy, color.npy, brick_coords.npy), grid.json and
+    /// summary.json: the seed pipeline's geometry.
+    Tsdf(tsdf::Args),
+    /// The seed pipeline's input and target for a 3D U-Net: the TSDF's mean colour and
+    /// the mesh sampled into its grid as volume.npy (4, nx, ny, nz) = R, G, B, O, and
+    /// the project-vote labels as labels.npy (nx, ny, nz).
+    ExportVolume(volume::Args),
+    /// 2D segmentation metrics of predicted label PNGs against ground truth (counts
+    /// summed over the images): per-class and mean IoU, F1/Dice, precision, recall,
+    /// pixel accuracy.
+    EvalSeg(eval_seg::Args),
     /// Print the GPU adapters, the one memocc picks, and the limits that matter.
     Info,
     /// Milliseconds per frame of each pass and of the whole step, GPU against the CPU
-    /// twins, on real RGB-D frames, in one run.
-    Bench(bench::Args),
+    /// twins, on real RGB-D frames, in one run; `bench tsdf`: the TSDF passes and the
+    /// mesh beside Open3D's.
+    Bench(bench::BenchCli),
     /// Trajectory errors against ground truth, as the TUM RGB-D benchmark defines them:
     /// ATE after rigid alignment, RPE, mean translation and rotation errors.
     EvalTraj(eval_motion::TrajArgs),
@@ -89,16 +105,15 @@ fn main() -> Result<()> {
         Command::Demo(args) => demo::run(args),
         Command::Synth(args) => synth::run(args),
         Command::Run(args) => run::run(args),
-        Command::ExportVolume(mut args) => {
-            args.export_volume = true;
-            run::run(args)
-        }
+        Command::Tsdf(args) => tsdf::run(args),
+        Command::ExportVolume(args) => volume::run(args),
+        Command::EvalSeg(args) => eval_seg::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Compare(args) => compare::run(args),
         Command::EvalTraj(args) => eval_motion::run_traj(args),
         Command::EvalDepth(args) => eval_motion::run_depth(args),
         Command::Info => info::run(),
-        Command::Bench(args) => bench::run(args),
+        Command::Bench(args) => bench::run_cli(args),
         Command::Bank(command) => bank::run(command),
         Command::Weights(WeightsCommand::Prior { classes, out }) => {
             weights::prior(classes).save(&out)?;

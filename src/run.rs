@@ -1,4 +1,4 @@
-//! `memocc run`: map frame folders into the outputs of DESIGN.md section 7.
+//! `memocc run`: map frame folders into the outputs of docs/ARCHITECTURE.md section 7.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -7,11 +7,12 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context as _, Result};
 use memocc_core::{ClassList, Frame, FusionMode, GridSpec, MapperConfig, Semantics, Weights};
 use memocc_io::npy::write_npy;
-use memocc_io::{write_map_outputs, FrameFolder, FrameSource, LabelMap, LabelSpace, Layout, PixelValues, Prefetch, SourceOptions};
+use memocc_io::grid_file::GridFile;
+use memocc_io::{write_map_outputs, FrameFolder, FrameSource, LabelMap, LabelSpace, Layout, PixelValues, SourceOptions};
 
 use crate::engine::Backend;
-use crate::progress::bar;
-use crate::summary::{print_summary, write_summary, FrameCounts, Metrics, RunSummary, Seconds, SkippedFrame};
+use crate::frames::{for_each_frame, frame_range, label_space, scene_grid_file, write_output_grid, FrameArgs, LabelArgs};
+use crate::summary::{print_summary, write_summary, Metrics, RunSummary, Seconds};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -41,138 +42,34 @@ pub struct Args {
     /// gpu or cpu; default: the GPU, else the CPU with a notice.
     #[arg(long)]
     backend: Option<String>,
-    /// `START:END:STEP` over the frame list (END exclusive; any part may be empty).
-    #[arg(long)]
-    frames: Option<String>,
-    /// Stop at the first bad frame with a non-zero exit instead of skipping it.
-    #[arg(long)]
-    strict: bool,
     /// Also write steps.npy: the labels after every fused frame (T, nx, ny, nz).
     #[arg(long)]
     record_steps: bool,
-    /// Force a layout: scannet, 7scenes, 3dmatch, replica.
-    #[arg(long)]
-    layout: Option<String>,
-    /// Label images folder (relative to the scene or absolute). Default: ScanNet's
-    /// label-filt/ when present.
-    #[arg(long)]
-    labels: Option<PathBuf>,
-    /// Map only geometry, even where labels exist.
-    #[arg(long, conflicts_with_all = ["labels", "probs", "features"])]
-    no_labels: bool,
-    /// Per-frame class probabilities instead of labels: FRAME.npy files, float32
-    /// (H, W, K) or (K, H, W) over the classes of --label-space (no void channel).
-    #[arg(long, conflicts_with_all = ["labels", "features"])]
-    probs: Option<PathBuf>,
-    /// Per-frame feature maps: FRAME.npy files, float32 (H, W, D) or (D, H, W). The
-    /// mapper fuses the D channels; --weights must hold a head mapping them to classes.
-    #[arg(long, conflicts_with = "labels")]
-    features: Option<PathBuf>,
-    /// ScanNet's scannetv2-labels.combined.tsv, to map raw label ids.
-    #[arg(long)]
-    label_map: Option<PathBuf>,
-    /// Class space of the labels: embodiedscan (80 classes) or nyu40.
-    #[arg(long, default_value = "embodiedscan")]
-    label_space: String,
-    /// Frames decoded ahead of the mapper, on worker threads.
-    #[arg(long, default_value_t = 8)]
-    prefetch: usize,
+    #[command(flatten)]
+    pub labels: LabelArgs,
+    #[command(flatten)]
+    pub input: FrameArgs,
     #[command(flatten)]
     bank: crate::bank::RunBankArgs,
-    /// Set by `memocc export-volume`: also write volume.npy and labels.npy.
-    #[arg(skip)]
-    pub export_volume: bool,
-}
-
-/// Mean colour of the depth points in each voxel: each point looked up in the colour
-/// image through the colour camera's intrinsics (same pose: ScanNet registers the two,
-/// 7-Scenes users assume it).
-struct ColorVolume {
-    sums: Vec<[f64; 4]>,
-}
-
-impl ColorVolume {
-    fn add(&mut self, config: &MapperConfig, frame: &Frame) {
-        let (Some(depth), Some(color)) = (&frame.depth, &frame.color) else { return };
-        let rows = config.scene_from_world.mul(&frame.camera_to_world).rows_f32();
-        let (k, kc) = (frame.intrinsics, color.intrinsics);
-        for (p, &d) in depth.iter().enumerate() {
-            if !(d > 0.0 && d <= config.depth_max) {
-                continue;
-            }
-            let (x, y) = ((p as u32 % frame.width) as f32, (p as u32 / frame.width) as f32);
-            let camera = k.back_project(x, y, d);
-            let (u, v) = ((kc.fx * camera[0] / d + kc.cx + 0.5).floor(), (kc.fy * camera[1] / d + kc.cy + 0.5).floor());
-            if !(u >= 0.0 && v >= 0.0 && u < color.width as f32 && v < color.height as f32) {
-                continue;
-            }
-            let Some(c) = config.grid.voxel_of_point(memocc_core::Pose::apply_rows(&rows, camera)) else { continue };
-            let at = (v as usize * color.width as usize + u as usize) * 3;
-            let s = &mut self.sums[config.grid.voxel_index(c[0], c[1], c[2])];
-            for (sum, &value) in s.iter_mut().zip(&color.rgb[at..at + 3]) {
-                *sum += value as f64 / 255.0;
-            }
-            s[3] += 1.0;
-        }
-    }
-
-    /// (R, G, B, occupancy) x (nx, ny, nz), channel-first as PyTorch's Conv3d takes it.
-    fn volume(&self, labels: &[u8]) -> Vec<f32> {
-        let n = labels.len();
-        let mut out = vec![0.0f32; 4 * n];
-        for (i, s) in self.sums.iter().enumerate() {
-            if s[3] > 0.0 {
-                for ch in 0..3 {
-                    out[ch * n + i] = (s[ch] / s[3]) as f32;
-                }
-            }
-            out[3 * n + i] = (labels[i] != 0 && labels[i] != 255) as u8 as f32;
-        }
-        out
-    }
-}
-
-/// `START:END:STEP` applied to `0..len`.
-fn frame_range(spec: Option<&str>, len: usize) -> Result<Vec<usize>> {
-    let Some(spec) = spec else { return Ok((0..len).collect()) };
-    let parts: Vec<&str> = spec.split(':').collect();
-    let num = |i: usize, default: usize| -> Result<usize> {
-        match parts.get(i).map(|p| p.trim()).filter(|p| !p.is_empty()) {
-            None => Ok(default),
-            Some(p) => p.parse().with_context(|| format!("--frames {spec}: '{p}' is not a whole number")),
-        }
-    };
-    if parts.len() > 3 {
-        bail!("--frames {spec}: expected START:END:STEP");
-    }
-    let (start, end, step) = (num(0, 0)?, num(1, len)?.min(len), num(2, 1)?);
-    if step == 0 {
-        bail!("--frames {spec}: STEP must be at least 1");
-    }
-    Ok((start..end).step_by(step).collect())
-}
-
-fn label_space(name: &str) -> Result<LabelSpace> {
-    match name {
-        "embodiedscan" => Ok(LabelSpace::EmbodiedScan),
-        "nyu40" => Ok(LabelSpace::Nyu40),
-        _ => bail!("--label-space {name}: expected embodiedscan or nyu40"),
-    }
 }
 
 /// What the scene's labels are, once the options and the folder are combined.
-struct Labelling {
-    options: SourceOptions,
+pub struct Labelling {
+    pub options: SourceOptions,
     /// K of the mapper; 1 ("occupied") when mapping geometry only.
-    classes: ClassList,
-    description: String,
+    pub classes: ClassList,
+    pub description: String,
+    /// How grid.json names the class ids' space: `embodiedscan-80`, `nyu40-40`,
+    /// `geometry-1`.
+    pub label_space: String,
 }
 
 const GEOMETRY_ONLY: &str = "0\tempty\n1\toccupied\n";
 
-fn labelling(scene: &Path, args: &Args, grid_file: Option<&memocc_io::grid_file::GridFile>) -> Result<Labelling> {
-    let mut options = SourceOptions { layout: args.layout.as_deref().map(str::parse::<Layout>).transpose()?, ..Default::default() };
+pub fn labelling(scene: &Path, args: &LabelArgs, layout: Option<Layout>, grid_file: Option<&GridFile>) -> Result<Labelling> {
+    let mut options = SourceOptions { layout, ..Default::default() };
     let space = label_space(&args.label_space)?;
+    let space_name = format!("{}-{}", args.label_space, space.classes());
     let classes = match space {
         LabelSpace::EmbodiedScan => ClassList::embodiedscan(),
         LabelSpace::Nyu40 => ClassList::nyu40(),
@@ -181,17 +78,18 @@ fn labelling(scene: &Path, args: &Args, grid_file: Option<&memocc_io::grid_file:
         options: SourceOptions { layout: options.layout, ..Default::default() },
         classes: ClassList::parse(GEOMETRY_ONLY, "geometry").expect("valid"),
         description: "none: geometry only (one class, occupied)".into(),
+        label_space: "geometry-1".into(),
     });
     if args.no_labels {
         return geometry();
     }
     if let Some(dir) = &args.probs {
         options.values = Some((dir.clone(), PixelValues::Probs));
-        return Ok(Labelling { options, classes, description: format!("probabilities from {}, {} classes", dir.display(), space.classes()) });
+        return Ok(Labelling { options, classes, description: format!("probabilities from {}, {} classes", dir.display(), space.classes()), label_space: space_name });
     }
     if let Some(dir) = &args.features {
         options.values = Some((dir.clone(), PixelValues::Features));
-        return Ok(Labelling { options, classes, description: format!("features from {}, mapped to {} classes by the head", dir.display(), space.classes()) });
+        return Ok(Labelling { options, classes, description: format!("features from {}, mapped to {} classes by the head", dir.display(), space.classes()), label_space: space_name });
     }
     // memocc-synth scenes store class ids directly; real ScanNet stores raw ids.
     let direct = grid_file.is_some_and(|g| g.label_space == "embodiedscan-80") && space == LabelSpace::EmbodiedScan;
@@ -210,7 +108,7 @@ fn labelling(scene: &Path, args: &Args, grid_file: Option<&memocc_io::grid_file:
         );
     }
     let mapped = if options.label_map.is_some() { " through the label table" } else { "" };
-    Ok(Labelling { options, classes, description: format!("{}{mapped}, {} classes", folder.display(), space.classes()) })
+    Ok(Labelling { options, classes, description: format!("{}{mapped}, {} classes", folder.display(), space.classes()), label_space: space_name })
 }
 
 /// `--grid auto`: the bounds of the depth points of every 10th selected frame
@@ -252,11 +150,10 @@ fn auto_grid(source: &FrameFolder, order: &[usize], voxel: f32, config: &MapperC
 /// Map one scene into `out`. Returns the summary written to `out/summary.json`.
 fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result<RunSummary> {
     let start = Instant::now();
-    let grid_path = scene.join("gt/grid.json");
-    let grid_file = if grid_path.exists() { Some(memocc_io::grid_file::GridFile::read(&grid_path)?) } else { None };
-    let labelling = labelling(scene, args, grid_file.as_ref())?;
+    let grid_file = scene_grid_file(scene)?;
+    let labelling = labelling(scene, &args.labels, args.input.layout()?, grid_file.as_ref())?;
     let source = FrameFolder::open(scene, &labelling.options)?;
-    let order = frame_range(args.frames.as_deref(), source.len())?;
+    let order = frame_range(args.input.frames.as_deref(), source.len())?;
     if order.is_empty() {
         bail!("{}: --frames selects no frame of {}", scene.display(), source.len());
     }
@@ -276,7 +173,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         None => {} // the scene's grid file's, else EmbodiedScan's
     }
     config.truncation = config.grid.half_diagonal();
-    if args.features.is_some() {
+    if args.labels.features.is_some() {
         // The feature width comes from the first frame whose features load.
         let dim = order.iter().find_map(|&i| match source.load(i) {
             Ok(Frame { semantics: Semantics::Features { dim, .. }, .. }) => Some(dim),
@@ -292,56 +189,31 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
 
     let geometry_only = labelling.options.labels.is_none() && labelling.options.values.is_none();
     let source: Arc<dyn FrameSource> = Arc::new(source);
-    let frames = Prefetch::new(source.clone(), order.clone(), 2, args.prefetch);
-    let progress = bar(order.len(), "mapping");
-    let (mut waited, mut fusing) = (Duration::ZERO, Duration::ZERO);
-    let mut skipped: Vec<SkippedFrame> = Vec::new();
+    let mut fusing = Duration::ZERO;
     let mut steps: Vec<u8> = Vec::new();
-    let mut fused_indices: Vec<usize> = Vec::new();
-    let mut colors = args.export_volume.then(|| ColorVolume { sums: vec![[0.0; 4]; config.grid.voxel_count()] });
-    let mut clock = Instant::now();
-    for (index, frame) in frames {
-        waited += clock.elapsed();
-        let result = frame.map_err(anyhow::Error::from).and_then(|mut frame: Frame| {
-            if geometry_only {
-                frame.semantics = Semantics::Labels(vec![1; frame.pixel_count()]);
-            }
-            let fuse_start = Instant::now();
-            let r = mapper.integrate(&frame).map_err(anyhow::Error::from);
-            fusing += fuse_start.elapsed();
-            if let (Ok(()), Some(colors)) = (&r, colors.as_mut()) {
-                colors.add(&config, &frame);
-            }
-            r
-        });
-        if let Err(e) = result {
-            let skip = SkippedFrame { frame: source.frame_name(index), reason: format!("{e:#}") };
-            if args.strict {
-                progress.abandon();
-                bail!("frame {} of {}: {} (--strict stops at the first bad frame)", skip.frame, scene.display(), skip.reason);
-            }
-            progress.println(format!("skipped frame {}: {}", skip.frame, skip.reason));
-            skipped.push(skip);
-        } else {
-            fused_indices.push(index);
-            if args.record_steps {
-                // Read back while later frames run (see the drain after the loop).
-                mapper.request_labels();
-                while let Some(labels) = mapper.next_labels(false)? {
-                    steps.extend(labels);
-                }
+    let frames = for_each_frame(source.clone(), &order, &args.input, scene, "mapping", |_, mut frame| {
+        if geometry_only {
+            frame.semantics = Semantics::Labels(vec![1; frame.pixel_count()]);
+        }
+        let fuse_start = Instant::now();
+        let r = mapper.integrate(&frame);
+        fusing += fuse_start.elapsed();
+        r?;
+        if args.record_steps {
+            // Read back while later frames run (see the drain after the loop).
+            mapper.request_labels();
+            while let Some(labels) = mapper.next_labels(false)? {
+                steps.extend(labels);
             }
         }
-        progress.inc(1);
-        clock = Instant::now();
-    }
-    progress.finish_and_clear();
+        Ok(())
+    })?;
     while let Some(labels) = mapper.next_labels(true)? {
         steps.extend(labels);
     }
     let scene_id = scene.file_name().unwrap_or(scene.as_os_str()).to_string_lossy().into_owned();
     let bank_summary = scene_bank.map(|b| b.finish(mapper.as_mut(), &scene_id)).transpose()?;
-    let fused = order.len() - skipped.len();
+    let fused = frames.fused();
     let finish_start = Instant::now();
     let (labels, confidence) = (mapper.read_labels()?, mapper.read_confidence()?);
     let finishing = finish_start.elapsed();
@@ -350,19 +222,14 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     let write_start = Instant::now();
     let title = format!("{} ({}, {fused} frames)", scene.file_name().unwrap_or_default().to_string_lossy(), config.fusion);
     let mut outputs = write_map_outputs(out, &config.grid, &labels, &confidence, &labelling.classes, &title)?;
-    if let Some(colors) = &colors {
-        let d = config.grid.dims.map(|d| d as u64);
-        let (volume, labels_path) = (out.join("volume.npy"), out.join("labels.npy"));
-        write_npy(&volume, &[4, d[0], d[1], d[2]], &colors.volume(&labels))?;
-        write_npy(&labels_path, &d, &labels)?;
-        outputs.extend([volume, labels_path]);
-    }
     if args.record_steps {
         let path = out.join("steps.npy");
         let d = config.grid.dims;
         write_npy(&path, &[fused as u64, d[0] as u64, d[1] as u64, d[2] as u64], &steps)?;
         outputs.push(path);
     }
+    let generator = serde_json::json!({ "command": "memocc run", "scene": scene, "fusion": config.fusion.to_string(), "frames_fused": fused });
+    outputs.push(write_output_grid(out, &config.grid, &config.scene_from_world, &labelling.label_space, order.len(), generator)?);
     let metrics = match &grid_file {
         Some(g) if scene.join("gt/occupancy.npy").exists() && g.grid() == config.grid => {
             let truth = memocc_io::ground_truth::scene_ground_truth(scene, g)?;
@@ -372,23 +239,11 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         }
         _ => None,
     };
-    let mut reasons = std::collections::BTreeMap::<String, usize>::new();
-    for s in &skipped {
-        // Group by the problem, without the file it happened in.
-        let problem = s.reason.split_once(": ").map_or(s.reason.as_str(), |(_, p)| p);
-        *reasons.entry(problem.trim().to_string()).or_default() += 1;
-    }
+    let waited = frames.waited;
     let summary = RunSummary {
         scene: scene.to_path_buf(),
         source: source.describe(),
-        frames: FrameCounts {
-            read: order.len(),
-            fused,
-            skipped: skipped.len(),
-            fused_indices,
-            skipped_frames: skipped,
-            skip_reasons: reasons,
-        },
+        frames: frames.counts(),
         backend: backend.describe(),
         fusion: config.fusion.to_string(),
         labels: labelling.description,
@@ -435,7 +290,7 @@ pub fn run(args: Args) -> Result<()> {
         let name = scene.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
         match run_scene(scene, &args.out.join(&name), &args, &backend) {
             Ok(summary) => print_summary(&summary),
-            Err(e) if !args.strict => {
+            Err(e) if !args.input.strict => {
                 eprintln!("error: {}: {e:#}", scene.display());
                 failed += 1;
             }

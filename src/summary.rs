@@ -76,8 +76,58 @@ pub struct Metrics {
     pub per_class_iou: Vec<Option<f64>>,
 }
 
+/// summary.json of `memocc tsdf` and `memocc export-volume`.
+#[derive(Serialize)]
+pub struct TsdfSummary {
+    pub scene: PathBuf,
+    pub source: String,
+    pub frames: FrameCounts,
+    pub backend: String,
+    /// Metres.
+    pub voxel: f32,
+    pub trunc: f32,
+    pub depth_max: f32,
+    pub bricks: u32,
+    /// GPU bytes (index and layers, at their current capacity) per allocated voxel.
+    pub bytes_per_voxel: f64,
+    pub table_growths: u32,
+    pub pool_growths: u32,
+    /// The bounding box of the allocated bricks at the TSDF voxel size (grid.json's).
+    pub grid: GridBounds,
+    pub mesh_vertices: usize,
+    pub mesh_triangles: usize,
+    pub seconds: TsdfSeconds,
+    /// Frames fused per second of integration (waiting for frames included).
+    pub frames_per_second: f64,
+    /// `export-volume` only: the project-vote labelling pass.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub labels: Option<LabelPass>,
+    pub outputs: Vec<PathBuf>,
+}
+
+#[derive(Serialize)]
+pub struct TsdfSeconds {
+    pub waiting_for_frames: f64,
+    pub integrating: f64,
+    pub meshing: f64,
+    pub reading_back: f64,
+    pub writing_outputs: f64,
+    pub total: f64,
+}
+
+#[derive(Serialize)]
+pub struct LabelPass {
+    /// What labelled the voxels, or why labels.npy is absent.
+    pub labels: String,
+    pub fusion: String,
+    pub backend: String,
+    /// None: the pass did not run.
+    pub frames: Option<FrameCounts>,
+    pub seconds: f64,
+}
+
 /// Write `summary` to `path` as pretty JSON.
-pub fn write_summary(path: &Path, summary: &RunSummary) -> Result<()> {
+pub fn write_summary(path: &Path, summary: &impl Serialize) -> Result<()> {
     // Through a Value, as the file has always been written: its maps keep their keys in
     // alphabetical order and f32 fields print as the f64 they widen to (0.05 as
     // 0.05000000074505806), so the file stays byte-for-byte what readers already parse.

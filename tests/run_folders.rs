@@ -155,9 +155,12 @@ fn bad_frames_are_skipped_and_counted_or_stop_a_strict_run() {
     for ((file, problem), reason) in expect.iter().zip(&reasons) {
         assert!(reason.contains(file) && reason.contains(problem), "'{reason}' should name {file} and '{problem}'");
     }
-    for f in ["occupancy.npy", "semantic.npy", "confidence.npy", "map.ply", "topdown.png", "slices.png", "summary.json"] {
+    for f in ["occupancy.npy", "semantic.npy", "confidence.npy", "map.ply", "topdown.png", "slices.png", "summary.json", "grid.json"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+    // grid.json says the grid the outputs index and the frame they are in.
+    let written = read_grid_json(&out);
+    assert_eq!((written["dims"].clone(), written["scene_from_world"].clone()), (serde_json::json!([20, 20, 12]), fixture_alignment()));
     no_temp_files(&out);
 
     // --strict stops at the first bad frame, names it, and writes nothing.
@@ -359,22 +362,39 @@ fn half_the_frames_without_depth_are_counted_and_shards_split_scene_lists() {
     }
 }
 
+/// grid.json of an output folder: its grid dims and its scene_from_world rows.
+fn read_grid_json(dir: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(dir.join("grid.json")).unwrap()).unwrap()
+}
+
+/// The fixture's axisAlignment (scene_from_world) as grid.json rows.
+fn fixture_alignment() -> serde_json::Value {
+    serde_json::json!([[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+}
+
 #[test]
-fn export_volume_writes_colour_occupancy_and_labels() {
+fn export_volume_writes_colour_mesh_occupancy_and_project_vote_labels() {
     let (scene, _) = scannet_fixture("scene0009_00", 4);
     let out = scene.join("volume");
-    let o = memocc(&["export-volume", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--backend", "cpu", "--no-labels", "--grid=-2,-2,-0.2,0.2,20,20,12"]);
+    let o = memocc(&["export-volume", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--backend", "cpu", "--no-labels", "--voxel", "0.1", "--trunc", "0.15"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let grid = read_grid_json(&out);
+    assert_eq!(grid["scene_from_world"], fixture_alignment());
+    let dims: Vec<u64> = grid["dims"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap()).collect();
+    assert!(dims.iter().all(|d| d % 8 == 0), "the grid spans whole bricks: {dims:?}");
     let (shape, volume): (_, Vec<f32>) = read_npy(&out.join("volume.npy")).unwrap();
-    assert_eq!(shape, vec![4, 20, 20, 12]);
-    let (_, labels): (_, Vec<u8>) = read_npy(&out.join("labels.npy")).unwrap();
-    let (_, semantic): (_, Vec<u8>) = read_npy(&out.join("semantic.npy")).unwrap();
-    assert_eq!(labels, semantic);
-    let n = 20 * 20 * 12;
+    assert_eq!(shape, [&[4u64][..], &dims].concat());
+    let (shape, labels): (_, Vec<u8>) = read_npy(&out.join("labels.npy")).unwrap();
+    assert_eq!(shape, dims);
+    let n = labels.len();
+    let occupied = (0..n).filter(|&i| volume[3 * n + i] == 1.0).count();
+    assert!(occupied > 100, "only {occupied} voxels on the mesh");
+    assert!((0..n).all(|i| volume[3 * n + i] == 0.0 || volume[3 * n + i] == 1.0));
+    // Geometry only: project-vote labels the voxels near the surface "occupied" (1).
+    let labelled = (0..n).filter(|&i| volume[3 * n + i] == 1.0 && labels[i] == 1).count();
+    assert!(labelled * 2 > occupied, "{labelled} of {occupied} mesh voxels labelled occupied");
     let mut coloured = 0;
     for i in 0..n {
-        let occupied = labels[i] != 0 && labels[i] != 255;
-        assert_eq!(volume[3 * n + i], occupied as u8 as f32, "occupancy channel at {i}");
         if volume[i] > 0.0 {
             coloured += 1;
             // The fixture's colour images are all (120, 90, 60); JPEG moves them a little.
@@ -383,6 +403,102 @@ fn export_volume_writes_colour_occupancy_and_labels() {
             }
         }
     }
-    assert!(coloured > 100, "only {coloured} coloured voxels");
+    assert!(coloured >= occupied, "{coloured} coloured voxels, {occupied} on the mesh");
     std::fs::remove_dir_all(&scene).unwrap();
+}
+
+#[test]
+fn tsdf_writes_mesh_bricks_grid_and_summary_and_refuses_bad_settings() {
+    let (scene, _) = scannet_fixture("scene0010_00", 6);
+    std::fs::write(scene.join("pose/2.txt"), "-inf -inf -inf -inf\n".repeat(4)).unwrap();
+    // A colour image of another shape than its intrinsics (64 x 48) is refused, named;
+    // one at half the size (same aspect) is resampled through its intrinsics.
+    image::RgbImage::from_pixel(40, 40, image::Rgb([1, 2, 3])).save(scene.join("color/3.jpg")).unwrap();
+    image::RgbImage::from_pixel(32, 24, image::Rgb([120, 90, 60])).save(scene.join("color/4.jpg")).unwrap();
+    let out = scene.join("tsdf");
+    let tsdf = |out: &Path, extra: &[&str]| memocc(&[&["tsdf", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--backend", "cpu"][..], extra].concat());
+    let o = tsdf(&out, &["--voxel", "0.05", "--trunc", "0.1"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!((summary["frames"]["read"].as_u64(), summary["frames"]["fused"].as_u64(), summary["frames"]["skipped"].as_u64()), (Some(6), Some(4), Some(2)));
+    let reasons: Vec<&str> = summary["frames"]["skipped_frames"].as_array().unwrap().iter().map(|s| s["reason"].as_str().unwrap()).collect();
+    assert!(reasons[0].contains("pose/2.txt") && reasons[0].contains("non-finite"), "{}", reasons[0]);
+    assert!(reasons[1].contains("color/3.jpg") && reasons[1].contains("40x40"), "{}", reasons[1]);
+    assert_eq!(summary["frames"]["skip_reasons"].as_object().unwrap().len(), 2);
+    let bricks = summary["bricks"].as_u64().unwrap();
+    assert!(bricks > 0 && summary["bytes_per_voxel"].as_f64().unwrap() > 0.0);
+
+    // mesh.ply: a binary PLY whose header parses and whose body holds what it says.
+    let ply = std::fs::read(out.join("mesh.ply")).unwrap();
+    let end = ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let header = std::str::from_utf8(&ply[..end]).unwrap();
+    let count = |element: &str| -> usize {
+        header.lines().find_map(|l| l.strip_prefix(&format!("element {element} "))).unwrap().parse().unwrap()
+    };
+    let (vertices, faces) = (count("vertex"), count("face"));
+    assert!(header.starts_with("ply\nformat binary_little_endian 1.0\n") && vertices > 0 && faces > 0, "{header}");
+    assert_eq!(ply.len() - end, vertices * 27 + faces * 13);
+    assert_eq!(summary["mesh_vertices"].as_u64(), Some(vertices as u64));
+
+    // grid.json: the bricks' bounding box at the TSDF voxel, in the scene frame.
+    let grid = read_grid_json(&out);
+    assert_eq!(grid["scene_from_world"], fixture_alignment());
+    assert!((grid["voxel"].as_f64().unwrap() - 0.05).abs() < 1e-6);
+    assert_eq!(grid["dims"], summary["grid"]["dims"]);
+    let (shape, _): (_, Vec<f32>) = read_npy(&out.join("tsdf.npy")).unwrap();
+    assert_eq!(shape, vec![bricks, 8, 8, 8]);
+    let (shape, coords): (_, Vec<i32>) = read_npy(&out.join("brick_coords.npy")).unwrap();
+    assert_eq!(shape, vec![bricks, 3]);
+    let min_brick = coords.chunks(3).map(|c| c[0]).min().unwrap();
+    assert!((grid["min"][0].as_f64().unwrap() - min_brick as f64 * 0.4).abs() < 1e-4);
+    let (shape, _): (_, Vec<u8>) = read_npy(&out.join("color.npy")).unwrap();
+    assert_eq!(shape, vec![bricks, 8, 8, 8, 3]);
+    no_temp_files(&out);
+
+    // --strict stops at the lost-tracking pose.
+    let o = tsdf(&scene.join("strict"), &["--strict"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("pose/2.txt"));
+    // Settings that cannot give a surface are refused before any frame is read.
+    for (flags, needle) in [(["--voxel", "0"], "--voxel"), (["--voxel", "2"], "--voxel"), (["--trunc", "0.01"], "--trunc"), (["--trunc", "5"], "--trunc")] {
+        let o = tsdf(&scene.join("bad"), &flags);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(needle), "{flags:?}: {err}");
+        assert!(!scene.join("bad/summary.json").exists());
+    }
+    std::fs::remove_dir_all(&scene).unwrap();
+}
+
+#[test]
+fn eval_seg_counts_over_all_images_and_names_bad_files() {
+    let dir = temp("eval-seg");
+    let (gt, pred) = (dir.join("gt"), dir.join("pred"));
+    std::fs::create_dir_all(&gt).unwrap();
+    std::fs::create_dir_all(&pred).unwrap();
+    // The hand count of memocc-core's unit test: K = 3 classes of nyu40 ids 1..=3.
+    let png8 = |path: PathBuf, v: &[u8]| image::GrayImage::from_raw(3, 2, v.to_vec()).unwrap().save(path).unwrap();
+    png8(gt.join("a.png"), &[1, 1, 2, 2, 0, 3]);
+    png8(pred.join("a.png"), &[1, 2, 2, 2, 1, 0]);
+    write_png16(&gt.join("b.png"), 3, 2, vec![3, 3, 3, 1, 0, 0]);
+    write_png16(&pred.join("b.png"), 3, 2, vec![3, 3, 1, 1, 2, 5]);
+    let json = dir.join("seg.json");
+    let o = memocc(&["eval-seg", pred.to_str().unwrap(), gt.to_str().unwrap(), "--label-space", "nyu40", "--json", json.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(j["labelled_pixels"], 9);
+    assert!((j["mean_iou"].as_f64().unwrap() - (0.5 + 2.0 / 3.0 + 0.5) / 3.0).abs() < 1e-12, "{j}");
+    assert!((j["pixel_accuracy"].as_f64().unwrap() - 6.0 / 9.0).abs() < 1e-12);
+    let per_class = j["per_class"].as_array().unwrap();
+    assert_eq!(per_class.len(), 3, "classes 1, 2, 3 (the 5 falls on void): {per_class:?}");
+    assert_eq!((per_class[1]["tp"].as_u64(), per_class[1]["gt"].as_u64(), per_class[1]["pred"].as_u64()), (Some(2), Some(2), Some(3)));
+
+    // A prediction of another size, and a missing one, are errors naming the file.
+    image::GrayImage::from_raw(2, 3, vec![1; 6]).unwrap().save(pred.join("b.png")).unwrap();
+    let o = memocc(&["eval-seg", pred.to_str().unwrap(), gt.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("b.png") && err.contains("2x3"), "{err}");
+    std::fs::remove_file(pred.join("b.png")).unwrap();
+    let o = memocc(&["eval-seg", pred.to_str().unwrap(), gt.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("b.png") && err.contains("missing"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
 }

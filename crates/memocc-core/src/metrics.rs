@@ -155,6 +155,90 @@ impl OccupancyCounts {
     }
 }
 
+/// 2D segmentation counts, summed over images (not averaged per image): per class
+/// 1..=K the true positives, ground-truth and predicted pixels, over the pixels whose
+/// ground truth is not void (0). Index 0 of the vectors is void and stays 0.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SegmentationCounts {
+    pub tp: Vec<u64>,
+    pub gt: Vec<u64>,
+    pub pred: Vec<u64>,
+    /// Non-void ground-truth pixels predicted right, and all non-void ones.
+    pub correct: u64,
+    pub evaluated: u64,
+}
+
+impl SegmentationCounts {
+    pub fn new(classes: u32) -> Self {
+        let n = classes as usize + 1;
+        SegmentationCounts { tp: vec![0; n], gt: vec![0; n], pred: vec![0; n], correct: 0, evaluated: 0 }
+    }
+
+    pub fn classes(&self) -> u32 {
+        self.tp.len() as u32 - 1
+    }
+
+    /// Add one image. A ground-truth id above K is an error (the wrong label space, or
+    /// raw ids that needed a table); a predicted 0 or id above K on a labelled pixel is
+    /// simply wrong, counted for no class.
+    pub fn add(&mut self, gt: &[u16], pred: &[u16]) -> Result<()> {
+        if gt.len() != pred.len() {
+            return Err(Error::Config(format!("ground truth has {} pixels, the prediction {}", gt.len(), pred.len())));
+        }
+        let k = self.classes() as usize;
+        if let Some(&bad) = gt.iter().find(|&&g| g as usize > k) {
+            return Err(Error::Config(format!("ground-truth id {bad} is outside the {k} classes of the label space")));
+        }
+        for (&g, &p) in gt.iter().zip(pred) {
+            if g == 0 {
+                continue;
+            }
+            let (g, p) = (g as usize, p as usize);
+            self.evaluated += 1;
+            self.gt[g] += 1;
+            if (1..=k).contains(&p) {
+                self.pred[p] += 1;
+            }
+            if g == p {
+                self.tp[g] += 1;
+                self.correct += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Scores per class (index 0: void, all None). IoU is None where neither side has
+    /// the class; precision None where it is never predicted, recall where never true.
+    pub fn scores(&self) -> Vec<EntryScores> {
+        let ratio = |a: u64, b: u64| (b > 0).then(|| a as f64 / b as f64);
+        (0..self.tp.len())
+            .map(|j| {
+                let (tp, gt, pred) = (self.tp[j], self.gt[j], self.pred[j]);
+                let union = gt + pred - tp;
+                let dice = ratio(2 * tp, gt + pred);
+                EntryScores { iou: ratio(tp, union), precision: ratio(tp, pred), recall: ratio(tp, gt), f1: dice, dice }
+            })
+            .collect()
+    }
+
+    /// Macro average over the classes present on either side (non-empty union); an
+    /// undefined precision or recall there (never predicted, never true) counts as 0, so
+    /// a class that is missed or hallucinated lowers the mean instead of vanishing.
+    pub fn macro_average(&self, score: impl Fn(&EntryScores) -> Option<f64>) -> Option<f64> {
+        let kept: Vec<f64> = self.scores().iter().filter(|s| s.iou.is_some()).map(|s| score(s).unwrap_or(0.0)).collect();
+        (!kept.is_empty()).then(|| kept.iter().sum::<f64>() / kept.len() as f64)
+    }
+
+    pub fn mean_iou(&self) -> Option<f64> {
+        self.macro_average(|s| s.iou)
+    }
+
+    /// Share of non-void ground-truth pixels predicted right.
+    pub fn pixel_accuracy(&self) -> Option<f64> {
+        (self.evaluated > 0).then(|| self.correct as f64 / self.evaluated as f64)
+    }
+}
+
 /// Continuous evaluation over a sequence (docs/ARCHITECTURE.md section 8): the occupancy metric at
 /// every step over the OR of the visibility masks so far, the error propagation rate and
 /// the flicker. Feed the labels after each step with that step's visibility mask.
@@ -223,5 +307,41 @@ impl ContinuousEval {
 
     pub fn flicker(&self) -> f64 {
         self.changed as f64 / self.observed_pairs.max(1) as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segmentation_counts_match_a_hand_count() {
+        // Two 2x3 images, K = 3. Image 1: gt [1 1 2 / 2 0 3], pred [1 2 2 / 2 1 0].
+        // Image 2: gt [3 3 3 / 1 0 0], pred [3 3 1 / 1 2 5].
+        let mut c = SegmentationCounts::new(3);
+        c.add(&[1, 1, 2, 2, 0, 3], &[1, 2, 2, 2, 1, 0]).unwrap();
+        c.add(&[3, 3, 3, 1, 0, 0], &[3, 3, 1, 1, 2, 5]).unwrap();
+        // Void pixels (3 of them) are ignored with whatever was predicted there.
+        assert_eq!(c.evaluated, 9);
+        // class 1: gt 3 (img1 two, img2 one), pred 3 (img1 one, img2 two), tp 2.
+        // class 2: gt 2, pred 3 (img1 three), tp 2. class 3: gt 4, pred 2, tp 2.
+        assert_eq!((c.tp.clone(), c.gt.clone(), c.pred.clone()), (vec![0, 2, 2, 2], vec![0, 3, 2, 4], vec![0, 3, 3, 2]));
+        assert_eq!(c.correct, 6);
+        let s = c.scores();
+        assert!(s[0].iou.is_none());
+        assert_eq!(s[1].iou, Some(2.0 / 4.0));
+        assert_eq!(s[2].iou, Some(2.0 / 3.0));
+        assert_eq!(s[3].iou, Some(2.0 / 4.0));
+        assert_eq!((s[2].precision, s[2].recall, s[2].f1), (Some(2.0 / 3.0), Some(1.0), Some(4.0 / 5.0)));
+        assert_eq!(s[3].dice, Some(4.0 / 6.0));
+        let miou = c.mean_iou().unwrap();
+        assert!((miou - (0.5 + 2.0 / 3.0 + 0.5) / 3.0).abs() < 1e-12);
+        assert_eq!(c.pixel_accuracy(), Some(6.0 / 9.0));
+        // Ids outside the label space in the ground truth are refused.
+        assert!(c.add(&[4], &[1]).unwrap_err().to_string().contains("outside the 3 classes"));
+        // A class never predicted has precision 0 in the macro mean.
+        let mut m = SegmentationCounts::new(2);
+        m.add(&[1, 2], &[1, 1]).unwrap();
+        assert_eq!(m.macro_average(|s| s.precision), Some((0.5 + 0.0) / 2.0));
     }
 }

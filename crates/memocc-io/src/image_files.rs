@@ -44,3 +44,40 @@ pub fn read_color(path: &Path, intrinsics: memocc_core::Intrinsics) -> Result<me
         .into_rgb8();
     Ok(memocc_core::ColorImage { width: image.width(), height: image.height(), intrinsics, rgb: image.into_raw() })
 }
+
+/// Intrinsics belong to one image size: a colour image of another size would sample
+/// the wrong pixels. `size` is the size they were given for, where known (the folder's
+/// header, or the depth image's when the colour camera is the depth camera). An image
+/// of that size passes; one of the same aspect ratio gets its intrinsics scaled to it,
+/// which is what resampling it to `size` would give without touching a pixel; any other
+/// is refused naming the file. Where no size is known, the principal point must lie
+/// within an eighth of the image's sides from its centre, as a real camera's does.
+pub fn fit_color_intrinsics(path: &Path, color: &mut memocc_core::ColorImage, size: Option<(u32, u32)>) -> Result<()> {
+    let (w, h) = (color.width, color.height);
+    let k = &mut color.intrinsics;
+    match size {
+        Some((sw, sh)) if (sw, sh) == (w, h) => Ok(()),
+        Some((sw, sh)) => {
+            let aspect = |a: u32, b: u32| a as f64 / b as f64;
+            if (aspect(w, h) / aspect(sw, sh) - 1.0).abs() > 0.01 {
+                return Err(Error::invalid(path, format!("colour image is {w}x{h}, its intrinsics are for {sw}x{sh}: not the same image (another aspect ratio)")));
+            }
+            let (sx, sy) = (w as f32 / sw as f32, h as f32 / sh as f32);
+            k.fx *= sx;
+            k.fy *= sy;
+            k.cx = (k.cx + 0.5) * sx - 0.5;
+            k.cy = (k.cy + 0.5) * sy - 0.5;
+            Ok(())
+        }
+        None => {
+            let off = |c: f32, side: u32| (c - (side as f32 - 1.0) / 2.0).abs() > side as f32 / 8.0;
+            if off(k.cx, w) || off(k.cy, h) {
+                return Err(Error::invalid(
+                    path,
+                    format!("colour image is {w}x{h}, but its intrinsics' principal point ({}, {}) implies about {:.0}x{:.0}: not the image they describe", k.cx, k.cy, 2.0 * k.cx + 1.0, 2.0 * k.cy + 1.0),
+                ));
+            }
+            Ok(())
+        }
+    }
+}

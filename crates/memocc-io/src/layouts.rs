@@ -36,6 +36,7 @@ fn source(layout: Layout, dir: &Path, intrinsics: Intrinsics, depth_scale: f32, 
         frames,
         scene_from_world: Pose::IDENTITY,
         gravity: None,
+        color_size: None,
         label_map: None,
         values: None,
     }
@@ -83,7 +84,28 @@ pub fn scannet(dir: &Path) -> Result<FrameFolder> {
     if let Some(alignment) = axis_alignment(dir)? {
         s.scene_from_world = alignment;
     }
+    s.color_size = color_size(dir)?;
     Ok(s)
+}
+
+/// `colorWidth` and `colorHeight` from the folder's `scene*.txt` (the SensReader
+/// export's header): the image size `intrinsic_color.txt` belongs to.
+fn color_size(dir: &Path) -> Result<Option<(u32, u32)>> {
+    let mut names: Vec<String> = list(dir)?.into_iter().filter(|n| n.starts_with("scene") && n.ends_with(".txt")).collect();
+    names.sort();
+    for name in names {
+        let path = dir.join(&name);
+        let text = std::fs::read_to_string(&path).map_err(|source| Error::Io { path: path.clone(), source })?;
+        let value = |key: &str| -> Result<Option<u32>> {
+            let Some(line) = text.lines().find(|l| l.split('=').next().is_some_and(|k| k.trim() == key)) else { return Ok(None) };
+            let v = line.split_once('=').map_or("", |(_, v)| v.trim());
+            v.parse::<u32>().ok().filter(|&v| v > 0).map(Some).ok_or_else(|| Error::invalid(&path, format!("{key} = {v} is not a positive whole number")))
+        };
+        if let (Some(w), Some(h)) = (value("colorWidth")?, value("colorHeight")?) {
+            return Ok(Some((w, h)));
+        }
+    }
+    Ok(None)
 }
 
 /// `axisAlignment = 16 numbers` from the folder's `scene*.txt`, if there is one.

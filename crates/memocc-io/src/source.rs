@@ -107,6 +107,9 @@ pub struct FrameFolder {
     pub scene_from_world: Pose,
     /// 7-Scenes' gravity direction, when the folder gives one.
     pub gravity: Option<[f64; 3]>,
+    /// The image size `color_intrinsics` belong to, where the folder says (ScanNet's
+    /// `colorWidth` / `colorHeight`).
+    pub color_size: Option<(u32, u32)>,
     pub label_map: Option<LabelMap>,
     pub values: Option<PixelValues>,
 }
@@ -202,7 +205,13 @@ impl FrameSource for FrameFolder {
             }
         };
         let color = match &files.color {
-            Some(path) if path.exists() => Some(crate::image_files::read_color(path, self.color_intrinsics)?),
+            Some(path) if path.exists() => {
+                let mut color = crate::image_files::read_color(path, self.color_intrinsics)?;
+                // Colour with no intrinsics of its own is the depth camera's image size.
+                let size = self.color_size.or((self.color_intrinsics == self.intrinsics).then_some((width, height)));
+                crate::image_files::fit_color_intrinsics(path, &mut color, size)?;
+                Some(color)
+            }
             _ => None,
         };
         Ok(Frame { width, height, intrinsics: self.intrinsics, camera_to_world, depth: Some(depth), semantics, color })

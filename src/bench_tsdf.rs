@@ -1,0 +1,247 @@
+//! `memocc bench tsdf`: milliseconds per frame of TSDF allocation, integration and the
+//! whole step, and mesh milliseconds, for memocc's backends and, when it imports, for
+//! Open3D's VoxelBlockGrid (../shared/bench/open3d_tsdf.py) on the same frames, in one
+//! run, with ratios. Frames are decoded before any clock starts; both sides average
+//! the frames after the first two (the script's "warm" frames).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{bail, Context as _, Result};
+use memocc_core::tsdf::TsdfConfig;
+use memocc_core::{Frame, Pose};
+use memocc_io::{FrameFolder, FrameSource, SourceOptions};
+use rayon::prelude::*;
+use serde_json::{json, Value};
+
+use crate::geometry::Tsdf;
+use crate::progress::bar;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A 7-Scenes / 3DMatch frame folder (the script reads that layout).
+    #[arg(long, default_value = "../shared/data/7scenes-redkitchen")]
+    data: PathBuf,
+    /// The first N frames (as the script takes them).
+    #[arg(long, default_value_t = 300)]
+    frames: usize,
+    /// Voxel sizes, metres, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "0.048,0.02")]
+    voxel: Vec<f32>,
+    /// Truncation, metres (Open3D gets it as --trunc-voxels trunc / voxel).
+    #[arg(long, default_value_t = 0.05)]
+    trunc: f32,
+    #[arg(long, default_value_t = 5.0)]
+    depth_max: f32,
+    /// The Python with Open3D; default /tmp/o3d/bin/python if it exists, else python3.
+    #[arg(long)]
+    python: Option<PathBuf>,
+    #[arg(long, default_value = "../shared/bench/open3d_tsdf.py")]
+    script: PathBuf,
+    /// Write the numbers as JSON too.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// One system's numbers at one voxel size (None: not measured).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+struct Column {
+    system: String,
+    /// The backend or device in words.
+    describe: String,
+    allocate_ms: Option<f64>,
+    integrate_ms: Option<f64>,
+    total_ms: Option<f64>,
+    mesh_ms: Option<f64>,
+    bricks: Option<u64>,
+    bytes_per_voxel: Option<f64>,
+    triangles: Option<u64>,
+}
+
+fn mean_ms(v: &[f64]) -> f64 {
+    let warm = if v.len() > 4 { &v[2..] } else { v };
+    warm.iter().sum::<f64>() / warm.len().max(1) as f64
+}
+
+/// Integrate every frame on `backend`, then mesh.
+fn measure(backend: &str, config: &TsdfConfig, frames: &[Frame]) -> Result<Column> {
+    let mut tsdf = Tsdf::open(Some(backend), config.clone())?;
+    let progress = bar(frames.len(), &format!("{backend} {} m", config.voxel));
+    let (mut alloc, mut integ, mut total) = (Vec::new(), Vec::new(), Vec::new());
+    let mut stamp = 1u32 << 31;
+    for f in frames {
+        // The bench's frames are in the world frame of the poses, as Open3D's are.
+        let (_, t) = tsdf.integrate_timed(f, &Pose::IDENTITY, &mut stamp)?;
+        alloc.push(t.allocate.as_secs_f64() * 1e3);
+        integ.push(t.integrate.as_secs_f64() * 1e3);
+        total.push(t.total.as_secs_f64() * 1e3);
+        progress.inc(1);
+    }
+    progress.finish_and_clear();
+    if matches!(tsdf, Tsdf::Gpu { .. }) {
+        // Timestamps make each frame wait for its queries: the whole step is timed on a
+        // second volume without them, as a run integrates.
+        let mut plain = Tsdf::open(Some(backend), config.clone())?;
+        total.clear();
+        for f in frames {
+            let start = Instant::now();
+            plain.integrate(f, &Pose::IDENTITY)?;
+            total.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let start = Instant::now();
+    let mesh = tsdf.mesh()?;
+    let mesh_ms = start.elapsed().as_secs_f64() * 1e3;
+    Ok(Column {
+        system: format!("memocc {backend}"),
+        describe: tsdf.describe(),
+        allocate_ms: Some(mean_ms(&alloc)),
+        integrate_ms: Some(mean_ms(&integ)),
+        total_ms: Some(mean_ms(&total)),
+        mesh_ms: Some(mesh_ms),
+        bricks: Some(tsdf.bricks() as u64),
+        bytes_per_voxel: Some(tsdf.bytes_per_voxel()),
+        triangles: Some(mesh.triangles.len() as u64),
+    })
+}
+
+fn python(args: &Args) -> PathBuf {
+    args.python.clone().unwrap_or_else(|| {
+        let venv = PathBuf::from("/tmp/o3d/bin/python");
+        if venv.exists() { venv } else { PathBuf::from("python3") }
+    })
+}
+
+/// Open3D's numbers at one voxel size: the script's JSON line.
+fn open3d(args: &Args, python: &Path, voxel: f32) -> Result<Column> {
+    let out = Command::new(python)
+        .arg(&args.script)
+        .arg(&args.data)
+        .args(["--frames", &args.frames.to_string(), "--voxel", &voxel.to_string(), "--color"])
+        .args(["--trunc-voxels", &(args.trunc / voxel).to_string(), "--depth-max", &args.depth_max.to_string()])
+        .output()
+        .with_context(|| format!("running {} {}", python.display(), args.script.display()))?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        bail!("{} failed: {}", args.script.display(), err.lines().rev().take(3).collect::<Vec<_>>().join(" / "));
+    }
+    let line = String::from_utf8_lossy(&out.stdout).lines().rev().find(|l| l.trim_start().starts_with('{')).map(str::to_string);
+    let v: Value = serde_json::from_str(&line.context("the script printed no JSON line")?)?;
+    let ms = v["integrate_ms_mean"].as_f64();
+    Ok(Column {
+        system: v["system"].as_str().unwrap_or("open3d").to_string(),
+        describe: format!("Open3D VoxelBlockGrid on {}", v["device"].as_str().unwrap_or("?")),
+        allocate_ms: None,
+        integrate_ms: None,
+        total_ms: ms,
+        mesh_ms: v["mesh_ms"].as_f64(),
+        bricks: v["blocks"].as_u64(),
+        bytes_per_voxel: None,
+        triangles: v["triangles"].as_u64(),
+    })
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let source = FrameFolder::open(&args.data, &SourceOptions::default())
+        .with_context(|| format!("bench tsdf needs RGB-D frames (--data {})", args.data.display()))?;
+    if args.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    let n = args.frames.min(source.len());
+    let progress = bar(n, "decoding");
+    let frames: Vec<Frame> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let f = source.load(i);
+            progress.inc(1);
+            f
+        })
+        .collect::<Result<_, _>>()?;
+    progress.finish_and_clear();
+    let python = python(&args);
+    let probe = Command::new(&python).args(["-c", "import open3d"]).output();
+    let open3d_ok = match &probe {
+        Ok(o) if o.status.success() => true,
+        Ok(o) => {
+            let err = String::from_utf8_lossy(&o.stderr);
+            println!("Open3D: `{} -c \"import open3d\"` fails ({}); memocc's columns only", python.display(), err.lines().last().unwrap_or("").trim());
+            false
+        }
+        Err(e) => {
+            println!("Open3D: cannot run {} ({e}); memocc's columns only", python.display());
+            false
+        }
+    };
+    println!("memocc bench tsdf: first {n} frames of {} ({}x{}), trunc {} m, depth cut {} m, colour on", args.data.display(), frames[0].width, frames[0].height, args.trunc, args.depth_max);
+    let mut report = Vec::new();
+    for &voxel in &args.voxel {
+        let config = TsdfConfig { voxel, trunc: args.trunc, depth_max: args.depth_max, ..TsdfConfig::default() };
+        config.validate()?;
+        let mut columns = Vec::new();
+        match measure("gpu", &config, &frames) {
+            Ok(c) => columns.push(c),
+            Err(e) => println!("memocc GPU at {voxel} m: {e:#}"),
+        }
+        columns.push(measure("cpu", &config, &frames)?);
+        if open3d_ok {
+            match open3d(&args, &python, voxel) {
+                Ok(c) => columns.push(c),
+                Err(e) => println!("Open3D at {voxel} m: {e:#}"),
+            }
+        }
+        print_table(voxel, &columns);
+        report.push(json!({ "voxel": voxel, "columns": columns }));
+    }
+    println!("(ms per frame: mean over the frames after the first two; Open3D's total is its compute_unique_block_coordinates + integrate; ratio = Open3D / memocc, above 1 = memocc faster)");
+    if let Some(path) = &args.json {
+        let j = json!({ "data": args.data, "frames": n, "trunc": args.trunc, "depth_max": args.depth_max, "results": report });
+        memocc_io::write_bytes(path, serde_json::to_string_pretty(&j)?.as_bytes())?;
+    }
+    Ok(())
+}
+
+fn print_table(voxel: f32, columns: &[Column]) {
+    let open3d = columns.iter().find(|c| c.system.starts_with("open3d"));
+    let memocc: Vec<&Column> = columns.iter().filter(|c| c.system.starts_with("memocc")).collect();
+    println!("\nvoxel {voxel} m");
+    for c in columns {
+        println!("  {}: {}", c.system, c.describe);
+    }
+    let mut header = format!("{:<22}", "");
+    for c in columns {
+        header += &format!(" {:>16}", c.system);
+    }
+    if open3d.is_some() {
+        for c in &memocc {
+            header += &format!(" {:>14}", format!("O3D/{}", c.system.trim_start_matches("memocc ")));
+        }
+    }
+    println!("{header}");
+    let rows: [(&str, fn(&Column) -> Option<f64>); 7] = [
+        ("allocation ms/frame", |c| c.allocate_ms),
+        ("integration ms/frame", |c| c.integrate_ms),
+        ("total ms/frame", |c| c.total_ms),
+        ("mesh ms", |c| c.mesh_ms),
+        ("bricks", |c| c.bricks.map(|b| b as f64)),
+        ("bytes per voxel", |c| c.bytes_per_voxel),
+        ("triangles", |c| c.triangles.map(|b| b as f64)),
+    ];
+    for (name, get) in rows {
+        let mut line = format!("{name:<22}");
+        for c in columns {
+            let whole = name == "bricks" || name == "triangles";
+            line += &format!(" {:>16}", get(c).map_or("-".into(), |v| if whole || v >= 1000.0 { format!("{v:.0}") } else { format!("{v:.2}") }));
+        }
+        if let Some(o) = open3d {
+            for c in &memocc {
+                let ratio = match (get(o), get(c)) {
+                    (Some(a), Some(b)) if b > 0.0 && name.contains("ms") => format!("{:.2}x", a / b),
+                    _ => "-".into(),
+                };
+                line += &format!(" {ratio:>14}");
+            }
+        }
+        println!("{line}");
+    }
+}
