@@ -218,7 +218,8 @@ fn print_table(voxel: f32, columns: &[Column]) {
         }
     }
     println!("{header}");
-    let rows: [(&str, fn(&Column) -> Option<f64>); 7] = [
+    type Row = (&'static str, fn(&Column) -> Option<f64>);
+    let rows: [Row; 7] = [
         ("allocation ms/frame", |c| c.allocate_ms),
         ("integration ms/frame", |c| c.integrate_ms),
         ("total ms/frame", |c| c.total_ms),

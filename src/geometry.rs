@@ -236,7 +236,7 @@ impl Bricks {
         for (i, c) in self.coords.iter().enumerate() {
             for l in 0..BRICK_VOXELS {
                 let rgbw = self.color[i * BRICK_VOXELS + l];
-                if !(rgbw[3] > 0.0) {
+                if rgbw[3] <= 0.0 {
                     continue;
                 }
                 let local = memocc_core::bricks::local_coords(l);
