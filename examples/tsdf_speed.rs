@@ -28,9 +28,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("device: {}", ctx.describe());
     let n = loaded.len() as f64;
 
-    // Warm-up: pipelines built, buffers grown once.
+    // Warm-up: every pipeline built (lavapipe JIT-compiles a shader on first use).
     let mut gpu = GpuTsdf::new(&ctx, config.clone())?;
     gpu.integrate(&loaded[0], &sfw)?;
+    gpu.integrate_profiled(&loaded[0], &sfw)?;
+    gpu.mesh()?;
     drop(gpu);
 
     let mut gpu = GpuTsdf::new(&ctx, config.clone())?;

@@ -7,8 +7,8 @@
 //    (case | vertex offset << 8 | triangle offset << 20: at most 1536 and 2560), and
 //    the brick's totals, which the host scans into brick offsets (a few thousand words).
 // 3. `emit` (per voxel): vertices and triangles at brick offset + voxel offset.
-// Corners in the next brick are found through the hash: the 27 neighbour slots of the
-// brick are looked up once per workgroup into workgroup memory.
+// Corners in the next brick are found through the hash: neighbour slots are
+// looked up only by the voxels that reach across the border.
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
 @group(0) @binding(2) var<storage, read> table: array<u32>;
@@ -37,7 +37,11 @@
 const EDGE_OWNERS_LO: u32 = 0u | (9u << 5u) | (3u << 10u) | (8u << 15u) | (4u << 20u) | (13u << 25u);
 const EDGE_OWNERS_HI: u32 = 7u | (12u << 5u) | (16u << 10u) | (17u << 15u) | (18u << 20u) | (19u << 25u);
 
-var<workgroup> nb: array<u32, 27>;
+// The brick of this workgroup. Neighbour slots are looked up when a voxel reaches
+// across the border (a third of the voxels), not cached in workgroup memory: a barrier
+// turns every invocation of a lavapipe workgroup into a coroutine, which costs far more.
+var<private> own_slot: u32;
+var<private> own_brick: vec3<i32>;
 
 fn edge_owner(e: u32) -> u32 {
     return (select(EDGE_OWNERS_HI, EDGE_OWNERS_LO, e < 6u) >> (5u * (e % 6u))) & 31u;
@@ -66,28 +70,32 @@ fn find_slot(key: u32) -> u32 {
     return NO_SLOT;
 }
 
-// Fill `nb` (neighbour_slots of the twin) for the brick of this workgroup; every
-// invocation must call it (it has a barrier). Returns the brick's slot, or NO_SLOT for
-// a workgroup past the last brick.
-fn load_neighbours(wg: vec3<u32>, num_wg: vec3<u32>, local: u32) -> u32 {
+// The slot of this workgroup's brick (setting own_slot / own_brick), or NO_SLOT for a
+// workgroup past the last brick.
+fn load_brick(wg: vec3<u32>, num_wg: vec3<u32>) -> u32 {
     let slot = group_index(wg, num_wg);
-    let live = slot < mc_state[0];
-    if (live && local < 27u) {
-        let b = coords[slot].xyz;
-        let d = vec3<i32>(i32(local / 9u), i32((local / 3u) % 3u), i32(local % 3u)) - vec3<i32>(1);
-        let key = pack_brick_key(b + d, tp.origin.xyz);
-        nb[local] = select(find_slot(key), NO_SLOT, key == EMPTY_KEY);
+    if (slot >= mc_state[0]) {
+        return NO_SLOT;
     }
-    workgroupBarrier();
-    return select(NO_SLOT, slot, live);
+    own_slot = slot;
+    own_brick = coords[slot].xyz;
+    return slot;
 }
 
-// Layer index of the voxel at r (relative to the brick's corner, -8..16), or NO_SLOT.
+// Layer index of the voxel at r (relative to the brick's corner, -8..16), or NO_SLOT
+// where its brick is missing or beyond the key range (neighbour_slots of the twin).
 fn voxel_at(r: vec3<i32>) -> u32 {
-    let o = (r >> vec3<u32>(3u)) + vec3<i32>(1);
-    let slot = nb[(o.x * 3 + o.y) * 3 + o.z];
-    if (slot == NO_SLOT) {
-        return NO_SLOT;
+    let o = r >> vec3<u32>(3u);
+    var slot = own_slot;
+    if (any(o != vec3<i32>(0))) {
+        let key = pack_brick_key(own_brick + o, tp.origin.xyz);
+        if (key == EMPTY_KEY) {
+            return NO_SLOT;
+        }
+        slot = find_slot(key);
+        if (slot == NO_SLOT) {
+            return NO_SLOT;
+        }
     }
     let l = vec3<u32>(r & vec3<i32>(7));
     return slot * BRICK_VOXELS + (l.x * 8u + l.y) * 8u + l.z;
@@ -100,7 +108,7 @@ fn local_of(local: u32) -> vec3<i32> {
 @compute @workgroup_size(512)
 fn classify(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
             @builtin(local_invocation_index) local: u32) {
-    let slot = load_neighbours(wg, num_wg, local);
+    let slot = load_brick(wg, num_wg);
     if (slot == NO_SLOT) {
         return;
     }
@@ -198,7 +206,7 @@ fn vertex_index(o: u32, axis: u32) -> u32 {
 @compute @workgroup_size(512)
 fn emit(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
-    let slot = load_neighbours(wg, num_wg, local);
+    let slot = load_brick(wg, num_wg);
     if (slot == NO_SLOT) {
         return;
     }
