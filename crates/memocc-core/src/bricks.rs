@@ -1,4 +1,4 @@
-//! The sparse brick index (DESIGN.md section 3, "Sparse bricks") exactly as the GPU
+//! The sparse brick index (docs/ARCHITECTURE.md section 3, "Sparse bricks") exactly as the GPU
 //! buffers hold it, so the CPU twins and the shaders read the same words.
 //!
 //! - A brick is 8^3 voxels. Brick coordinates are `b = floor(p * inv_brick)` in the scene

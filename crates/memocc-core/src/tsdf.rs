@@ -1,4 +1,4 @@
-//! The geometry layer's host side (DESIGN.md 4b): the configuration, the per-frame
+//! The geometry layer's host side (docs/ARCHITECTURE.md section 4b): the configuration, the per-frame
 //! uniform [`TsdfParams`] every TSDF pass reads, the [`Mesh`] marching cubes produces,
 //! and [`TsdfVolume`], which drives the CPU twins frame by frame the way the GPU engine
 //! drives the shaders: allocate, grow and retry on overflow, integrate, extract.

@@ -1,7 +1,7 @@
 //! CPU twin of shaders/tsdf_allocate.wgsl (one invocation per depth pixel).
 //!
 //! Each valid depth pixel marks every brick that the segment of its ray between depths
-//! `d - trunc` and `d + trunc` passes through (DESIGN.md 4b), found by a 3D DDA over the
+//! `d - trunc` and `d + trunc` passes through (docs/ARCHITECTURE.md section 4b), found by a 3D DDA over the
 //! brick grid (Amanatides & Woo 1987). The DDA visits exactly `1 + |dx| + |dy| + |dz|`
 //! cells between the bricks of the two ends, so a shader runs the same loop with a
 //! bound computed before it starts (at most 3 * (2 * trunc / brick + 1) + 1 for
@@ -14,8 +14,8 @@
 //! The frame's **active list** (the bricks integration covers) is the list of unique
 //! bricks touched this frame, as in Open3D's VoxelBlockGrid: a brick is integrated only
 //! when this frame's depth band reaches it. Free space that lies outside every band of a
-//! frame is not carved by that frame (Open3D behaves the same); DESIGN.md's "boxes that
-//! project into the image" visibility test is a later, separate pass.
+//! frame is not carved by that frame (Open3D behaves the same); the "boxes that project into
+//! the image" visibility test (docs/ARCHITECTURE.md section 3) is a later, separate pass.
 //!
 //! Dedupe: the first touch of a table entry in a frame (its stamp differs from this
 //! frame's) appends the entry index to the list (`atomicExchange` on the stamp, then an

@@ -1,7 +1,7 @@
 //! CPU twin of shaders/tsdf_integrate.wgsl (one invocation per voxel of the frame's
 //! active bricks: workgroup = brick, 512 voxels).
 //!
-//! Per voxel (DESIGN.md 4b): the centre `brick * (8 voxel) + (local + 0.5) * voxel` goes
+//! Per voxel (docs/ARCHITECTURE.md section 4b): the centre `brick * (8 voxel) + (local + 0.5) * voxel` goes
 //! to the camera and is projected with section 2's rounding; a centre closer than
 //! `depth_min`, outside the image, or on an invalid depth pixel is skipped, as is one
 //! more than `trunc` behind the measured depth (`sdf < -trunc`: occluded, unknown).
