@@ -106,6 +106,12 @@ fn voxel_of_point(p: vec3<f32>) -> i32 {
     return i32(voxel_index(vec3<u32>(f)));
 }
 
+// Pixel (px, py) at depth d to the camera frame; k = fx, fy, cx, cy. The one
+// back-projection of the shaders (memocc_core::camera::back_project, same order).
+fn back_project(k: vec4<f32>, px: f32, py: f32, d: f32) -> vec3<f32> {
+    return vec3<f32>((px - k.z) / k.x * d, (py - k.w) / k.y * d, d);
+}
+
 // r0*x + r1*y + r2*z + t, left to right: the order Pose::apply_rows uses.
 fn apply_rows(r: array<vec4<f32>, 3>, p: vec3<f32>) -> vec3<f32> {
     return vec3<f32>(
@@ -166,6 +172,7 @@ struct TsdfParams {
     image: vec4<u32>,                       // depth w, h, colour w, h (0 x 0: none)
     table: vec4<u32>,                       // hash capacity, pool capacity, stamp, max probes
     origin: vec4<i32>,                      // origin brick xyz, -
+    sampling: vec4<u32>,                    // allocation stride, samples per row, sample rows, -
 }
 
 const BRICK_VOXELS: u32 = 512u;             // memocc_core::bricks::BRICK_VOXELS

@@ -25,10 +25,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     if (!(d > 0.0)) {
         return;
     }
-    let k = params.intrinsics;
-    let px = f32(pixel % width);
-    let py = f32(pixel / width);
-    let camera = vec3<f32>((px - k.z) / k.x * d, (py - k.w) / k.y * d, d);
+    let camera = back_project(params.intrinsics, f32(pixel % width), f32(pixel / width), d);
     let found = voxel_of_point(apply_rows(params.scene_from_camera, camera));
     if (found < 0) {
         return;

@@ -25,7 +25,7 @@ impl Intrinsics {
 }
 
 /// Pixel `(px, py)` at depth `d` into the camera frame, with intrinsics
-/// `[fx, fy, cx, cy]`. The operations are those of shaders/splat.wgsl in the same order
+/// `[fx, fy, cx, cy]`. The operations are those of `back_project` in shaders/prelude.wgsl in the same order
 /// (`(px - cx) / fx * d`, no reciprocal, no fused multiply-add): the splat parity test
 /// compares the voxels the two sides hit bit for bit, so every Rust back-projection goes
 /// through here and none may be rewritten on its own.
