@@ -36,9 +36,14 @@ pub enum PassId {
     TsdfAllocateFinish,
     TsdfRebuildCoords,
     TsdfIntegrate,
+    MarchingCubesNeighbours,
     MarchingCubesClassify,
     MarchingCubesCount,
-    MarchingCubesEmit,
+    MarchingCubesBrickScan,
+    MarchingCubesScan,
+    MarchingCubesList,
+    MarchingCubesVertices,
+    MarchingCubesTriangles,
 }
 
 /// What one invocation of a pass works on; the host turns it into a thread count.
@@ -50,7 +55,7 @@ pub enum Threads {
     LabelWords,
     /// Given by the caller (the bank passes: channels x cells or voxels).
     Given,
-    /// One workgroup of 512 per allocated brick (slot).
+    /// One workgroup (of the entry point's size) per allocated brick (slot).
     Bricks,
     /// One workgroup of 512 per brick of the frame's active list, dispatched indirectly
     /// from the count the allocation left on the device.
@@ -109,9 +114,14 @@ pub const PASSES: &[PassDef] = &[
     pass!(TsdfAllocateFinish, "tsdf_allocate.finish", tsdf_allocate::finish, Single, memocc_core::tsdf::TsdfVolume),
     pass!(TsdfRebuildCoords, "tsdf_allocate.rebuild_coords", tsdf_allocate::rebuild_coords, TableEntries, memocc_core::bricks::BrickIndex),
     pass!(TsdfIntegrate, "tsdf_integrate", tsdf_integrate::main, ActiveBricks, memocc_core::cpu::tsdf_integrate::tsdf_integrate),
+    pass!(MarchingCubesNeighbours, "marching_cubes.neighbours", marching_cubes::neighbours, Given, memocc_core::cpu::marching_cubes::neighbour_slots),
     pass!(MarchingCubesClassify, "marching_cubes.classify", marching_cubes::classify, Bricks, memocc_core::cpu::marching_cubes::marching_cubes_classify),
     pass!(MarchingCubesCount, "marching_cubes.count", marching_cubes::count, Bricks, memocc_core::cpu::marching_cubes::exclusive_scan),
-    pass!(MarchingCubesEmit, "marching_cubes.emit", marching_cubes::emit, Bricks, memocc_core::cpu::marching_cubes::marching_cubes_emit),
+    pass!(MarchingCubesBrickScan, "marching_cubes.brick_scan", marching_cubes::brick_scan, Given, memocc_core::cpu::marching_cubes::exclusive_scan),
+    pass!(MarchingCubesScan, "marching_cubes.scan", marching_cubes::scan, Single, memocc_core::cpu::marching_cubes::exclusive_scan),
+    pass!(MarchingCubesList, "marching_cubes.list", marching_cubes::list, Bricks, memocc_core::cpu::marching_cubes::marching_cubes_emit),
+    pass!(MarchingCubesVertices, "marching_cubes.emit_vertices", marching_cubes::emit_vertices, Given, memocc_core::cpu::marching_cubes::marching_cubes_emit),
+    pass!(MarchingCubesTriangles, "marching_cubes.emit_triangles", marching_cubes::emit_triangles, Given, memocc_core::cpu::marching_cubes::marching_cubes_emit),
 ];
 
 const _: () = {

@@ -1,22 +1,32 @@
 //! Marching cubes of a [`GpuTsdf`] on the device (shaders/marching_cubes.wgsl; twin
-//! `memocc_core::cpu::marching_cubes`), counted before it is written:
-//! 1. classify + count in one submission (one workgroup per brick, then one thread per
-//!    brick scanning its 512 voxels), leaving per-voxel offsets inside each brick and
-//!    per-brick totals;
-//! 2. the host reads the brick totals (8 bytes per brick) and scans them: a few
-//!    thousand words, far cheaper than a device-wide scan pass on lavapipe;
-//! 3. emit into buffers sized from the totals (never truncated; an output beyond a
-//!    storage binding is refused with `Error::TooLarge`), then one readback.
+//! `memocc_core::cpu::marching_cubes`), counted before it is written and never
+//! truncated:
+//! 1. one submission runs every pass (neighbour slots, classify, counts, the scans on
+//!    the device, compact item lists, vertices and triangles dispatched indirectly from
+//!    the totals) into outputs sized from an estimate per brick;
+//! 2. the host reads the totals (a few words); where they exceed the estimate (or a
+//!    storage binding: `Error::TooLarge`), the outputs are made to fit and the passes
+//!    from the scan on rerun;
+//! 3. one readback of the four outputs into one staging buffer.
+//!
+//! Round trips and dispatches are few because lavapipe, where this runs today, pays a
+//! fixed cost for each, and the per-voxel work is shaped to its cost model (see the
+//! shader's header).
 
 use memocc_core::bricks::BRICK_VOXELS;
 use memocc_core::cpu::marching_cubes_tables::tables;
 use memocc_core::tsdf::Mesh;
 
-use crate::buffers::{storage, storage_init};
+use crate::buffers::{storage, storage_init, STORAGE};
 use crate::passes::{shaders, PassId};
 use crate::readback::read;
 use crate::tsdf::GpuTsdf;
-use crate::Result;
+use crate::{Context, Error, Result};
+
+/// Output estimate per brick: a brick of the 7-Scenes meshes holds about 30 vertices
+/// and 50 triangles at 2 to 5 cm, so a rerun is rare and the outputs stay small.
+const VERTICES_PER_BRICK: usize = 64;
+const TRIANGLES_PER_BRICK: usize = 128;
 
 /// edge_mask[256], triangle_count[256], triangles[256][16] as the shader reads them.
 fn packed_tables() -> Vec<u32> {
@@ -27,6 +37,39 @@ fn packed_tables() -> Vec<u32> {
     out
 }
 
+/// Elements of 4 bytes one storage binding holds.
+fn binding_words(ctx: &Context) -> usize {
+    let limits = ctx.device.limits();
+    (limits.max_storage_buffer_binding_size.min(limits.max_buffer_size) / 4) as usize
+}
+
+/// The item lists and outputs, for `vertices` and `triangles` items.
+struct Outputs {
+    vertices: usize,
+    triangles: usize,
+    vertex_items: wgpu::Buffer,
+    triangle_items: wgpu::Buffer,
+    positions: wgpu::Buffer,
+    normals: wgpu::Buffer,
+    colors: wgpu::Buffer,
+    triangle_ids: wgpu::Buffer,
+}
+
+impl Outputs {
+    fn new(ctx: &Context, vertices: usize, triangles: usize) -> Result<Outputs> {
+        Ok(Outputs {
+            vertices,
+            triangles,
+            vertex_items: storage(ctx, "marching cubes vertex items", vertices)?,
+            triangle_items: storage(ctx, "marching cubes triangle items", triangles)?,
+            positions: storage(ctx, "mesh positions", 3 * vertices)?,
+            normals: storage(ctx, "mesh normals", 3 * vertices)?,
+            colors: storage(ctx, "mesh colours", vertices)?,
+            triangle_ids: storage(ctx, "mesh triangles", 3 * triangles)?,
+        })
+    }
+}
+
 pub(crate) fn mesh(volume: &GpuTsdf) -> Result<Mesh> {
     let bricks = volume.bricks() as usize;
     if bricks == 0 {
@@ -34,84 +77,205 @@ pub(crate) fn mesh(volume: &GpuTsdf) -> Result<Mesh> {
     }
     let ctx = &volume.ctx;
     let voxels = bricks * BRICK_VOXELS;
+    let words = binding_words(ctx);
+    let mut out = Outputs::new(ctx, (VERTICES_PER_BRICK * bricks).min(words / 3), (TRIANGLES_PER_BRICK * bricks).min(words / 3))?;
+
     let params = crate::buffers::uniform(ctx, "marching cubes params", &volume.mesh_params());
     let mc_tables = storage_init(ctx, "marching cubes tables", bytemuck::cast_slice(&packed_tables()));
-    let mc_state = storage_init(ctx, "marching cubes bricks", bytemuck::cast_slice(&[bricks as u32, 0, 0, 0]));
+    let state = [bricks as u32, out.vertices as u32, out.triangles as u32, 0];
+    let mc_state = storage_init(ctx, "marching cubes state", bytemuck::cast_slice(&state));
+    let neighbour = storage(ctx, "marching cubes neighbour slots", 27 * bricks)?;
     let cases = storage(ctx, "marching cubes cases", voxels)?;
     let edges = storage(ctx, "marching cubes edge flags", voxels)?;
+    let column_counts = storage(ctx, "marching cubes column counts", 2 * 64 * bricks)?;
     let brick_totals = storage(ctx, "marching cubes brick totals", 2 * bricks)?;
+    let brick_offsets = storage(ctx, "marching cubes brick offsets", 2 * bricks)?;
+    let vertex_offsets = storage(ctx, "marching cubes vertex offsets", voxels)?;
+    let totals = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("marching cubes totals"),
+        size: 48,
+        usage: STORAGE | wgpu::BufferUsages::INDIRECT,
+        mapped_at_creation: false,
+    });
     let (tp, table, coords) = (&params, &volume.table, &volume.coords);
     let (tsdf, weight) = (&volume.layers.tsdf, &volume.layers.weight);
+    use shaders::marching_cubes as mc;
 
-    let classify = ctx.pipeline(PassId::MarchingCubesClassify);
-    let count = ctx.pipeline(PassId::MarchingCubesCount);
+    let p = |id| ctx.pipeline(id);
+    let neighbours = p(PassId::MarchingCubesNeighbours);
+    let classify = p(PassId::MarchingCubesClassify);
+    let count = p(PassId::MarchingCubesCount);
+    let brick_scan = p(PassId::MarchingCubesBrickScan);
+    let dev = &ctx.device;
+    let g_neighbours = neighbours.bind(dev, &mc::neighbours::Bindings { tp, table, coords, mc_state: &mc_state, neighbour_out: &neighbour }.in_order());
     let g_classify = classify.bind(
-        &ctx.device,
-        &shaders::marching_cubes::classify::Bindings { tp, table, coords, tsdf, weight, mc_tables: &mc_tables, cases: &cases, edges: &edges, mc_state: &mc_state }.in_order(),
+        dev,
+        &mc::classify::Bindings { tsdf, weight, cases_out: &cases, edges: &edges, mc_state: &mc_state, neighbour: &neighbour }.in_order(),
     );
     let g_count = count.bind(
-        &ctx.device,
-        &shaders::marching_cubes::count::Bindings { mc_tables: &mc_tables, cases: &cases, edge_flags: &edges, brick_totals: &brick_totals, mc_state: &mc_state }
-            .in_order(),
+        dev,
+        &mc::count::Bindings { mc_tables: &mc_tables, cases: &cases, edge_flags: &edges, mc_state: &mc_state, column_counts: &column_counts }.in_order(),
     );
-    let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("marching cubes count") });
-    classify.dispatch(&mut encoder, &g_classify, voxels, None);
-    count.dispatch(&mut encoder, &g_count, bricks, None);
-    ctx.queue.submit([encoder.finish()]);
-    let totals: Vec<u32> = read(ctx, "marching cubes brick totals", &brick_totals, 2 * bricks)?;
+    let g_brick_scan = brick_scan.bind(dev, &mc::brick_scan::Bindings { mc_state: &mc_state, column_counts: &column_counts, brick_totals: &brick_totals }.in_order());
 
-    // Exclusive scan of the brick totals: vertex and triangle offset per brick.
-    let mut offsets = vec![0u32; 2 * bricks];
-    let (mut vertices, mut triangles) = (0u64, 0u64);
-    for b in 0..bricks {
-        offsets[2 * b] = vertices as u32;
-        offsets[2 * b + 1] = triangles as u32;
-        vertices += totals[2 * b] as u64;
-        triangles += totals[2 * b + 1] as u64;
-    }
-    if vertices == 0 {
+    let mut encoder = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("marching cubes") });
+    // classify ORs into the edge flags of voxels it does not own.
+    encoder.clear_buffer(&edges, 0, None);
+    neighbours.dispatch(&mut encoder, &g_neighbours, 27 * bricks, None);
+    classify.dispatch(&mut encoder, &g_classify, 64 * bricks, None);
+    count.dispatch(&mut encoder, &g_count, 64 * bricks, None);
+    brick_scan.dispatch(&mut encoder, &g_brick_scan, bricks, None);
+
+    let shared = Shared { ctx, volume, params: &params, mc_tables: &mc_tables, mc_state: &mc_state, neighbour: &neighbour, cases: &cases, edges: &edges };
+    let tail = Tail { column_counts: &column_counts, brick_totals: &brick_totals, brick_offsets: &brick_offsets, vertex_offsets: &vertex_offsets, totals: &totals };
+    shared.record_tail(&mut encoder, &tail, &out);
+    ctx.queue.submit([encoder.finish()]);
+    let counts: Vec<u32> = read(ctx, "marching cubes totals", &totals, 2)?;
+    let (nv, nt) = (counts[0] as usize, counts[1] as usize);
+    if nv == 0 {
         return Ok(Mesh::default());
     }
-    let (nv, nt) = (vertices as usize, triangles as usize);
-    let brick_offsets = storage_init(ctx, "marching cubes brick offsets", bytemuck::cast_slice(&offsets));
-    let positions = storage(ctx, "mesh positions", 3 * nv)?;
-    let normals = storage(ctx, "mesh normals", 3 * nv)?;
-    let colors = storage(ctx, "mesh colours", nv)?;
-    let tris = storage(ctx, "mesh triangles", 3 * nt.max(1))?;
-    let c = &volume.layers.color;
-    let emit = ctx.pipeline(PassId::MarchingCubesEmit);
-    let g_emit = emit.bind(
-        &ctx.device,
-        &shaders::marching_cubes::emit::Bindings {
-            tp,
-            table,
-            coords,
-            tsdf,
-            weight,
-            mc_tables: &mc_tables,
-            cases: &cases,
-            edge_flags: &edges,
-            brick_offsets: &brick_offsets,
-            color0: &c[0],
-            color1: &c[1],
-            color2: &c[2],
-            color3: &c[3],
-            positions: &positions,
-            normals: &normals,
-            colors: &colors,
-            triangles: &tris,
-            mc_state: &mc_state,
-        }
-        .in_order(),
-    );
-    let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("marching cubes emit") });
-    emit.dispatch(&mut encoder, &g_emit, voxels, None);
-    ctx.queue.submit([encoder.finish()]);
-    let packed: Vec<u32> = read(ctx, "mesh colours", &colors, nv)?;
+    if nv > out.vertices || nt > out.triangles {
+        // Beyond the estimate: outputs that fit (refused past a binding), then the
+        // passes from the scan on again; the classification stands.
+        out = Outputs::new(ctx, nv, nt)?;
+        ctx.queue.write_buffer(&mc_state, 0, bytemuck::cast_slice(&[bricks as u32, nv as u32, nt as u32, 0]));
+        let mut encoder = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("marching cubes rerun") });
+        shared.record_tail(&mut encoder, &tail, &out);
+        ctx.queue.submit([encoder.finish()]);
+    }
+    let [positions, normals, colors, triangles] =
+        read_all(ctx, [(&out.positions, 3 * nv), (&out.normals, 3 * nv), (&out.colors, nv), (&out.triangle_ids, 3 * nt)])?;
     Ok(Mesh {
-        positions: read(ctx, "mesh positions", &positions, nv)?,
-        normals: read(ctx, "mesh normals", &normals, nv)?,
-        colors: packed.iter().map(|&c| [c as u8, (c >> 8) as u8, (c >> 16) as u8]).collect(),
-        triangles: read(ctx, "mesh triangles", &tris, nt)?,
+        positions: bytemuck::pod_collect_to_vec(&positions),
+        normals: bytemuck::pod_collect_to_vec(&normals),
+        colors: bytemuck::cast_slice::<u8, u32>(&colors).iter().map(|&c| [c as u8, (c >> 8) as u8, (c >> 16) as u8]).collect(),
+        triangles: bytemuck::pod_collect_to_vec(&triangles),
     })
+}
+
+/// Buffers every pass after classify reads.
+struct Shared<'a> {
+    ctx: &'a Context,
+    volume: &'a GpuTsdf,
+    params: &'a wgpu::Buffer,
+    mc_tables: &'a wgpu::Buffer,
+    mc_state: &'a wgpu::Buffer,
+    neighbour: &'a wgpu::Buffer,
+    cases: &'a wgpu::Buffer,
+    edges: &'a wgpu::Buffer,
+}
+
+/// Buffers of the scan and the passes after it.
+struct Tail<'a> {
+    column_counts: &'a wgpu::Buffer,
+    brick_totals: &'a wgpu::Buffer,
+    brick_offsets: &'a wgpu::Buffer,
+    vertex_offsets: &'a wgpu::Buffer,
+    totals: &'a wgpu::Buffer,
+}
+
+impl Shared<'_> {
+    /// scan, list, vertices, triangles into `out`: rerunnable once the brick totals exist.
+    fn record_tail(&self, encoder: &mut wgpu::CommandEncoder, t: &Tail, out: &Outputs) {
+        use shaders::marching_cubes as mc;
+        let (ctx, v) = (self.ctx, self.volume);
+        let dev = &ctx.device;
+        let bricks = v.bricks() as usize;
+        let scan = ctx.pipeline(PassId::MarchingCubesScan);
+        let list = ctx.pipeline(PassId::MarchingCubesList);
+        let vertices = ctx.pipeline(PassId::MarchingCubesVertices);
+        let triangles = ctx.pipeline(PassId::MarchingCubesTriangles);
+        let g_scan = scan.bind(dev, &mc::scan::Bindings { mc_state: self.mc_state, brick_counts: t.brick_totals, brick_offsets: t.brick_offsets, totals: t.totals }.in_order());
+        let g_list = list.bind(
+            dev,
+            &mc::list::Bindings {
+                mc_tables: self.mc_tables,
+                cases: self.cases,
+                edge_flags: self.edges,
+                mc_state: self.mc_state,
+                column_offsets: t.column_counts,
+                offsets: t.brick_offsets,
+                vertex_offsets_out: t.vertex_offsets,
+                vertex_items_out: &out.vertex_items,
+                triangle_items_out: &out.triangle_items,
+            }
+            .in_order(),
+        );
+        let c = &v.layers.color;
+        let g_vertices = vertices.bind(
+            dev,
+            &mc::emit_vertices::Bindings {
+                tp: self.params,
+                coords: &v.coords,
+                tsdf: &v.layers.tsdf,
+                weight: &v.layers.weight,
+                mc_state: self.mc_state,
+                neighbour: self.neighbour,
+                vertex_items: &out.vertex_items,
+                output_totals: t.totals,
+                color0: &c[0],
+                color1: &c[1],
+                color2: &c[2],
+                color3: &c[3],
+                positions: &out.positions,
+                normals: &out.normals,
+                colors: &out.colors,
+            }
+            .in_order(),
+        );
+        let g_triangles = triangles.bind(
+            dev,
+            &mc::emit_triangles::Bindings {
+                mc_tables: self.mc_tables,
+                cases: self.cases,
+                edge_flags: self.edges,
+                mc_state: self.mc_state,
+                neighbour: self.neighbour,
+                vertex_offsets: t.vertex_offsets,
+                triangle_items: &out.triangle_items,
+                output_totals: t.totals,
+                triangles: &out.triangle_ids,
+            }
+            .in_order(),
+        );
+        scan.dispatch(encoder, &g_scan, 1, None);
+        list.dispatch(encoder, &g_list, 64 * bricks, None);
+        vertices.dispatch_indirect(encoder, &g_vertices, t.totals, 16, None);
+        triangles.dispatch_indirect(encoder, &g_triangles, t.totals, 32, None);
+    }
+}
+
+/// The first `len` words of each buffer, through one staging buffer and one wait.
+fn read_all<const N: usize>(ctx: &Context, parts: [(&wgpu::Buffer, usize); N]) -> Result<[Vec<u8>; N]> {
+    let total: u64 = parts.iter().map(|&(_, n)| 4 * n as u64).sum();
+    let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("mesh staging"),
+        size: total.max(4),
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("mesh readback") });
+    let mut at = 0;
+    for &(buffer, n) in &parts {
+        if n > 0 {
+            encoder.copy_buffer_to_buffer(buffer, 0, &staging, at, 4 * n as u64);
+        }
+        at += 4 * n as u64;
+    }
+    let submission = ctx.queue.submit([encoder.finish()]);
+    let (sender, mapped) = std::sync::mpsc::channel();
+    staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+        let _ = sender.send(r);
+    });
+    ctx.device.poll(wgpu::PollType::Wait { submission_index: Some(submission), timeout: Some(crate::POLL_TIMEOUT) })?;
+    let failed = |detail: String| Error::Readback { what: "mesh", detail };
+    mapped.recv_timeout(crate::POLL_TIMEOUT).map_err(|e| failed(e.to_string()))?.map_err(|e| failed(e.to_string()))?;
+    let bytes = staging.slice(..).get_mapped_range().map_err(|e| failed(e.to_string()))?.to_vec();
+    let mut at = 0;
+    Ok(parts.map(|(_, n)| {
+        let part = bytes[at..at + 4 * n].to_vec();
+        at += 4 * n;
+        part
+    }))
 }
