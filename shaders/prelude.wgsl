@@ -172,7 +172,7 @@ struct TsdfParams {
     image: vec4<u32>,                       // depth w, h, colour w, h (0 x 0: none)
     table: vec4<u32>,                       // hash capacity, pool capacity, stamp, max probes
     origin: vec4<i32>,                      // origin brick xyz, -
-    sampling: vec4<u32>,                    // allocation stride, samples per row, sample rows, -
+    sampling: vec4<u32>,                    // allocation stride, samples per row, sample rows, colour registered
 }
 
 const BRICK_VOXELS: u32 = 512u;             // memocc_core::bricks::BRICK_VOXELS

@@ -1,5 +1,6 @@
 // TSDF brick allocation (CPU twin: memocc_core::cpu::tsdf_allocate), one invocation per
-// depth pixel: walk the truncation band of its ray over the brick grid (3D DDA), insert
+// ALLOCATE_PIXELS sampled depth pixels (every tp.sampling.x-th pixel in x and y; samples
+// row-major, sample (sx, sy) at pixel (sx, sy) * stride): walk the truncation band of its ray over the brick grid (3D DDA), insert
 // every brick into the hash table, and append each table entry this frame touches for
 // the first time to the active list (stamp dedupe). Overflows only raise flags: the
 // host grows table or pool and reruns the pass, which is idempotent.
@@ -148,7 +149,7 @@ fn walk_bricks(a: vec3<f32>, b: vec3<f32>) {
     }
 }
 
-// One invocation per ALLOCATE_PIXELS pixels (the host dispatches pixels / ALLOCATE_PIXELS
+// One invocation per ALLOCATE_PIXELS samples (the host dispatches samples / ALLOCATE_PIXELS
 // rounded up; the last run may cross into the next row, which only costs cache hits).
 // Large workgroups: lavapipe pays a fixed cost per workgroup that dwarfs a pixel's work.
 const ALLOCATE_WG: u32 = 256u;
@@ -157,23 +158,25 @@ const ALLOCATE_WG: u32 = 256u;
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
     let first = (group_index(wg, num_wg) * ALLOCATE_WG + local) * ALLOCATE_PIXELS;
-    let pixels = tp.image.x * tp.image.y;
+    let samples = tp.sampling.y * tp.sampling.z;
     for (var i = 0u; i < ALLOCATE_PIXELS; i++) {
-        if (first + i < pixels) {
-            allocate_pixel(first + i);
+        if (first + i < samples) {
+            allocate_sample(first + i);
         }
     }
 }
 
-fn allocate_pixel(pixel: u32) {
-    let width = tp.image.x;
-    let d = depth[pixel];
+fn allocate_sample(sample: u32) {
+    let stride = tp.sampling.x;
+    let sx = (sample % tp.sampling.y) * stride;
+    let sy = (sample / tp.sampling.y) * stride;
+    let d = depth[sy * tp.image.x + sx];
     if (!(d > 0.0)) {
         return;
     }
     let k = tp.depth_intrinsics;
-    let px = f32(pixel % width);
-    let py = f32(pixel / width);
+    let px = f32(sx);
+    let py = f32(sy);
     let trunc = tp.tsdf.x;
     let near_d = d - trunc;
     let far_d = d + trunc;
@@ -182,12 +185,13 @@ fn allocate_pixel(pixel: u32) {
     walk_bricks(near * tp.voxel.w, far * tp.voxel.w);
 }
 
-// One thread: the indirect dispatch of the integration, one workgroup per active brick
+// One thread: the indirect dispatch of the integration, one workgroup per 8 active bricks
 // (split in 2-D past 65535), or none when any flag is up, so a frame that must be rerun
 // after growth (or refused) leaves the TSDF untouched.
 @compute @workgroup_size(1)
 fn finish() {
-    let n = atomicLoad(&state[STATE_ACTIVE]);
+    // tsdf_integrate.wgsl's INTEGRATE_BRICKS bricks per workgroup.
+    let n = (atomicLoad(&state[STATE_ACTIVE]) + 7u) / 8u;
     var x = min(n, 65535u);
     var y = 1u;
     if (x > 0u) {

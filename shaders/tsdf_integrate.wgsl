@@ -1,6 +1,11 @@
 // TSDF + colour integration (CPU twin: memocc_core::cpu::tsdf_integrate): one workgroup
-// per brick of the frame's active list (dispatched indirectly from the count the
-// allocation left), one invocation per voxel, same arithmetic in the same order.
+// per INTEGRATE_BRICKS bricks of the frame's active list (dispatched indirectly from the
+// count the allocation left), one invocation per lz plane of a brick: it walks
+// the 64 voxels (lx, ly) of its lz plane. Same arithmetic per voxel as the twin (each
+// voxel is updated once per frame, so the order of voxels does not matter).
+// Why not one invocation per voxel: lavapipe pays ~20 ns per invocation even when it
+// does nothing (500 empty bricks of 512 invocations took 5-7 ms; of 64, about 1 ms), far
+// more than a voxel's arithmetic; a loop iteration inside an invocation costs only that.
 // Colour is paged: slot s lives in page s / PAGE_BRICKS (binding limits; see
 // memocc_gpu::tsdf), four pages bound at once.
 
@@ -18,80 +23,131 @@
 @group(0) @binding(12) var<storage, read_write> color2: array<vec4<f32>>;
 @group(0) @binding(13) var<storage, read_write> color3: array<vec4<f32>>;
 
-fn color_load(page: u32, i: u32) -> vec4<f32> {
-    switch page {
-        case 0u: { return color0[i]; }
-        case 1u: { return color1[i]; }
-        case 2u: { return color2[i]; }
-        default: { return color3[i]; }
-    }
-}
+const INTEGRATE_BRICKS: u32 = 8u;
 
-fn color_store(page: u32, i: u32, c: vec4<f32>) {
-    switch page {
-        case 0u: { color0[i] = c; }
-        case 1u: { color1[i] = c; }
-        case 2u: { color2[i] = c; }
-        default: { color3[i] = c; }
-    }
-}
-
-@compute @workgroup_size(512)
+@compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
-    let a = group_index(wg, num_wg);
+    let a = group_index(wg, num_wg) * INTEGRATE_BRICKS + (local >> 3u);
     if (a >= state[STATE_ACTIVE]) {
         return;
     }
+    let lz = local & 7u;
     let slot = table[2u * active_list[a] + 1u];
     let b = coords[slot];
-    let voxel = tp.voxel.x;
     let brick = tp.voxel.z;
     let base = vec3<f32>(f32(b.x) * brick, f32(b.y) * brick, f32(b.z) * brick);
-    let l = vec3<u32>(local >> 6u, (local >> 3u) & 7u, local & 7u);
-    let centre = base + (vec3<f32>(l) + 0.5) * voxel;
+    let page = slot / PAGE_BRICKS;
+    switch page {
+        case 0u: { integrate_plane0(slot, base, lz); }
+        case 1u: { integrate_plane1(slot, base, lz); }
+        case 2u: { integrate_plane2(slot, base, lz); }
+        default: { integrate_plane3(slot, base, lz); }
+    }
+}
+
+// The voxel's TSDF and weight update; the colour sample to fuse (w < 0: none).
+fn fuse_voxel(v: u32, centre: vec3<f32>) -> vec4<f32> {
+    let none = vec4<f32>(-1.0);
     let c = apply_rows(tp.camera_from_scene, centre);
     let z = c.z;
     if (!(z >= tp.tsdf.y)) {
-        return;
+        return none;
     }
     let k = tp.depth_intrinsics;
     let px = floor(k.x * c.x / z + k.z + 0.5);
     let py = floor(k.y * c.y / z + k.w + 0.5);
     if (!(px >= 0.0 && px < f32(tp.image.x) && py >= 0.0 && py < f32(tp.image.y))) {
-        return;
+        return none;
     }
     let d = depth[u32(py) * tp.image.x + u32(px)];
     if (!(d > 0.0)) {
-        return;
+        return none;
     }
     let trunc = tp.tsdf.x;
     let sdf = d - z;
     if (sdf < -trunc) {
-        return;
+        return none;
     }
     let w_max = tp.tsdf.w;
     let obs = min(sdf / trunc, 1.0);
-    let v = slot * BRICK_VOXELS + local;
     let w = weight[v];
     tsdf[v] = (w * tsdf[v] + obs) / (w + 1.0);
     weight[v] = min(w + 1.0, w_max);
 
-    let q = apply_rows(tp.color_from_depth, c);
-    if (!(q.z > 0.0)) {
-        return;
+    // Colour registered to depth (TsdfParams::sampling.w): the colour pixel is the depth
+    // pixel (the general path below computes exactly that for identity extrinsics and
+    // the same intrinsics and size).
+    var ci = u32(py) * tp.image.x + u32(px);
+    if (tp.sampling.w == 0u) {
+        let q = apply_rows(tp.color_from_depth, c);
+        if (!(q.z > 0.0)) {
+            return none;
+        }
+        let ck = tp.color_intrinsics;
+        let qx = floor(ck.x * q.x / q.z + ck.z + 0.5);
+        let qy = floor(ck.y * q.y / q.z + ck.w + 0.5);
+        if (!(qx >= 0.0 && qx < f32(tp.image.z) && qy >= 0.0 && qy < f32(tp.image.w))) {
+            return none;
+        }
+        ci = u32(qy) * tp.image.z + u32(qx);
     }
-    let ck = tp.color_intrinsics;
-    let qx = floor(ck.x * q.x / q.z + ck.z + 0.5);
-    let qy = floor(ck.y * q.y / q.z + ck.w + 0.5);
-    if (!(qx >= 0.0 && qx < f32(tp.image.z) && qy >= 0.0 && qy < f32(tp.image.w))) {
-        return;
-    }
-    let packed = rgb[u32(qy) * tp.image.z + u32(qx)];
-    let sample = vec3<f32>(f32(packed & 0xFFu), f32((packed >> 8u) & 0xFFu), f32((packed >> 16u) & 0xFFu));
-    let page = slot / PAGE_BRICKS;
-    let i = (slot % PAGE_BRICKS) * BRICK_VOXELS + local;
-    let cur = color_load(page, i);
+    let packed = rgb[ci];
+    return vec4<f32>(f32(packed & 0xFFu), f32((packed >> 8u) & 0xFFu), f32((packed >> 16u) & 0xFFu), 1.0);
+}
+
+fn blend(cur: vec4<f32>, sample: vec4<f32>) -> vec4<f32> {
     let wc = cur.w;
-    color_store(page, i, vec4<f32>((wc * cur.xyz + sample) / (wc + 1.0), min(wc + 1.0, w_max)));
+    return vec4<f32>((wc * cur.xyz + sample.xyz) / (wc + 1.0), min(wc + 1.0, tp.tsdf.w));
+}
+
+fn brick_voxel_centre(base: vec3<f32>, local: u32) -> vec3<f32> {
+    let l = vec3<u32>(local >> 6u, (local >> 3u) & 7u, local & 7u);
+    return base + (vec3<f32>(l) + 0.5) * tp.voxel.x;
+}
+
+// One per colour page (a loop per page keeps the page switch out of the voxel loop: a
+// loop whose invocations are all elsewhere ends at once).
+fn integrate_plane0(slot: u32, base: vec3<f32>, lz: u32) {
+    let i0 = (slot % PAGE_BRICKS) * BRICK_VOXELS;
+    for (var xy = 0u; xy < 64u; xy++) {
+        let local = xy * 8u + lz;
+        let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
+        if (s.w > 0.0) {
+            color0[i0 + local] = blend(color0[i0 + local], s);
+        }
+    }
+}
+
+fn integrate_plane1(slot: u32, base: vec3<f32>, lz: u32) {
+    let i0 = (slot % PAGE_BRICKS) * BRICK_VOXELS;
+    for (var xy = 0u; xy < 64u; xy++) {
+        let local = xy * 8u + lz;
+        let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
+        if (s.w > 0.0) {
+            color1[i0 + local] = blend(color1[i0 + local], s);
+        }
+    }
+}
+
+fn integrate_plane2(slot: u32, base: vec3<f32>, lz: u32) {
+    let i0 = (slot % PAGE_BRICKS) * BRICK_VOXELS;
+    for (var xy = 0u; xy < 64u; xy++) {
+        let local = xy * 8u + lz;
+        let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
+        if (s.w > 0.0) {
+            color2[i0 + local] = blend(color2[i0 + local], s);
+        }
+    }
+}
+
+fn integrate_plane3(slot: u32, base: vec3<f32>, lz: u32) {
+    let i0 = (slot % PAGE_BRICKS) * BRICK_VOXELS;
+    for (var xy = 0u; xy < 64u; xy++) {
+        let local = xy * 8u + lz;
+        let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
+        if (s.w > 0.0) {
+            color3[i0 + local] = blend(color3[i0 + local], s);
+        }
+    }
 }

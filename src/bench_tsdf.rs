@@ -34,6 +34,10 @@ pub struct Args {
     trunc: f32,
     #[arg(long, default_value_t = 5.0)]
     depth_max: f32,
+    /// memocc's allocation reads every Nth depth pixel in x and y (4, as Open3D's
+    /// allocation does; 1 = every pixel).
+    #[arg(long, default_value_t = 4)]
+    alloc_stride: u32,
     /// The Python with Open3D; default /tmp/o3d/bin/python if it exists, else python3.
     #[arg(long)]
     python: Option<PathBuf>,
@@ -173,10 +177,10 @@ pub fn run(args: Args) -> Result<()> {
             false
         }
     };
-    println!("memocc bench tsdf: first {n} frames of {} ({}x{}), trunc {} m, depth cut {} m, colour on", args.data.display(), frames[0].width, frames[0].height, args.trunc, args.depth_max);
+    println!("memocc bench tsdf: first {n} frames of {} ({}x{}), trunc {} m, depth cut {} m, colour on, memocc allocation stride {}", args.data.display(), frames[0].width, frames[0].height, args.trunc, args.depth_max, args.alloc_stride);
     let mut report = Vec::new();
     for &voxel in &args.voxel {
-        let config = TsdfConfig { voxel, trunc: args.trunc, depth_max: args.depth_max, ..TsdfConfig::default() };
+        let config = TsdfConfig { voxel, trunc: args.trunc, depth_max: args.depth_max, alloc_stride: args.alloc_stride, ..TsdfConfig::default() };
         config.validate()?;
         let mut columns = Vec::new();
         match measure("gpu", &config, &frames) {

@@ -31,6 +31,9 @@ pub struct Args {
     /// Depth beyond this is invalid, metres.
     #[arg(long, default_value_t = 5.0)]
     pub depth_max: f32,
+    /// Allocation reads every Nth depth pixel in x and y (4 as Open3D; 1 = every pixel).
+    #[arg(long, default_value_t = 4)]
+    pub alloc_stride: u32,
     /// gpu or cpu; default: the GPU, else the CPU with a notice.
     #[arg(long)]
     pub backend: Option<String>,
@@ -40,7 +43,7 @@ pub struct Args {
 
 impl Args {
     pub fn config(&self) -> TsdfConfig {
-        TsdfConfig { voxel: self.voxel, trunc: self.trunc, depth_max: self.depth_max, ..TsdfConfig::default() }
+        TsdfConfig { voxel: self.voxel, trunc: self.trunc, depth_max: self.depth_max, alloc_stride: self.alloc_stride, ..TsdfConfig::default() }
     }
 }
 

@@ -179,6 +179,10 @@ fn fuse_both(ctx: &Context, config: TsdfConfig, frames: &[Frame]) -> (GpuTsdf, T
 #[test]
 fn tsdf_allocate_gpu_brick_sets_match_the_twin() {
     let Some(ctx) = support::gpu() else { return };
+    // Every pixel (stride 1) and Open3D's sampling (the default stride 4) alike.
+    let (gpu, cpu) = fuse_both(&ctx, TsdfConfig { alloc_stride: 1, ..config() }, &frames());
+    assert_eq!(gpu.brick_map().unwrap().into_keys().collect::<Vec<_>>(), cpu.index.brick_map().into_keys().collect::<Vec<_>>());
+    assert_layers_match(&gpu, &cpu);
     let (gpu, cpu) = fuse_both(&ctx, config(), &frames());
     let g: Vec<_> = gpu.brick_map().unwrap().into_keys().collect();
     let c: Vec<_> = cpu.index.brick_map().into_keys().collect();
@@ -333,4 +337,53 @@ fn tsdf_integrate_gpu_redkitchen_frames_match_the_twin() {
     }
     assert_layers_match(&gpu, &cpu);
     assert_meshes_match(&gpu.mesh().unwrap(), &cpu.mesh());
+}
+
+/// Allocation at stride 4 (Open3D's sampling, the default) on real frames: the share of
+/// depth points (every pixel of each frame, after the frame is fused) that lie in an
+/// allocated brick must be at least 99.9 %; at stride 1 it is 100 %.
+#[test]
+fn tsdf_allocate_stride_4_covers_the_redkitchen_depth_points() {
+    use memocc_io::{FrameFolder, FrameSource, SourceOptions};
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/7scenes-redkitchen");
+    if !dir.is_dir() {
+        if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
+            panic!("CI needs the real data at {}", dir.display());
+        }
+        eprintln!("skipping: {} is missing", dir.display());
+        return;
+    }
+    let folder = FrameFolder::open(&dir, &SourceOptions::default()).unwrap();
+    let sfw = folder.scene_from_world();
+    for (voxel, stride) in [(0.048, 4), (0.02, 4), (0.048, 1)] {
+        let config = TsdfConfig { voxel, alloc_stride: stride, ..TsdfConfig::default() };
+        let mut cpu = TsdfVolume::new(config.clone()).unwrap();
+        let (mut inside, mut total) = (0usize, 0usize);
+        for i in [0, 20, 40, 60, 80] {
+            let f = folder.load(i).unwrap();
+            // A fresh volume per frame: only this frame's allocation counts.
+            let mut one = TsdfVolume::new(config.clone()).unwrap();
+            one.integrate(&f, &sfw).unwrap();
+            cpu.integrate(&f, &sfw).unwrap();
+            let p = memocc_core::tsdf::TsdfParams::new(&config, &one.index, &f, &sfw, 1);
+            let depth = f.sanitized_depth(config.depth_max);
+            let k = f.intrinsics;
+            for (pixel, &d) in depth.iter().enumerate() {
+                if !(d > 0.0) {
+                    continue;
+                }
+                let (px, py) = ((pixel as u32 % f.width) as f32, (pixel as u32 / f.width) as f32);
+                let s = Pose::apply_rows(&p.scene_from_camera, [(px - k.cx) / k.fx * d, (py - k.cy) / k.fy * d, d]);
+                total += 1;
+                inside += one.index.lookup(s.map(|c| (c * p.voxel[3]).floor() as i32)).is_some() as usize;
+            }
+        }
+        let share = inside as f64 / total as f64;
+        println!("voxel {voxel} m, stride {stride}: {inside} of {total} depth points in allocated bricks ({:.4} %), {} bricks after 5 frames", 100.0 * share, cpu.bricks());
+        if stride == 1 {
+            assert_eq!(inside, total);
+        } else {
+            assert!(share >= 0.999, "only {:.4} % of the depth points lie in allocated bricks", 100.0 * share);
+        }
+    }
 }

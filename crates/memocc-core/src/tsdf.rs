@@ -8,6 +8,15 @@
 //! not Open3D's "4 voxels"); unit weight per observation capped at 255; colour a running
 //! mean with its own count; depth beyond `depth_max` (5 m) invalid; voxels closer than
 //! `depth_min` (0.1 m) to the camera not integrated.
+//!
+//! Allocation samples the depth image with a stride (`alloc_stride`, default 4, Open3D's
+//! choice: its `VoxelBlockGrid::compute_unique_block_coordinates` touches blocks from
+//! every 4th pixel in each direction, 1/16 of the pixels). Neighbouring pixels' bands
+//! cross nearly the same bricks, so this misses only bricks at depth edges and thin
+//! structures (on 7-Scenes redkitchen at the seed settings well under 0.1% of the depth
+//! points lie outside an allocated brick, see crates/memocc-core/tests/tsdf.rs); a missed
+//! brick is allocated by a later frame that samples it. Stride 1 walks every pixel and
+//! allocates every brick of every band point (exact).
 
 use bytemuck::{Pod, Zeroable};
 
@@ -32,6 +41,9 @@ pub struct TsdfConfig {
     pub pool_capacity: u32,
     /// The brick keys are relative to (keys reach +-511 bricks from it).
     pub origin_brick: [i32; 3],
+    /// Allocation reads every `alloc_stride`-th depth pixel in x and y (`--alloc-stride`,
+    /// default 4 as Open3D; 1 = every pixel, every band point's brick allocated).
+    pub alloc_stride: u32,
 }
 
 impl Default for TsdfConfig {
@@ -45,6 +57,7 @@ impl Default for TsdfConfig {
             table_capacity: 1 << 12,
             pool_capacity: 1 << 10,
             origin_brick: [0, 0, 0],
+            alloc_stride: 4,
         }
     }
 }
@@ -69,6 +82,9 @@ impl TsdfConfig {
         }
         if !(self.weight_max >= 1.0 && self.weight_max.is_finite()) {
             return Err(Error::Config(format!("weight cap {} must be at least 1", self.weight_max)));
+        }
+        if !(1..=64).contains(&self.alloc_stride) {
+            return Err(Error::Config(format!("--alloc-stride {} is outside 1..64", self.alloc_stride)));
         }
         Ok(())
     }
@@ -99,6 +115,11 @@ pub struct TsdfParams {
     pub table: [u32; 4],
     /// origin brick x, y, z; unused.
     pub origin: [i32; 4],
+    /// Allocation sampling: stride (pixels), samples per row `ceil(width / stride)`,
+    /// sample rows `ceil(height / stride)`; then 1 where colour is registered to depth
+    /// (identity extrinsics, the same intrinsics and image size: integration reads the
+    /// colour at the depth pixel, which is exactly what the general projection gives).
+    pub sampling: [u32; 4],
 }
 
 impl TsdfParams {
@@ -114,6 +135,12 @@ impl TsdfParams {
             None => (frame.intrinsics, 0, 0),
         };
         let brick = 8.0 * config.voxel;
+        let stride = config.alloc_stride.max(1);
+        let color_from_depth = Pose::IDENTITY.rows_f32();
+        let registered = frame.color.as_ref().is_some_and(|c| {
+            let same_k = [c.intrinsics.fx, c.intrinsics.fy, c.intrinsics.cx, c.intrinsics.cy].map(f32::to_bits) == [k.fx, k.fy, k.cx, k.cy].map(f32::to_bits);
+            same_k && (c.width, c.height) == (frame.width, frame.height) && color_from_depth == Pose::IDENTITY.rows_f32()
+        });
         TsdfParams {
             voxel: [config.voxel, 1.0 / config.voxel, brick, 1.0 / brick],
             tsdf: [config.trunc, config.depth_min, config.depth_max, config.weight_max],
@@ -121,10 +148,11 @@ impl TsdfParams {
             color_intrinsics: [color_k.fx, color_k.fy, color_k.cx, color_k.cy],
             camera_from_scene: camera_from_scene.rows_f32(),
             scene_from_camera: scene_from_camera.rows_f32(),
-            color_from_depth: Pose::IDENTITY.rows_f32(),
+            color_from_depth,
             image: [frame.width, frame.height, cw, ch],
             table: [index.capacity(), index.pool_capacity, stamp, crate::bricks::MAX_PROBES],
             origin: [index.origin[0], index.origin[1], index.origin[2], 0],
+            sampling: [stride, frame.width.div_ceil(stride), frame.height.div_ceil(stride), registered as u32],
         }
     }
 

@@ -334,10 +334,11 @@ fn tsdf_allocate_marks_every_brick_the_band_crosses() {
             assert!(set.contains(&c) || near_corner, "segment {a:?}-{b:?} passes {c:?}, the DDA misses it");
         }
     }
-    // And on a frame: every point of every pixel's band lies in an allocated brick.
+    // And on a frame, at allocation stride 1: every point of every pixel's band lies in
+    // an allocated brick.
     let pose = plane_poses()[1];
     let depth = render(plane(), &pose);
-    let mut volume = TsdfVolume::new(config()).unwrap();
+    let mut volume = TsdfVolume::new(TsdfConfig { alloc_stride: 1, ..config() }).unwrap();
     volume.integrate(&frame(pose, depth.clone(), None), &Pose::IDENTITY).unwrap();
     let p = TsdfParams::new(&volume.config, &volume.index, &frame(pose, vec![], None), &Pose::IDENTITY, 1);
     for (pixel, &d) in depth.iter().enumerate().step_by(37) {

@@ -93,6 +93,10 @@ pub struct GpuTsdf {
     pub(crate) layers: Layers,
     groups: Option<[wgpu::BindGroup; 3]>,
     timer: Option<PassTimer>,
+    /// Host staging of the frame's sanitised depth and packed colour, reused every frame
+    /// (no per-frame allocation).
+    depth_host: Vec<f32>,
+    rgb_host: Vec<u32>,
 }
 
 fn indirect_buffer(ctx: &Context) -> wgpu::Buffer {
@@ -157,6 +161,8 @@ impl GpuTsdf {
             layers,
             groups: None,
             timer: None,
+            depth_host: Vec::new(),
+            rgb_host: Vec::new(),
             config,
             shape,
             count: 0,
@@ -201,16 +207,24 @@ impl GpuTsdf {
 
     fn upload_frame(&mut self, frame: &Frame) -> Result<()> {
         frame.validate(memocc_core::LiftMode::Depth)?;
-        let depth = frame.sanitized_depth(self.config.depth_max);
-        let color = match &frame.color {
+        // Frame::sanitized_depth and cpu::tsdf_integrate::pack_rgb, into reused vectors.
+        let depth_max = self.config.depth_max;
+        self.depth_host.clear();
+        match &frame.depth {
+            Some(d) => self.depth_host.extend(d.iter().map(|&z| if z.is_finite() && z > 0.0 && z <= depth_max { z } else { 0.0 })),
+            None => self.depth_host.resize(frame.pixel_count(), 0.0),
+        }
+        self.rgb_host.clear();
+        match &frame.color {
             Some(c) => {
                 if c.rgb.len() != c.width as usize * c.height as usize * 3 {
                     return Err(memocc_core::Error::InvalidFrame(format!("colour has {} bytes for {}x{} RGB", c.rgb.len(), c.width, c.height)).into());
                 }
-                memocc_core::cpu::tsdf_integrate::pack_rgb(&c.rgb)
+                self.rgb_host.extend(c.rgb.chunks_exact(3).map(|c| c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16));
             }
-            None => vec![0],
-        };
+            None => self.rgb_host.push(0),
+        }
+        let (depth, color) = (&self.depth_host, &self.rgb_host);
         if self.depth.size() < (depth.len() * 4) as u64 {
             self.depth = storage(&self.ctx, "tsdf depth", depth.len())?;
             self.groups = None;
@@ -219,8 +233,8 @@ impl GpuTsdf {
             self.rgb = storage(&self.ctx, "tsdf colour image", color.len())?;
             self.groups = None;
         }
-        self.ctx.queue.write_buffer(&self.depth, 0, bytemuck::cast_slice(&depth));
-        self.ctx.queue.write_buffer(&self.rgb, 0, bytemuck::cast_slice(&color));
+        self.ctx.queue.write_buffer(&self.depth, 0, bytemuck::cast_slice(depth));
+        self.ctx.queue.write_buffer(&self.rgb, 0, bytemuck::cast_slice(color));
         Ok(())
     }
 
@@ -268,8 +282,9 @@ impl GpuTsdf {
             let target = (self.count as u64 * 2 + 1).next_power_of_two().min(u32::MAX as u64 / 2) as u32;
             self.grow_table(target)?;
         }
-        let pixels = (frame.width * frame.height) as usize;
-        let allocate_threads = pixels.div_ceil(shaders::constants::ALLOCATE_PIXELS as usize);
+        let stride = self.config.alloc_stride.max(1);
+        let samples = (frame.width.div_ceil(stride) * frame.height.div_ceil(stride)) as usize;
+        let allocate_threads = samples.div_ceil(shaders::constants::ALLOCATE_PIXELS as usize);
         loop {
             self.passes += 1;
             let params = self.params(frame, scene_from_world);

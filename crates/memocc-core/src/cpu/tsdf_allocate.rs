@@ -1,6 +1,9 @@
-//! CPU twin of shaders/tsdf_allocate.wgsl (one invocation per depth pixel).
+//! CPU twin of shaders/tsdf_allocate.wgsl (one invocation per run of sampled depth pixels).
 //!
-//! Each valid depth pixel marks every brick that the segment of its ray between depths
+//! The pass samples the depth image with the stride of `TsdfParams::sampling` (pixel
+//! `(sx * stride, sy * stride)` for sample `(sx, sy)`, samples row-major; stride 4 by
+//! default, as Open3D's allocation, see `memocc_core::tsdf`; stride 1 is every pixel).
+//! Each valid sampled depth pixel marks every brick that the segment of its ray between depths
 //! `d - trunc` and `d + trunc` passes through (docs/ARCHITECTURE.md section 4b), found by a 3D DDA over the
 //! brick grid (Amanatides & Woo 1987). The DDA visits exactly `1 + |dx| + |dy| + |dz|`
 //! cells between the bricks of the two ends, so a shader runs the same loop with a
@@ -39,22 +42,26 @@ pub struct AllocateOutput {
     pub out_of_range: Option<[i32; 3]>,
 }
 
-/// Per pixel of the sanitised `depth` (0 = invalid): walk the truncation band of its
-/// ray over the brick grid and insert every brick into `index`.
+/// Per sampled pixel of the sanitised `depth` (0 = invalid): walk the truncation band of
+/// its ray over the brick grid and insert every brick into `index`.
 pub fn tsdf_allocate(p: &TsdfParams, depth: &[f32], index: &mut BrickIndex) -> AllocateOutput {
     let mut out = AllocateOutput::default();
     let width = p.image[0] as usize;
+    let [stride, per_row, rows, _] = p.sampling.map(|v| v as usize);
     let [fx, fy, cx, cy] = p.depth_intrinsics;
     let trunc = p.tsdf[0];
     let inv_brick = p.voxel[3];
     let origin = [p.origin[0], p.origin[1], p.origin[2]];
     let stamp = p.table[2];
-    for (pixel, &d) in depth.iter().enumerate() {
+    for sample in 0..per_row * rows {
+        let (sx, sy) = (sample % per_row, sample / per_row);
+        let pixel = sy * stride * width + sx * stride;
+        let d = depth[pixel];
         if !(d > 0.0) {
             continue;
         }
-        let px = (pixel % width) as f32;
-        let py = (pixel / width) as f32;
+        let px = (sx * stride) as f32;
+        let py = (sy * stride) as f32;
         let near_d = d - trunc;
         let far_d = d + trunc;
         let near = Pose::apply_rows(&p.scene_from_camera, [(px - cx) / fx * near_d, (py - cy) / fy * near_d, near_d]);

@@ -87,16 +87,24 @@ pub fn tsdf_integrate(
             tsdf[v] = (w * tsdf[v] + obs) / (w + 1.0);
             weight[v] = (w + 1.0).min(w_max);
 
-            let k = Pose::apply_rows(&p.color_from_depth, c);
-            if !(k[2] > 0.0) {
-                continue;
-            }
-            let qx = (cfx * k[0] / k[2] + ccx + 0.5).floor();
-            let qy = (cfy * k[1] / k[2] + ccy + 0.5).floor();
-            if !(qx >= 0.0 && qx < cwidth as f32 && qy >= 0.0 && qy < cheight as f32) {
-                continue;
-            }
-            let rgb = color[qy as usize * cwidth as usize + qx as usize];
+            // Colour registered to depth (`TsdfParams::sampling[3]`): the colour pixel is
+            // the depth pixel, which the general path computes exactly for identity
+            // extrinsics and the same intrinsics and size.
+            let ci = if p.sampling[3] != 0 {
+                py as usize * width as usize + px as usize
+            } else {
+                let k = Pose::apply_rows(&p.color_from_depth, c);
+                if !(k[2] > 0.0) {
+                    continue;
+                }
+                let qx = (cfx * k[0] / k[2] + ccx + 0.5).floor();
+                let qy = (cfy * k[1] / k[2] + ccy + 0.5).floor();
+                if !(qx >= 0.0 && qx < cwidth as f32 && qy >= 0.0 && qy < cheight as f32) {
+                    continue;
+                }
+                qy as usize * cwidth as usize + qx as usize
+            };
+            let rgb = color[ci];
             let sample = [(rgb & 0xFF) as f32, ((rgb >> 8) & 0xFF) as f32, ((rgb >> 16) & 0xFF) as f32];
             let cur = rgbw[v];
             let wc = cur[3];
