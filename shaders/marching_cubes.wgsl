@@ -1,35 +1,42 @@
 // Marching cubes over the allocated bricks (CPU twin: memocc_core::cpu::marching_cubes),
-// shaped for lavapipe, where every per-invocation storage load is a scalarised gather
-// (the cost that dominates) and idle SIMD lanes cost as much as busy ones. All passes
-// run in one submission, no host round trip before the output is written:
+// shaped for lavapipe, where every per-invocation scalar storage load is a scalarised
+// gather (the cost that dominates; an aligned vec4 load costs about the same as one
+// scalar), atomics are scalarised too, and idle SIMD lanes cost as much as busy ones.
+// All passes run in one submission, no host round trip before the output is written:
 // 1. `neighbours` (per brick x 27): the twin's neighbour_slots, so that every later
 //    voxel lookup across a border is one load instead of a hash probe loop.
 // 2. `classify` (one invocation per 8-voxel column along z, a workgroup of 64 per brick):
-//    each corner's TSDF is loaded once per column (not once per cube that touches it),
-//    weights only for cubes whose signs differ; writes every voxel's case (0: emits
-//    nothing) and atomicOr's the cut edges into their owner voxels.
-// 3. `count` (per column): the column's vertices (popcount of its edge flags) and
-//    triangles. 4. `brick_scan` (per brick, 64 columns serially) and 5. `scan` (one
-//    invocation, the bricks serially): exclusive offsets in slot, column, z order, the
-//    twin's voxel order, so the mesh comes out in the twin's order; `scan` also writes
-//    the totals and the indirect dispatch sizes of 7 and 8 (and can be rerun after the
-//    host grows the outputs: it reads the brick totals, writes elsewhere).
+//    the four corner columns' TSDF and weights as vec4s (two per column of 8) turned
+//    into sign and observed bits; every voxel's case (0: emits nothing) from the bits.
+// 3. `count` (per column): each voxel's edge flags, gathered from the cases of the
+//    cubes around its edges (no atomics, no clear), and the column's vertex and
+//    triangle counts. 4. `brick_scan` (per brick, 64 columns serially) and 5. `scan`
+//    (one invocation, the bricks serially): exclusive offsets in slot, column, z order,
+//    the twin's voxel order, so the mesh comes out in the twin's order; `scan` also
+//    writes the totals and the indirect dispatch sizes of 7 and 8 (and can be rerun
+//    after the host grows the outputs: it reads the brick totals, writes elsewhere).
 // 6. `list` (per column): each voxel's global vertex offset, and compact lists of
 //    vertex (voxel, axis) and triangle (voxel, i) items, so 7. `emit_vertices` and
-//    8. `emit_triangles` run one invocation per output item with no idle lanes. Items past
-//    the buffers' capacity are not written; the host sees the totals, grows, reruns.
+//    8. `emit_triangles` run one invocation per output item with no idle lanes. Items
+//    past the buffers' capacity are not written; the host sees the totals, grows, reruns.
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
 @group(0) @binding(2) var<storage, read> table: array<u32>;
 @group(0) @binding(3) var<storage, read> coords: array<vec4<i32>>;
 @group(0) @binding(4) var<storage, read> tsdf: array<f32>;
 @group(0) @binding(5) var<storage, read> weight: array<f32>;
+// The same layers four voxels at a time: a column's 8 voxels are two aligned vec4s, and
+// on lavapipe one vec4 load costs about what one scalar gather does.
+@group(0) @binding(36) var<storage, read> tsdf4: array<vec4<f32>>;
+@group(0) @binding(37) var<storage, read> weight4: array<vec4<f32>>;
 // edge_mask[256], triangle_count[256], triangles[256][16] (edge numbers, EMPTY_KEY ends).
 @group(0) @binding(6) var<storage, read> mc_tables: array<u32>;
 @group(0) @binding(7) var<storage, read_write> cases_out: array<u32>;
 @group(0) @binding(8) var<storage, read> cases: array<u32>;
-@group(0) @binding(9) var<storage, read_write> edges: array<atomic<u32>>;
-@group(0) @binding(10) var<storage, read> edge_flags: array<u32>; // `edges`, after classify
+@group(0) @binding(38) var<storage, read> cases4: array<vec4<u32>>; // `cases`
+@group(0) @binding(39) var<storage, read> edge_flags4: array<vec4<u32>>; // `edge_flags`
+@group(0) @binding(9) var<storage, read_write> edges_out: array<vec4<u32>>;
+@group(0) @binding(10) var<storage, read> edge_flags: array<u32>; // `edges_out`, after count
 // x: bricks to mesh, y: vertex capacity, z: triangle capacity.
 @group(0) @binding(11) var<storage, read> mc_state: array<u32>;
 @group(0) @binding(12) var<storage, read_write> neighbour_out: array<u32>;
@@ -152,39 +159,40 @@ fn column_setup(x: i32, y: i32) {
     }
 }
 
-// Layer index of corner column k at height z (0..8), NO_SLOT where its brick is missing.
-fn column_voxel(k: u32, z: u32) -> u32 {
-    let slot = select(col_lo[k], col_hi[k], z == 8u);
-    if (slot == NO_SLOT) {
-        return NO_SLOT;
+// Bits z = 0..8 of corner column k: x inside (tsdf < 0), y observed (weight > 0),
+// both 0 where the voxel's brick is missing.
+fn column_bits(k: u32) -> vec2<u32> {
+    var inside = 0u;
+    var seen = 0u;
+    let lo = col_lo[k];
+    if (lo != NO_SLOT) {
+        let q = (lo * BRICK_VOXELS + col_l[k]) / 4u;
+        let t0 = tsdf4[q];
+        let t1 = tsdf4[q + 1u];
+        let w0 = weight4[q];
+        let w1 = weight4[q + 1u];
+        let bit = vec4<u32>(1u, 2u, 4u, 8u);
+        let zero = vec4<u32>(0u);
+        let i0 = select(zero, bit, t0 < vec4<f32>(0.0));
+        let i1 = select(zero, bit, t1 < vec4<f32>(0.0));
+        let s0 = select(zero, bit, w0 > vec4<f32>(0.0));
+        let s1 = select(zero, bit, w1 > vec4<f32>(0.0));
+        inside = (i0.x | i0.y | i0.z | i0.w) | ((i1.x | i1.y | i1.z | i1.w) << 4u);
+        seen = (s0.x | s0.y | s0.z | s0.w) | ((s1.x | s1.y | s1.z | s1.w) << 4u);
     }
-    return slot * BRICK_VOXELS + col_l[k] + (z & 7u);
+    let hi = col_hi[k];
+    if (hi != NO_SLOT) {
+        let v = hi * BRICK_VOXELS + col_l[k];
+        inside |= select(0u, 256u, tsdf[v] < 0.0);
+        seen |= select(0u, 256u, weight[v] > 0.0);
+    }
+    return vec2<u32>(inside, seen);
 }
 
-// Inside bits (tsdf < 0) of the four corner columns at height z, bit k for column k.
-fn plane_signs(z: u32) -> u32 {
-    var bits = 0u;
-    for (var k = 0u; k < 4u; k++) {
-        let v = column_voxel(k, z);
-        if (v != NO_SLOT && tsdf[v] < 0.0) {
-            bits |= 1u << k;
-        }
-    }
-    return bits;
-}
-
-// Whether the four corner voxels at height z exist and were observed.
-fn plane_observed(z: u32) -> bool {
-    for (var k = 0u; k < 4u; k++) {
-        let v = column_voxel(k, z);
-        if (v == NO_SLOT) {
-            return false;
-        }
-        if (!(weight[v] > 0.0)) {
-            return false;
-        }
-    }
-    return true;
+// Corner columns' bits at height z as a plane's 4 corner bits (corners 0..3).
+fn plane_of(m: vec4<u32>, z: u32) -> u32 {
+    let b = (m >> vec4<u32>(z)) & vec4<u32>(1u);
+    return b.x | (b.y << 1u) | (b.z << 2u) | (b.w << 3u);
 }
 
 @compute @workgroup_size(64)
@@ -199,34 +207,68 @@ fn classify(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_w
     let y = i32(local & 7u);
     column_setup(x, y);
     let base = slot * BRICK_VOXELS + local * 8u;
-    var below = plane_signs(0u);
+    let b0 = column_bits(0u);
+    let b1 = column_bits(1u);
+    let b2 = column_bits(2u);
+    let b3 = column_bits(3u);
+    let inside = vec4<u32>(b0.x, b1.x, b2.x, b3.x);
+    let seen = vec4<u32>(b0.y, b1.y, b2.y, b3.y);
     for (var z = 0u; z < 8u; z++) {
-        let above = plane_signs(z + 1u);
+        let below = plane_of(inside, z);
+        let above = plane_of(inside, z + 1u);
         let c = below | (above << 4u);
         var case_index = 0u;
-        // Mixed signs first: weights are loaded only for cubes that could emit.
-        if (c != 0u && c != 255u && plane_observed(z) && plane_observed(z + 1u)) {
+        if (c != 0u && c != 255u && (plane_of(seen, z) & plane_of(seen, z + 1u)) == 15u) {
             case_index = c;
         }
         cases_out[base + z] = case_index;
-        if (case_index != 0u) {
-            // Cut edges straight from the corner bits (edge_mask of the tables):
-            // edges 0..3 and 4..7 join neighbouring corners of a plane, 8..11 the planes.
-            let rot_b = (below >> 1u) | ((below & 1u) << 3u);
-            let rot_a = (above >> 1u) | ((above & 1u) << 3u);
-            let mask = (below ^ rot_b) | ((above ^ rot_a) << 4u) | ((below ^ above) << 8u);
-            let l = vec3<i32>(x, y, i32(z));
-            for (var e = 0u; e < 12u; e++) {
-                if ((mask & (1u << e)) != 0u) {
-                    let owner = edge_owner(e);
-                    atomicOr(&edges[voxel_at(l + corner(owner & 7u))], 1u << (owner >> 3u));
-                }
-            }
-        }
-        below = above;
     }
 }
 
+// Cases of the column at (x, y) + d (d each -1 or 0): z = 0..7 as two vec4s, z = -1
+// (in the brick below) apart; 0 where a brick is missing (it emits nothing).
+struct ColumnCases {
+    lo: vec4<u32>,
+    hi: vec4<u32>,
+    below: u32,
+}
+
+fn column_cases(x: i32, y: i32, d: vec2<i32>) -> ColumnCases {
+    let s = vec2<i32>(x, y) + d;
+    let o = s >> vec2<u32>(3u);
+    let l = vec2<u32>(s & vec2<i32>(7));
+    let at = (l.x * 8u + l.y) * 8u;
+    var out = ColumnCases(vec4<u32>(0u), vec4<u32>(0u), 0u);
+    let own = neighbour_slot(vec3<i32>(o, 0));
+    if (own != NO_SLOT) {
+        let q = (own * BRICK_VOXELS + at) / 4u;
+        out.lo = cases4[q];
+        out.hi = cases4[q + 1u];
+    }
+    let under = neighbour_slot(vec3<i32>(o, -1));
+    if (under != NO_SLOT) {
+        out.below = cases[under * BRICK_VOXELS + at + 7u];
+    }
+    return out;
+}
+
+fn case_at(c: ColumnCases, z: i32) -> u32 {
+    if (z < 0) {
+        return c.below;
+    }
+    let u = u32(z);
+    return select(c.lo[u & 3u], c.hi[u & 3u], u >= 4u);
+}
+
+// Whether case c (0 for a cube that emits nothing) has corners a and b on either side.
+fn cut(c: u32, a: u32, b: u32) -> u32 {
+    return ((c >> a) ^ (c >> b)) & 1u;
+}
+
+// Per column: each voxel's edge flags, gathered from the cases of the (up to four)
+// emitting cubes around each of its edges (the twin's OR of every emitting cube's cut
+// edges into their owners, without atomics), and the column's vertex and triangle
+// counts.
 @compute @workgroup_size(64)
 fn count(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
          @builtin(local_invocation_index) local: u32) {
@@ -234,16 +276,39 @@ fn count(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: 
     if (slot >= mc_state[0]) {
         return;
     }
-    let base = slot * BRICK_VOXELS + local * 8u;
+    own_slot = slot;
+    let x = i32(local >> 3u);
+    let y = i32(local & 7u);
+    let c00 = column_cases(x, y, vec2<i32>(0, 0));
+    let cm0 = column_cases(x, y, vec2<i32>(-1, 0));
+    let c0m = column_cases(x, y, vec2<i32>(0, -1));
+    let cmm = column_cases(x, y, vec2<i32>(-1, -1));
+    var flags: array<u32, 8>;
     var vertices = 0u;
     var tris = 0u;
-    for (var z = 0u; z < 8u; z++) {
-        vertices += countOneBits(edge_flags[base + z]);
-        let c = cases[base + z];
-        if (c != 0u) {
-            tris += mc_tables[256u + c];
+    for (var z = 0; z < 8; z++) {
+        let a = case_at(c00, z);
+        let a_down = case_at(c00, z - 1);
+        let m0 = case_at(cm0, z);
+        let m0_down = case_at(cm0, z - 1);
+        let zm = case_at(c0m, z);
+        let zm_down = case_at(c0m, z - 1);
+        let mm = case_at(cmm, z);
+        // Edge numbers of EDGE_CORNERS: the edge along +x from this voxel is edge 0 of
+        // its own cube, 2 of the cube at -y, 4 of the cube below, 6 of the one at -y, -z.
+        let fx = cut(a, 0u, 1u) | cut(zm, 3u, 2u) | cut(a_down, 4u, 5u) | cut(zm_down, 7u, 6u);
+        let fy = cut(a, 0u, 3u) | cut(m0, 1u, 2u) | cut(a_down, 4u, 7u) | cut(m0_down, 5u, 6u);
+        let fz = cut(a, 0u, 4u) | cut(m0, 1u, 5u) | cut(zm, 3u, 7u) | cut(mm, 2u, 6u);
+        let f = fx | (fy << 1u) | (fz << 2u);
+        flags[z] = f;
+        vertices += countOneBits(f);
+        if (a != 0u) {
+            tris += mc_tables[256u + a];
         }
     }
+    let q = (slot * BRICK_VOXELS + local * 8u) / 4u;
+    edges_out[q] = vec4<u32>(flags[0], flags[1], flags[2], flags[3]);
+    edges_out[q + 1u] = vec4<u32>(flags[4], flags[5], flags[6], flags[7]);
     let col = slot * 64u + local;
     column_counts[2u * col] = vertices;
     column_counts[2u * col + 1u] = tris;
@@ -313,10 +378,14 @@ fn list(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     var next_vertex = offsets[2u * slot] + column_offsets[col];
     var next_tri = offsets[2u * slot + 1u] + column_offsets[col + 1u];
     let base = slot * BRICK_VOXELS + local * 8u;
+    let f0 = edge_flags4[base / 4u];
+    let f1 = edge_flags4[base / 4u + 1u];
+    let c0 = cases4[base / 4u];
+    let c1 = cases4[base / 4u + 1u];
     for (var z = 0u; z < 8u; z++) {
         let v = base + z;
-        let flags = edge_flags[v];
-        let c = cases[v];
+        let flags = select(f0[z & 3u], f1[z & 3u], z >= 4u);
+        let c = select(c0[z & 3u], c1[z & 3u], z >= 4u);
         if (flags == 0u && c == 0u) {
             continue;
         }

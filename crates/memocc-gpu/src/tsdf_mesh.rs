@@ -110,17 +110,15 @@ pub(crate) fn mesh(volume: &GpuTsdf) -> Result<Mesh> {
     let g_neighbours = neighbours.bind(dev, &mc::neighbours::Bindings { tp, table, coords, mc_state: &mc_state, neighbour_out: &neighbour }.in_order());
     let g_classify = classify.bind(
         dev,
-        &mc::classify::Bindings { tsdf, weight, cases_out: &cases, edges: &edges, mc_state: &mc_state, neighbour: &neighbour }.in_order(),
+        &mc::classify::Bindings { tsdf, weight, tsdf4: tsdf, weight4: weight, cases_out: &cases, mc_state: &mc_state, neighbour: &neighbour }.in_order(),
     );
     let g_count = count.bind(
         dev,
-        &mc::count::Bindings { mc_tables: &mc_tables, cases: &cases, edge_flags: &edges, mc_state: &mc_state, column_counts: &column_counts }.in_order(),
+        &mc::count::Bindings { mc_tables: &mc_tables, cases: &cases, cases4: &cases, edges_out: &edges, mc_state: &mc_state, neighbour: &neighbour, column_counts: &column_counts }.in_order(),
     );
     let g_brick_scan = brick_scan.bind(dev, &mc::brick_scan::Bindings { mc_state: &mc_state, column_counts: &column_counts, brick_totals: &brick_totals }.in_order());
 
     let mut encoder = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("marching cubes") });
-    // classify ORs into the edge flags of voxels it does not own.
-    encoder.clear_buffer(&edges, 0, None);
     neighbours.dispatch(&mut encoder, &g_neighbours, 27 * bricks, None);
     classify.dispatch(&mut encoder, &g_classify, 64 * bricks, None);
     count.dispatch(&mut encoder, &g_count, 64 * bricks, None);
@@ -191,8 +189,8 @@ impl Shared<'_> {
             dev,
             &mc::list::Bindings {
                 mc_tables: self.mc_tables,
-                cases: self.cases,
-                edge_flags: self.edges,
+                cases4: self.cases,
+                edge_flags4: self.edges,
                 mc_state: self.mc_state,
                 column_offsets: t.column_counts,
                 offsets: t.brick_offsets,
