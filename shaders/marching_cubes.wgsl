@@ -283,6 +283,17 @@ fn count(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: 
     let cm0 = column_cases(x, y, vec2<i32>(-1, 0));
     let c0m = column_cases(x, y, vec2<i32>(0, -1));
     let cmm = column_cases(x, y, vec2<i32>(-1, -1));
+    let q = (slot * BRICK_VOXELS + local * 8u) / 4u;
+    let col = slot * 64u + local;
+    // No emitting cube around the column (most columns): zeros without the loop.
+    let any_case = c00.lo | c00.hi | cm0.lo | cm0.hi | c0m.lo | c0m.hi | cmm.lo | cmm.hi;
+    if (all(any_case == vec4<u32>(0u)) && (c00.below | cm0.below | c0m.below) == 0u) {
+        edges_out[q] = vec4<u32>(0u);
+        edges_out[q + 1u] = vec4<u32>(0u);
+        column_counts[2u * col] = 0u;
+        column_counts[2u * col + 1u] = 0u;
+        return;
+    }
     var flags: array<u32, 8>;
     var vertices = 0u;
     var tris = 0u;
@@ -306,10 +317,8 @@ fn count(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: 
             tris += mc_tables[256u + a];
         }
     }
-    let q = (slot * BRICK_VOXELS + local * 8u) / 4u;
     edges_out[q] = vec4<u32>(flags[0], flags[1], flags[2], flags[3]);
     edges_out[q + 1u] = vec4<u32>(flags[4], flags[5], flags[6], flags[7]);
-    let col = slot * 64u + local;
     column_counts[2u * col] = vertices;
     column_counts[2u * col + 1u] = tris;
 }
@@ -374,14 +383,18 @@ fn list(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     if (slot >= mc_state[0]) {
         return;
     }
-    let col = 2u * (slot * 64u + local);
-    var next_vertex = offsets[2u * slot] + column_offsets[col];
-    var next_tri = offsets[2u * slot + 1u] + column_offsets[col + 1u];
     let base = slot * BRICK_VOXELS + local * 8u;
     let f0 = edge_flags4[base / 4u];
     let f1 = edge_flags4[base / 4u + 1u];
     let c0 = cases4[base / 4u];
     let c1 = cases4[base / 4u + 1u];
+    // Most columns hold no vertex and no triangle: out before the divergent loop.
+    if (all((f0 | f1 | c0 | c1) == vec4<u32>(0u))) {
+        return;
+    }
+    let col = 2u * (slot * 64u + local);
+    var next_vertex = offsets[2u * slot] + column_offsets[col];
+    var next_tri = offsets[2u * slot + 1u] + column_offsets[col + 1u];
     for (var z = 0u; z < 8u; z++) {
         let v = base + z;
         let flags = select(f0[z & 3u], f1[z & 3u], z >= 4u);
