@@ -3,9 +3,15 @@
 // count the allocation left), one invocation per lz plane of a brick: it walks
 // the 64 voxels (lx, ly) of its lz plane. Same arithmetic per voxel as the twin (each
 // voxel is updated once per frame, so the order of voxels does not matter).
-// Why not one invocation per voxel: lavapipe pays ~20 ns per invocation even when it
-// does nothing (500 empty bricks of 512 invocations took 5-7 ms; of 64, about 1 ms), far
-// more than a voxel's arithmetic; a loop iteration inside an invocation costs only that.
+// Shaped for lavapipe, which runs 8 invocations as the lanes of one SIMD instruction
+// stream: it pays ~20 ns per invocation even when it does nothing (500 empty bricks of
+// 512 invocations took 5-7 ms; of 64, about 1 ms), it runs both sides of every `if` under
+// a lane mask (an early return saves nothing), and every storage access whose address
+// differs between lanes is a loop over the lanes. Only a loop ends early, once no lane
+// needs another iteration. So each invocation first marks, in two 32-bit masks, which
+// of its 64 voxels this frame observes (projection and one depth read), then loops over
+// the marked voxels only (the full update, rechecked, with its 13 other accesses): the
+// loop runs as often as the busiest lane of the 8 needs, about half of 64 on a surface.
 // Colour is paged: slot s lives in page s / PAGE_BRICKS (binding limits; see
 // memocc_gpu::tsdf), four pages bound at once.
 
@@ -37,13 +43,49 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let b = coords[slot];
     let brick = tp.voxel.z;
     let base = vec3<f32>(f32(b.x) * brick, f32(b.y) * brick, f32(b.z) * brick);
+    // Phase 1: which voxels of this plane the frame observes (fuse_voxel's tests).
+    var todo = vec2<u32>(0u);
+    for (var xy = 0u; xy < 64u; xy++) {
+        if (observed(brick_voxel_centre(base, xy * 8u + lz))) {
+            let bit = 1u << (xy & 31u);
+            todo = select(todo | vec2<u32>(bit, 0u), todo | vec2<u32>(0u, bit), xy >= 32u);
+        }
+    }
     let page = slot / PAGE_BRICKS;
     switch page {
-        case 0u: { integrate_plane0(slot, base, lz); }
-        case 1u: { integrate_plane1(slot, base, lz); }
-        case 2u: { integrate_plane2(slot, base, lz); }
-        default: { integrate_plane3(slot, base, lz); }
+        case 0u: { integrate_plane0(slot, base, lz, todo); }
+        case 1u: { integrate_plane1(slot, base, lz, todo); }
+        case 2u: { integrate_plane2(slot, base, lz, todo); }
+        default: { integrate_plane3(slot, base, lz, todo); }
     }
+}
+
+// fuse_voxel's conditions for an update (z, pixel, depth, sdf), without the update.
+fn observed(centre: vec3<f32>) -> bool {
+    let c = apply_rows(tp.camera_from_scene, centre);
+    let z = c.z;
+    if (!(z >= tp.tsdf.y)) {
+        return false;
+    }
+    let k = tp.depth_intrinsics;
+    let px = floor(k.x * c.x / z + k.z + 0.5);
+    let py = floor(k.y * c.y / z + k.w + 0.5);
+    if (!(px >= 0.0 && px < f32(tp.image.x) && py >= 0.0 && py < f32(tp.image.y))) {
+        return false;
+    }
+    let d = depth[u32(py) * tp.image.x + u32(px)];
+    return d > 0.0 && !(d - z < -tp.tsdf.x);
+}
+
+// The next marked voxel (xy) of `todo`, cleared from it.
+fn next_voxel(todo: ptr<function, vec2<u32>>) -> u32 {
+    let t = *todo;
+    if (t.x != 0u) {
+        (*todo).x = t.x & (t.x - 1u);
+        return firstTrailingBit(t.x);
+    }
+    (*todo).y = t.y & (t.y - 1u);
+    return 32u + firstTrailingBit(t.y);
 }
 
 // The voxel's TSDF and weight update; the colour sample to fuse (w < 0: none).
@@ -106,48 +148,72 @@ fn brick_voxel_centre(base: vec3<f32>, local: u32) -> vec3<f32> {
     return base + (vec3<f32>(l) + 0.5) * tp.voxel.x;
 }
 
-// One per colour page (a loop per page keeps the page switch out of the voxel loop: a
-// loop whose invocations are all elsewhere ends at once).
-fn integrate_plane0(slot: u32, base: vec3<f32>, lz: u32) {
+// Phase 2, one per colour page (the page switch stays out of the voxel loop: the loops of
+// the pages no lane of the SIMD group is on run one masked iteration).
+fn integrate_plane0(slot: u32, base: vec3<f32>, lz: u32, marked: vec2<u32>) {
     let i0 = (slot % PAGE_BRICKS) * BRICK_VOXELS;
-    for (var xy = 0u; xy < 64u; xy++) {
-        let local = xy * 8u + lz;
-        let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
-        if (s.w > 0.0) {
-            color0[i0 + local] = blend(color0[i0 + local], s);
+    var todo = marked;
+    loop {
+        if (any(todo != vec2<u32>(0u))) {
+            let local = next_voxel(&todo) * 8u + lz;
+            let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
+            if (s.w > 0.0) {
+                color0[i0 + local] = blend(color0[i0 + local], s);
+            }
+        }
+        continuing {
+            break if all(todo == vec2<u32>(0u));
         }
     }
 }
 
-fn integrate_plane1(slot: u32, base: vec3<f32>, lz: u32) {
+fn integrate_plane1(slot: u32, base: vec3<f32>, lz: u32, marked: vec2<u32>) {
     let i0 = (slot % PAGE_BRICKS) * BRICK_VOXELS;
-    for (var xy = 0u; xy < 64u; xy++) {
-        let local = xy * 8u + lz;
-        let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
-        if (s.w > 0.0) {
-            color1[i0 + local] = blend(color1[i0 + local], s);
+    var todo = marked;
+    loop {
+        if (any(todo != vec2<u32>(0u))) {
+            let local = next_voxel(&todo) * 8u + lz;
+            let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
+            if (s.w > 0.0) {
+                color1[i0 + local] = blend(color1[i0 + local], s);
+            }
+        }
+        continuing {
+            break if all(todo == vec2<u32>(0u));
         }
     }
 }
 
-fn integrate_plane2(slot: u32, base: vec3<f32>, lz: u32) {
+fn integrate_plane2(slot: u32, base: vec3<f32>, lz: u32, marked: vec2<u32>) {
     let i0 = (slot % PAGE_BRICKS) * BRICK_VOXELS;
-    for (var xy = 0u; xy < 64u; xy++) {
-        let local = xy * 8u + lz;
-        let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
-        if (s.w > 0.0) {
-            color2[i0 + local] = blend(color2[i0 + local], s);
+    var todo = marked;
+    loop {
+        if (any(todo != vec2<u32>(0u))) {
+            let local = next_voxel(&todo) * 8u + lz;
+            let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
+            if (s.w > 0.0) {
+                color2[i0 + local] = blend(color2[i0 + local], s);
+            }
+        }
+        continuing {
+            break if all(todo == vec2<u32>(0u));
         }
     }
 }
 
-fn integrate_plane3(slot: u32, base: vec3<f32>, lz: u32) {
+fn integrate_plane3(slot: u32, base: vec3<f32>, lz: u32, marked: vec2<u32>) {
     let i0 = (slot % PAGE_BRICKS) * BRICK_VOXELS;
-    for (var xy = 0u; xy < 64u; xy++) {
-        let local = xy * 8u + lz;
-        let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
-        if (s.w > 0.0) {
-            color3[i0 + local] = blend(color3[i0 + local], s);
+    var todo = marked;
+    loop {
+        if (any(todo != vec2<u32>(0u))) {
+            let local = next_voxel(&todo) * 8u + lz;
+            let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
+            if (s.w > 0.0) {
+                color3[i0 + local] = blend(color3[i0 + local], s);
+            }
+        }
+        continuing {
+            break if all(todo == vec2<u32>(0u));
         }
     }
 }

@@ -28,7 +28,9 @@ fn tsdf_redkitchen_mesh_lies_within_one_voxel_of_the_depth() {
     }
     let folder = FrameFolder::open(&dir, &SourceOptions::default()).unwrap();
     let scene_from_world = folder.scene_from_world();
-    let config = TsdfConfig::default();
+    // Allocation from every pixel (stride 1), so every depth point's brick must be
+    // allocated; the default stride 4 (Open3D's) is covered in tests/tsdf_parity.rs.
+    let config = TsdfConfig { alloc_stride: 1, ..TsdfConfig::default() };
     let voxel = config.voxel;
     let mut volume = TsdfVolume::new(config.clone()).unwrap();
     let mut points: HashMap<[i32; 3], Vec<[f32; 3]>> = HashMap::new();
