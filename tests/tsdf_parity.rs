@@ -369,7 +369,8 @@ fn tsdf_allocate_stride_4_covers_the_redkitchen_depth_points() {
             let depth = f.sanitized_depth(config.depth_max);
             let k = f.intrinsics;
             for (pixel, &d) in depth.iter().enumerate() {
-                if !(d > 0.0) {
+                // Sanitised: 0 where invalid, never NaN.
+                if d <= 0.0 {
                     continue;
                 }
                 let (px, py) = ((pixel as u32 % f.width) as f32, (pixel as u32 / f.width) as f32);
