@@ -57,7 +57,11 @@ struct Column {
     allocate_ms: Option<f64>,
     integrate_ms: Option<f64>,
     total_ms: Option<f64>,
+    /// Median of repeated extractions (the pipelines already built).
     mesh_ms: Option<f64>,
+    /// The first extraction, which on the GPU also builds the mesh pipelines (once per
+    /// device: a mapping session pays it once).
+    first_mesh_ms: Option<f64>,
     bricks: Option<u64>,
     bytes_per_voxel: Option<f64>,
     triangles: Option<u64>,
@@ -67,6 +71,10 @@ fn mean_ms(v: &[f64]) -> f64 {
     let warm = if v.len() > 4 { &v[2..] } else { v };
     warm.iter().sum::<f64>() / warm.len().max(1) as f64
 }
+
+/// Mesh extractions timed after the first (their median is reported; a shared machine
+/// makes single runs noisy).
+const MESH_REPEATS: usize = 5;
 
 /// Integrate every frame on `backend`, then mesh.
 fn measure(backend: &str, config: &TsdfConfig, frames: &[Frame]) -> Result<Column> {
@@ -96,7 +104,15 @@ fn measure(backend: &str, config: &TsdfConfig, frames: &[Frame]) -> Result<Colum
     }
     let start = Instant::now();
     let mesh = tsdf.mesh()?;
-    let mesh_ms = start.elapsed().as_secs_f64() * 1e3;
+    let first_mesh_ms = start.elapsed().as_secs_f64() * 1e3;
+    let mut repeats: Vec<f64> = (0..MESH_REPEATS)
+        .map(|_| {
+            let start = Instant::now();
+            tsdf.mesh().map(|_| start.elapsed().as_secs_f64() * 1e3)
+        })
+        .collect::<Result<_>>()?;
+    repeats.sort_by(f64::total_cmp);
+    let mesh_ms = repeats[repeats.len() / 2];
     Ok(Column {
         system: format!("memocc {backend}"),
         describe: tsdf.describe(),
@@ -104,6 +120,7 @@ fn measure(backend: &str, config: &TsdfConfig, frames: &[Frame]) -> Result<Colum
         integrate_ms: Some(mean_ms(&integ)),
         total_ms: Some(mean_ms(&total)),
         mesh_ms: Some(mesh_ms),
+        first_mesh_ms: Some(first_mesh_ms),
         bricks: Some(tsdf.bricks() as u64),
         bytes_per_voxel: Some(tsdf.bytes_per_voxel()),
         triangles: Some(mesh.triangles.len() as u64),
@@ -139,7 +156,9 @@ fn open3d(args: &Args, python: &Path, voxel: f32) -> Result<Column> {
         allocate_ms: None,
         integrate_ms: None,
         total_ms: ms,
+        // The script extracts once; Open3D builds nothing on its first call.
         mesh_ms: v["mesh_ms"].as_f64(),
+        first_mesh_ms: v["mesh_ms"].as_f64(),
         bricks: v["blocks"].as_u64(),
         bytes_per_voxel: None,
         triangles: v["triangles"].as_u64(),
@@ -198,6 +217,7 @@ pub fn run(args: Args) -> Result<()> {
         report.push(json!({ "voxel": voxel, "columns": columns }));
     }
     println!("(ms per frame: mean over the frames after the first two; Open3D's total is its compute_unique_block_coordinates + integrate; ratio = Open3D / memocc, above 1 = memocc faster)");
+    println!("(mesh ms: memocc's median of {MESH_REPEATS} extractions after the first, whose time, with the GPU's one-off pipeline builds, is the next row; Open3D extracts once)");
     if let Some(path) = &args.json {
         let j = json!({ "data": args.data, "frames": n, "trunc": args.trunc, "depth_max": args.depth_max, "results": report });
         memocc_io::write_bytes(path, serde_json::to_string_pretty(&j)?.as_bytes())?;
@@ -223,11 +243,12 @@ fn print_table(voxel: f32, columns: &[Column]) {
     }
     println!("{header}");
     type Row = (&'static str, fn(&Column) -> Option<f64>);
-    let rows: [Row; 7] = [
+    let rows: [Row; 8] = [
         ("allocation ms/frame", |c| c.allocate_ms),
         ("integration ms/frame", |c| c.integrate_ms),
         ("total ms/frame", |c| c.total_ms),
         ("mesh ms", |c| c.mesh_ms),
+        ("mesh ms, first call", |c| c.first_mesh_ms),
         ("bricks", |c| c.bricks.map(|b| b as f64)),
         ("bytes per voxel", |c| c.bytes_per_voxel),
         ("triangles", |c| c.triangles.map(|b| b as f64)),
