@@ -170,8 +170,9 @@ fn allocate_sample(sample: u32) {
     let stride = tp.sampling.x;
     let sx = (sample % tp.sampling.y) * stride;
     let sy = (sample / tp.sampling.y) * stride;
+    // Raw depth: valid when 0 < d <= depth_max (NaN and infinities fail).
     let d = depth[sy * tp.image.x + sx];
-    if (!(d > 0.0)) {
+    if (!(d > 0.0 && d <= tp.tsdf.z)) {
         return;
     }
     let k = tp.depth_intrinsics;

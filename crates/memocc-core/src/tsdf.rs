@@ -225,14 +225,22 @@ impl TsdfVolume {
             }
             None => Vec::new(),
         };
-        let depth = frame.sanitized_depth(self.config.depth_max);
+        // Raw depth: the twins test `0 < d <= depth_max` themselves, as the shaders do.
+        let zeros;
+        let depth: &[f32] = match &frame.depth {
+            Some(d) => d,
+            None => {
+                zeros = vec![0.0; frame.pixel_count()];
+                &zeros
+            }
+        };
         let mut stats = FrameStats::default();
         let before = self.index.count;
         self.index.keep_load_low()?;
         let (params, active) = loop {
             self.passes += 1;
             let params = TsdfParams::new(&self.config, &self.index, frame, scene_from_world, self.passes);
-            let out = tsdf_allocate::tsdf_allocate(&params, &depth, &mut self.index);
+            let out = tsdf_allocate::tsdf_allocate(&params, depth, &mut self.index);
             if out.flags & FLAG_OUT_OF_RANGE != 0 {
                 let b = out.out_of_range.unwrap_or_default();
                 return Err(self.index.out_of_range(b, self.config.voxel));
@@ -253,7 +261,7 @@ impl TsdfVolume {
             break (params, out.active);
         };
         let TsdfLayers { tsdf, weight, color: rgbw } = &mut self.layers;
-        tsdf_integrate::tsdf_integrate(&params, &depth, &color, &self.index.table, &self.index.coords, &active, tsdf, weight, rgbw);
+        tsdf_integrate::tsdf_integrate(&params, depth, &color, &self.index.table, &self.index.coords, &active, tsdf, weight, rgbw);
         stats.active_bricks = active.len();
         stats.new_bricks = self.index.count - before;
         Ok(stats)

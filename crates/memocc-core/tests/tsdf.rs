@@ -522,3 +522,37 @@ fn marching_cubes_emits_nothing_next_to_unobserved_voxels_or_missing_bricks() {
     }
     assert!(holed.positions.iter().all(|&q| dot(sub(f64s(q), h), sub(f64s(q), h)).sqrt() > 0.99 * VOXEL as f64));
 }
+
+#[test]
+fn tsdf_integrate_raw_depth_fuses_as_its_sanitised_copy() {
+    // The twins (and shaders) read depth as it comes and test `0 < d <= depth_max`:
+    // NaN, infinities, negatives and far values must fuse exactly as their sanitised 0.
+    let pose = sphere_poses()[0];
+    let mut raw = render(SPHERE, &pose);
+    let bad = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -1.0, 5.5, 65.535];
+    for (i, d) in raw.iter_mut().enumerate().filter(|(i, _)| i % 7 == 0) {
+        *d = bad[(i / 7) % bad.len()];
+    }
+    let f = frame(pose, raw, Some((W, [200, 100, 50])));
+    let clean = Frame { depth: Some(f.sanitized_depth(config().depth_max)), ..f.clone() };
+    let mut a = TsdfVolume::new(config()).unwrap();
+    let mut b = TsdfVolume::new(config()).unwrap();
+    a.integrate(&f, &Pose::IDENTITY).unwrap();
+    b.integrate(&clean, &Pose::IDENTITY).unwrap();
+    assert!(a.bricks() > 0);
+    assert_eq!(a.index.table, b.index.table);
+    assert_eq!(a.layers, b.layers);
+}
+
+#[test]
+fn tsdf_integrate_rgb_words_read_every_pixel_back() {
+    use memocc_core::cpu::tsdf_integrate::{pack_rgb, rgb_at};
+    for n in [1usize, 2, 3, 4, 5, 7, 8, 33] {
+        let bytes: Vec<u8> = (0..3 * n).map(|i| (i * 37 + 11) as u8).collect();
+        let words = pack_rgb(&bytes);
+        for i in 0..n {
+            let c = &bytes[3 * i..3 * i + 3];
+            assert_eq!(rgb_at(&words, i), c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16, "pixel {i} of {n}");
+        }
+    }
+}

@@ -93,10 +93,8 @@ pub struct GpuTsdf {
     pub(crate) layers: Layers,
     groups: Option<[wgpu::BindGroup; 3]>,
     timer: Option<PassTimer>,
-    /// Host staging of the frame's sanitised depth and packed colour, reused every frame
-    /// (no per-frame allocation).
+    /// Zero depth for a frame without one (validation refuses those today).
     depth_host: Vec<f32>,
-    rgb_host: Vec<u32>,
 }
 
 fn indirect_buffer(ctx: &Context) -> wgpu::Buffer {
@@ -162,7 +160,6 @@ impl GpuTsdf {
             groups: None,
             timer: None,
             depth_host: Vec::new(),
-            rgb_host: Vec::new(),
             config,
             shape,
             count: 0,
@@ -207,34 +204,47 @@ impl GpuTsdf {
 
     fn upload_frame(&mut self, frame: &Frame) -> Result<()> {
         frame.validate(memocc_core::LiftMode::Depth)?;
-        // Frame::sanitized_depth and cpu::tsdf_integrate::pack_rgb, into reused vectors.
-        let depth_max = self.config.depth_max;
-        self.depth_host.clear();
-        match &frame.depth {
-            Some(d) => self.depth_host.extend(d.iter().map(|&z| if z.is_finite() && z > 0.0 && z <= depth_max { z } else { 0.0 })),
-            None => self.depth_host.resize(frame.pixel_count(), 0.0),
-        }
-        self.rgb_host.clear();
-        match &frame.color {
+        // Both as they are: the shaders test depth validity (`0 < d <= depth_max`) and
+        // read the RGB bytes 3 per pixel (cpu::tsdf_integrate::rgb_at), so the host
+        // neither sanitises nor packs, and uploads 3 colour bytes per pixel, not 4.
+        let depth: &[f32] = match &frame.depth {
+            Some(d) => d,
+            None => {
+                self.depth_host.clear();
+                self.depth_host.resize(frame.pixel_count(), 0.0);
+                &self.depth_host
+            }
+        };
+        let rgb: &[u8] = match &frame.color {
             Some(c) => {
                 if c.rgb.len() != c.width as usize * c.height as usize * 3 {
                     return Err(memocc_core::Error::InvalidFrame(format!("colour has {} bytes for {}x{} RGB", c.rgb.len(), c.width, c.height)).into());
                 }
-                self.rgb_host.extend(c.rgb.chunks_exact(3).map(|c| c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16));
+                &c.rgb
             }
-            None => self.rgb_host.push(0),
-        }
-        let (depth, color) = (&self.depth_host, &self.rgb_host);
+            None => &[],
+        };
+        let rgb_words = memocc_core::cpu::tsdf_integrate::rgb_words(rgb.len());
         if self.depth.size() < (depth.len() * 4) as u64 {
             self.depth = storage(&self.ctx, "tsdf depth", depth.len())?;
             self.groups = None;
         }
-        if self.rgb.size() < (color.len() * 4) as u64 {
-            self.rgb = storage(&self.ctx, "tsdf colour image", color.len())?;
+        if self.rgb.size() < (rgb_words * 4) as u64 {
+            self.rgb = storage(&self.ctx, "tsdf colour image", rgb_words)?;
             self.groups = None;
         }
         self.ctx.queue.write_buffer(&self.depth, 0, bytemuck::cast_slice(depth));
-        self.ctx.queue.write_buffer(&self.rgb, 0, bytemuck::cast_slice(color));
+        // Whole words (write_buffer's alignment); a last partial word goes padded. The
+        // padding word past the bytes is never part of a pixel (rgb_at masks it off).
+        let whole = rgb.len() / 4 * 4;
+        if whole > 0 {
+            self.ctx.queue.write_buffer(&self.rgb, 0, &rgb[..whole]);
+        }
+        if whole < rgb.len() {
+            let mut tail = [0u8; 4];
+            tail[..rgb.len() - whole].copy_from_slice(&rgb[whole..]);
+            self.ctx.queue.write_buffer(&self.rgb, whole as u64, &tail);
+        }
         Ok(())
     }
 

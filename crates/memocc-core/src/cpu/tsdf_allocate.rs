@@ -42,7 +42,8 @@ pub struct AllocateOutput {
     pub out_of_range: Option<[i32; 3]>,
 }
 
-/// Per sampled pixel of the sanitised `depth` (0 = invalid): walk the truncation band of
+/// Per sampled pixel of `depth` (raw or sanitised: a pixel is valid when
+/// `0 < d <= depth_max`, which NaN fails): walk the truncation band of
 /// its ray over the brick grid and insert every brick into `index`.
 pub fn tsdf_allocate(p: &TsdfParams, depth: &[f32], index: &mut BrickIndex) -> AllocateOutput {
     let mut out = AllocateOutput::default();
@@ -50,6 +51,7 @@ pub fn tsdf_allocate(p: &TsdfParams, depth: &[f32], index: &mut BrickIndex) -> A
     let [stride, per_row, rows, _] = p.sampling.map(|v| v as usize);
     let [fx, fy, cx, cy] = p.depth_intrinsics;
     let trunc = p.tsdf[0];
+    let depth_max = p.tsdf[2];
     let inv_brick = p.voxel[3];
     let origin = [p.origin[0], p.origin[1], p.origin[2]];
     let stamp = p.table[2];
@@ -57,7 +59,7 @@ pub fn tsdf_allocate(p: &TsdfParams, depth: &[f32], index: &mut BrickIndex) -> A
         let (sx, sy) = (sample % per_row, sample / per_row);
         let pixel = sy * stride * width + sx * stride;
         let d = depth[pixel];
-        if !(d > 0.0) {
+        if !(d > 0.0 && d <= depth_max) {
             continue;
         }
         let px = (sx * stride) as f32;

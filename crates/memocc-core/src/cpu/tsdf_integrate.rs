@@ -19,20 +19,46 @@
 //! untouched while the TSDF is still updated. The colour is a running mean with its own
 //! count (see [`crate::bricks::TsdfLayers::color`]), capped like the weight.
 //!
-//! Colour pixels come as one `u32` per pixel, `r | g << 8 | b << 16` (what a shader
-//! reads from an RGBA8 upload), unpacked with shifts so both sides see the same bytes.
+//! Depth is read raw (the host uploads the frame's depth as it is): a pixel is valid when
+//! `0 < d <= depth_max`, which NaN and infinities fail, so sanitised depth gives the same.
+//!
+//! Colour comes as the frame's RGB bytes, 3 per pixel, in little-endian `u32` words
+//! ([`pack_rgb`]: the bytes as the host uploads them, plus one padding word), so pixel
+//! `i` starts at byte `3 i`: word `j = 3 i / 4`, shift `s = 8 (3 i % 4)`, and its bits
+//! are `words[j] >> s | words[j + 1] << (32 - s)` (the second word only when `s > 0`;
+//! both sides read it always, hence the padding); then `r | g << 8 | b << 16` as before.
 
 use crate::bricks::{local_coords, BRICK_VOXELS};
 use crate::tsdf::TsdfParams;
 use crate::Pose;
 
-/// Pack an RGB byte image as the pass reads it (one u32 per pixel).
+/// An RGB byte image as the pass reads it: its bytes in little-endian u32 words (zero
+/// padded to a whole word), plus one zero word that [`rgb_at`] may read past the end.
 pub fn pack_rgb(rgb: &[u8]) -> Vec<u32> {
-    rgb.chunks_exact(3).map(|c| c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16).collect()
+    let mut words = vec![0u32; rgb_words(rgb.len())];
+    bytemuck::cast_slice_mut::<u32, u8>(&mut words)[..rgb.len()].copy_from_slice(rgb);
+    words.iter_mut().for_each(|w| *w = u32::from_le(*w));
+    words
+}
+
+/// Words of [`pack_rgb`] for `bytes` bytes of RGB.
+pub fn rgb_words(bytes: usize) -> usize {
+    bytes.div_ceil(4) + 1
+}
+
+/// Pixel `i` of [`pack_rgb`] words, `r | g << 8 | b << 16` (the shader's `rgb_at`).
+#[inline]
+pub fn rgb_at(words: &[u32], i: usize) -> u32 {
+    let j = 3 * i / 4;
+    let s = (3 * i % 4) as u32 * 8;
+    let lo = words[j] >> s;
+    let hi = words[j + 1];
+    let v = if s == 0 { lo } else { lo | hi << (32 - s) };
+    v & 0xFF_FFFF
 }
 
 /// Fuse one frame into the voxels of the `active` bricks (table entries from
-/// `tsdf_allocate`). `depth` is sanitised (0 = invalid); `color` is [`pack_rgb`] of the
+/// `tsdf_allocate`). `depth` raw or sanitised (see the module comment); `color` is [`pack_rgb`] of the
 /// colour image (may be empty when the colour size in `p` is 0 x 0).
 #[allow(clippy::too_many_arguments)]
 pub fn tsdf_integrate(
@@ -48,7 +74,7 @@ pub fn tsdf_integrate(
 ) {
     let voxel = p.voxel[0];
     let brick = p.voxel[2];
-    let [trunc, depth_min, _, w_max] = p.tsdf;
+    let [trunc, depth_min, depth_max, w_max] = p.tsdf;
     let [fx, fy, cx, cy] = p.depth_intrinsics;
     let [cfx, cfy, ccx, ccy] = p.color_intrinsics;
     let [width, height, cwidth, cheight] = p.image;
@@ -74,7 +100,7 @@ pub fn tsdf_integrate(
                 continue;
             }
             let d = depth[py as usize * width as usize + px as usize];
-            if !(d > 0.0) {
+            if !(d > 0.0 && d <= depth_max) {
                 continue;
             }
             let sdf = d - z;
@@ -104,7 +130,7 @@ pub fn tsdf_integrate(
                 }
                 qy as usize * cwidth as usize + qx as usize
             };
-            let rgb = color[ci];
+            let rgb = rgb_at(color, ci);
             let sample = [(rgb & 0xFF) as f32, ((rgb >> 8) & 0xFF) as f32, ((rgb >> 16) & 0xFF) as f32];
             let cur = rgbw[v];
             let wc = cur[3];
