@@ -17,7 +17,7 @@
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
 @group(0) @binding(2) var<storage, read> depth: array<f32>;
-@group(0) @binding(3) var<storage, read> rgb: array<u32>;       // the RGB bytes, 3 per pixel, + 1 word
+@group(0) @binding(3) var<storage, read> rgb: array<u32>;       // r | g << 8 | b << 16
 @group(0) @binding(4) var<storage, read> table: array<u32>;
 @group(0) @binding(5) var<storage, read> coords: array<vec4<i32>>;
 @group(0) @binding(6) var<storage, read> state: array<u32>;
@@ -134,18 +134,8 @@ fn fuse_voxel(v: u32, centre: vec3<f32>) -> vec4<f32> {
         }
         ci = u32(qy) * tp.image.z + u32(qx);
     }
-    let packed = rgb_at(ci);
+    let packed = rgb[ci];
     return vec4<f32>(f32(packed & 0xFFu), f32((packed >> 8u) & 0xFFu), f32((packed >> 16u) & 0xFFu), 1.0);
-}
-
-// Pixel i of the RGB bytes, r | g << 8 | b << 16 (cpu::tsdf_integrate::rgb_at): bytes
-// 3i..3i+2 of the little-endian words, the second word read always (one padding word).
-fn rgb_at(i: u32) -> u32 {
-    let j = 3u * i / 4u;
-    let s = (3u * i % 4u) * 8u;
-    let lo = rgb[j] >> s;
-    let hi = rgb[j + 1u];
-    return select(lo | (hi << (32u - s)), lo, s == 0u) & 0xFFFFFFu;
 }
 
 fn blend(cur: vec4<f32>, sample: vec4<f32>) -> vec4<f32> {

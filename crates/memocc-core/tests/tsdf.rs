@@ -545,14 +545,14 @@ fn tsdf_integrate_raw_depth_fuses_as_its_sanitised_copy() {
 }
 
 #[test]
-fn tsdf_integrate_rgb_words_read_every_pixel_back() {
-    use memocc_core::cpu::tsdf_integrate::{pack_rgb, rgb_at};
+fn tsdf_integrate_pack_rgb_packs_every_pixel() {
+    use memocc_core::cpu::tsdf_integrate::pack_rgb;
     for n in [1usize, 2, 3, 4, 5, 7, 8, 33] {
         let bytes: Vec<u8> = (0..3 * n).map(|i| (i * 37 + 11) as u8).collect();
         let words = pack_rgb(&bytes);
-        for i in 0..n {
-            let c = &bytes[3 * i..3 * i + 3];
-            assert_eq!(rgb_at(&words, i), c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16, "pixel {i} of {n}");
+        assert_eq!(words.len(), n);
+        for (i, c) in bytes.chunks_exact(3).enumerate() {
+            assert_eq!(words[i], c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16, "pixel {i} of {n}");
         }
     }
 }

@@ -93,8 +93,10 @@ pub struct GpuTsdf {
     pub(crate) layers: Layers,
     groups: Option<[wgpu::BindGroup; 3]>,
     timer: Option<PassTimer>,
-    /// Zero depth for a frame without one (validation refuses those today).
+    /// Zero depth for a frame without one (validation refuses those today), and the
+    /// frame's packed colour, reused every frame (no per-frame allocation).
     depth_host: Vec<f32>,
+    rgb_host: Vec<u32>,
 }
 
 fn indirect_buffer(ctx: &Context) -> wgpu::Buffer {
@@ -160,6 +162,7 @@ impl GpuTsdf {
             groups: None,
             timer: None,
             depth_host: Vec::new(),
+            rgb_host: Vec::new(),
             config,
             shape,
             count: 0,
@@ -204,9 +207,9 @@ impl GpuTsdf {
 
     fn upload_frame(&mut self, frame: &Frame) -> Result<()> {
         frame.validate(memocc_core::LiftMode::Depth)?;
-        // Both as they are: the shaders test depth validity (`0 < d <= depth_max`) and
-        // read the RGB bytes 3 per pixel (cpu::tsdf_integrate::rgb_at), so the host
-        // neither sanitises nor packs, and uploads 3 colour bytes per pixel, not 4.
+        // Depth as it is: the shaders test its validity (`0 < d <= depth_max`, which NaN
+        // fails) themselves. Colour packed to one u32 per pixel (one storage read per
+        // voxel in the shader) into a reused vector.
         let depth: &[f32] = match &frame.depth {
             Some(d) => d,
             None => {
@@ -224,26 +227,20 @@ impl GpuTsdf {
             }
             None => &[],
         };
-        let rgb_words = memocc_core::cpu::tsdf_integrate::rgb_words(rgb.len());
+        let pixels = (rgb.len() / 3).max(1);
         if self.depth.size() < (depth.len() * 4) as u64 {
             self.depth = storage(&self.ctx, "tsdf depth", depth.len())?;
             self.groups = None;
         }
-        if self.rgb.size() < (rgb_words * 4) as u64 {
-            self.rgb = storage(&self.ctx, "tsdf colour image", rgb_words)?;
+        if self.rgb.size() < (pixels * 4) as u64 {
+            self.rgb = storage(&self.ctx, "tsdf colour image", pixels)?;
             self.groups = None;
         }
         self.ctx.queue.write_buffer(&self.depth, 0, bytemuck::cast_slice(depth));
-        // Whole words (write_buffer's alignment); a last partial word goes padded. The
-        // padding word past the bytes is never part of a pixel (rgb_at masks it off).
-        let whole = rgb.len() / 4 * 4;
-        if whole > 0 {
-            self.ctx.queue.write_buffer(&self.rgb, 0, &rgb[..whole]);
-        }
-        if whole < rgb.len() {
-            let mut tail = [0u8; 4];
-            tail[..rgb.len() - whole].copy_from_slice(&rgb[whole..]);
-            self.ctx.queue.write_buffer(&self.rgb, whole as u64, &tail);
+        if !rgb.is_empty() {
+            self.rgb_host.resize(pixels, 0);
+            memocc_core::cpu::tsdf_integrate::pack_rgb_into(rgb, bytemuck::cast_slice_mut(&mut self.rgb_host));
+            self.ctx.queue.write_buffer(&self.rgb, 0, bytemuck::cast_slice(&self.rgb_host));
         }
         Ok(())
     }

@@ -22,39 +22,35 @@
 //! Depth is read raw (the host uploads the frame's depth as it is): a pixel is valid when
 //! `0 < d <= depth_max`, which NaN and infinities fail, so sanitised depth gives the same.
 //!
-//! Colour comes as the frame's RGB bytes, 3 per pixel, in little-endian `u32` words
-//! ([`pack_rgb`]: the bytes as the host uploads them, plus one padding word), so pixel
-//! `i` starts at byte `3 i`: word `j = 3 i / 4`, shift `s = 8 (3 i % 4)`, and its bits
-//! are `words[j] >> s | words[j + 1] << (32 - s)` (the second word only when `s > 0`;
-//! both sides read it always, hence the padding); then `r | g << 8 | b << 16` as before.
+//! Colour pixels come as one `u32` per pixel, `r | g << 8 | b << 16` (what a shader
+//! reads from an RGBA8 upload), unpacked with shifts so both sides see the same bytes.
 
 use crate::bricks::{local_coords, BRICK_VOXELS};
 use crate::tsdf::TsdfParams;
 use crate::Pose;
 
-/// An RGB byte image as the pass reads it: its bytes in little-endian u32 words (zero
-/// padded to a whole word), plus one zero word that [`rgb_at`] may read past the end.
+/// Pack an RGB byte image as the pass reads it (one u32 per pixel).
 pub fn pack_rgb(rgb: &[u8]) -> Vec<u32> {
-    let mut words = vec![0u32; rgb_words(rgb.len())];
-    bytemuck::cast_slice_mut::<u32, u8>(&mut words)[..rgb.len()].copy_from_slice(rgb);
-    words.iter_mut().for_each(|w| *w = u32::from_le(*w));
-    words
+    let mut out = vec![0u32; rgb.len() / 3];
+    pack_rgb_into(rgb, bytemuck::cast_slice_mut(&mut out));
+    out
 }
 
-/// Words of [`pack_rgb`] for `bytes` bytes of RGB.
-pub fn rgb_words(bytes: usize) -> usize {
-    bytes.div_ceil(4) + 1
-}
-
-/// Pixel `i` of [`pack_rgb`] words, `r | g << 8 | b << 16` (the shader's `rgb_at`).
-#[inline]
-pub fn rgb_at(words: &[u32], i: usize) -> u32 {
-    let j = 3 * i / 4;
-    let s = (3 * i % 4) as u32 * 8;
-    let lo = words[j] >> s;
-    let hi = words[j + 1];
-    let v = if s == 0 { lo } else { lo | hi << (32 - s) };
-    v & 0xFF_FFFF
+/// [`pack_rgb`] into `out` (4 bytes per pixel, little-endian words; `out` may be longer):
+/// four pixels from three words at a time, for the GPU upload's staging memory.
+pub fn pack_rgb_into(rgb: &[u8], out: &mut [u8]) {
+    let quads = rgb.len() / 12;
+    for (src, dst) in rgb.chunks_exact(12).zip(out.chunks_exact_mut(16)) {
+        let w = |i: usize| u32::from_le_bytes([src[i], src[i + 1], src[i + 2], src[i + 3]]);
+        let (a, b, c) = (w(0), w(4), w(8));
+        let p = [a & 0xFF_FFFF, (a >> 24 | b << 8) & 0xFF_FFFF, (b >> 16 | c << 16) & 0xFF_FFFF, c >> 8];
+        for (d, v) in dst.chunks_exact_mut(4).zip(p) {
+            d.copy_from_slice(&v.to_le_bytes());
+        }
+    }
+    for (src, dst) in rgb[12 * quads..].chunks_exact(3).zip(out[16 * quads..].chunks_exact_mut(4)) {
+        dst.copy_from_slice(&(src[0] as u32 | (src[1] as u32) << 8 | (src[2] as u32) << 16).to_le_bytes());
+    }
 }
 
 /// Fuse one frame into the voxels of the `active` bricks (table entries from
@@ -130,7 +126,7 @@ pub fn tsdf_integrate(
                 }
                 qy as usize * cwidth as usize + qx as usize
             };
-            let rgb = rgb_at(color, ci);
+            let rgb = color[ci];
             let sample = [(rgb & 0xFF) as f32, ((rgb >> 8) & 0xFF) as f32, ((rgb >> 16) & 0xFF) as f32];
             let cur = rgbw[v];
             let wc = cur[3];
