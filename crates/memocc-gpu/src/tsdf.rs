@@ -97,6 +97,14 @@ pub struct GpuTsdf {
     /// frame's packed colour, reused every frame (no per-frame allocation).
     depth_host: Vec<f32>,
     rgb_host: Vec<u32>,
+    /// The frame's depth then packed colour, written by the host into this persistently
+    /// reused staging buffer and copied to `depth` and `rgb` by the frame's submission;
+    /// remapped right after it (the map completes in the frame's own wait). write_buffer
+    /// instead took ~0.7 ms/frame on lavapipe, mostly fresh staging memory each frame.
+    upload: Option<wgpu::Buffer>,
+    upload_mapped: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    /// Bytes of depth and colour in `upload` for the current frame.
+    upload_bytes: (u64, u64),
 }
 
 fn indirect_buffer(ctx: &Context) -> wgpu::Buffer {
@@ -163,6 +171,9 @@ impl GpuTsdf {
             timer: None,
             depth_host: Vec::new(),
             rgb_host: Vec::new(),
+            upload: None,
+            upload_mapped: Default::default(),
+            upload_bytes: (0, 0),
             config,
             shape,
             count: 0,
@@ -236,13 +247,53 @@ impl GpuTsdf {
             self.rgb = storage(&self.ctx, "tsdf colour image", pixels)?;
             self.groups = None;
         }
-        self.ctx.queue.write_buffer(&self.depth, 0, bytemuck::cast_slice(depth));
-        if !rgb.is_empty() {
+        let (dbytes, cbytes) = ((depth.len() * 4) as u64, if rgb.is_empty() { 0 } else { (pixels * 4) as u64 });
+        let need = (dbytes + cbytes).max(4);
+        use std::sync::atomic::Ordering;
+        if self.upload.as_ref().is_none_or(|u| u.size() < need) {
+            self.upload = Some(self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("tsdf frame upload"),
+                size: need,
+                usage: wgpu::BufferUsages::MAP_WRITE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: true,
+            }));
+            self.upload_mapped.store(true, Ordering::Release);
+        }
+        if cbytes > 0 {
+            // Packed on the host (the mapping is write-only), then one copy into it.
             self.rgb_host.resize(pixels, 0);
             memocc_core::cpu::tsdf_integrate::pack_rgb_into(rgb, bytemuck::cast_slice_mut(&mut self.rgb_host));
-            self.ctx.queue.write_buffer(&self.rgb, 0, bytemuck::cast_slice(&self.rgb_host));
         }
+        let upload = self.upload.as_ref().expect("made above");
+        if !self.upload_mapped.load(Ordering::Acquire) {
+            self.ctx.device.poll(wgpu::PollType::Wait { submission_index: None, timeout: Some(crate::POLL_TIMEOUT) })?;
+            if !self.upload_mapped.load(Ordering::Acquire) {
+                return Err(Error::Readback { what: "tsdf frame upload", detail: "staging buffer did not map".into() });
+            }
+        }
+        {
+            let mut view = upload.slice(..need).get_mapped_range_mut().map_err(|e| Error::Readback { what: "tsdf frame upload", detail: e.to_string() })?;
+            view.slice(..dbytes as usize).copy_from_slice(bytemuck::cast_slice(depth));
+            if cbytes > 0 {
+                view.slice(dbytes as usize..(dbytes + cbytes) as usize).copy_from_slice(bytemuck::cast_slice(&self.rgb_host));
+            }
+        }
+        upload.unmap();
+        self.upload_mapped.store(false, Ordering::Release);
+        self.upload_bytes = (dbytes, cbytes);
         Ok(())
+    }
+
+    /// After the frame's submission: map the upload buffer again for the next frame.
+    fn remap_upload(&self) {
+        if let Some(u) = &self.upload {
+            let flag = self.upload_mapped.clone();
+            u.slice(..).map_async(wgpu::MapMode::Write, move |r| {
+                if r.is_ok() {
+                    flag.store(true, std::sync::atomic::Ordering::Release);
+                }
+            });
+        }
     }
 
     fn bind_frame(&mut self) {
@@ -292,6 +343,7 @@ impl GpuTsdf {
         let stride = self.config.alloc_stride.max(1);
         let samples = (frame.width.div_ceil(stride) * frame.height.div_ceil(stride)) as usize;
         let allocate_threads = samples.div_ceil(shaders::constants::ALLOCATE_PIXELS as usize);
+        let mut first = true;
         loop {
             self.passes += 1;
             let params = self.params(frame, scene_from_world);
@@ -306,6 +358,14 @@ impl GpuTsdf {
                 t.labels.clear();
             }
             let ctx = &self.ctx;
+            if first {
+                let (dbytes, cbytes) = self.upload_bytes;
+                let upload = self.upload.as_ref().expect("uploaded");
+                encoder.copy_buffer_to_buffer(upload, 0, &self.depth, 0, dbytes);
+                if cbytes > 0 {
+                    encoder.copy_buffer_to_buffer(upload, dbytes, &self.rgb, 0, cbytes);
+                }
+            }
             ctx.pipeline(PassId::TsdfAllocate).dispatch(&mut encoder, allocate, allocate_threads, timer.as_mut().map(|t| t.next("tsdf_allocate")));
             ctx.pipeline(PassId::TsdfAllocateFinish).dispatch(&mut encoder, finish, 1, None);
             ctx.pipeline(PassId::TsdfIntegrate).dispatch_indirect(&mut encoder, integrate, &self.indirect, 0, timer.as_mut().map(|t| t.next("tsdf_integrate")));
@@ -314,7 +374,11 @@ impl GpuTsdf {
             }
             encoder.copy_buffer_to_buffer(&self.state, 0, &self.state_staging, 0, (state::WORDS * 4) as u64);
             let submission = ctx.queue.submit([encoder.finish()]);
-            let words = read_state(ctx, &self.state_staging, submission)?;
+            if first {
+                self.remap_upload();
+                first = false;
+            }
+            let words = read_state(&self.ctx, &self.state_staging, submission)?;
             if let Some(t) = timer {
                 let d = t.durations(ctx);
                 self.timer = Some(t);
