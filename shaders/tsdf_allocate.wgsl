@@ -181,8 +181,8 @@ fn allocate_sample(sample: u32) {
     let trunc = tp.tsdf.x;
     let near_d = d - trunc;
     let far_d = d + trunc;
-    let near = apply_rows(tp.scene_from_camera, vec3<f32>((px - k.z) / k.x * near_d, (py - k.w) / k.y * near_d, near_d));
-    let far = apply_rows(tp.scene_from_camera, vec3<f32>((px - k.z) / k.x * far_d, (py - k.w) / k.y * far_d, far_d));
+    let near = apply_rows(tp.scene_from_camera, back_project(k, px, py, near_d));
+    let far = apply_rows(tp.scene_from_camera, back_project(k, px, py, far_d));
     walk_bricks(near * tp.voxel.w, far * tp.voxel.w);
 }
 

@@ -81,10 +81,9 @@ fn measure(backend: &str, config: &TsdfConfig, frames: &[Frame]) -> Result<Colum
     let mut tsdf = Tsdf::open(Some(backend), config.clone())?;
     let progress = bar(frames.len(), &format!("{backend} {} m", config.voxel));
     let (mut alloc, mut integ, mut total) = (Vec::new(), Vec::new(), Vec::new());
-    let mut stamp = 1u32 << 31;
     for f in frames {
         // The bench's frames are in the world frame of the poses, as Open3D's are.
-        let (_, t) = tsdf.integrate_timed(f, &Pose::IDENTITY, &mut stamp)?;
+        let (_, t) = tsdf.integrate_timed(f, &Pose::IDENTITY)?;
         alloc.push(t.allocate.as_secs_f64() * 1e3);
         integ.push(t.integrate.as_secs_f64() * 1e3);
         total.push(t.total.as_secs_f64() * 1e3);

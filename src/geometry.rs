@@ -7,10 +7,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Result};
-use memocc_core::bricks::{BrickIndex, TsdfLayers, BRICK_VOXELS, FLAG_OUT_OF_RANGE, FLAG_POOL_FULL, FLAG_TABLE_FULL};
-use memocc_core::cpu::{tsdf_allocate, tsdf_integrate};
-use memocc_core::tsdf::{FrameStats, Mesh, TsdfConfig, TsdfParams, TsdfVolume};
-use memocc_core::{Frame, GridSpec, LiftMode, Pose};
+use memocc_core::bricks::{BrickIndex, TsdfLayers, BRICK_VOXELS};
+use memocc_core::tsdf::{FrameStats, Mesh, TsdfConfig, TsdfVolume};
+use memocc_core::{Frame, GridSpec, Pose};
 use memocc_io::npy::write_npy;
 
 /// A TSDF + colour volume on sparse bricks.
@@ -105,9 +104,13 @@ pub struct PassTimes {
 
 impl Tsdf {
     /// `integrate` with each pass timed on its own.
-    pub fn integrate_timed(&mut self, frame: &Frame, scene_from_world: &Pose, stamp: &mut u32) -> Result<(FrameStats, PassTimes)> {
+    pub fn integrate_timed(&mut self, frame: &Frame, scene_from_world: &Pose) -> Result<(FrameStats, PassTimes)> {
         match self {
-            Tsdf::Cpu(v) => integrate_twins_timed(v, frame, scene_from_world, stamp),
+            Tsdf::Cpu(v) => {
+                let start = Instant::now();
+                let (stats, t) = v.integrate_profiled(frame, scene_from_world)?;
+                Ok((stats, PassTimes { allocate: t.allocate, integrate: t.integrate, total: start.elapsed() }))
+            }
             Tsdf::Gpu { tsdf, .. } => {
                 // GPU time of each pass from timestamps; the total is the wall time of
                 // the call, which waits for the frame (and here for the timestamps).
@@ -117,51 +120,6 @@ impl Tsdf {
             }
         }
     }
-}
-
-/// `TsdfVolume::integrate` with its two passes timed apart: the same checks, the same
-/// grow-and-retry, the same twins. `stamp` numbers the allocation passes; start it
-/// where the volume's own counter never reaches (e.g. 1 << 31) if both are used.
-fn integrate_twins_timed(v: &mut TsdfVolume, frame: &Frame, scene_from_world: &Pose, stamp: &mut u32) -> Result<(FrameStats, PassTimes)> {
-    let start = Instant::now();
-    frame.validate(LiftMode::Depth)?;
-    let color = match &frame.color {
-        Some(c) if c.rgb.len() == c.width as usize * c.height as usize * 3 => tsdf_integrate::pack_rgb(&c.rgb),
-        Some(c) => bail!("colour has {} bytes for {}x{} RGB", c.rgb.len(), c.width, c.height),
-        None => Vec::new(),
-    };
-    let depth = frame.sanitized_depth(v.config.depth_max);
-    let mut stats = FrameStats::default();
-    let before = v.index.count;
-    let alloc_start = Instant::now();
-    v.index.keep_load_low()?;
-    let (params, active) = loop {
-        *stamp = stamp.wrapping_add(1).max(1);
-        let params = TsdfParams::new(&v.config, &v.index, frame, scene_from_world, *stamp);
-        let out = tsdf_allocate::tsdf_allocate(&params, &depth, &mut v.index);
-        if out.flags & FLAG_OUT_OF_RANGE != 0 {
-            return Err(v.index.out_of_range(out.out_of_range.unwrap_or_default(), v.config.voxel).into());
-        }
-        if out.flags & FLAG_POOL_FULL != 0 {
-            v.index.grow_pool(v.index.count)?;
-            v.layers.grow(v.index.pool_capacity);
-            stats.pool_growths += 1;
-        }
-        if out.flags & FLAG_TABLE_FULL != 0 {
-            v.index.grow_table(v.index.capacity() * 2)?;
-            stats.table_growths += 1;
-            continue;
-        }
-        break (TsdfParams::new(&v.config, &v.index, frame, scene_from_world, *stamp), out.active);
-    };
-    let allocate = alloc_start.elapsed();
-    let integrate_start = Instant::now();
-    let TsdfLayers { tsdf, weight, color: rgbw } = &mut v.layers;
-    tsdf_integrate::tsdf_integrate(&params, &depth, &color, &v.index.table, &v.index.coords, &active, tsdf, weight, rgbw);
-    let integrate = integrate_start.elapsed();
-    stats.active_bricks = active.len();
-    stats.new_bricks = v.index.count - before;
-    Ok((stats, PassTimes { allocate, integrate, total: start.elapsed() }))
 }
 
 /// Allocated bricks, compacted: brick `i` is `coords[i]`, its voxel `l` (x-major local

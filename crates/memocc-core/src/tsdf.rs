@@ -192,6 +192,14 @@ pub struct FrameStats {
     pub pool_growths: u32,
 }
 
+/// Time of one frame's passes: GPU timestamps (`memocc_gpu::GpuTsdf`, summed over
+/// reruns) or the host clock (`TsdfVolume`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TsdfTiming {
+    pub allocate: std::time::Duration,
+    pub integrate: std::time::Duration,
+}
+
 /// A TSDF + colour volume on sparse bricks, driven through the CPU twins.
 #[derive(Clone, Debug)]
 pub struct TsdfVolume {
@@ -215,6 +223,11 @@ impl TsdfVolume {
     /// an error and leaves the TSDF untouched (bricks it allocated before the refusal
     /// stay allocated and unobserved). Table and pool grow as needed: nothing is dropped.
     pub fn integrate(&mut self, frame: &Frame, scene_from_world: &Pose) -> Result<FrameStats> {
+        self.integrate_profiled(frame, scene_from_world).map(|(stats, _)| stats)
+    }
+
+    /// `integrate`, with the host time of allocation (reruns included) and integration.
+    pub fn integrate_profiled(&mut self, frame: &Frame, scene_from_world: &Pose) -> Result<(FrameStats, TsdfTiming)> {
         frame.validate(crate::LiftMode::Depth)?;
         let color = match &frame.color {
             Some(c) => {
@@ -236,6 +249,7 @@ impl TsdfVolume {
         };
         let mut stats = FrameStats::default();
         let before = self.index.count;
+        let allocate_start = std::time::Instant::now();
         self.index.keep_load_low()?;
         let (params, active) = loop {
             self.passes += 1;
@@ -260,11 +274,13 @@ impl TsdfVolume {
             let params = TsdfParams::new(&self.config, &self.index, frame, scene_from_world, self.passes);
             break (params, out.active);
         };
+        let allocate = allocate_start.elapsed();
+        let integrate_start = std::time::Instant::now();
         let TsdfLayers { tsdf, weight, color: rgbw } = &mut self.layers;
         tsdf_integrate::tsdf_integrate(&params, depth, &color, &self.index.table, &self.index.coords, &active, tsdf, weight, rgbw);
         stats.active_bricks = active.len();
         stats.new_bricks = self.index.count - before;
-        Ok(stats)
+        Ok((stats, TsdfTiming { allocate, integrate: integrate_start.elapsed() }))
     }
 
     /// Marching cubes over every allocated brick.

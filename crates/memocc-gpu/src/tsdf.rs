@@ -28,7 +28,6 @@
 //!   identically) and uploaded. Growth is rare (the table doubles), the readback a few MiB.
 
 use std::collections::BTreeMap;
-use std::time::Duration;
 
 use memocc_core::bricks::{unpack_key, BrickIndex, TsdfLayers, BRICK_VOXELS, EMPTY_KEY, FLAG_OUT_OF_RANGE, FLAG_POOL_FULL, FLAG_TABLE_FULL};
 use memocc_core::tsdf::{FrameStats, Mesh, TsdfConfig, TsdfParams};
@@ -57,12 +56,7 @@ pub mod state {
     pub const WORDS: usize = 8;
 }
 
-/// GPU time of one frame's passes (summed over reruns), from timestamps.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct TsdfTiming {
-    pub allocate: Duration,
-    pub integrate: Duration,
-}
+pub use memocc_core::tsdf::TsdfTiming;
 
 pub(crate) struct Layers {
     pub tsdf: wgpu::Buffer,

@@ -28,6 +28,7 @@
 
 use crate::bricks::{pack_key, BrickIndex, Insert, FLAG_OUT_OF_RANGE, FLAG_POOL_FULL, FLAG_TABLE_FULL};
 use crate::tsdf::TsdfParams;
+use crate::camera::back_project;
 use crate::Pose;
 
 /// What the pass leaves for the host.
@@ -49,7 +50,6 @@ pub fn tsdf_allocate(p: &TsdfParams, depth: &[f32], index: &mut BrickIndex) -> A
     let mut out = AllocateOutput::default();
     let width = p.image[0] as usize;
     let [stride, per_row, rows, _] = p.sampling.map(|v| v as usize);
-    let [fx, fy, cx, cy] = p.depth_intrinsics;
     let trunc = p.tsdf[0];
     let depth_max = p.tsdf[2];
     let inv_brick = p.voxel[3];
@@ -66,8 +66,8 @@ pub fn tsdf_allocate(p: &TsdfParams, depth: &[f32], index: &mut BrickIndex) -> A
         let py = (sy * stride) as f32;
         let near_d = d - trunc;
         let far_d = d + trunc;
-        let near = Pose::apply_rows(&p.scene_from_camera, [(px - cx) / fx * near_d, (py - cy) / fy * near_d, near_d]);
-        let far = Pose::apply_rows(&p.scene_from_camera, [(px - cx) / fx * far_d, (py - cy) / fy * far_d, far_d]);
+        let near = Pose::apply_rows(&p.scene_from_camera, back_project(p.depth_intrinsics, px, py, near_d));
+        let far = Pose::apply_rows(&p.scene_from_camera, back_project(p.depth_intrinsics, px, py, far_d));
         let a = near.map(|c| c * inv_brick);
         let b = far.map(|c| c * inv_brick);
         walk_bricks(a, b, |brick| {
