@@ -4,7 +4,6 @@
 
 mod support;
 
-use std::path::Path;
 
 use memocc_core::{MapperConfig, Weights};
 use memocc_io::FrameSource;
@@ -43,19 +42,6 @@ fn weights_prior_command_writes_the_shipped_asset() {
     std::fs::remove_file(&out).unwrap();
     let shipped = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/weights/prior-embodiedscan80.safetensors")).unwrap();
     assert!(written == shipped, "assets/weights/prior-embodiedscan80.safetensors is stale: regenerate it with `memocc weights prior`");
-}
-
-/// ../shared/data, or None locally when it is absent (CI fails instead).
-fn shared_data(folder: &str) -> Option<std::path::PathBuf> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(folder);
-    if path.exists() {
-        return Some(path);
-    }
-    if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
-        panic!("CI needs the real data at {}", path.display());
-    }
-    eprintln!("SKIPPED: {} is absent", path.display());
-    None
 }
 
 #[test]

@@ -9,7 +9,6 @@
 mod support;
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use memocc_core::bricks::{BrickIndex, TsdfLayers, BRICK_VOXELS};
 use memocc_core::tsdf::{Mesh, TsdfConfig, TsdfVolume};
@@ -316,14 +315,7 @@ fn marching_cubes_gpu_mesh_matches_the_twin() {
 fn tsdf_integrate_gpu_redkitchen_frames_match_the_twin() {
     use memocc_io::{FrameFolder, FrameSource, SourceOptions};
     let Some(ctx) = support::gpu() else { return };
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/7scenes-redkitchen");
-    if !dir.is_dir() {
-        if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
-            panic!("CI needs the real data at {}", dir.display());
-        }
-        eprintln!("skipping: {} is missing", dir.display());
-        return;
-    }
+    let Some(dir) = support::shared_data("7scenes-redkitchen") else { return };
     let folder = FrameFolder::open(&dir, &SourceOptions::default()).unwrap();
     let sfw = folder.scene_from_world();
     let config = TsdfConfig::default();
@@ -345,14 +337,7 @@ fn tsdf_integrate_gpu_redkitchen_frames_match_the_twin() {
 #[test]
 fn tsdf_allocate_stride_4_covers_the_redkitchen_depth_points() {
     use memocc_io::{FrameFolder, FrameSource, SourceOptions};
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/7scenes-redkitchen");
-    if !dir.is_dir() {
-        if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
-            panic!("CI needs the real data at {}", dir.display());
-        }
-        eprintln!("skipping: {} is missing", dir.display());
-        return;
-    }
+    let Some(dir) = support::shared_data("7scenes-redkitchen") else { return };
     let folder = FrameFolder::open(&dir, &SourceOptions::default()).unwrap();
     let sfw = folder.scene_from_world();
     for (voxel, stride) in [(0.048, 4), (0.02, 4), (0.048, 1)] {

@@ -5,23 +5,10 @@
 
 mod support;
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn redkitchen() -> Option<PathBuf> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/7scenes-redkitchen");
-    if path.exists() {
-        return Some(path);
-    }
-    if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
-        panic!("CI needs the real data at {}", path.display());
-    }
-    eprintln!("SKIPPED: {} is absent", path.display());
-    None
-}
-
 fn tsdf_all_frames(voxel: &str) {
-    let (Some(scene), Some(_)) = (redkitchen(), support::gpu()) else { return };
+    let (Some(scene), Some(_)) = (support::shared_data("7scenes-redkitchen"), support::gpu()) else { return };
     let out = std::env::temp_dir().join(format!("memocc-tsdf-redkitchen-{voxel}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let run = Command::new(env!("CARGO_BIN_EXE_memocc"))

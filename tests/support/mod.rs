@@ -302,3 +302,16 @@ pub fn surface_accuracy(pred: &[u8], truth: &[u8]) -> f64 {
     let surface: Vec<usize> = (0..truth.len()).filter(|&i| truth[i] != 0).collect();
     surface.iter().filter(|&&i| pred[i] == truth[i]).count() as f64 / surface.len() as f64
 }
+
+/// ../shared/data, or None locally when it is absent (CI fails instead).
+pub fn shared_data(folder: &str) -> Option<std::path::PathBuf> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(folder);
+    if path.exists() {
+        return Some(path);
+    }
+    if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
+        panic!("CI needs the real data at {}", path.display());
+    }
+    eprintln!("SKIPPED: {} is absent", path.display());
+    None
+}
