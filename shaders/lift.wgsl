@@ -4,13 +4,38 @@
 // Depth mode: hits make a surface observation (even where the centre projects off the
 // image): each channel's share, or the mean feature. Else the centre is projected: free
 // (one-hot free; zero features) when more than mu in front of the measured depth,
-// unseen otherwise. Ray mode: the frustum sees its pixel's labels, probs or features.
+// unseen otherwise. With the TSDF geometry (params.geometry.x), `surface` marks the
+// voxels the fused TSDF's zero level set passes through (tsdf_surface.wgsl): a marked
+// voxel (its centre behind the surface, or params.geometry.y crossings) is a surface
+// observation from its hits, else from the pixel its centre projects
+// to when the depth there is within mu of it; an unmarked one is never a surface, and
+// free wherever its centre is in front of the depth.
+// Ray mode: the frustum sees its pixel's labels, probs or features.
 
 @group(0) @binding(1) var<storage, read> depth: array<f32>;
 @group(0) @binding(2) var<storage, read> labels: array<u32>;
 @group(0) @binding(3) var<storage, read> values: array<f32>;
 @group(0) @binding(4) var<storage, read> hits: array<u32>;
 @group(0) @binding(5) var<storage, read_write> obs: array<f32>;
+@group(0) @binding(6) var<storage, read> surface: array<u32>;
+
+// The pixel's labels, probabilities or features as the observation of `voxel`.
+fn pixel_evidence(voxel: u32, pixel: u32) {
+    let n = voxel_count();
+    let kind = params.image.z;
+    if (kind == SEM_PROBS) {
+        let classes = params.channels.y;
+        for (var class_index = 0u; class_index < classes; class_index++) {
+            obs[(1u + class_index) * n + voxel] = values[pixel * classes + class_index];
+        }
+    } else if (kind == SEM_FEATURES) {
+        for (var ch = 0u; ch < channel_count(); ch++) {
+            obs[ch * n + voxel] = values[pixel * channel_count() + ch];
+        }
+    } else {
+        obs[label_channel(labels[pixel]) * n + voxel] = 1.0;
+    }
+}
 
 fn seen(voxel: u32, w: f32) {
     let n = voxel_count();
@@ -27,7 +52,6 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     let c = channel_count();
-    let classes = params.channels.y;
     let kind = params.image.z;
     for (var ch = 0u; ch <= c + 1u; ch++) {
         obs[ch * n + voxel] = 0.0;
@@ -35,24 +59,16 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     if (params.image.w != 0u) {
         let proj = project_voxel(voxel, true);
         if (proj.pixel >= 0) {
-            let pixel = u32(proj.pixel);
-            if (kind == SEM_PROBS) {
-                for (var class_index = 0u; class_index < classes; class_index++) {
-                    obs[(1u + class_index) * n + voxel] = values[pixel * classes + class_index];
-                }
-            } else if (kind == SEM_FEATURES) {
-                for (var ch = 0u; ch < c; ch++) {
-                    obs[ch * n + voxel] = values[pixel * c + ch];
-                }
-            } else {
-                obs[label_channel(labels[pixel]) * n + voxel] = 1.0;
-            }
+            pixel_evidence(voxel, u32(proj.pixel));
             seen(voxel, 1.0);
         }
         return;
     }
+    let tsdf = params.geometry.x == GEOMETRY_TSDF;
+    let word = surface[voxel];
+    let marked = tsdf && ((word & CENTRE_INSIDE) != 0u || (word & ~CENTRE_INSIDE) >= params.geometry.y);
     let points = hits[c * n + voxel];
-    if (points > 0u) {
+    if (points > 0u && (marked || !tsdf)) {
         if (kind == SEM_FEATURES) {
             for (var ch = 0u; ch < c; ch++) {
                 obs[ch * n + voxel] = f32(bitcast<i32>(hits[ch * n + voxel])) / f32(points);
@@ -72,7 +88,16 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let proj = project_voxel(voxel, false);
     if (proj.pixel >= 0) {
         let d = depth[u32(proj.pixel)];
-        if (d > 0.0 && d - proj.z > params.depth.z) {
+        if (marked) {
+            if (d > 0.0 && abs(d - proj.z) <= params.depth.z) {
+                pixel_evidence(voxel, u32(proj.pixel));
+                seen(voxel, 1.0);
+            }
+            return;
+        }
+        // Free: more than mu in front of the depth; with the TSDF, anywhere in front.
+        let margin = select(params.depth.z, 0.0, tsdf);
+        if (d > 0.0 && d - proj.z > margin) {
             if (kind != SEM_FEATURES) {
                 obs[voxel] = 1.0;
             }

@@ -58,10 +58,7 @@
 @group(0) @binding(23) var<storage, read_write> triangle_items_out: array<u32>;
 @group(0) @binding(24) var<storage, read> triangle_items: array<u32>; // voxel << 3 | i
 @group(0) @binding(25) var<storage, read> output_totals: array<u32>; // `totals`, after scan
-@group(0) @binding(26) var<storage, read> color0: array<vec4<f32>>;
-@group(0) @binding(27) var<storage, read> color1: array<vec4<f32>>;
-@group(0) @binding(28) var<storage, read> color2: array<vec4<f32>>;
-@group(0) @binding(29) var<storage, read> color3: array<vec4<f32>>;
+@group(0) @binding(26) var<storage, read> color: array<u32>;          // memocc_core::bricks::TsdfLayers::color
 @group(0) @binding(30) var<storage, read_write> positions: array<f32>;
 @group(0) @binding(31) var<storage, read_write> normals: array<f32>;
 @group(0) @binding(32) var<storage, read_write> colors: array<u32>;
@@ -450,17 +447,6 @@ fn gradient(r: vec3<i32>, f0: f32) -> vec3<f32> {
     return vec3<f32>(gradient_axis(r, vec3<i32>(1, 0, 0), f0), gradient_axis(r, vec3<i32>(0, 1, 0), f0), gradient_axis(r, vec3<i32>(0, 0, 1), f0));
 }
 
-fn color_at(v: u32) -> vec4<f32> {
-    let slot = v / BRICK_VOXELS;
-    let i = (slot % PAGE_BRICKS) * BRICK_VOXELS + v % BRICK_VOXELS;
-    switch slot / PAGE_BRICKS {
-        case 0u: { return color0[i]; }
-        case 1u: { return color1[i]; }
-        case 2u: { return color2[i]; }
-        default: { return color3[i]; }
-    }
-}
-
 @compute @workgroup_size(WG)
 fn emit_vertices(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
             @builtin(local_invocation_index) local: u32) {
@@ -493,8 +479,8 @@ fn emit_vertices(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     if (len > 0.0) {
         normal = g / len;
     }
-    let ca = color_at(v);
-    let cb = color_at(w);
+    let ca = unpack_color(color[v]);
+    let cb = unpack_color(color[w]);
     var c = vec3<f32>(0.0);
     if (ca.w > 0.0 && cb.w > 0.0) {
         c = ca.xyz + s * (cb.xyz - ca.xyz);

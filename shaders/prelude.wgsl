@@ -15,6 +15,7 @@ struct Params {
     memory: vec4<f32>,                     // tau, c_max, has_head, -
     window: vec4<u32>,                     // window length, ring slot, frame index, -
     inv_voxel: vec4<f32>,                  // x: 1 / voxel size
+    geometry: vec4<u32>,                   // geometry code (GEOMETRY_*), min crossings, -
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -42,6 +43,13 @@ const MODE_BAYES: u32 = 9u;
 const MODE_LOGODDS: u32 = 10u;
 
 const WG: u32 = 64u; // memocc_core::params::WORKGROUP_SIZE
+
+// Geometry codes: memocc_core::Geometry::code.
+const GEOMETRY_HITS: u32 = 0u;
+const GEOMETRY_TSDF: u32 = 1u;
+// tsdf_surface.wgsl's flag of a voxel whose centre lies behind the surface
+// (memocc_core::cpu::tsdf_surface::CENTRE_INSIDE); the rest of the word counts crossings.
+const CENTRE_INSIDE: u32 = 0x80000000u;
 
 // Semantics codes: memocc_core::Semantics::code.
 const SEM_LABELS: u32 = 1u;
@@ -182,15 +190,17 @@ const KEY_LIMIT: i32 = 511;                 // memocc_core::bricks::KEY_LIMIT
 const FLAG_TABLE_FULL: u32 = 1u;
 const FLAG_POOL_FULL: u32 = 2u;
 const FLAG_OUT_OF_RANGE: u32 = 4u;
-// Bricks per colour page: a vec4<f32> layer of 16384 bricks is exactly 128 MiB, the
-// storage-binding limit of lavapipe (memocc_gpu::tsdf::PAGE_BRICKS).
-const PAGE_BRICKS: u32 = 16384u;
 // Words of the TSDF state buffer (memocc_gpu::tsdf::state): slot counter (kept across
 // frames), flags, active count, "a refused brick is recorded", the refused brick xyz.
 const STATE_COUNT: u32 = 0u;
 const STATE_FLAGS: u32 = 1u;
 const STATE_ACTIVE: u32 = 2u;
 const STATE_REFUSED: u32 = 3u;
+
+// memocc_core::bricks::unpack_color: mean (r, g, b) in levels and the sample count.
+fn unpack_color(word: u32) -> vec4<f32> {
+    return vec4<f32>(vec4<u32>(word & 0xFFu, (word >> 8u) & 0xFFu, (word >> 16u) & 0xFFu, word >> 24u));
+}
 
 // memocc_core::bricks::hash_key (lowbias32).
 fn hash_brick_key(key: u32) -> u32 {

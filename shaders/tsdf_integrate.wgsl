@@ -6,28 +6,26 @@
 // Shaped for lavapipe, which runs 8 invocations as the lanes of one SIMD instruction
 // stream: it pays ~20 ns per invocation even when it does nothing (500 empty bricks of
 // 512 invocations took 5-7 ms; of 64, about 1 ms), it runs both sides of every `if` under
-// a lane mask (an early return saves nothing), and every storage access whose address
-// differs between lanes is a loop over the lanes. Only a loop ends early, once no lane
-// needs another iteration. So each invocation first marks, in two 32-bit masks, which
-// of its 64 voxels this frame observes (projection and one depth read), then loops over
-// the marked voxels only (the full update, rechecked, with its 13 other accesses): the
-// loop runs as often as the busiest lane of the 8 needs, about half of 64 on a surface.
-// Colour is paged: slot s lives in page s / PAGE_BRICKS (binding limits; see
-// memocc_gpu::tsdf), four pages bound at once.
+// a lane mask (an early return saves nothing), and every storage-buffer access is a loop
+// over the lanes with a branch per lane (a texel load is one hardware gather, so the
+// frame's depth and colour are textures). Only a loop ends early, once no lane needs
+// another iteration. So each invocation first marks, in two 32-bit masks, which of its
+// 64 voxels this frame updates (projection and one depth load, without a branch, two
+// voxels per iteration), then loops over the marked voxels only (the update with its
+// storage accesses): the loop runs as often as the busiest lane of the 8 needs, about
+// half of 64 on a surface. The colour is one word per voxel (memocc_core::bricks::
+// blend_color), so an update is six single-word storage accesses.
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
-@group(0) @binding(2) var<storage, read> depth: array<f32>;
-@group(0) @binding(3) var<storage, read> rgb: array<u32>;       // r | g << 8 | b << 16
+@group(0) @binding(2) var depth_image: texture_2d<f32>;       // r32float, raw depth
+@group(0) @binding(3) var color_image: texture_2d<u32>;       // rgba8uint
 @group(0) @binding(4) var<storage, read> table: array<u32>;
 @group(0) @binding(5) var<storage, read> coords: array<vec4<i32>>;
 @group(0) @binding(6) var<storage, read> state: array<u32>;
 @group(0) @binding(7) var<storage, read> active_list: array<u32>;
 @group(0) @binding(8) var<storage, read_write> tsdf: array<f32>;
 @group(0) @binding(9) var<storage, read_write> weight: array<f32>;
-@group(0) @binding(10) var<storage, read_write> color0: array<vec4<f32>>;
-@group(0) @binding(11) var<storage, read_write> color1: array<vec4<f32>>;
-@group(0) @binding(12) var<storage, read_write> color2: array<vec4<f32>>;
-@group(0) @binding(13) var<storage, read_write> color3: array<vec4<f32>>;
+@group(0) @binding(10) var<storage, read_write> color: array<u32>;
 
 const INTEGRATE_BRICKS: u32 = 8u;
 
@@ -43,38 +41,88 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let b = coords[slot];
     let brick = tp.voxel.z;
     let base = vec3<f32>(f32(b.x) * brick, f32(b.y) * brick, f32(b.z) * brick);
-    // Phase 1: which voxels of this plane the frame observes (fuse_voxel's tests).
+    // Phase 1: which voxels of this plane the frame updates (two per iteration: half the
+    // loop's overhead).
     var todo = vec2<u32>(0u);
-    for (var xy = 0u; xy < 64u; xy++) {
-        if (observed(brick_voxel_centre(base, xy * 8u + lz))) {
-            let bit = 1u << (xy & 31u);
-            todo = select(todo | vec2<u32>(bit, 0u), todo | vec2<u32>(0u, bit), xy >= 32u);
-        }
+    for (var xy = 0u; xy < 32u; xy++) {
+        let bit = 1u << xy;
+        todo.x |= select(0u, bit, depth_sample(brick_voxel_centre(base, xy * 8u + lz)).ok);
+        todo.y |= select(0u, bit, depth_sample(brick_voxel_centre(base, (xy + 32u) * 8u + lz)).ok);
     }
-    let page = slot / PAGE_BRICKS;
-    switch page {
-        case 0u: { integrate_plane0(slot, base, lz, todo); }
-        case 1u: { integrate_plane1(slot, base, lz, todo); }
-        case 2u: { integrate_plane2(slot, base, lz, todo); }
-        default: { integrate_plane3(slot, base, lz, todo); }
+    // Phase 2: the marked voxels.
+    loop {
+        if (any(todo != vec2<u32>(0u))) {
+            let local = next_voxel(&todo) * 8u + lz;
+            fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
+        }
+        continuing {
+            break if all(todo == vec2<u32>(0u));
+        }
     }
 }
 
-// fuse_voxel's conditions for an update (z, pixel, depth, sdf), without the update.
-fn observed(centre: vec3<f32>) -> bool {
+// The voxel centre in the depth camera and its depth pixel, computed without a branch
+// (lavapipe runs both sides of every `if`, and loops end only when no lane needs another
+// iteration): `ok` holds the twin's tests for an update (in front of depth_min, inside
+// the image, valid depth, not more than trunc behind it); the pixel is clamped into the
+// image so the load is always in bounds.
+struct DepthSample {
+    camera: vec3<f32>,
+    pixel: vec2<u32>,
+    sdf: f32,
+    ok: bool,
+}
+
+fn depth_sample(centre: vec3<f32>) -> DepthSample {
     let c = apply_rows(tp.camera_from_scene, centre);
     let z = c.z;
-    if (!(z >= tp.tsdf.y)) {
-        return false;
-    }
     let k = tp.depth_intrinsics;
     let px = floor(k.x * c.x / z + k.z + 0.5);
     let py = floor(k.y * c.y / z + k.w + 0.5);
-    if (!(px >= 0.0 && px < f32(tp.image.x) && py >= 0.0 && py < f32(tp.image.y))) {
-        return false;
+    let size = vec2<f32>(tp.image.xy);
+    let inside = (z >= tp.tsdf.y) & (px >= 0.0) & (px < size.x) & (py >= 0.0) & (py < size.y);
+    let pixel = vec2<u32>(clamp(select(vec2<f32>(0.0), vec2<f32>(px, py), inside), vec2<f32>(0.0), size - 1.0));
+    let d = textureLoad(depth_image, pixel, 0).x;
+    let sdf = d - z;
+    let ok = inside & (d > 0.0) & (d <= tp.tsdf.z) & !(sdf < -tp.tsdf.x);
+    return DepthSample(c, pixel, sdf, ok);
+}
+
+// The colour pixel of a sample that passed its depth tests; `ok` false where the voxel
+// is behind the colour camera or outside its image, or the frame has no colour.
+struct ColorPixel {
+    pixel: vec2<u32>,
+    ok: bool,
+}
+
+fn color_pixel(s: DepthSample) -> ColorPixel {
+    // Colour registered to depth (TsdfParams::sampling.w): the colour pixel is the depth
+    // pixel (the general path below computes exactly that for identity extrinsics and
+    // the same intrinsics and size).
+    if (tp.sampling.w != 0u) {
+        return ColorPixel(s.pixel, true);
     }
-    let d = depth[u32(py) * tp.image.x + u32(px)];
-    return d > 0.0 && d <= tp.tsdf.z && !(d - z < -tp.tsdf.x);
+    let q = apply_rows(tp.color_from_depth, s.camera);
+    let ck = tp.color_intrinsics;
+    let qx = floor(ck.x * q.x / q.z + ck.z + 0.5);
+    let qy = floor(ck.y * q.y / q.z + ck.w + 0.5);
+    let size = vec2<f32>(tp.image.zw);
+    let ok = (q.z > 0.0) & (qx >= 0.0) & (qx < size.x) & (qy >= 0.0) & (qy < size.y);
+    let pixel = vec2<u32>(clamp(select(vec2<f32>(0.0), vec2<f32>(qx, qy), ok), vec2<f32>(0.0), max(size - 1.0, vec2<f32>(0.0))));
+    return ColorPixel(pixel, ok);
+}
+
+// memocc_core::bricks::blend_color: per channel (n * mean + sample + (n + 1) / 2) / (n + 1),
+// rounded down. Computed in f32, not u32: an integer division has no SIMD instruction
+// (lavapipe made it three scalar divides per lane). Exact: the numerator is an integer
+// below 2^17, the true quotient is a whole number or at least 1 / (n + 1) >= 1 / 256
+// away from one, and (numerator + 0.5) * (1 / (n + 1)) is within 1e-4 of its value.
+fn blend_color(word: u32, sample: vec3<u32>) -> u32 {
+    let n = word >> 24u;
+    let numerator = n * (vec3<u32>(word, word >> 8u, word >> 16u) & vec3<u32>(0xFFu)) + sample + (n + 1u) / 2u;
+    let mean = vec3<u32>(floor((vec3<f32>(numerator) + 0.5) * (1.0 / f32(n + 1u))));
+    let cap = u32(clamp(tp.tsdf.w, 1.0, 255.0));
+    return mean.x | (mean.y << 8u) | (mean.z << 16u) | (min(n + 1u, cap) << 24u);
 }
 
 // The next marked voxel (xy) of `todo`, cleared from it.
@@ -88,132 +136,20 @@ fn next_voxel(todo: ptr<function, vec2<u32>>) -> u32 {
     return 32u + firstTrailingBit(t.y);
 }
 
-// The voxel's TSDF and weight update; the colour sample to fuse (w < 0: none).
-fn fuse_voxel(v: u32, centre: vec3<f32>) -> vec4<f32> {
-    let none = vec4<f32>(-1.0);
-    let c = apply_rows(tp.camera_from_scene, centre);
-    let z = c.z;
-    if (!(z >= tp.tsdf.y)) {
-        return none;
-    }
-    let k = tp.depth_intrinsics;
-    let px = floor(k.x * c.x / z + k.z + 0.5);
-    let py = floor(k.y * c.y / z + k.w + 0.5);
-    if (!(px >= 0.0 && px < f32(tp.image.x) && py >= 0.0 && py < f32(tp.image.y))) {
-        return none;
-    }
-    let d = depth[u32(py) * tp.image.x + u32(px)];
-    if (!(d > 0.0 && d <= tp.tsdf.z)) {
-        return none;
-    }
-    let trunc = tp.tsdf.x;
-    let sdf = d - z;
-    if (sdf < -trunc) {
-        return none;
-    }
-    let w_max = tp.tsdf.w;
-    let obs = min(sdf / trunc, 1.0);
+// The update of a marked voxel: TSDF, weight and colour.
+fn fuse_voxel(v: u32, centre: vec3<f32>) {
+    let s = depth_sample(centre);
+    let obs = min(s.sdf / tp.tsdf.x, 1.0);
     let w = weight[v];
     tsdf[v] = (w * tsdf[v] + obs) / (w + 1.0);
-    weight[v] = min(w + 1.0, w_max);
-
-    // Colour registered to depth (TsdfParams::sampling.w): the colour pixel is the depth
-    // pixel (the general path below computes exactly that for identity extrinsics and
-    // the same intrinsics and size).
-    var ci = u32(py) * tp.image.x + u32(px);
-    if (tp.sampling.w == 0u) {
-        let q = apply_rows(tp.color_from_depth, c);
-        if (!(q.z > 0.0)) {
-            return none;
-        }
-        let ck = tp.color_intrinsics;
-        let qx = floor(ck.x * q.x / q.z + ck.z + 0.5);
-        let qy = floor(ck.y * q.y / q.z + ck.w + 0.5);
-        if (!(qx >= 0.0 && qx < f32(tp.image.z) && qy >= 0.0 && qy < f32(tp.image.w))) {
-            return none;
-        }
-        ci = u32(qy) * tp.image.z + u32(qx);
+    weight[v] = min(w + 1.0, tp.tsdf.w);
+    let c = color_pixel(s);
+    if (c.ok) {
+        color[v] = blend_color(color[v], textureLoad(color_image, c.pixel, 0).xyz);
     }
-    let packed = rgb[ci];
-    return vec4<f32>(f32(packed & 0xFFu), f32((packed >> 8u) & 0xFFu), f32((packed >> 16u) & 0xFFu), 1.0);
-}
-
-fn blend(cur: vec4<f32>, sample: vec4<f32>) -> vec4<f32> {
-    let wc = cur.w;
-    return vec4<f32>((wc * cur.xyz + sample.xyz) / (wc + 1.0), min(wc + 1.0, tp.tsdf.w));
 }
 
 fn brick_voxel_centre(base: vec3<f32>, local: u32) -> vec3<f32> {
     let l = vec3<u32>(local >> 6u, (local >> 3u) & 7u, local & 7u);
     return base + (vec3<f32>(l) + 0.5) * tp.voxel.x;
-}
-
-// Phase 2, one per colour page (the page switch stays out of the voxel loop: the loops of
-// the pages no lane of the SIMD group is on run one masked iteration).
-fn integrate_plane0(slot: u32, base: vec3<f32>, lz: u32, marked: vec2<u32>) {
-    let i0 = (slot % PAGE_BRICKS) * BRICK_VOXELS;
-    var todo = marked;
-    loop {
-        if (any(todo != vec2<u32>(0u))) {
-            let local = next_voxel(&todo) * 8u + lz;
-            let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
-            if (s.w > 0.0) {
-                color0[i0 + local] = blend(color0[i0 + local], s);
-            }
-        }
-        continuing {
-            break if all(todo == vec2<u32>(0u));
-        }
-    }
-}
-
-fn integrate_plane1(slot: u32, base: vec3<f32>, lz: u32, marked: vec2<u32>) {
-    let i0 = (slot % PAGE_BRICKS) * BRICK_VOXELS;
-    var todo = marked;
-    loop {
-        if (any(todo != vec2<u32>(0u))) {
-            let local = next_voxel(&todo) * 8u + lz;
-            let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
-            if (s.w > 0.0) {
-                color1[i0 + local] = blend(color1[i0 + local], s);
-            }
-        }
-        continuing {
-            break if all(todo == vec2<u32>(0u));
-        }
-    }
-}
-
-fn integrate_plane2(slot: u32, base: vec3<f32>, lz: u32, marked: vec2<u32>) {
-    let i0 = (slot % PAGE_BRICKS) * BRICK_VOXELS;
-    var todo = marked;
-    loop {
-        if (any(todo != vec2<u32>(0u))) {
-            let local = next_voxel(&todo) * 8u + lz;
-            let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
-            if (s.w > 0.0) {
-                color2[i0 + local] = blend(color2[i0 + local], s);
-            }
-        }
-        continuing {
-            break if all(todo == vec2<u32>(0u));
-        }
-    }
-}
-
-fn integrate_plane3(slot: u32, base: vec3<f32>, lz: u32, marked: vec2<u32>) {
-    let i0 = (slot % PAGE_BRICKS) * BRICK_VOXELS;
-    var todo = marked;
-    loop {
-        if (any(todo != vec2<u32>(0u))) {
-            let local = next_voxel(&todo) * 8u + lz;
-            let s = fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
-            if (s.w > 0.0) {
-                color3[i0 + local] = blend(color3[i0 + local], s);
-            }
-        }
-        continuing {
-            break if all(todo == vec2<u32>(0u));
-        }
-    }
 }

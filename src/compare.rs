@@ -24,6 +24,10 @@ pub struct Args {
     inputs: Vec<PathBuf>,
     #[arg(long, default_value = "smec,mean,window:10,vote,bayes,logodds,smec-no-memory,smec-no-confidence,smec-write-only,smec-fixed-beta")]
     fusion: String,
+    /// Geometry rules, comma-separated (`tsdf`, `hits`): each fusion mode runs with each,
+    /// one row apiece.
+    #[arg(long, default_value = "tsdf")]
+    geometry: String,
     /// The label folder the mappers see.
     #[arg(long, default_value = "label-pred")]
     labels: String,
@@ -43,6 +47,7 @@ fn scenes_of(input: &Path) -> Result<Vec<PathBuf>> {
 
 /// One mode's results over an input.
 struct Row {
+    geometry: String,
     fusion: FusionMode,
     counts: OccupancyCounts,
     epr: (u64, u64),
@@ -53,6 +58,10 @@ struct Row {
 
 pub fn run(args: Args) -> Result<()> {
     let modes: Vec<FusionMode> = args.fusion.split(',').map(|m| m.trim().parse()).collect::<Result<_, _>>()?;
+    let geometries: Vec<String> = args.geometry.split(',').map(|g| g.trim().to_string()).collect();
+    for g in &geometries {
+        crate::engine::geometry(g, None, 1.0)?;
+    }
     let backend = Backend::pick(args.backend.as_deref())?;
     let classes = ClassList::embodiedscan();
     let mut tables = Vec::new();
@@ -62,9 +71,18 @@ pub fn run(args: Args) -> Result<()> {
         if scenes.is_empty() {
             bail!("{}: no scenes", input.display());
         }
-        let mut rows: Vec<Row> = modes
+        let mut rows: Vec<Row> = geometries
             .iter()
-            .map(|&fusion| Row { fusion, counts: OccupancyCounts::new(classes.classes()), epr: (0, 0), flicker: (0, 0), fusing: Duration::ZERO, frames: 0 })
+            .flat_map(|g| modes.iter().map(move |&fusion| (g, fusion)))
+            .map(|(g, fusion)| Row {
+                geometry: g.clone(),
+                fusion,
+                counts: OccupancyCounts::new(classes.classes()),
+                epr: (0, 0),
+                flicker: (0, 0),
+                fusing: Duration::ZERO,
+                frames: 0,
+            })
             .collect();
         for scene in &scenes {
             let grid_file = GridFile::read(&scene.join("gt/grid.json"))?;
@@ -75,9 +93,11 @@ pub fn run(args: Args) -> Result<()> {
             let masked = truth.masked(None);
             for row in rows.iter_mut() {
                 config.fusion = row.fusion;
+                let rule = crate::engine::GeometryArgs { geometry: row.geometry.clone(), tsdf_voxel: None };
+                rule.apply(&mut config)?;
                 let mut mapper = backend.mapper(&config)?;
                 let mut continuous = ContinuousEval::new(classes.classes(), truth.dense.clone());
-                let progress = bar(frames.len(), &format!("{}", row.fusion));
+                let progress = bar(frames.len(), &format!("{} {}", row.geometry, row.fusion));
                 // Each frame's labels come back asynchronously while later frames run;
                 // steps are scored in frame order as they arrive.
                 let start = Instant::now();
@@ -104,15 +124,15 @@ pub fn run(args: Args) -> Result<()> {
         let title = format!("{} ({} scene{}, labels {}, {})", input.display(), scenes.len(), if scenes.len() == 1 { "" } else { "s" }, args.labels, backend.describe());
         let ratio = |(a, b): (u64, u64)| a as f64 / b.max(1) as f64;
         println!("\n{title}");
-        println!("{:<20} {:>7} {:>9} {:>7} {:>8} {:>9}", "fusion", "mIoU", "geom IoU", "EPR", "flicker", "ms/frame");
-        markdown += &format!("\n### {title}\n\n| fusion | mIoU | geometric IoU | error propagation rate | flicker | ms / frame |\n|---|---|---|---|---|---|\n");
+        println!("{:<8} {:<20} {:>7} {:>9} {:>7} {:>8} {:>9}", "geometry", "fusion", "mIoU", "geom IoU", "EPR", "flicker", "ms/frame");
+        markdown += &format!("\n### {title}\n\n| geometry | fusion | mIoU | geometric IoU | error propagation rate | flicker | ms / frame |\n|---|---|---|---|---|---|---|\n");
         let mut json_rows = Vec::new();
         for r in &rows {
             let (miou, geom, epr, flicker) = (r.counts.mean_iou(), r.counts.iou()[0].unwrap_or(f64::NAN), ratio(r.epr), ratio(r.flicker));
             let ms = r.fusing.as_secs_f64() * 1e3 / r.frames.max(1) as f64;
-            println!("{:<20} {miou:>7.4} {geom:>9.4} {epr:>7.4} {flicker:>8.4} {ms:>9.1}", r.fusion.to_string());
-            markdown += &format!("| {} | {miou:.4} | {geom:.4} | {epr:.4} | {flicker:.4} | {ms:.1} |\n", r.fusion);
-            json_rows.push(json!({ "fusion": r.fusion.to_string(), "miou": miou, "geometric_iou": geom, "error_propagation_rate": epr, "flicker": flicker, "ms_per_frame": ms }));
+            println!("{:<8} {:<20} {miou:>7.4} {geom:>9.4} {epr:>7.4} {flicker:>8.4} {ms:>9.1}", r.geometry, r.fusion.to_string());
+            markdown += &format!("| {} | {} | {miou:.4} | {geom:.4} | {epr:.4} | {flicker:.4} | {ms:.1} |\n", r.geometry, r.fusion);
+            json_rows.push(json!({ "geometry": r.geometry, "fusion": r.fusion.to_string(), "miou": miou, "geometric_iou": geom, "error_propagation_rate": epr, "flicker": flicker, "ms_per_frame": ms }));
         }
         tables.push(json!({ "input": input, "scenes": scenes, "labels": args.labels, "backend": backend.describe(), "rows": json_rows }));
     }

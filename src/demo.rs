@@ -31,6 +31,8 @@ pub struct Args {
     /// Map on the CPU twins even when there is a GPU.
     #[arg(long)]
     cpu: bool,
+    #[command(flatten)]
+    geometry: crate::engine::GeometryArgs,
 }
 
 fn score(result: &MapResult, truth: &[u8], classes: &ClassList) -> Result<serde_json::Value> {
@@ -69,6 +71,7 @@ pub fn run(args: Args) -> Result<()> {
     let backend = Backend::pick(args.cpu.then_some("cpu"))?;
 
     let mut config = grid_file.mapper_config(classes.classes(), crate::weights::prior(classes.classes()));
+    args.geometry.apply(&mut config)?;
     let mut results = Vec::new();
     for fusion in [FusionMode::Smec, FusionMode::Mean] {
         config.fusion = fusion;
@@ -103,6 +106,7 @@ pub fn run(args: Args) -> Result<()> {
         "grid": { "min": grid.min, "voxel": grid.voxel, "dims": grid.dims },
         "weights": "assets/weights/prior-embodiedscan80.safetensors (hand-set prior, not trained)",
         "metric": "EmbodiedScan OccupancyMetric: IoU per class over voxels visible in any frame; mean includes geometry (entry 0)",
+        "geometry": config.geometry.name(),
         "fusion": fusion_json,
         "seconds": { "generate": generated.as_secs_f64(), "total": start.elapsed().as_secs_f64() },
         "outputs": outputs.iter().chain(extra.iter().map(|(p, _)| p)).collect::<Vec<_>>(),
@@ -112,7 +116,7 @@ pub fn run(args: Args) -> Result<()> {
 
     println!("memocc demo: a synthetic room (seed {}), {} frames, {} classes present", args.seed, frames.len(), info.classes_present.len());
     println!("labels seen by the mapper: label-pred, {:.0} % of pixels wrong", 100.0 * info.label_pixel_disagreement);
-    println!("backend: {}", backend.describe());
+    println!("backend: {}, geometry: {}", backend.describe(), config.geometry.name());
     for (fusion, result) in &results {
         let mut counts = OccupancyCounts::new(classes.classes());
         counts.add(&truth, &result.labels)?;

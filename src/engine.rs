@@ -2,7 +2,7 @@
 //! CPU twins, with a notice saying so. Mappers of either come as `Box<dyn Mapper>`.
 
 use anyhow::{bail, Result};
-use memocc_core::{Frame, MapperConfig};
+use memocc_core::{Frame, Geometry, MapperConfig};
 pub use memocc_gpu::Mapper;
 
 /// `memocc_gpu::Backend`, picked from the command line.
@@ -34,6 +34,41 @@ impl Backend {
     pub fn mapper(&self, config: &MapperConfig) -> Result<Box<dyn Mapper>> {
         Ok(self.0.mapper(config)?)
     }
+}
+
+/// `--geometry` and `--tsdf-voxel` (run, demo; compare takes a list).
+#[derive(clap::Args, Clone, Debug)]
+pub struct GeometryArgs {
+    /// Where the depth lift takes surfaces from: `tsdf`, the zero level set of a TSDF
+    /// fused from every frame so far, or `hits`, any depth point in a voxel (the old rule).
+    #[arg(long, default_value = "tsdf")]
+    pub geometry: String,
+    /// The TSDF's voxel, metres (default: a quarter of the semantic voxel; truncation
+    /// four TSDF voxels).
+    #[arg(long)]
+    pub tsdf_voxel: Option<f32>,
+}
+
+impl GeometryArgs {
+    /// Set `config.geometry` for its grid (call once the grid and mode are final). The
+    /// ray lift and project-vote take no surfaces, so they keep `hits` whatever is asked.
+    pub fn apply(&self, config: &mut MapperConfig) -> Result<()> {
+        config.geometry = geometry(&self.geometry, self.tsdf_voxel, config.grid.voxel)?;
+        if config.lift == memocc_core::LiftMode::Ray || config.fusion == memocc_core::FusionMode::ProjectVote {
+            config.geometry = Geometry::Hits;
+        }
+        Ok(())
+    }
+}
+
+/// A `--geometry` name for semantic voxels of `voxel` metres.
+pub fn geometry(name: &str, tsdf_voxel: Option<f32>, voxel: f32) -> Result<Geometry> {
+    Ok(match (name, tsdf_voxel) {
+        ("hits", _) => Geometry::Hits,
+        ("tsdf", None) => Geometry::tsdf_for(voxel),
+        ("tsdf", Some(v)) => Geometry::Tsdf { voxel: v, trunc: Geometry::TRUNC_VOXELS * v },
+        (other, _) => bail!("--geometry {other}: expected tsdf or hits"),
+    })
 }
 
 /// The map after a sequence: labels, confidence, and what was skipped.

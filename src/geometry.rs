@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Result};
-use memocc_core::bricks::{BrickIndex, TsdfLayers, BRICK_VOXELS};
+use memocc_core::bricks::{unpack_color, BrickIndex, TsdfLayers, BRICK_VOXELS};
 use memocc_core::tsdf::{FrameStats, Mesh, TsdfConfig, TsdfVolume};
 use memocc_core::{Frame, GridSpec, Pose};
 use memocc_io::npy::write_npy;
@@ -131,8 +131,8 @@ pub struct Bricks {
     pub tsdf: Vec<f32>,
     /// Observations, 0 = never observed.
     pub weight: Vec<f32>,
-    /// Mean R, G, B (0..255) and the colour's own count.
-    pub color: Vec<[f32; 4]>,
+    /// `memocc_core::bricks::TsdfLayers::color` words: mean R, G, B and the colour's count.
+    pub color: Vec<u32>,
 }
 
 impl Bricks {
@@ -180,7 +180,7 @@ impl Bricks {
         write_npy(&paths[0], &[b, 3], &coords)?;
         write_npy(&paths[1], &[b, 8, 8, 8], &self.tsdf)?;
         write_npy(&paths[2], &[b, 8, 8, 8], &self.weight)?;
-        let rgb: Vec<u8> = self.color.iter().flat_map(|c| [c[0], c[1], c[2]].map(|v| v.round().clamp(0.0, 255.0) as u8)).collect();
+        let rgb: Vec<u8> = self.color.iter().flat_map(|&c| unpack_color(c).0).collect();
         write_npy(&paths[3], &[b, 8, 8, 8, 3], &rgb)?;
         Ok(paths)
     }
@@ -193,8 +193,8 @@ impl Bricks {
         let origin = [0, 1, 2].map(|a| (grid.min[a] / self.voxel).round() as i64);
         for (i, c) in self.coords.iter().enumerate() {
             for l in 0..BRICK_VOXELS {
-                let rgbw = self.color[i * BRICK_VOXELS + l];
-                if rgbw[3] <= 0.0 {
+                let (rgb, seen) = unpack_color(self.color[i * BRICK_VOXELS + l]);
+                if seen == 0 {
                     continue;
                 }
                 let local = memocc_core::bricks::local_coords(l);
@@ -204,7 +204,7 @@ impl Bricks {
                 }
                 let at = grid.voxel_index(v[0] as u32, v[1] as u32, v[2] as u32);
                 for ch in 0..3 {
-                    out[ch * n + at] = rgbw[ch] / 255.0;
+                    out[ch * n + at] = rgb[ch] as f32 / 255.0;
                 }
             }
         }

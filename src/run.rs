@@ -46,6 +46,8 @@ pub struct Args {
     #[arg(long)]
     record_steps: bool,
     #[command(flatten)]
+    geometry: crate::engine::GeometryArgs,
+    #[command(flatten)]
     pub labels: LabelArgs,
     #[command(flatten)]
     pub input: FrameArgs,
@@ -173,6 +175,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         None => {} // the scene's grid file's, else EmbodiedScan's
     }
     config.truncation = config.grid.half_diagonal();
+    args.geometry.apply(&mut config)?;
     if args.labels.features.is_some() {
         // The feature width comes from the first frame whose features load.
         let dim = order.iter().find_map(|&i| match source.load(i) {
@@ -246,6 +249,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         frames: frames.counts(),
         backend: backend.describe(),
         fusion: config.fusion.to_string(),
+        geometry: config.geometry.name().to_string(),
         labels: labelling.description,
         grid: config.grid.into(),
         seconds: Seconds {

@@ -17,6 +17,8 @@ pub struct RunSummary {
     pub frames: FrameCounts,
     pub backend: String,
     pub fusion: String,
+    /// `tsdf` or `hits` (`--geometry`).
+    pub geometry: String,
     pub labels: String,
     pub grid: GridBounds,
     pub seconds: Seconds,

@@ -107,8 +107,38 @@ fn compare_prints_one_table_per_input() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The TSDF geometry against the old hits rule on one synthetic room with the true
+/// labels: one table, a row per (geometry, mode), surfaces no longer two voxels thick.
+#[test]
+fn compare_puts_both_geometries_in_one_table_and_the_tsdf_wins() {
+    let dir = temp("compare-geometry");
+    let scene = dir.join("s9");
+    ok(&["synth", "--seed", "9", "--frames", "30", "--out", scene.to_str().unwrap()]);
+    let out = dir.join("table");
+    let mut args = vec!["compare", scene.to_str().unwrap(), "--geometry", "tsdf,hits", "--fusion", "smec,mean", "--labels", "label-filt", "--out", out.to_str().unwrap()];
+    args.extend(CPU);
+    let stdout = ok(&args);
+    assert!(stdout.contains("geometry"), "{stdout}");
+    let tables = json(&out.with_extension("json"));
+    let rows = tables["tables"][0]["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    let iou = |geometry: &str, fusion: &str| {
+        let row = rows.iter().find(|r| r["geometry"] == geometry && r["fusion"] == fusion).unwrap();
+        (row["geometric_iou"].as_f64().unwrap(), row["miou"].as_f64().unwrap())
+    };
+    for fusion in ["smec", "mean"] {
+        let ((tsdf, tsdf_miou), (hits, hits_miou)) = (iou("tsdf", fusion), iou("hits", fusion));
+        println!("{fusion}: geometric IoU tsdf {tsdf:.3} hits {hits:.3}, mIoU {tsdf_miou:.3} {hits_miou:.3}");
+        assert!(tsdf >= 0.8 && tsdf > hits + 0.15, "{fusion}: geometric IoU tsdf {tsdf} vs hits {hits}");
+        assert!(tsdf_miou > hits_miou, "{fusion}: mIoU tsdf {tsdf_miou} vs hits {hits_miou}");
+    }
+    let md = std::fs::read_to_string(out.with_extension("md")).unwrap();
+    assert!(md.contains("| tsdf | smec |") && md.contains("| hits | mean |"), "{md}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// Pipelines are built once per device: ten modes over two scenes on the GPU build each
-/// per-frame pass once (splat, lift, gates.hidden, gates.conv, fuse, decode).
+/// per-frame pass once.
 #[test]
 fn compare_builds_each_gpu_pipeline_once_over_modes_and_scenes() {
     if support::gpu().is_none() {
@@ -123,6 +153,9 @@ fn compare_builds_each_gpu_pipeline_once_over_modes_and_scenes() {
     ok(&["compare", dir.join("scenes.txt").to_str().unwrap(), "--backend", "gpu", "--out", out.to_str().unwrap()]);
     let tables = json(&out.with_extension("json"));
     assert_eq!(tables["tables"][0]["rows"].as_array().unwrap().len(), 10, "the default compares ten modes");
-    assert_eq!(tables["pipelines_built"], 6, "each per-frame pass built once: {tables}");
+    // splat, lift, gates.hidden, gates.conv, fuse, decode; with the TSDF geometry
+    // tsdf_allocate, its finish and rebuild_coords (the pool grows), tsdf_integrate and
+    // tsdf_surface.
+    assert_eq!(tables["pipelines_built"], 11, "each per-frame pass built once: {tables}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

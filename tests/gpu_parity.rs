@@ -126,6 +126,8 @@ enum Check {
     Gates,
     Fuse,
     Decode,
+    /// The TSDF geometry's surface words against the CPU mapper's own TSDF.
+    Surface,
     /// Each mapper on its own state: labels and mIoU agree.
     EndToEnd,
 }
@@ -184,8 +186,18 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
                 assert!(differ * 1000 <= cells, "{}: {differ} of {cells} hit cells differ", pass("splat hits"));
             }
         }
+        if checks.contains(&Check::Surface) {
+            // Each mapper fuses its own TSDF (slots may differ; the words are per voxel).
+            let want = &reference.intermediates().surface;
+            assert_eq!(got.surface.len(), n, "{}", pass("surface words"));
+            let differ = got.surface.iter().zip(want).filter(|(a, b)| a != b).count();
+            let marked = want.iter().filter(|&&w| w != 0).count();
+            assert!(marked > 20, "{}: only {marked} voxels hold a crossing", pass("surface words"));
+            // A crossing on a voxel face can land next door where a*b+c is fused.
+            assert!(differ * 200 <= marked, "{}: {differ} of {marked} words differ", pass("surface words"));
+        }
         if checks.contains(&Check::Lift) {
-            assert_close(&pass("lift"), &got.obs, &cpu::lift::lift(&p, &depth, &labels, values, &got.hits), n, TOL, TOL);
+            assert_close(&pass("lift"), &got.obs, &cpu::lift::lift(&p, &depth, &labels, values, &got.hits, &got.surface), n, TOL, TOL);
         }
         if checks.contains(&Check::ProjectVote) {
             assert_close(&pass("project_vote"), &got.obs, &cpu::project_vote::project_vote(&p, &depth, &labels, values), n, TOL, TOL);
@@ -257,6 +269,27 @@ fn lift_matches_its_cpu_twin_in_depth_and_ray_mode_for_every_input() {
         check(&ctx, config(FusionMode::Smec, lift, random_weights(C, 4, K, false, 3)), 4, PixelInput::Labels, only);
         check(&ctx, config(FusionMode::Mean, lift, Weights::prior(C)), 3, PixelInput::Probs, only);
         check(&ctx, features_config(lift), 3, PixelInput::Features(5), only);
+    }
+}
+
+/// The TSDF geometry: surface words, the lift that reads them, and the whole map.
+fn tsdf_config(fusion: FusionMode, weights: Weights) -> MapperConfig {
+    let mut config = config(fusion, LiftMode::Depth, weights);
+    config.geometry = memocc_core::Geometry::tsdf_for(config.grid.voxel);
+    config
+}
+
+#[test]
+fn tsdf_surface_and_lift_match_their_cpu_twins_with_the_tsdf_geometry() {
+    let Some(ctx) = gpu() else { return };
+    let checks = &[Check::Surface, Check::Lift];
+    check(&ctx, tsdf_config(FusionMode::Smec, Weights::prior(C)), 4, PixelInput::Labels, checks);
+    check(&ctx, tsdf_config(FusionMode::Vote, Weights::prior(C)), 3, PixelInput::Probs, checks);
+    let mut features = features_config(LiftMode::Depth);
+    features.geometry = memocc_core::Geometry::tsdf_for(features.grid.voxel);
+    check(&ctx, features, 3, PixelInput::Features(5), checks);
+    for mode in [FusionMode::Smec, FusionMode::Mean, FusionMode::Vote] {
+        check(&ctx, tsdf_config(mode, Weights::prior(C)), 6, PixelInput::Labels, &[Check::EndToEnd]);
     }
 }
 

@@ -127,7 +127,9 @@ fn scannet_fixture_maps_with_labels_through_the_table_and_the_alignment() {
     let (shape, semantic): (_, Vec<u8>) = read_npy(&out.join("semantic.npy")).unwrap();
     assert_eq!(shape, vec![20, 20, 12]);
     let g = Room::grid();
-    let floor = g.voxel_of_point([0.1, -1.0, 0.05]).unwrap(); // floor points at z = 0 fall in the layer above
+    // The floor (z = 0) lies on a voxel face: the TSDF geometry gives it to the voxel
+    // whose centre is behind it, the layer below.
+    let floor = g.voxel_of_point([0.1, -1.0, -0.05]).unwrap();
     let table = g.voxel_of_point([0.6, 0.0, 0.65]).unwrap();
     assert_eq!(semantic[g.voxel_index(floor[0], floor[1], floor[2])], 1, "floor voxel");
     assert_eq!(semantic[g.voxel_index(table[0], table[1], table[2])], 6, "table top voxel");
@@ -319,7 +321,7 @@ fn probabilities_and_features_from_npy_folders() {
     assert_eq!(summary["frames"]["fused"], 4);
     let (_, semantic): (_, Vec<u8>) = read_npy(&scene.join("out-features/semantic.npy")).unwrap();
     assert_eq!(semantic[table], 6, "the head maps the table's features to class table");
-    let floor = g.voxel_of_point([0.1, -1.0, 0.05]).unwrap();
+    let floor = g.voxel_of_point([0.1, -1.0, -0.05]).unwrap();
     assert_eq!(semantic[g.voxel_index(floor[0], floor[1], floor[2])], 1);
 
     // Features without a head are refused, naming the need.

@@ -126,7 +126,7 @@ fn frames() -> Vec<Frame> {
         .collect()
 }
 
-type VoxelMap = BTreeMap<[i32; 3], Vec<(f32, f32, [f32; 4])>>;
+type VoxelMap = BTreeMap<[i32; 3], Vec<(f32, f32, u32)>>;
 
 fn voxel_map(index: &BrickIndex, l: &TsdfLayers) -> VoxelMap {
     index
@@ -151,7 +151,7 @@ fn assert_layers_match(gpu: &GpuTsdf, cpu: &TsdfVolume) {
     for (b, cv) in &c {
         for (i, (x, y)) in g[b].iter().zip(cv).enumerate() {
             observed += (y.1 > 0.0) as usize;
-            let ok = close(x.0, y.0) && close(x.1, y.1) && (0..4).all(|k| close(x.2[k], y.2[k]));
+            let ok = close(x.0, y.0) && close(x.1, y.1) && x.2 == y.2;
             if !ok {
                 if bad < 5 {
                     eprintln!("brick {b:?} voxel {i}: gpu {x:?} twin {y:?}");
@@ -249,7 +249,7 @@ fn tsdf_integrate_gpu_layers_match_the_twin() {
     assert_layers_match(&gpu, &cpu);
     // Voxels without colour exist (the colour-less frame, the narrow colour image).
     let layers = gpu.read_layers().unwrap();
-    let uncoloured = layers.weight.iter().zip(&layers.color).filter(|(w, c)| **w > 0.0 && c[3] < **w).count();
+    let uncoloured = layers.weight.iter().zip(&layers.color).filter(|(w, &c)| **w > 0.0 && ((c >> 24) as f32) < **w).count();
     assert!(uncoloured > 0);
 }
 

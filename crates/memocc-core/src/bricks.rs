@@ -330,12 +330,15 @@ pub struct TsdfLayers {
     pub tsdf: Vec<f32>,
     /// Observations fused, capped at `weight_max`; 0 = never observed.
     pub weight: Vec<f32>,
-    /// `vec4<f32>` per voxel: running mean of red, green, blue (0..255) and the colour's
-    /// own observation count. The colour keeps its own weight because a voxel can be
-    /// observed by depth where the colour image does not reach (or a frame has none),
-    /// and the mean must count only the samples it averaged. One `vec4` keeps the four
-    /// values of a voxel in one 16-byte load.
-    pub color: Vec<[f32; 4]>,
+    /// One `u32` per voxel, `r | g << 8 | b << 16 | n << 24`: the running mean of the
+    /// colour in whole levels and `n`, the samples it averages (capped at
+    /// [`color_count_cap`]); see [`blend_color`]. The colour keeps its own count because
+    /// a voxel can be observed by depth where the colour image does not reach (or a frame
+    /// has none), and the mean must count only the samples it averaged. Eight bits per
+    /// channel, as nvblox, voxblox and InfiniTAM store voxel colour: a quarter of the
+    /// bytes of four floats, and one storage word per access (colour reads and writes
+    /// were 40 % of the integration on lavapipe as `vec4<f32>`).
+    pub color: Vec<u32>,
 }
 
 impl TsdfLayers {
@@ -351,17 +354,57 @@ impl TsdfLayers {
         if n > self.tsdf.len() {
             self.tsdf.resize(n, 0.0);
             self.weight.resize(n, 0.0);
-            self.color.resize(n, [0.0; 4]);
+            self.color.resize(n, 0);
         }
     }
 
     /// GPU bytes per voxel of these layers.
-    pub const BYTES_PER_VOXEL: usize = 4 + 4 + 16;
+    pub const BYTES_PER_VOXEL: usize = 4 + 4 + 4;
+}
+
+/// The most samples a voxel's colour mean counts: `weight_max`, at most 255 (8 bits).
+pub fn color_count_cap(weight_max: f32) -> u32 {
+    weight_max.clamp(1.0, 255.0) as u32
+}
+
+/// A colour word's mean (r, g, b) and sample count.
+pub fn unpack_color(word: u32) -> ([u8; 3], u32) {
+    ([word as u8, (word >> 8) as u8, (word >> 16) as u8], word >> 24)
+}
+
+/// One colour sample into a voxel's colour word (shaders/tsdf_integrate.wgsl
+/// `blend_color`): per channel `(n * mean + sample + (n + 1) / 2) / (n + 1)` in integers,
+/// the running mean rounded to the nearest level, then `n = min(n + 1, cap)`. Integer
+/// arithmetic is exact on every device, so GPU and twin agree bit for bit. Rounding
+/// means a sample moves a mean of `n` samples only when it differs by at least
+/// `(n + 1) / 2` levels: the colour settles on the average of its first samples.
+pub fn blend_color(word: u32, sample: [u32; 3], cap: u32) -> u32 {
+    let n = word >> 24;
+    let mean = |shift: u32, s: u32| ((n * ((word >> shift) & 0xFF) + s + (n + 1) / 2) / (n + 1)) << shift;
+    mean(0, sample[0]) | mean(8, sample[1]) | mean(16, sample[2]) | (n + 1).min(cap) << 24
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn colour_mean_rounds_to_levels_counts_and_caps() {
+        let mut word = 0;
+        for (sample, mean) in [([200, 0, 9], [200, 0, 9]), ([100, 255, 10], [150, 128, 10]), ([0, 0, 0], [100, 85, 7])] {
+            word = blend_color(word, sample, 255);
+            assert_eq!(unpack_color(word).0, mean, "after {sample:?}");
+        }
+        assert_eq!(unpack_color(word).1, 3);
+        // At the cap the count stays and the mean still moves by (sample - mean) / (cap + 1).
+        let capped = blend_color(100 | 2 << 24, [255, 0, 0], 2);
+        assert_eq!(unpack_color(capped), ([152, 0, 0], 2));
+        // A sample within (n + 1) / 2 levels of a mean of n samples leaves it where it is.
+        assert_eq!(unpack_color(blend_color(100 | 9 << 24, [104, 0, 0], 255)).0[0], 100);
+        assert_eq!(unpack_color(blend_color(100 | 9 << 24, [105, 0, 0], 255)).0[0], 101);
+        assert_eq!(color_count_cap(1000.0), 255);
+        assert_eq!(color_count_cap(7.5), 7);
+    }
 
     #[test]
     fn keys_round_trip_and_refuse_the_far() {

@@ -14,6 +14,56 @@ pub enum LiftMode {
     Ray,
 }
 
+/// Where the depth lift takes surfaces from (docs/ARCHITECTURE.md section 4, pass 2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Geometry {
+    /// A voxel that this frame's depth points fall in is a surface observation.
+    Hits,
+    /// A TSDF fused from all frames so far, on sparse bricks of `voxel` metres with
+    /// truncation `trunc`: a voxel is a surface where the TSDF's zero level set passes
+    /// through it and the frame sees it (`cpu::tsdf_surface`).
+    Tsdf { voxel: f32, trunc: f32 },
+}
+
+impl Geometry {
+    /// TSDF voxels per semantic voxel edge by default.
+    pub const TSDF_PER_VOXEL: u32 = 4;
+    /// Default TSDF truncation in TSDF voxels (nvblox's default).
+    pub const TRUNC_VOXELS: f32 = 4.0;
+
+    /// The TSDF for semantic voxels of `voxel` metres: a quarter of the voxel, truncation
+    /// four TSDF voxels.
+    pub fn tsdf_for(voxel: f32) -> Geometry {
+        let tsdf = voxel / Self::TSDF_PER_VOXEL as f32;
+        Geometry::Tsdf { voxel: tsdf, trunc: Self::TRUNC_VOXELS * tsdf }
+    }
+
+    /// The pass-parameter code (`PassParams::geometry`, GEOMETRY_* in the shaders).
+    pub fn code(self) -> u32 {
+        match self {
+            Geometry::Hits => crate::cpu::GEOMETRY_HITS,
+            Geometry::Tsdf { .. } => crate::cpu::GEOMETRY_TSDF,
+        }
+    }
+
+    /// Zero crossings that make a semantic voxel of `voxel` metres a surface
+    /// (`cpu::tsdf_surface`): half of the (voxel / TSDF voxel)^2 a plane through it makes,
+    /// at least 1.
+    pub fn min_crossings(self, voxel: f32) -> u32 {
+        match self {
+            Geometry::Hits => 0,
+            Geometry::Tsdf { voxel: tsdf, .. } => ((voxel / tsdf).powi(2) / 2.0).round().max(1.0) as u32,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Geometry::Hits => "hits",
+            Geometry::Tsdf { .. } => "tsdf",
+        }
+    }
+}
+
 /// The fusion modes (docs/ARCHITECTURE.md section 4). `Smec*` use the learned gates; the rest are
 /// the classic baselines users compare against on the same frames.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -138,6 +188,8 @@ pub struct MapperConfig {
     /// Fuse D external feature channels instead of class evidence (frames then carry
     /// `Semantics::Features` of width D, and the weights need a head: C = D).
     pub features: Option<u32>,
+    /// Surfaces from this frame's depth points, or from the fused TSDF.
+    pub geometry: Geometry,
 }
 
 impl MapperConfig {
@@ -156,7 +208,14 @@ impl MapperConfig {
             truncation: grid.half_diagonal(),
             fixed_beta: 0.3,
             features: None,
+            geometry: Geometry::Hits,
         }
+    }
+
+    /// The geometry layer's configuration for `Geometry::Tsdf { voxel, trunc }`: this
+    /// mapper's depth range, the layer's other defaults.
+    pub fn tsdf_config(&self, voxel: f32, trunc: f32) -> crate::tsdf::TsdfConfig {
+        crate::tsdf::TsdfConfig { voxel, trunc, depth_min: self.depth_min, depth_max: self.depth_max, ..Default::default() }
     }
 
     /// Channels C: K + 2 of class evidence, or the feature width D.
@@ -209,6 +268,15 @@ impl MapperConfig {
         }
         if !(self.truncation.is_finite() && self.truncation >= 0.0) {
             return Err(Error::Config(format!("truncation {} must be finite and >= 0", self.truncation)));
+        }
+        if let Geometry::Tsdf { voxel, trunc } = self.geometry {
+            if self.lift == LiftMode::Ray || self.fusion == FusionMode::ProjectVote {
+                return Err(Error::Config("the TSDF geometry is for the depth lift; the ray lift and project-vote take none".into()));
+            }
+            if !(voxel > 0.0 && voxel <= self.grid.voxel) {
+                return Err(Error::Config(format!("TSDF voxel {voxel} m must be in (0, {}] (the semantic voxel)", self.grid.voxel)));
+            }
+            self.tsdf_config(voxel, trunc).validate()?;
         }
         let c = self.channels() as usize;
         let n = self.grid.voxel_count();

@@ -26,7 +26,7 @@ pub mod weights;
 
 pub use camera::{Intrinsics, Pose};
 pub use classes::{class_colour, ClassList};
-pub use config::{FusionMode, LiftMode, MapperConfig};
+pub use config::{FusionMode, Geometry, LiftMode, MapperConfig};
 pub use depth_metrics::{depth_errors, DepthAccumulator, DepthErrors};
 pub use error::{Error, Result};
 pub use frame::{ColorImage, Frame, Semantics};

@@ -10,11 +10,15 @@ use crate::bank::{BankLayout, BankSession, Recall, SceneMemory};
 use crate::cpu::{self, fuse::MemoryState};
 use crate::params::{label_words, PassParams, UNOBSERVED};
 use crate::schedule::{schedule, Stage, StageTimes};
-use crate::{Frame, MapperConfig, Result};
+use crate::tsdf::{TsdfParams, TsdfVolume};
+use crate::{Frame, Geometry, MapperConfig, Result};
 
 /// The per-frame buffers of the last integrated frame, for parity tests and debugging.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Intermediates {
+    /// tsdf_surface: 1 where the TSDF's zero level set passes through the voxel, N
+    /// (empty for the hits geometry).
+    pub surface: Vec<u32>,
     /// splat: counters in 1/256 point, (C + 1) x N, plane C the point count (empty in ray mode).
     pub hits: Vec<u32>,
     /// lift: x, then v, then w, (C + 2) x N.
@@ -32,6 +36,8 @@ pub struct CpuMapper {
     state: MemoryState,
     /// Packed four to a word, as `cpu::decode` gives them.
     labels: Vec<u32>,
+    /// The geometry layer (`Geometry::Tsdf`).
+    geometry: Option<TsdfVolume>,
     frames: u32,
     last: Intermediates,
     times: StageTimes,
@@ -46,7 +52,11 @@ impl CpuMapper {
         let n = config.grid.voxel_count();
         let state = MemoryState::empty(n, config.channels() as usize, config.fusion.window_len() as usize);
         let labels = vec![u32::from_le_bytes([UNOBSERVED; 4]); label_words(n)];
-        Ok(CpuMapper { config, state, labels, frames: 0, last: Intermediates::default(), times: StageTimes::default(), bank: None, requested: VecDeque::new() })
+        let geometry = match config.geometry {
+            Geometry::Tsdf { voxel, trunc } => Some(TsdfVolume::new(config.tsdf_config(voxel, trunc))?),
+            Geometry::Hits => None,
+        };
+        Ok(CpuMapper { config, state, labels, geometry, frames: 0, last: Intermediates::default(), times: StageTimes::default(), bank: None, requested: VecDeque::new() })
     }
 
     pub fn config(&self) -> &MapperConfig {
@@ -72,8 +82,17 @@ impl CpuMapper {
         let mut last = Intermediates::default();
         for stage in schedule(&self.config, self.bank.is_some()) {
             match stage {
+                Stage::Tsdf => {
+                    let volume = self.geometry.as_mut().expect("scheduled with a TSDF");
+                    volume.integrate(frame, &self.config.scene_from_world)?;
+                }
+                Stage::Surface => {
+                    let v = self.geometry.as_ref().expect("scheduled with a TSDF");
+                    let tp = TsdfParams::for_mesh(&v.config, &v.index);
+                    last.surface = cpu::tsdf_surface::tsdf_surface(&tp, &p, &v.index.table, &v.index.coords, &v.layers.tsdf, &v.layers.weight, &v.last_active);
+                }
                 Stage::Splat => last.hits = cpu::splat::splat(&p, &depth, &labels, values),
-                Stage::Lift => last.obs = cpu::lift::lift(&p, &depth, &labels, values, &last.hits),
+                Stage::Lift => last.obs = cpu::lift::lift(&p, &depth, &labels, values, &last.hits, &last.surface),
                 Stage::ProjectVote => last.obs = cpu::project_vote::project_vote(&p, &depth, &labels, values),
                 Stage::Bank => {
                     let session = self.bank.as_mut().expect("scheduled with a bank");
@@ -160,6 +179,11 @@ impl CpuMapper {
 
     pub fn intermediates(&self) -> &Intermediates {
         &self.last
+    }
+
+    /// The geometry layer (`Geometry::Tsdf`), e.g. for its mesh.
+    pub fn geometry(&self) -> Option<&TsdfVolume> {
+        self.geometry.as_ref()
     }
 
     /// Use a long-term memory bank for this scene (docs/ARCHITECTURE.md section 5; what happens is

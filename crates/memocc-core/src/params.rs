@@ -52,6 +52,9 @@ pub struct PassParams {
     pub window: [u32; 4],
     /// x: 1 / voxel size (the splat multiplies by it; see `GridSpec::voxel_of_point`).
     pub inv_voxel: [f32; 4],
+    /// Geometry code (`Geometry::code`: 0 hits, 1 TSDF), the crossings that make a
+    /// surface (`Geometry::min_crossings`), unused x 2.
+    pub geometry: [u32; 4],
 }
 
 impl PassParams {
@@ -81,6 +84,7 @@ impl PassParams {
             memory: [w.meta.tau, w.meta.c_max, w.head.is_some() as u32 as f32, 0.0],
             window: [window, if window > 0 { frame_index % window } else { 0 }, frame_index, 0],
             inv_voxel: [1.0 / g.voxel, 0.0, 0.0, 0.0],
+            geometry: [config.geometry.code(), config.geometry.min_crossings(g.voxel), 0, 0],
         }
     }
 

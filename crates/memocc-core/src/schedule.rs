@@ -4,13 +4,20 @@
 
 use std::time::Duration;
 
-use crate::{FusionMode, LiftMode, MapperConfig};
+use crate::{FusionMode, Geometry, LiftMode, MapperConfig};
 
-/// One step of a frame. Every stage but `Bank` is one pass (`shaders/NAME.wgsl`, entry
-/// point as named) with one twin; `Bank` is the long-term memory hook (key pool, and
-/// at a scene's first frame retrieval and the warm start), see `bank::session`.
+/// One step of a frame. Every stage but `Tsdf` and `Bank` is one pass
+/// (`shaders/NAME.wgsl`, entry point as named) with one twin; `Tsdf` is the geometry
+/// layer's frame (allocation and integration, `tsdf::TsdfVolume` / `GpuTsdf`), `Bank`
+/// the long-term memory hook (key pool, and at a scene's first frame retrieval and the
+/// warm start), see `bank::session`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Stage {
+    /// The geometry layer fuses the frame (`Geometry::Tsdf` only).
+    Tsdf,
+    /// `tsdf_surface.wgsl` / `cpu::tsdf_surface::tsdf_surface`: the semantic voxels the
+    /// TSDF's zero level set passes through.
+    Surface,
     /// `splat.wgsl` / `cpu::splat::splat`: depth points into per-voxel counters.
     Splat,
     /// `lift.wgsl` / `cpu::lift::lift`: the observation x and visibility v.
@@ -31,10 +38,13 @@ pub enum Stage {
 }
 
 impl Stage {
-    pub const ALL: [Stage; 8] = [Stage::Splat, Stage::Lift, Stage::ProjectVote, Stage::Bank, Stage::GatesHidden, Stage::GatesConv, Stage::Fuse, Stage::Decode];
+    pub const ALL: [Stage; 10] =
+        [Stage::Tsdf, Stage::Surface, Stage::Splat, Stage::Lift, Stage::ProjectVote, Stage::Bank, Stage::GatesHidden, Stage::GatesConv, Stage::Fuse, Stage::Decode];
 
     pub fn name(self) -> &'static str {
         match self {
+            Stage::Tsdf => "tsdf",
+            Stage::Surface => "tsdf_surface",
             Stage::Splat => "splat",
             Stage::Lift => "lift",
             Stage::ProjectVote => "project_vote",
@@ -47,7 +57,8 @@ impl Stage {
     }
 }
 
-/// The stages of one frame, in order: ray lift has no splat, project-vote replaces
+/// The stages of one frame, in order: the TSDF geometry fuses the frame into the
+/// geometry layer and marks its surfaces first; ray lift has no splat, project-vote replaces
 /// splat and lift with its own pass, modes without gates skip them, and the bank hook
 /// sits between lift and the gates (it may warm-start the memory the gates read).
 pub fn schedule(config: &MapperConfig, with_bank: bool) -> Vec<Stage> {
@@ -55,6 +66,7 @@ pub fn schedule(config: &MapperConfig, with_bank: bool) -> Vec<Stage> {
     Stage::ALL
         .into_iter()
         .filter(|&stage| match stage {
+            Stage::Tsdf | Stage::Surface => matches!(config.geometry, Geometry::Tsdf { .. }),
             Stage::Splat => config.lift != LiftMode::Ray && !project,
             Stage::Lift => !project,
             Stage::ProjectVote => project,

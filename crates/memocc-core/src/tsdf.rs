@@ -206,6 +206,8 @@ pub struct TsdfVolume {
     pub config: TsdfConfig,
     pub index: BrickIndex,
     pub layers: TsdfLayers,
+    /// The table entries of the bricks the last frame touched (its active list).
+    pub last_active: Vec<u32>,
     /// Allocation passes run so far (the stamp of the next one is this + 1).
     passes: u32,
 }
@@ -215,7 +217,7 @@ impl TsdfVolume {
         config.validate()?;
         let index = BrickIndex::new(config.origin_brick, config.table_capacity, config.pool_capacity)?;
         let layers = TsdfLayers::new(index.pool_capacity);
-        Ok(TsdfVolume { config, index, layers, passes: 0 })
+        Ok(TsdfVolume { config, index, layers, last_active: Vec::new(), passes: 0 })
     }
 
     /// Allocate and integrate one frame. A frame that must not be fused (lost tracking,
@@ -276,10 +278,11 @@ impl TsdfVolume {
         };
         let allocate = allocate_start.elapsed();
         let integrate_start = std::time::Instant::now();
-        let TsdfLayers { tsdf, weight, color: rgbw } = &mut self.layers;
-        tsdf_integrate::tsdf_integrate(&params, depth, &color, &self.index.table, &self.index.coords, &active, tsdf, weight, rgbw);
+        let TsdfLayers { tsdf, weight, color: rgb_mean } = &mut self.layers;
+        tsdf_integrate::tsdf_integrate(&params, depth, &color, &self.index.table, &self.index.coords, &active, tsdf, weight, rgb_mean);
         stats.active_bricks = active.len();
         stats.new_bricks = self.index.count - before;
+        self.last_active = active;
         Ok((stats, TsdfTiming { allocate, integrate: integrate_start.elapsed() }))
     }
 

@@ -4,7 +4,7 @@
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 
-use memocc_core::bricks::{local_coords, BrickIndex, TsdfLayers, BRICK_VOXELS};
+use memocc_core::bricks::{local_coords, unpack_color, BrickIndex, TsdfLayers, BRICK_VOXELS};
 use memocc_core::cpu::marching_cubes::marching_cubes;
 use memocc_core::cpu::tsdf_allocate::walk_bricks;
 use memocc_core::tsdf::{Mesh, TsdfConfig, TsdfParams, TsdfVolume};
@@ -353,7 +353,7 @@ fn tsdf_allocate_marks_every_brick_the_band_crosses() {
 }
 
 /// Brick coordinates to (tsdf, weight, colour) of all 512 voxels.
-type VoxelMap = BTreeMap<[i32; 3], Vec<(f32, f32, [f32; 4])>>;
+type VoxelMap = BTreeMap<[i32; 3], Vec<(f32, f32, u32)>>;
 
 fn voxel_map(volume: &TsdfVolume) -> VoxelMap {
     let l = &volume.layers;
@@ -468,20 +468,20 @@ fn tsdf_integrate_colour_running_average_and_invalid_colour() {
     assert_eq!(c.keys().collect::<Vec<_>>(), g.keys().collect::<Vec<_>>());
     let (mut both, mut one) = (0, 0);
     for (b, voxels) in &c {
-        for (local, &(t, w, rgbw)) in voxels.iter().enumerate() {
-            let (gt, gw, grgbw) = g[b][local];
+        for (local, &(t, w, color)) in voxels.iter().enumerate() {
+            let (gt, gw, g_color) = g[b][local];
             assert_eq!((t, w), (gt, gw), "colour changed the TSDF");
-            assert_eq!(grgbw, [0.0; 4], "a frame without colour wrote colour");
-            match rgbw[3] {
-                2.0 => {
-                    assert_eq!(rgbw, [150.0, 75.0, 150.0, 2.0]);
+            assert_eq!(g_color, 0, "a frame without colour wrote colour");
+            match unpack_color(color) {
+                (rgb, 2) => {
+                    assert_eq!(rgb, [150, 75, 150]);
                     both += 1;
                 }
-                1.0 => {
-                    assert_eq!((rgbw, w), ([200.0, 100.0, 50.0, 1.0], 2.0));
+                (rgb, 1) => {
+                    assert_eq!((rgb, w), ([200, 100, 50], 2.0));
                     one += 1;
                 }
-                _ => assert_eq!((rgbw[3], w), (0.0, 0.0)),
+                (_, n) => assert_eq!((n, w), (0, 0.0)),
             }
         }
     }

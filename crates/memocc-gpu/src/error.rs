@@ -15,7 +15,7 @@ pub enum Error {
     Poll(#[from] wgpu::PollError),
     #[error("GPU readback of {what} failed: {detail}")]
     Readback { what: &'static str, detail: String },
-    #[error("the TSDF needs {needed} bricks; this engine holds at most {limit} (four colour pages of 16,384 bricks, each page one 128 MiB storage binding): use a larger --voxel than {voxel} m or fewer frames")]
+    #[error("the TSDF needs {needed} bricks; this engine holds at most {limit} (each layer one 128 MiB storage binding): use a larger --voxel than {voxel} m or fewer frames")]
     BrickCapacity { needed: u32, limit: u32, voxel: f32 },
     #[error(transparent)]
     Core(#[from] memocc_core::Error),

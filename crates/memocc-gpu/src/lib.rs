@@ -21,4 +21,4 @@ pub use context::{adapters, Context, POLL_TIMEOUT};
 pub use error::{Error, Result};
 pub use mapper::{Element, GpuMapper, GridLayout, MAX_FRAMES_IN_FLIGHT};
 pub use readback::PendingRead;
-pub use tsdf::{GpuTsdf, TsdfTiming, MAX_BRICKS, PAGE_BRICKS};
+pub use tsdf::{GpuTsdf, TsdfTiming, MAX_BRICKS};

@@ -8,14 +8,14 @@ use std::time::Instant;
 use memocc_core::bank::{BankSession, Recall, SceneMemory};
 use memocc_core::cpu::fuse::MemoryState;
 use memocc_core::params::{label_words, PassParams, UNOBSERVED};
-use memocc_core::{schedule, Frame, GridSpec, Intermediates, LiftMode, MapperConfig, Stage, StageTimes, Timing};
+use memocc_core::{schedule, Frame, Geometry, GridSpec, Intermediates, LiftMode, MapperConfig, Stage, StageTimes, Timing};
 
 use crate::bank_passes::GpuBank;
 use crate::buffers::{self, storage};
 use crate::passes::{shaders, PassId, Threads};
 use crate::readback::{read, PendingRead};
 use crate::timer::PassTimer;
-use crate::{Context, Result};
+use crate::{Context, GpuTsdf, Result};
 
 /// What a GPU grid buffer holds, so a renderer can read it in its own shaders.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -62,6 +62,10 @@ pub struct GpuMapper {
     /// Packed four to a word ([`Element::LabelU8Packed`]).
     labels: wgpu::Buffer,
     weights: wgpu::Buffer,
+    /// The geometry layer (`Geometry::Tsdf`) and the marks of its zero crossings per
+    /// voxel (one u32 each; a placeholder word for the hits geometry).
+    geometry: Option<GpuTsdf>,
+    surface: wgpu::Buffer,
     inputs: Option<FrameInputs>,
     frames: u32,
     in_flight: VecDeque<wgpu::SubmissionIndex>,
@@ -96,6 +100,11 @@ impl GpuMapper {
         let labels = storage(&ctx, "labels", label_words(n))?;
         // Unobserved until the first frame says otherwise.
         ctx.queue.write_buffer(&labels, 0, &vec![UNOBSERVED; 4 * label_words(n)]);
+        let geometry = match config.geometry {
+            Geometry::Tsdf { voxel, trunc } => Some(GpuTsdf::new(&ctx, config.tsdf_config(voxel, trunc))?),
+            Geometry::Hits => None,
+        };
+        let surface = storage(&ctx, "surface marks", if geometry.is_some() { n } else { 1 })?;
         Ok(GpuMapper {
             ctx,
             config,
@@ -111,6 +120,8 @@ impl GpuMapper {
             readout,
             labels,
             weights,
+            geometry,
+            surface,
             inputs: None,
             frames: 0,
             in_flight: Default::default(),
@@ -142,10 +153,10 @@ impl GpuMapper {
         self.upload(frame)?;
         let mut encoder = self.encoder();
         for stage in schedule(&self.config, self.bank.is_some()) {
-            if stage == Stage::Bank {
-                self.record_bank(&mut encoder)?;
-            } else {
-                self.record(stage, &mut encoder, None);
+            match stage {
+                Stage::Bank => self.record_bank(&mut encoder)?,
+                Stage::Tsdf => self.fuse_geometry(frame, false).map(|_| ())?,
+                _ => self.record(stage, &mut encoder, None),
             }
         }
         self.in_flight.push_back(self.ctx.queue.submit([encoder.finish()]));
@@ -167,7 +178,12 @@ impl GpuMapper {
         self.ctx.queue.submit([]);
         self.ctx.wait()?;
         times.upload = start.elapsed();
-        let stages = schedule(&self.config, false);
+        let mut stages = schedule(&self.config, false);
+        if stages.first() == Some(&Stage::Tsdf) {
+            // The geometry layer submits its own passes (it waits for its state words).
+            times.record(Stage::Tsdf, self.fuse_geometry(frame, true)?);
+            stages.remove(0);
+        }
         if let Some(mut timer) = PassTimer::new(&self.ctx, stages.len() as u32) {
             times.timing = Timing::GpuTimestamps;
             let mut encoder = self.encoder();
@@ -193,6 +209,25 @@ impl GpuMapper {
         }
         self.frames += 1;
         Ok(times)
+    }
+
+    /// The Tsdf stage: the geometry layer fuses the frame in its own submission, which it
+    /// waits for (it reads back whether its table or pool must grow); returns the GPU
+    /// time of its passes when `profiled`.
+    fn fuse_geometry(&mut self, frame: &Frame, profiled: bool) -> Result<std::time::Duration> {
+        let geometry = self.geometry.as_mut().expect("scheduled with a TSDF");
+        let sfw = self.config.scene_from_world;
+        if profiled {
+            let (_, t) = geometry.integrate_profiled(frame, &sfw)?;
+            return Ok(t.allocate + t.integrate);
+        }
+        geometry.integrate(frame, &sfw)?;
+        Ok(std::time::Duration::ZERO)
+    }
+
+    /// The geometry layer (`Geometry::Tsdf`), e.g. for its mesh.
+    pub fn geometry(&self) -> Option<&GpuTsdf> {
+        self.geometry.as_ref()
     }
 
     /// The bank stage: pool this frame's key into its row; at the scene's first frame,
@@ -253,7 +288,7 @@ impl GpuMapper {
             let labels = storage(&self.ctx, "pixel labels", pixels)?;
             let values = storage(&self.ctx, "pixel probabilities or features", values_len)?;
             let mut inputs = FrameInputs { pixels, values_len, depth, labels, values, groups: Vec::new() };
-            for stage in schedule(&self.config, false) {
+            for stage in schedule(&self.config, false).into_iter().filter(|s| !matches!(s, Stage::Tsdf | Stage::Surface)) {
                 let (pass, group) = self.bind(stage, &inputs);
                 inputs.groups.push((stage, pass, group));
             }
@@ -276,7 +311,7 @@ impl GpuMapper {
         let (depth, labels, values) = (&i.depth, &i.labels, &i.values);
         let (pass, buffers) = match stage {
             Stage::Splat => (PassId::Splat, splat::main::Bindings { params, depth, labels, values, hits }.in_order().to_vec()),
-            Stage::Lift => (PassId::Lift, lift::main::Bindings { params, depth, labels, values, hits, obs }.in_order().to_vec()),
+            Stage::Lift => (PassId::Lift, lift::main::Bindings { params, depth, labels, values, hits, obs, surface: &self.surface }.in_order().to_vec()),
             Stage::ProjectVote => (PassId::ProjectVote, project_vote::main::Bindings { params, depth, labels, values, obs }.in_order().to_vec()),
             Stage::GatesHidden => {
                 let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden };
@@ -294,13 +329,18 @@ impl GpuMapper {
                 let bindings = decode::main::Bindings { params, weights, readout: &self.readout, confidence, aux: &self.aux, labels: &self.labels };
                 (PassId::Decode, bindings.in_order().to_vec())
             }
-            Stage::Bank => unreachable!("the bank's passes bind in bank_passes"),
+            Stage::Bank | Stage::Tsdf | Stage::Surface => unreachable!("bound by bank_passes and GpuTsdf"),
         };
         (pass, self.ctx.pipeline(pass).bind(&self.ctx.device, &buffers))
     }
 
     /// Record one stage's pass (the bank stage is `record_bank`).
     fn record(&self, stage: Stage, encoder: &mut wgpu::CommandEncoder, timer: Option<&mut PassTimer>) {
+        if stage == Stage::Surface {
+            let geometry = self.geometry.as_ref().expect("scheduled with a TSDF");
+            geometry.record_surface(encoder, &self.params, &self.surface, timer.map(|t| t.next(stage.name())));
+            return;
+        }
         let inputs = self.inputs.as_ref().expect("upload() runs before record()");
         let (_, pass, group) = inputs.groups.iter().find(|g| g.0 == stage).expect("every scheduled stage is bound");
         if stage == Stage::Splat {
@@ -415,6 +455,7 @@ impl GpuMapper {
         let gated = self.config.fusion.uses_gates();
         let ray = self.config.lift == LiftMode::Ray;
         Ok(Intermediates {
+            surface: if self.geometry.is_some() { read(&self.ctx, "surface marks", &self.surface, n)? } else { Vec::new() },
             hits: read(&self.ctx, "hits", &self.hits, if ray { 0 } else { (c + 1) * n })?,
             obs: read(&self.ctx, "observation", &self.obs, (c + 2) * n)?,
             hidden: read(&self.ctx, "gate hidden units", &self.hidden, if gated { 2 * h * n } else { 0 })?,

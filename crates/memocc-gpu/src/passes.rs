@@ -36,6 +36,7 @@ pub enum PassId {
     TsdfAllocateFinish,
     TsdfRebuildCoords,
     TsdfIntegrate,
+    TsdfSurface,
     MarchingCubesNeighbours,
     MarchingCubesClassify,
     MarchingCubesCount,
@@ -57,8 +58,8 @@ pub enum Threads {
     Given,
     /// One workgroup (of the entry point's size) per allocated brick (slot).
     Bricks,
-    /// One workgroup of 512 per brick of the frame's active list, dispatched indirectly
-    /// from the count the allocation left on the device.
+    /// One workgroup per 8 bricks of the frame's active list (an invocation per brick
+    /// plane), dispatched indirectly from the count the allocation left on the device.
     ActiveBricks,
     /// One per hash-table entry.
     TableEntries,
@@ -114,6 +115,7 @@ pub const PASSES: &[PassDef] = &[
     pass!(TsdfAllocateFinish, "tsdf_allocate.finish", tsdf_allocate::finish, Single, memocc_core::tsdf::TsdfVolume),
     pass!(TsdfRebuildCoords, "tsdf_allocate.rebuild_coords", tsdf_allocate::rebuild_coords, TableEntries, memocc_core::bricks::BrickIndex),
     pass!(TsdfIntegrate, "tsdf_integrate", tsdf_integrate::main, ActiveBricks, memocc_core::cpu::tsdf_integrate::tsdf_integrate),
+    pass!(TsdfSurface, "tsdf_surface", tsdf_surface::main, ActiveBricks, memocc_core::cpu::tsdf_surface::tsdf_surface),
     pass!(MarchingCubesNeighbours, "marching_cubes.neighbours", marching_cubes::neighbours, Given, memocc_core::cpu::marching_cubes::neighbour_slots),
     pass!(MarchingCubesClassify, "marching_cubes.classify", marching_cubes::classify, Bricks, memocc_core::cpu::marching_cubes::marching_cubes_classify),
     pass!(MarchingCubesCount, "marching_cubes.count", marching_cubes::count, Bricks, memocc_core::cpu::marching_cubes::exclusive_scan),
@@ -145,6 +147,18 @@ pub struct Pipeline {
     pipeline: wgpu::ComputePipeline,
 }
 
+fn binding_type(access: Access) -> wgpu::BindingType {
+    let buffer = |ty| wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None };
+    let texture = |sample_type| wgpu::BindingType::Texture { sample_type, view_dimension: wgpu::TextureViewDimension::D2, multisampled: false };
+    match access {
+        Access::Uniform => buffer(wgpu::BufferBindingType::Uniform),
+        Access::Read => buffer(wgpu::BufferBindingType::Storage { read_only: true }),
+        Access::ReadWrite => buffer(wgpu::BufferBindingType::Storage { read_only: false }),
+        Access::TextureFloat => texture(wgpu::TextureSampleType::Float { filterable: false }),
+        Access::TextureUint => texture(wgpu::TextureSampleType::Uint),
+    }
+}
+
 impl Pipeline {
     fn build(device: &wgpu::Device, def: &'static PassDef) -> Pipeline {
         let entries: Vec<_> = def
@@ -153,15 +167,7 @@ impl Pipeline {
             .map(|b| wgpu::BindGroupLayoutEntry {
                 binding: b.binding,
                 visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: match b.access {
-                        Access::Uniform => wgpu::BufferBindingType::Uniform,
-                        Access::Read => wgpu::BufferBindingType::Storage { read_only: true },
-                        Access::ReadWrite => wgpu::BufferBindingType::Storage { read_only: false },
-                    },
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
+                ty: binding_type(b.access),
                 count: None,
             })
             .collect();
@@ -184,9 +190,13 @@ impl Pipeline {
     /// A bind group over `buffers` in the order of the pass's layout, as the generated
     /// `Bindings::in_order` gives them.
     pub fn bind(&self, device: &wgpu::Device, buffers: &[&wgpu::Buffer]) -> wgpu::BindGroup {
-        assert_eq!(buffers.len(), self.def.layout.len(), "{}: one buffer per binding", self.def.label);
-        let entries: Vec<_> =
-            self.def.layout.iter().zip(buffers).map(|(b, buffer)| wgpu::BindGroupEntry { binding: b.binding, resource: buffer.as_entire_binding() }).collect();
+        self.bind_resources(device, buffers.iter().map(|b| b.as_entire_binding()).collect())
+    }
+
+    /// [`Self::bind`] for a pass that also reads textures (one resource per binding).
+    pub fn bind_resources(&self, device: &wgpu::Device, resources: Vec<wgpu::BindingResource<'_>>) -> wgpu::BindGroup {
+        assert_eq!(resources.len(), self.def.layout.len(), "{}: one resource per binding", self.def.label);
+        let entries: Vec<_> = self.def.layout.iter().zip(resources).map(|(b, resource)| wgpu::BindGroupEntry { binding: b.binding, resource }).collect();
         device.create_bind_group(&wgpu::BindGroupDescriptor { label: Some(self.def.label), layout: &self.layout, entries: &entries })
     }
 

@@ -5,12 +5,11 @@
 //! Buffers (the words of `memocc_core::bricks`):
 //! - `table` (2 u32 per entry: key, slot), `stamps` (u32 per entry), `active` (u32 per
 //!   entry: a frame lists each entry at most once, so it can never overflow), `coords`
-//!   (vec4<i32> per slot), `tsdf`/`weight` (f32 per voxel, slot-major), colour (vec4<f32>
-//!   per voxel) in pages of [`PAGE_BRICKS`] bricks: a page is exactly 128 MiB, lavapipe's
-//!   storage-binding limit, and four pages are bound at once, so the pool holds at most
-//!   [`MAX_BRICKS`] (65,536 bricks, 33.5 M voxels; the tsdf and weight layers then fill
-//!   one 128 MiB binding each). A scene that needs more is refused with an error naming
-//!   that capacity, never truncated.
+//!   (vec4<i32> per slot), `tsdf`, `weight` and `color` (one 4-byte word per voxel,
+//!   slot-major). The pool holds at most [`MAX_BRICKS`] (65,536 bricks, 33.5 M voxels),
+//!   where each layer fills one 128 MiB binding, lavapipe's storage-binding limit. A
+//!   scene that needs more is refused with an error naming that capacity, never
+//!   truncated.
 //! - `state` ([`state`] words): slot counter (kept across frames), flags, active count,
 //!   the first brick refused for the key range. `indirect`: the integration's workgroup
 //!   counts, written on the device by `tsdf_allocate.finish`.
@@ -39,12 +38,9 @@ use crate::readback::read;
 use crate::timer::PassTimer;
 use crate::{Context, Error, Result};
 
-/// Bricks per colour page (a vec4<f32> layer of these is 128 MiB).
-pub const PAGE_BRICKS: u32 = 16384;
-/// Colour pages bound at once (`color0..color3` in the shaders).
-pub const COLOR_PAGES: u32 = 4;
-/// The most bricks a [`GpuTsdf`] holds.
-pub const MAX_BRICKS: u32 = PAGE_BRICKS * COLOR_PAGES;
+/// The most bricks a [`GpuTsdf`] holds: a layer of 4-byte words over these is 128 MiB,
+/// the storage-binding limit of lavapipe (and a common one of real GPUs' drivers).
+pub const MAX_BRICKS: u32 = 65536;
 
 /// Words of the state buffer (`STATE_*` in shaders/prelude.wgsl).
 pub mod state {
@@ -61,8 +57,7 @@ pub use memocc_core::tsdf::TsdfTiming;
 pub(crate) struct Layers {
     pub tsdf: wgpu::Buffer,
     pub weight: wgpu::Buffer,
-    /// Always COLOR_PAGES buffers; pages past the pool are 16-byte placeholders.
-    pub color: Vec<wgpu::Buffer>,
+    pub color: wgpu::Buffer,
 }
 
 /// A TSDF + colour volume on sparse bricks, on the GPU.
@@ -75,8 +70,11 @@ pub struct GpuTsdf {
     pub(crate) count: u32,
     passes: u32,
     params: wgpu::Buffer,
-    depth: wgpu::Buffer,
-    rgb: wgpu::Buffer,
+    /// The frame's raw depth (r32float) and colour (rgba8uint); recreated when the
+    /// frame size changes. Textures, not storage buffers: lavapipe loads a texel for 8
+    /// lanes with one gather, a storage word with a loop over the lanes.
+    depth_image: FrameImage,
+    color_image: FrameImage,
     pub(crate) table: wgpu::Buffer,
     stamps: wgpu::Buffer,
     active: wgpu::Buffer,
@@ -98,8 +96,51 @@ pub struct GpuTsdf {
     /// instead took ~0.7 ms/frame on lavapipe, mostly fresh staging memory each frame.
     upload: Option<wgpu::Buffer>,
     upload_mapped: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    /// Bytes of depth and colour in `upload` for the current frame.
-    upload_bytes: (u64, u64),
+    /// Row pitches (bytes) of depth and colour in `upload` for the current frame.
+    upload_pitch: (u32, u32),
+}
+
+/// A 2-D texture and its view, of one frame's image.
+struct FrameImage {
+    texture: wgpu::Texture,
+    view: wgpu::TextureView,
+}
+
+impl FrameImage {
+    fn new(ctx: &Context, label: &'static str, format: wgpu::TextureFormat, (width, height): (u32, u32)) -> FrameImage {
+        let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some(label),
+            size: wgpu::Extent3d { width: width.max(1), height: height.max(1), depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        let view = texture.create_view(&Default::default());
+        FrameImage { texture, view }
+    }
+
+    fn size(&self) -> (u32, u32) {
+        (self.texture.width(), self.texture.height())
+    }
+
+    /// Copy `pitch`-byte rows at `offset` of `upload` into the whole image.
+    fn copy_from(&self, encoder: &mut wgpu::CommandEncoder, upload: &wgpu::Buffer, offset: u64, pitch: u32) {
+        let (width, height) = self.size();
+        encoder.copy_buffer_to_texture(
+            wgpu::TexelCopyBufferInfo { buffer: upload, layout: wgpu::TexelCopyBufferLayout { offset, bytes_per_row: Some(pitch), rows_per_image: Some(height) } },
+            self.texture.as_image_copy(),
+            wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+        );
+    }
+}
+
+/// Bytes per staging row of a `width`-texel image of 4-byte texels (copies into a
+/// texture need rows aligned to 256 bytes).
+fn row_pitch(width: u32) -> u32 {
+    (width * 4).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
 }
 
 fn indirect_buffer(ctx: &Context) -> wgpu::Buffer {
@@ -125,10 +166,6 @@ fn read_state(ctx: &Context, staging: &wgpu::Buffer, submission: wgpu::Submissio
     Ok(words)
 }
 
-fn page_bricks(pool: u32, page: u32) -> u32 {
-    pool.saturating_sub(page * PAGE_BRICKS).min(PAGE_BRICKS)
-}
-
 impl GpuTsdf {
     pub fn new(ctx: &Context, config: TsdfConfig) -> Result<GpuTsdf> {
         config.validate()?;
@@ -142,13 +179,13 @@ impl GpuTsdf {
         let layers = Layers {
             tsdf: storage(ctx, "tsdf layer", pool as usize * BRICK_VOXELS)?,
             weight: storage(ctx, "tsdf weight layer", pool as usize * BRICK_VOXELS)?,
-            color: (0..COLOR_PAGES).map(|p| storage(ctx, "tsdf colour page", (page_bricks(pool, p) as usize * BRICK_VOXELS * 4).max(4))).collect::<Result<_>>()?,
+            color: storage(ctx, "tsdf colour layer", pool as usize * BRICK_VOXELS)?,
         };
         let volume = GpuTsdf {
             ctx: ctx.clone(),
             params: uniform(ctx, "tsdf params", &TsdfParams::default()),
-            depth: storage(ctx, "tsdf depth", 1)?,
-            rgb: storage(ctx, "tsdf colour image", 1)?,
+            depth_image: FrameImage::new(ctx, "tsdf depth image", wgpu::TextureFormat::R32Float, (1, 1)),
+            color_image: FrameImage::new(ctx, "tsdf colour image", wgpu::TextureFormat::Rgba8Uint, (1, 1)),
             table,
             stamps: storage(ctx, "tsdf stamps", capacity)?,
             active: storage(ctx, "tsdf active list", capacity)?,
@@ -168,7 +205,7 @@ impl GpuTsdf {
             rgb_host: Vec::new(),
             upload: None,
             upload_mapped: Default::default(),
-            upload_bytes: (0, 0),
+            upload_pitch: (0, 0),
             config,
             shape,
             count: 0,
@@ -233,17 +270,19 @@ impl GpuTsdf {
             }
             None => &[],
         };
-        let pixels = (rgb.len() / 3).max(1);
-        if self.depth.size() < (depth.len() * 4) as u64 {
-            self.depth = storage(&self.ctx, "tsdf depth", depth.len())?;
+        let color_size = frame.color.as_ref().map_or((0, 0), |c| (c.width, c.height));
+        if self.depth_image.size() != (frame.width, frame.height) {
+            self.depth_image = FrameImage::new(&self.ctx, "tsdf depth image", wgpu::TextureFormat::R32Float, (frame.width, frame.height));
             self.groups = None;
         }
-        if self.rgb.size() < (pixels * 4) as u64 {
-            self.rgb = storage(&self.ctx, "tsdf colour image", pixels)?;
+        if !rgb.is_empty() && self.color_image.size() != color_size {
+            self.color_image = FrameImage::new(&self.ctx, "tsdf colour image", wgpu::TextureFormat::Rgba8Uint, color_size);
             self.groups = None;
         }
-        let (dbytes, cbytes) = ((depth.len() * 4) as u64, if rgb.is_empty() { 0 } else { (pixels * 4) as u64 });
-        let need = (dbytes + cbytes).max(4);
+        let dpitch = row_pitch(frame.width);
+        let cpitch = if rgb.is_empty() { 0 } else { row_pitch(color_size.0) };
+        let dbytes = dpitch as u64 * frame.height as u64;
+        let need = dbytes + cpitch as u64 * color_size.1 as u64;
         use std::sync::atomic::Ordering;
         if self.upload.as_ref().is_none_or(|u| u.size() < need) {
             self.upload = Some(self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
@@ -254,11 +293,6 @@ impl GpuTsdf {
             }));
             self.upload_mapped.store(true, Ordering::Release);
         }
-        if cbytes > 0 {
-            // Packed on the host (the mapping is write-only), then one copy into it.
-            self.rgb_host.resize(pixels, 0);
-            memocc_core::cpu::tsdf_integrate::pack_rgb_into(rgb, bytemuck::cast_slice_mut(&mut self.rgb_host));
-        }
         let upload = self.upload.as_ref().expect("made above");
         if !self.upload_mapped.load(Ordering::Acquire) {
             self.ctx.device.poll(wgpu::PollType::Wait { submission_index: None, timeout: Some(crate::POLL_TIMEOUT) })?;
@@ -268,14 +302,26 @@ impl GpuTsdf {
         }
         {
             let mut view = upload.slice(..need).get_mapped_range_mut().map_err(|e| Error::Readback { what: "tsdf frame upload", detail: e.to_string() })?;
-            view.slice(..dbytes as usize).copy_from_slice(bytemuck::cast_slice(depth));
-            if cbytes > 0 {
-                view.slice(dbytes as usize..(dbytes + cbytes) as usize).copy_from_slice(bytemuck::cast_slice(&self.rgb_host));
+            // Row by row at the copy's pitch (the mapping is write-only: colour is packed
+            // on the host first, r | g << 8 | b << 16, the bytes of an rgba8uint texel).
+            let w = frame.width as usize;
+            for (y, row) in depth.chunks_exact(w).enumerate() {
+                let at = y * dpitch as usize;
+                view.slice(at..at + 4 * w).copy_from_slice(bytemuck::cast_slice(row));
+            }
+            if cpitch > 0 {
+                let cw = color_size.0 as usize;
+                self.rgb_host.resize(cw * color_size.1 as usize, 0);
+                memocc_core::cpu::tsdf_integrate::pack_rgb_into(rgb, bytemuck::cast_slice_mut(&mut self.rgb_host));
+                for (y, row) in self.rgb_host.chunks_exact(cw).enumerate() {
+                    let at = dbytes as usize + y * cpitch as usize;
+                    view.slice(at..at + 4 * cw).copy_from_slice(bytemuck::cast_slice(row));
+                }
             }
         }
         upload.unmap();
         self.upload_mapped.store(false, Ordering::Release);
-        self.upload_bytes = (dbytes, cbytes);
+        self.upload_pitch = (dpitch, cpitch);
         Ok(())
     }
 
@@ -296,28 +342,40 @@ impl GpuTsdf {
             return;
         }
         let ctx = &self.ctx;
-        let (tp, depth, table, stamps, coords, state, active) = (&self.params, &self.depth, &self.table, &self.stamps, &self.coords, &self.state, &self.active);
-        let allocate = ctx.pipeline(PassId::TsdfAllocate).bind(&ctx.device, &shaders::tsdf_allocate::main::Bindings { tp, depth, table, stamps, coords, state, active_list: active }.in_order());
-        let finish = ctx.pipeline(PassId::TsdfAllocateFinish).bind(&ctx.device, &shaders::tsdf_allocate::finish::Bindings { state, indirect: &self.indirect }.in_order());
-        let c = &self.layers.color;
-        let integrate = ctx.pipeline(PassId::TsdfIntegrate).bind(
+        let (tp, table, stamps, coords, state, active) = (&self.params, &self.table, &self.stamps, &self.coords, &self.state, &self.active);
+        let buffer = wgpu::Buffer::as_entire_binding;
+        let depth_image = wgpu::BindingResource::TextureView(&self.depth_image.view);
+        let allocate = ctx.pipeline(PassId::TsdfAllocate).bind_resources(
             &ctx.device,
-            &shaders::tsdf_integrate::main::Bindings {
-                tp,
-                depth,
-                rgb: &self.rgb,
-                table,
-                coords,
-                state,
-                active_list: active,
-                tsdf: &self.layers.tsdf,
-                weight: &self.layers.weight,
-                color0: &c[0],
-                color1: &c[1],
-                color2: &c[2],
-                color3: &c[3],
+            shaders::tsdf_allocate::main::Bindings {
+                tp: buffer(tp),
+                depth_image: depth_image.clone(),
+                table: buffer(table),
+                stamps: buffer(stamps),
+                coords: buffer(coords),
+                state: buffer(state),
+                active_list: buffer(active),
             }
-            .in_order(),
+            .in_order()
+            .into(),
+        );
+        let finish = ctx.pipeline(PassId::TsdfAllocateFinish).bind(&ctx.device, &shaders::tsdf_allocate::finish::Bindings { state, indirect: &self.indirect }.in_order());
+        let integrate = ctx.pipeline(PassId::TsdfIntegrate).bind_resources(
+            &ctx.device,
+            shaders::tsdf_integrate::main::Bindings {
+                tp: buffer(tp),
+                depth_image,
+                color_image: wgpu::BindingResource::TextureView(&self.color_image.view),
+                table: buffer(table),
+                coords: buffer(coords),
+                state: buffer(state),
+                active_list: buffer(active),
+                tsdf: buffer(&self.layers.tsdf),
+                weight: buffer(&self.layers.weight),
+                color: buffer(&self.layers.color),
+            }
+            .in_order()
+            .into(),
         );
         self.groups = Some([allocate, finish, integrate]);
     }
@@ -354,11 +412,11 @@ impl GpuTsdf {
             }
             let ctx = &self.ctx;
             if first {
-                let (dbytes, cbytes) = self.upload_bytes;
+                let (dpitch, cpitch) = self.upload_pitch;
                 let upload = self.upload.as_ref().expect("uploaded");
-                encoder.copy_buffer_to_buffer(upload, 0, &self.depth, 0, dbytes);
-                if cbytes > 0 {
-                    encoder.copy_buffer_to_buffer(upload, dbytes, &self.rgb, 0, cbytes);
+                self.depth_image.copy_from(&mut encoder, upload, 0, dpitch);
+                if cpitch > 0 {
+                    self.color_image.copy_from(&mut encoder, upload, dpitch as u64 * frame.height as u64, cpitch);
                 }
             }
             ctx.pipeline(PassId::TsdfAllocate).dispatch(&mut encoder, allocate, allocate_threads, timer.as_mut().map(|t| t.next("tsdf_allocate")));
@@ -405,6 +463,29 @@ impl GpuTsdf {
         }
     }
 
+    /// Record `tsdf_surface` over the last frame's active bricks: marks in `surface` (one
+    /// u32 per voxel of the grid in `pass_params`, cleared here first) where the zero
+    /// level set crosses a semantic voxel. Dispatched from the integration's indirect
+    /// counts, so it follows the last `integrate` with no readback.
+    pub fn record_surface(&self, encoder: &mut wgpu::CommandEncoder, pass_params: &wgpu::Buffer, surface: &wgpu::Buffer, timestamps: Option<wgpu::ComputePassTimestampWrites>) {
+        let ctx = &self.ctx;
+        let pipeline = ctx.pipeline(PassId::TsdfSurface);
+        let bindings = shaders::tsdf_surface::main::Bindings {
+            params: pass_params,
+            tp: &self.params,
+            table: &self.table,
+            coords: &self.coords,
+            state: &self.state,
+            active_list: &self.active,
+            tsdf: &self.layers.tsdf,
+            weight: &self.layers.weight,
+            surface,
+        };
+        let group = pipeline.bind(&ctx.device, &bindings.in_order());
+        encoder.clear_buffer(surface, 0, None);
+        pipeline.dispatch_indirect(encoder, &group, &self.indirect, 0, timestamps);
+    }
+
     /// Rehash into at least `min_capacity` entries with the twin's `grow_table`.
     fn grow_table(&mut self, min_capacity: u32) -> Result<()> {
         let mut index = self.shape.clone();
@@ -426,8 +507,7 @@ impl GpuTsdf {
         if min_bricks > MAX_BRICKS {
             return Err(Error::BrickCapacity { needed: min_bricks, limit: MAX_BRICKS, voxel: self.config.voxel });
         }
-        let old = self.shape.pool_capacity;
-        let mut pool = old.max(1);
+        let mut pool = self.shape.pool_capacity.max(1);
         while pool < min_bricks {
             pool = pool.saturating_mul(2);
         }
@@ -443,11 +523,7 @@ impl GpuTsdf {
         let voxels = pool as usize * BRICK_VOXELS;
         grow(&mut self.layers.tsdf, "tsdf layer", voxels)?;
         grow(&mut self.layers.weight, "tsdf weight layer", voxels)?;
-        for p in 0..COLOR_PAGES {
-            if page_bricks(pool, p) != page_bricks(old, p) {
-                grow(&mut self.layers.color[p as usize], "tsdf colour page", page_bricks(pool, p) as usize * BRICK_VOXELS * 4)?;
-            }
-        }
+        grow(&mut self.layers.color, "tsdf colour layer", voxels)?;
         grow(&mut self.coords, "tsdf brick coords", pool as usize * 4)?;
         self.shape.pool_capacity = pool;
         let params = TsdfParams { table: [self.shape.capacity(), pool, params.table[2], params.table[3]], ..*params };
@@ -480,14 +556,11 @@ impl GpuTsdf {
     /// `TsdfVolume::layers`, over this volume's slots).
     pub fn read_layers(&self) -> Result<TsdfLayers> {
         let voxels = self.bricks() as usize * BRICK_VOXELS;
-        let mut color = Vec::with_capacity(voxels);
-        for p in 0..COLOR_PAGES {
-            let n = page_bricks(self.bricks(), p) as usize * BRICK_VOXELS;
-            if n > 0 {
-                color.extend(read::<[f32; 4]>(&self.ctx, "tsdf colour page", &self.layers.color[p as usize], n)?);
-            }
-        }
-        Ok(TsdfLayers { tsdf: read(&self.ctx, "tsdf layer", &self.layers.tsdf, voxels)?, weight: read(&self.ctx, "tsdf weight layer", &self.layers.weight, voxels)?, color })
+        Ok(TsdfLayers {
+            tsdf: read(&self.ctx, "tsdf layer", &self.layers.tsdf, voxels)?,
+            weight: read(&self.ctx, "tsdf weight layer", &self.layers.weight, voxels)?,
+            color: read(&self.ctx, "tsdf colour layer", &self.layers.color, voxels)?,
+        })
     }
 
     /// Marching cubes over every allocated brick (tsdf_mesh.rs).

@@ -200,7 +200,6 @@ impl Shared<'_> {
             }
             .in_order(),
         );
-        let c = &v.layers.color;
         let g_vertices = vertices.bind(
             dev,
             &mc::emit_vertices::Bindings {
@@ -212,10 +211,7 @@ impl Shared<'_> {
                 neighbour: self.neighbour,
                 vertex_items: &out.vertex_items,
                 output_totals: t.totals,
-                color0: &c[0],
-                color1: &c[1],
-                color2: &c[2],
-                color3: &c[3],
+                color: &v.layers.color,
                 positions: &out.positions,
                 normals: &out.normals,
                 colors: &out.colors,

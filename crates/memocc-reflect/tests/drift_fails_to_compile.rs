@@ -98,3 +98,41 @@ fn reflect_invalid_shader_is_refused_with_its_name() {
     let err = generate(&[Shader { name: "broken", source: "fn main( {" }], &Twins::default()).unwrap_err();
     assert!(err.contains("invalid shader broken"), "{err}");
 }
+
+#[test]
+fn reflect_textures_get_their_sample_kind_and_other_handles_are_refused() {
+    let wgsl = "
+struct Params { grid_min: vec4<f32>, grid_dims: vec4<u32> }
+const WG: u32 = 64u;
+@group(0) @binding(0) var depth_image: texture_2d<f32>;
+@group(0) @binding(1) var color_image: texture_2d<u32>;
+@group(0) @binding(2) var<storage, read_write> out: array<f32>;
+@compute @workgroup_size(8)
+fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+    out[id.x] = textureLoad(depth_image, id.xy, 0).x + f32(textureLoad(color_image, id.xy, 0).x);
+}
+";
+    let rust = r#"
+#[repr(C)]
+pub struct Params { pub grid_min: [f32; 4], pub grid_dims: [u32; 4] }
+pub const WORKGROUP: u32 = 64;
+fn main() {
+    let layout = shaders::pass::main::LAYOUT;
+    assert_eq!(layout[0].access, shaders::Access::TextureFloat);
+    assert_eq!(layout[1].access, shaders::Access::TextureUint);
+    assert_eq!(shaders::pass::main::Bindings { depth_image: 0, color_image: 1, out: 2 }.in_order(), [0, 1, 2]);
+}
+"#;
+    build_and_run("textures", wgsl, rust).unwrap();
+    let sampler = "
+@group(0) @binding(0) var s: sampler;
+@group(0) @binding(1) var<storage, read_write> out: array<f32>;
+@group(0) @binding(2) var t: texture_2d<f32>;
+@compute @workgroup_size(8)
+fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+    out[id.x] = textureSampleLevel(t, s, vec2<f32>(0.5), 0.0).x;
+}
+";
+    let err = generate(&[Shader { name: "sampled", source: sampler }], &Twins::default()).unwrap_err();
+    assert!(err.contains("binding 0") && err.contains("memocc binds buffers and 2-D sampled textures"), "{err}");
+}

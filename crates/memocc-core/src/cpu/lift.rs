@@ -1,6 +1,7 @@
 //! CPU twin of shaders/lift.wgsl.
 
-use super::{label_channel, project_voxel, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
+use super::tsdf_surface::is_surface;
+use super::{label_channel, project_voxel, GEOMETRY_TSDF, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
 use crate::params::{PassParams, HIT_UNIT};
 
 /// Per voxel: the observation `x_t` (C channels), visibility `v_t` and the weight of the
@@ -15,32 +16,46 @@ use crate::params::{PassParams, HIT_UNIT};
 /// is projected, and it is observed free (one-hot free; zero features) when it lies more
 /// than `mu` in front of the measured depth, unseen when behind it, off-image, nearer
 /// than `depth_min`, or where the depth is invalid.
+/// Depth mode with the TSDF geometry (`surface` from `cpu::tsdf_surface`, a word per
+/// voxel; empty for the hits geometry): surfaces come from the fused TSDF instead of
+/// raw hits. A voxel that word calls a surface (`is_surface`) is a surface observation when it
+/// has hits (x from them as above), or else when its centre projects onto valid depth
+/// within `mu` of it (x: that pixel's label, probabilities or features, w = 1); a
+/// marked voxel seen otherwise is unseen (occluded, or this frame's ray passes through
+/// it). An unmarked voxel is never a surface (points without a zero crossing are depth
+/// noise): observed free when its centre is in front of the measured depth at all (the
+/// zero level set does not pass through it, so none of it is behind the surface; the
+/// frame's own TSDF band covers the first trunc in front of the depth), unseen otherwise.
 /// Ray mode: every voxel in the frustum (depth_min..depth_max) sees its pixel's
 /// label, probabilities or features.
-pub fn lift(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32], hits: &[u32]) -> Vec<f32> {
+pub fn lift(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32], hits: &[u32], surface: &[u32]) -> Vec<f32> {
     let n = p.voxel_count();
     let (c, k) = (p.channels(), p.classes());
     let kind = p.image[2];
     let ray_mode = p.image[3] != 0;
+    let tsdf = p.geometry[0] == GEOMETRY_TSDF;
     let mut obs = vec![0.0f32; (c + 2) * n];
     let seen = |obs: &mut [f32], voxel: usize, w: f32| {
         obs[c * n + voxel] = 1.0;
         obs[(c + 1) * n + voxel] = w;
     };
+    // The pixel's evidence as the observation of `voxel`.
+    let pixel_evidence = |obs: &mut [f32], voxel: usize, pixel: usize| match kind {
+        SEM_PROBS => (0..k).for_each(|class| obs[(1 + class) * n + voxel] = values[pixel * k + class]),
+        SEM_FEATURES => (0..c).for_each(|ch| obs[ch * n + voxel] = values[pixel * c + ch]),
+        _ => obs[label_channel(labels[pixel], kind == SEM_LABELS, k as u32) as usize * n + voxel] = 1.0,
+    };
     for voxel in 0..n {
         if ray_mode {
             if let (Some(pixel), _) = project_voxel(p, voxel, true) {
-                match kind {
-                    SEM_PROBS => (0..k).for_each(|class| obs[(1 + class) * n + voxel] = values[pixel * k + class]),
-                    SEM_FEATURES => (0..c).for_each(|ch| obs[ch * n + voxel] = values[pixel * c + ch]),
-                    _ => obs[label_channel(labels[pixel], kind == SEM_LABELS, k as u32) as usize * n + voxel] = 1.0,
-                }
+                pixel_evidence(&mut obs, voxel, pixel);
                 seen(&mut obs, voxel, 1.0);
             }
             continue;
         }
+        let marked = tsdf && is_surface(surface[voxel], p.geometry[1]);
         let points = hits[c * n + voxel];
-        if points > 0 {
+        if points > 0 && (marked || !tsdf) {
             if kind == SEM_FEATURES {
                 for ch in 0..c {
                     obs[ch * n + voxel] = hits[ch * n + voxel] as i32 as f32 / points as f32;
@@ -56,7 +71,17 @@ pub fn lift(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32], hits:
         }
         if let (Some(pixel), z) = project_voxel(p, voxel, false) {
             let d = depth[pixel];
-            if d > 0.0 && d - z > p.depth[2] {
+            if marked {
+                if d > 0.0 && (d - z).abs() <= p.depth[2] {
+                    pixel_evidence(&mut obs, voxel, pixel);
+                    seen(&mut obs, voxel, 1.0);
+                }
+                continue;
+            }
+            // Free: more than mu in front of the depth; with the TSDF, anywhere in front
+            // (the surface does not pass through the voxel, so all of it is in front).
+            let margin = if tsdf { 0.0 } else { p.depth[2] };
+            if d > 0.0 && d - z > margin {
                 if kind != SEM_FEATURES {
                     obs[voxel] = 1.0; // one-hot(free)
                 }

@@ -30,7 +30,7 @@
 //! [`neighbour_slots`] does here per brick.
 
 use super::marching_cubes_tables::{tables, CORNERS, EDGE_OWNER};
-use crate::bricks::{find_slot, local_coords, pack_key, BrickIndex, TsdfLayers, BRICK_VOXELS, NO_SLOT};
+use crate::bricks::{find_slot, local_coords, pack_key, unpack_color, BrickIndex, TsdfLayers, BRICK_VOXELS, NO_SLOT};
 use crate::tsdf::{Mesh, TsdfParams};
 
 /// Slots of the 3 x 3 x 3 bricks around brick `b` (index `((dx+1)*3 + dy+1)*3 + dz+1`),
@@ -158,7 +158,7 @@ pub fn marching_cubes_emit(
 ) {
     let t = tables();
     let (voxel, brick) = (p.voxel[0], p.voxel[2]);
-    let (tsdf, weight, rgbw) = (&layers.tsdf, &layers.weight, &layers.color);
+    let (tsdf, weight, rgb_mean) = (&layers.tsdf, &layers.weight, &layers.color);
     for (slot, &b) in coords.iter().enumerate().take(cases.len() / BRICK_VOXELS) {
         let nb = neighbour_slots(p, table, b);
         let base = [b[0] as f32 * brick, b[1] as f32 * brick, b[2] as f32 * brick];
@@ -187,8 +187,9 @@ pub fn marching_cubes_emit(
                 let g: [f32; 3] = std::array::from_fn(|k| ga[k] + s * (gb[k] - ga[k]));
                 let len = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
                 let normal = if len > 0.0 { g.map(|c| c / len) } else { [0.0; 3] };
-                let (ca, cb) = (rgbw[v], rgbw[w]);
-                let c: [f32; 3] = match (ca[3] > 0.0, cb[3] > 0.0) {
+                let ((ca, seen_a), (cb, seen_b)) = (unpack_color(rgb_mean[v]), unpack_color(rgb_mean[w]));
+                let (ca, cb) = (ca.map(f32::from), cb.map(f32::from));
+                let c: [f32; 3] = match (seen_a > 0, seen_b > 0) {
                     (true, true) => std::array::from_fn(|k| ca[k] + s * (cb[k] - ca[k])),
                     (true, false) => [ca[0], ca[1], ca[2]],
                     (false, true) => [cb[0], cb[1], cb[2]],

@@ -14,6 +14,7 @@ pub mod project_vote;
 pub mod splat;
 pub mod tsdf_allocate;
 pub mod tsdf_integrate;
+pub mod tsdf_surface;
 pub mod upsample;
 
 use crate::params::{FEATURE_LIMIT, HIT_UNIT};
@@ -22,6 +23,10 @@ use crate::params::{FEATURE_LIMIT, HIT_UNIT};
 pub const SEM_LABELS: u32 = 1;
 pub const SEM_PROBS: u32 = 2;
 pub const SEM_FEATURES: u32 = 3;
+
+/// Geometry codes (`Geometry::code`, `GEOMETRY_*` in prelude.wgsl).
+pub const GEOMETRY_HITS: u32 = 0;
+pub const GEOMETRY_TSDF: u32 = 1;
 
 /// A probability as splat units. Mirrors `quantise_prob` in prelude.wgsl.
 #[inline]

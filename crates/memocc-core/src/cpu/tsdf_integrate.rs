@@ -16,8 +16,8 @@
 //! is used in practice and memocc's `Frame` carries no extrinsics today) and the colour
 //! intrinsics. A projection behind the colour camera or outside the colour image (and
 //! every voxel of a frame without colour, whose colour size is 0 x 0) leaves the colour
-//! untouched while the TSDF is still updated. The colour is a running mean with its own
-//! count (see [`crate::bricks::TsdfLayers::color`]), capped like the weight.
+//! untouched while the TSDF is still updated. The colour is a running mean in whole
+//! levels with its own count ([`crate::bricks::blend_color`]), capped like the weight.
 //!
 //! Depth is read raw (the host uploads the frame's depth as it is): a pixel is valid when
 //! `0 < d <= depth_max`, which NaN and infinities fail, so sanitised depth gives the same.
@@ -25,7 +25,7 @@
 //! Colour pixels come as one `u32` per pixel, `r | g << 8 | b << 16` (what a shader
 //! reads from an RGBA8 upload), unpacked with shifts so both sides see the same bytes.
 
-use crate::bricks::{local_coords, BRICK_VOXELS};
+use crate::bricks::{blend_color, color_count_cap, local_coords, BRICK_VOXELS};
 use crate::tsdf::TsdfParams;
 use crate::Pose;
 
@@ -66,7 +66,7 @@ pub fn tsdf_integrate(
     active: &[u32],
     tsdf: &mut [f32],
     weight: &mut [f32],
-    rgbw: &mut [[f32; 4]],
+    rgb_mean: &mut [u32],
 ) {
     let voxel = p.voxel[0];
     let brick = p.voxel[2];
@@ -74,6 +74,7 @@ pub fn tsdf_integrate(
     let [fx, fy, cx, cy] = p.depth_intrinsics;
     let [cfx, cfy, ccx, ccy] = p.color_intrinsics;
     let [width, height, cwidth, cheight] = p.image;
+    let color_cap = color_count_cap(w_max);
     for &entry in active {
         let slot = table[2 * entry as usize + 1] as usize;
         let b = coords[slot];
@@ -127,15 +128,7 @@ pub fn tsdf_integrate(
                 qy as usize * cwidth as usize + qx as usize
             };
             let rgb = color[ci];
-            let sample = [(rgb & 0xFF) as f32, ((rgb >> 8) & 0xFF) as f32, ((rgb >> 16) & 0xFF) as f32];
-            let cur = rgbw[v];
-            let wc = cur[3];
-            rgbw[v] = [
-                (wc * cur[0] + sample[0]) / (wc + 1.0),
-                (wc * cur[1] + sample[1]) / (wc + 1.0),
-                (wc * cur[2] + sample[2]) / (wc + 1.0),
-                (wc + 1.0).min(w_max),
-            ];
+            rgb_mean[v] = blend_color(rgb_mean[v], [rgb & 0xFF, (rgb >> 8) & 0xFF, (rgb >> 16) & 0xFF], color_cap);
         }
     }
 }

@@ -1,0 +1,99 @@
+//! CPU twin of shaders/tsdf_surface.wgsl: which voxels of the semantic grid the fused
+//! TSDF's zero level set passes through, over the bricks a frame touched.
+//!
+//! For every voxel of the `active` bricks and each of its three forward edges (+x, +y,
+//! +z; the far end in the next brick through the hash), where both ends are observed
+//! (weight > 0) and the sign changes (`tsdf < 0` on one side only, marching cubes'
+//! rule), the crossing point `a + s (b - a)` with `s = f_a / (f_a - f_b)` is where the
+//! mesh has its vertex; the semantic voxel that contains it counts one crossing. And
+//! the TSDF voxel that contains a semantic voxel's centre, when observed with
+//! `tsdf < 0`, says that centre lies behind the surface: the voxel gets
+//! [`CENTRE_INSIDE`]. One u32 per semantic voxel: the crossing count | CENTRE_INSIDE.
+//! The lift calls a voxel a surface when its centre is inside or it holds at least
+//! `PassParams::geometry[1]` crossings (half of the (voxel / TSDF voxel)^2 a plane
+//! through it makes): single crossings from depth noise near a voxel's face, where
+//! walls and floors often lie, do not make the neighbour a surface, while thin
+//! structures that cross the voxel do. The bricks of the frame are enough: the lift asks
+//! only about voxels this frame sees near its depth, and those surfaces lie in bricks the
+//! frame's truncation band touched.
+
+use crate::bricks::{find_slot, local_coords, pack_key, BRICK_VOXELS, NO_SLOT};
+use crate::params::PassParams;
+use crate::tsdf::TsdfParams;
+
+/// The flag of a voxel whose centre the TSDF puts behind the surface.
+pub const CENTRE_INSIDE: u32 = 1 << 31;
+
+/// Whether a surface word makes its voxel a surface: centre inside, or `min_crossings`.
+pub fn is_surface(word: u32, min_crossings: u32) -> bool {
+    word & CENTRE_INSIDE != 0 || word & !CENTRE_INSIDE >= min_crossings
+}
+
+/// The slot of the brick one step along `axis` from `b` (NO_SLOT: not allocated or
+/// beyond the key range). Mirrors `next_brick_slot` in the shader.
+fn next_brick_slot(tp: &TsdfParams, table: &[u32], b: [i32; 4], axis: usize) -> u32 {
+    let mut n = [b[0], b[1], b[2]];
+    n[axis] += 1;
+    match pack_key(n, [tp.origin[0], tp.origin[1], tp.origin[2]]) {
+        Some(key) => find_slot(table, key),
+        None => NO_SLOT,
+    }
+}
+
+/// The surface word of every semantic voxel of `p`'s grid from the TSDF (`tsdf`,
+/// `weight` slot-major) in the bricks of the `active` table entries.
+pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, table: &[u32], coords: &[[i32; 4]], tsdf: &[f32], weight: &[f32], active: &[u32]) -> Vec<u32> {
+    let grid = p.grid();
+    let mut surface = vec![0u32; p.voxel_count()];
+    let (voxel, brick) = (tp.voxel[0], tp.voxel[2]);
+    for &entry in active {
+        let slot = table[2 * entry as usize + 1] as usize;
+        let b = coords[slot];
+        let next = [0, 1, 2].map(|axis| next_brick_slot(tp, table, b, axis));
+        let base = [b[0] as f32 * brick, b[1] as f32 * brick, b[2] as f32 * brick];
+        for local in 0..BRICK_VOXELS {
+            let v = slot * BRICK_VOXELS + local;
+            if !(weight[v] > 0.0) {
+                continue;
+            }
+            let l = local_coords(local);
+            let fa = tsdf[v];
+            let centre = [0, 1, 2].map(|a| base[a] + (l[a] as f32 + 0.5) * voxel);
+            if fa < 0.0 {
+                // Does the semantic voxel of this centre have its own centre in this voxel?
+                if let Some(c) = grid.voxel_of_point(centre) {
+                    let semantic_centre = grid.voxel_centre(c);
+                    let own = [0, 1, 2].map(|a| 8 * b[a] + l[a] as i32);
+                    if (0..3).all(|a| (semantic_centre[a] * tp.voxel[1]).floor() as i32 == own[a]) {
+                        surface[grid.voxel_index(c[0], c[1], c[2])] |= CENTRE_INSIDE;
+                    }
+                }
+            }
+            for axis in 0..3 {
+                let mut m = l;
+                m[axis] += 1;
+                let far_slot = if m[axis] == 8 {
+                    m[axis] = 0;
+                    next[axis]
+                } else {
+                    slot as u32
+                };
+                if far_slot == NO_SLOT {
+                    continue;
+                }
+                let w = far_slot as usize * BRICK_VOXELS + ((m[0] * 8 + m[1]) * 8 + m[2]) as usize;
+                let fb = tsdf[w];
+                if !(weight[w] > 0.0) || (fa < 0.0) == (fb < 0.0) {
+                    continue;
+                }
+                let s = fa / (fa - fb);
+                let mut point = centre;
+                point[axis] += s * voxel;
+                if let Some(c) = grid.voxel_of_point(point) {
+                    surface[grid.voxel_index(c[0], c[1], c[2])] += 1;
+                }
+            }
+        }
+    }
+    surface
+}
