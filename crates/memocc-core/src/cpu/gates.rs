@@ -3,9 +3,11 @@
 //! `z = [x (C), v, h_prev (C), rho]`. Two steps, as on the GPU: `hidden` (the 1x1x1
 //! layer, per voxel) and `conv` (the 3x3x3 layer, which needs every neighbour's hidden).
 
+use rayon::prelude::*;
+
 use super::sigmoid;
 use crate::params::{mode, PassParams};
-use crate::weights::GateWeights;
+use crate::weights::{GateWeights, MAX_HIDDEN};
 use crate::Weights;
 
 /// Input channel j of `z` at a voxel.
@@ -24,23 +26,34 @@ fn gate_input(p: &PassParams, obs: &[f32], memory: &[f32], confidence: &[f32], v
 }
 
 /// The 1x1x1 layer and ReLU of both gates: 2H x N channel-major, write gate's H first.
+/// Voxels run in parallel (rayon), each as one invocation of the shader.
 pub fn hidden(p: &PassParams, weights: &Weights, obs: &[f32], memory: &[f32], confidence: &[f32]) -> Vec<f32> {
     let (n, c, h) = (p.voxel_count(), p.channels(), p.hidden());
     let inputs = 2 * c + 2;
-    let mut out = vec![0.0f32; 2 * h * n];
-    for voxel in 0..n {
-        let z: Vec<f32> = (0..inputs).map(|j| gate_input(p, obs, memory, confidence, voxel, j)).collect();
-        for (g, gate) in [&weights.write_gate, &weights.read_gate].into_iter().enumerate() {
-            for unit in 0..h {
-                let mut acc = gate.b1[unit];
-                for (j, &zj) in z.iter().enumerate() {
-                    // Exact: a zero input adds nothing, and most of z is zero.
-                    if zj != 0.0 {
-                        acc += gate.w1[unit * inputs + j] * zj;
+    let per_voxel: Vec<[f32; 2 * MAX_HIDDEN]> = (0..n)
+        .into_par_iter()
+        .map(|voxel| {
+            let mut units = [0.0f32; 2 * MAX_HIDDEN];
+            let z: Vec<f32> = (0..inputs).map(|j| gate_input(p, obs, memory, confidence, voxel, j)).collect();
+            for (g, gate) in [&weights.write_gate, &weights.read_gate].into_iter().enumerate() {
+                for unit in 0..h {
+                    let mut acc = gate.b1[unit];
+                    for (j, &zj) in z.iter().enumerate() {
+                        // Exact: a zero input adds nothing, and most of z is zero.
+                        if zj != 0.0 {
+                            acc += gate.w1[unit * inputs + j] * zj;
+                        }
                     }
+                    units[g * h + unit] = acc.max(0.0);
                 }
-                out[(g * h + unit) * n + voxel] = acc.max(0.0);
             }
+            units
+        })
+        .collect();
+    let mut out = vec![0.0f32; 2 * h * n];
+    for (voxel, units) in per_voxel.iter().enumerate() {
+        for (k, &u) in units[..2 * h].iter().enumerate() {
+            out[k * n + voxel] = u;
         }
     }
     out
@@ -71,21 +84,22 @@ fn conv_at(p: &PassParams, gate: &GateWeights, hidden: &[f32], g: usize, voxel: 
 
 /// `alpha = sigmoid(G_W) * v` and `beta = sigmoid(G_R) * v` (beta = fixed_beta * v in
 /// `smec-fixed-beta`): 2 x N, alpha first.
+/// Voxels run in parallel (rayon).
 pub fn conv(p: &PassParams, weights: &Weights, obs: &[f32], hidden: &[f32]) -> Vec<f32> {
     let (n, c) = (p.voxel_count(), p.channels());
-    let mut out = vec![0.0f32; 2 * n];
-    for voxel in 0..n {
-        let v = obs[c * n + voxel];
-        // Exact: both gates are multiplied by v, so unseen voxels skip the 3x3x3 sums.
-        if v == 0.0 {
-            continue;
-        }
-        out[voxel] = sigmoid(conv_at(p, &weights.write_gate, hidden, 0, voxel)) * v;
-        out[n + voxel] = if p.mode() == mode::FIXED_BETA {
-            p.depth[3] * v
-        } else {
-            sigmoid(conv_at(p, &weights.read_gate, hidden, 1, voxel)) * v
-        };
-    }
-    out
+    let per_voxel: Vec<(f32, f32)> = (0..n)
+        .into_par_iter()
+        .map(|voxel| {
+            let v = obs[c * n + voxel];
+            // Exact: both gates are multiplied by v, so unseen voxels skip the 3x3x3 sums.
+            if v == 0.0 {
+                return (0.0, 0.0);
+            }
+            let alpha = sigmoid(conv_at(p, &weights.write_gate, hidden, 0, voxel)) * v;
+            let beta = if p.mode() == mode::FIXED_BETA { p.depth[3] * v } else { sigmoid(conv_at(p, &weights.read_gate, hidden, 1, voxel)) * v };
+            (alpha, beta)
+        })
+        .collect();
+    let (alpha, beta): (Vec<f32>, Vec<f32>) = per_voxel.into_iter().unzip();
+    [alpha, beta].concat()
 }

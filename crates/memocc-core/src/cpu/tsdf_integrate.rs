@@ -25,6 +25,8 @@
 //! Colour pixels come as one `u32` per pixel, `r | g << 8 | b << 16` (what a shader
 //! reads from an RGBA8 upload), unpacked with shifts so both sides see the same bytes.
 
+use rayon::prelude::*;
+
 use crate::bricks::{blend_color, color_count_cap, local_coords, BRICK_VOXELS};
 use crate::tsdf::TsdfParams;
 use crate::Pose;
@@ -55,7 +57,8 @@ pub fn pack_rgb_into(rgb: &[u8], out: &mut [u8]) {
 
 /// Fuse one frame into the voxels of the `active` bricks (table entries from
 /// `tsdf_allocate`). `depth` raw or sanitised (see the module comment); `color` is [`pack_rgb`] of the
-/// colour image (may be empty when the colour size in `p` is 0 x 0).
+/// colour image (may be empty when the colour size in `p` is 0 x 0). Bricks run in
+/// parallel (rayon): each voxel is updated once per frame, so the order does not matter.
 #[allow(clippy::too_many_arguments)]
 pub fn tsdf_integrate(
     p: &TsdfParams,
@@ -68,6 +71,18 @@ pub fn tsdf_integrate(
     weight: &mut [f32],
     rgb_mean: &mut [u32],
 ) {
+    let mut is_active = vec![false; tsdf.len() / BRICK_VOXELS];
+    for &entry in active {
+        is_active[table[2 * entry as usize + 1] as usize] = true;
+    }
+    let bricks = tsdf.par_chunks_mut(BRICK_VOXELS).zip(weight.par_chunks_mut(BRICK_VOXELS)).zip(rgb_mean.par_chunks_mut(BRICK_VOXELS));
+    bricks.enumerate().filter(|(slot, _)| is_active[*slot]).for_each(|(slot, ((tsdf, weight), rgb_mean))| {
+        integrate_brick(p, depth, color, coords[slot], tsdf, weight, rgb_mean);
+    });
+}
+
+/// One brick at `b` (its 512 voxels of each layer), as one workgroup of the shader.
+fn integrate_brick(p: &TsdfParams, depth: &[f32], color: &[u32], b: [i32; 4], tsdf: &mut [f32], weight: &mut [f32], rgb_mean: &mut [u32]) {
     let voxel = p.voxel[0];
     let brick = p.voxel[2];
     let [trunc, depth_min, depth_max, w_max] = p.tsdf;
@@ -75,60 +90,55 @@ pub fn tsdf_integrate(
     let [cfx, cfy, ccx, ccy] = p.color_intrinsics;
     let [width, height, cwidth, cheight] = p.image;
     let color_cap = color_count_cap(w_max);
-    for &entry in active {
-        let slot = table[2 * entry as usize + 1] as usize;
-        let b = coords[slot];
-        let base = [b[0] as f32 * brick, b[1] as f32 * brick, b[2] as f32 * brick];
-        for local in 0..BRICK_VOXELS {
-            let l = local_coords(local);
-            let centre = [
-                base[0] + (l[0] as f32 + 0.5) * voxel,
-                base[1] + (l[1] as f32 + 0.5) * voxel,
-                base[2] + (l[2] as f32 + 0.5) * voxel,
-            ];
-            let c = Pose::apply_rows(&p.camera_from_scene, centre);
-            let z = c[2];
-            if !(z >= depth_min) {
-                continue;
-            }
-            let px = (fx * c[0] / z + cx + 0.5).floor();
-            let py = (fy * c[1] / z + cy + 0.5).floor();
-            if !(px >= 0.0 && px < width as f32 && py >= 0.0 && py < height as f32) {
-                continue;
-            }
-            let d = depth[py as usize * width as usize + px as usize];
-            if !(d > 0.0 && d <= depth_max) {
-                continue;
-            }
-            let sdf = d - z;
-            if sdf < -trunc {
-                continue;
-            }
-            let obs = (sdf / trunc).min(1.0);
-            let v = slot * BRICK_VOXELS + local;
-            let w = weight[v];
-            tsdf[v] = (w * tsdf[v] + obs) / (w + 1.0);
-            weight[v] = (w + 1.0).min(w_max);
-
-            // Colour registered to depth (`TsdfParams::sampling[3]`): the colour pixel is
-            // the depth pixel, which the general path computes exactly for identity
-            // extrinsics and the same intrinsics and size.
-            let ci = if p.sampling[3] != 0 {
-                py as usize * width as usize + px as usize
-            } else {
-                let k = Pose::apply_rows(&p.color_from_depth, c);
-                if !(k[2] > 0.0) {
-                    continue;
-                }
-                let qx = (cfx * k[0] / k[2] + ccx + 0.5).floor();
-                let qy = (cfy * k[1] / k[2] + ccy + 0.5).floor();
-                if !(qx >= 0.0 && qx < cwidth as f32 && qy >= 0.0 && qy < cheight as f32) {
-                    continue;
-                }
-                qy as usize * cwidth as usize + qx as usize
-            };
-            let rgb = color[ci];
-            rgb_mean[v] = blend_color(rgb_mean[v], [rgb & 0xFF, (rgb >> 8) & 0xFF, (rgb >> 16) & 0xFF], color_cap);
+    let base = [b[0] as f32 * brick, b[1] as f32 * brick, b[2] as f32 * brick];
+    for v in 0..BRICK_VOXELS {
+        let l = local_coords(v);
+        let centre = [
+            base[0] + (l[0] as f32 + 0.5) * voxel,
+            base[1] + (l[1] as f32 + 0.5) * voxel,
+            base[2] + (l[2] as f32 + 0.5) * voxel,
+        ];
+        let c = Pose::apply_rows(&p.camera_from_scene, centre);
+        let z = c[2];
+        if !(z >= depth_min) {
+            continue;
         }
+        let px = (fx * c[0] / z + cx + 0.5).floor();
+        let py = (fy * c[1] / z + cy + 0.5).floor();
+        if !(px >= 0.0 && px < width as f32 && py >= 0.0 && py < height as f32) {
+            continue;
+        }
+        let d = depth[py as usize * width as usize + px as usize];
+        if !(d > 0.0 && d <= depth_max) {
+            continue;
+        }
+        let sdf = d - z;
+        if sdf < -trunc {
+            continue;
+        }
+        let obs = (sdf / trunc).min(1.0);
+        let w = weight[v];
+        tsdf[v] = (w * tsdf[v] + obs) / (w + 1.0);
+        weight[v] = (w + 1.0).min(w_max);
+
+        // Colour registered to depth (`TsdfParams::sampling[3]`): the colour pixel is
+        // the depth pixel, which the general path computes exactly for identity
+        // extrinsics and the same intrinsics and size.
+        let ci = if p.sampling[3] != 0 {
+            py as usize * width as usize + px as usize
+        } else {
+            let k = Pose::apply_rows(&p.color_from_depth, c);
+            if !(k[2] > 0.0) {
+                continue;
+            }
+            let qx = (cfx * k[0] / k[2] + ccx + 0.5).floor();
+            let qy = (cfy * k[1] / k[2] + ccy + 0.5).floor();
+            if !(qx >= 0.0 && qx < cwidth as f32 && qy >= 0.0 && qy < cheight as f32) {
+                continue;
+            }
+            qy as usize * cwidth as usize + qx as usize
+        };
+        let rgb = color[ci];
+        rgb_mean[v] = blend_color(rgb_mean[v], [rgb & 0xFF, (rgb >> 8) & 0xFF, (rgb >> 16) & 0xFF], color_cap);
     }
 }
