@@ -149,6 +149,23 @@ fn auto_grid(source: &FrameFolder, order: &[usize], voxel: f32, config: &MapperC
     Ok(grid)
 }
 
+/// `mesh.ply`: the geometry layer's marching-cubes mesh (scene frame, as `map.ply`), each
+/// vertex in the class colour of the label of the voxel it lies in; vertices in free,
+/// unobserved or off-grid voxels keep the fused colour of the frames.
+fn write_label_mesh(out: &Path, mut mesh: memocc_core::tsdf::Mesh, grid: &GridSpec, labels: &[u8], title: &str) -> Result<PathBuf> {
+    for (p, colour) in mesh.positions.iter().zip(mesh.colors.iter_mut()) {
+        if let Some(v) = grid.voxel_of_point(*p) {
+            let label = labels[grid.voxel_index(v[0], v[1], v[2])];
+            if label != 0 && label != memocc_core::params::UNOBSERVED {
+                *colour = memocc_core::class_colour(label as u32);
+            }
+        }
+    }
+    let path = out.join("mesh.ply");
+    memocc_io::mesh_ply::write_mesh_ply(&path, &mesh, &format!("memocc run: {title}, the TSDF's mesh coloured by label"))?;
+    Ok(path)
+}
+
 /// Map one scene into `out`. Returns the summary written to `out/summary.json`.
 fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result<RunSummary> {
     let start = Instant::now();
@@ -225,6 +242,9 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     let write_start = Instant::now();
     let title = format!("{} ({}, {fused} frames)", scene.file_name().unwrap_or_default().to_string_lossy(), config.fusion);
     let mut outputs = write_map_outputs(out, &config.grid, &labels, &confidence, &labelling.classes, &title)?;
+    if let Some(mesh) = mapper.geometry_mesh()? {
+        outputs.push(write_label_mesh(out, mesh, &config.grid, &labels, &title)?);
+    }
     if args.record_steps {
         let path = out.join("steps.npy");
         let d = config.grid.dims;

@@ -60,6 +60,17 @@ fn run_uses_the_scene_grid_and_eval_scores_it_continuously() {
     let grid = json(&scene.join("gt/grid.json"));
     assert_eq!(summary["grid"]["dims"], grid["dims"], "run must default to the scene's grid");
     let run_miou = summary["metrics"]["miou"].as_f64().unwrap();
+    assert_eq!(summary["geometry"], "tsdf");
+    // mesh.ply: the TSDF's mesh, its vertices in the class colours of their voxels.
+    let ply = std::fs::read(out.join("mesh.ply")).unwrap();
+    let end = ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let header = std::str::from_utf8(&ply[..end]).unwrap();
+    let vertices: usize = header.lines().find_map(|l| l.strip_prefix("element vertex ")).unwrap().parse().unwrap();
+    let colours: Vec<[u8; 3]> = ply[end..end + 27 * vertices].chunks_exact(27).map(|v| [v[24], v[25], v[26]]).collect();
+    for class in [1, 2] {
+        let n = colours.iter().filter(|&&c| c == memocc_core::class_colour(class)).count();
+        assert!(n * 20 > vertices, "only {n} of {vertices} vertices in the colour of class {class}");
+    }
 
     let plot = dir.join("steps.png");
     let stdout = ok(&["eval", out.to_str().unwrap(), scene.to_str().unwrap(), "--plot", plot.to_str().unwrap()]);

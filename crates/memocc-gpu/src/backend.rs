@@ -4,6 +4,7 @@
 
 use memocc_core::bank::{BankSession, Recall, SceneMemory};
 use memocc_core::cpu::fuse::MemoryState;
+use memocc_core::tsdf::Mesh;
 use memocc_core::{CpuMapper, Frame, Intermediates, MapperConfig};
 
 use crate::{Context, GpuMapper, Result};
@@ -33,6 +34,8 @@ pub trait Mapper {
     fn bank_recall(&self) -> Option<&Recall>;
     /// End of the scene: the entry it contributes to the bank.
     fn finish_scene(&mut self) -> Result<Option<SceneMemory>>;
+    /// Marching cubes over the geometry layer (None with `Geometry::Hits`).
+    fn geometry_mesh(&self) -> Result<Option<Mesh>>;
 }
 
 impl Mapper for GpuMapper {
@@ -78,6 +81,9 @@ impl Mapper for GpuMapper {
     fn finish_scene(&mut self) -> Result<Option<SceneMemory>> {
         GpuMapper::finish_scene(self)
     }
+    fn geometry_mesh(&self) -> Result<Option<Mesh>> {
+        self.geometry().map(|g| g.mesh()).transpose()
+    }
 }
 
 impl Mapper for CpuMapper {
@@ -122,6 +128,9 @@ impl Mapper for CpuMapper {
     }
     fn finish_scene(&mut self) -> Result<Option<SceneMemory>> {
         Ok(CpuMapper::finish_scene(self))
+    }
+    fn geometry_mesh(&self) -> Result<Option<Mesh>> {
+        Ok(self.geometry().map(|v| v.mesh()))
     }
 }
 
