@@ -52,6 +52,8 @@ pub struct Args {
     /// `embodiedscan` or `MINX,MINY,MINZ,VOXEL,NX,NY,NZ` (write `--grid=-1,...`).
     #[arg(long, default_value = "embodiedscan")]
     grid: String,
+    #[command(flatten)]
+    geometry: crate::engine::GeometryArgs,
     /// Write the numbers as JSON too.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -103,6 +105,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut config = MapperConfig::new(args.grid.parse::<GridSpec>()?, args.classes, crate::weights::prior(args.classes));
     config.fusion = args.fusion.parse::<FusionMode>()?;
     config.scene_from_world = scene_alignment(&source, &frames[0].camera_to_world);
+    args.geometry.apply(&mut config)?;
     let n = frames.len();
 
     let ctx = memocc_gpu::Context::headless()?;
@@ -149,7 +152,17 @@ pub fn run(args: Args) -> Result<()> {
     };
 
     let g = &config.grid;
-    println!("memocc bench: {} frames of {} ({}x{}), fusion {}, K = {} (C = {})", n, args.data.display(), frames[0].width, frames[0].height, config.fusion, args.classes, config.channels());
+    println!(
+        "memocc bench: {} frames of {} ({}x{}), fusion {}, geometry {}, K = {} (C = {})",
+        n,
+        args.data.display(),
+        frames[0].width,
+        frames[0].height,
+        config.fusion,
+        config.geometry.name(),
+        args.classes,
+        config.channels()
+    );
     println!("grid {}x{}x{} = {} voxels of {} m; {} observed after the run", g.dims[0], g.dims[1], g.dims[2], g.voxel_count(), g.voxel, observed);
     println!("GPU: {}", ctx.describe());
     println!();
@@ -173,7 +186,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(path) = args.json {
         let json = serde_json::json!({
-            "frames": n, "data": args.data, "fusion": config.fusion.to_string(), "classes": args.classes,
+            "frames": n, "data": args.data, "fusion": config.fusion.to_string(), "geometry": config.geometry.name(), "classes": args.classes,
             "grid": { "dims": g.dims, "voxel": g.voxel, "min": g.min }, "gpu": ctx.describe(), "stages": json_rows, "gpu_stage_timing": format!("{:?}", gpu_stages.timing),
         });
         std::fs::write(&path, serde_json::to_string_pretty(&json)?).with_context(|| format!("writing {}", path.display()))?;
