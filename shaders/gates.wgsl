@@ -10,8 +10,8 @@
 @group(0) @binding(4) var<storage, read> confidence: array<f32>;
 @group(0) @binding(5) var<storage, read_write> hidden_units: array<f32>;
 @group(0) @binding(6) var<storage, read_write> gates: array<f32>;
-// The same weights four floats at a time: one input's 16 (padded) units are four vec4s.
-@group(0) @binding(7) var<storage, read> weights4: array<vec4<f32>>;
+
+const MAX_HIDDEN: u32 = 16u; // memocc_core::weights::MAX_HIDDEN
 
 fn gate_input(voxel: u32, j: u32) -> f32 {
     let n = voxel_count();
@@ -28,8 +28,6 @@ fn gate_input(voxel: u32, j: u32) -> f32 {
     return clamp(confidence[voxel] / params.memory.x, 0.0, 1.0);
 }
 
-// Both gates' units of one voxel live in eight vec4 accumulators (registers), never in
-// a dynamically indexed private array (which spills, on lavapipe and on real GPUs).
 @compute @workgroup_size(WG)
 fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
           @builtin(local_invocation_index) local: u32) {
@@ -38,48 +36,29 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     if (voxel >= n) {
         return;
     }
+    let h = hidden_count();
     let inputs = gate_inputs();
-    let read = gate_stride() / 4u;       // the read gate's first vec4
-    let bias = inputs * MAX_HIDDEN / 4u; // b1's first vec4 within a gate
-    var w0 = weights4[bias];
-    var w1 = weights4[bias + 1u];
-    var w2 = weights4[bias + 2u];
-    var w3 = weights4[bias + 3u];
-    var r0 = weights4[read + bias];
-    var r1 = weights4[read + bias + 1u];
-    var r2 = weights4[read + bias + 2u];
-    var r3 = weights4[read + bias + 3u];
+    let read_base = gate_stride();
+    var acc_write: array<f32, MAX_HIDDEN>;
+    var acc_read: array<f32, MAX_HIDDEN>;
+    for (var unit = 0u; unit < h; unit++) {
+        acc_write[unit] = weights[h * inputs + unit];
+        acc_read[unit] = weights[read_base + h * inputs + unit];
+    }
     for (var j = 0u; j < inputs; j++) {
         let zj = gate_input(voxel, j);
         // Exact: a zero input adds nothing, and most of z is zero (one-hot x, sparse h).
-        if (zj != 0.0) {
-            let i = 4u * j;
-            w0 += weights4[i] * zj;
-            w1 += weights4[i + 1u] * zj;
-            w2 += weights4[i + 2u] * zj;
-            w3 += weights4[i + 3u] * zj;
-            r0 += weights4[read + i] * zj;
-            r1 += weights4[read + i + 1u] * zj;
-            r2 += weights4[read + i + 2u] * zj;
-            r3 += weights4[read + i + 3u] * zj;
+        if (zj == 0.0) {
+            continue;
+        }
+        for (var unit = 0u; unit < h; unit++) {
+            acc_write[unit] += weights[unit * inputs + j] * zj;
+            acc_read[unit] += weights[read_base + unit * inputs + j] * zj;
         }
     }
-    store_units(0u, voxel, w0, w1, w2, w3);
-    store_units(hidden_count(), voxel, r0, r1, r2, r3);
-}
-
-// ReLU of the H units held in a..d into planes first..first + H of hidden_units.
-fn store_units(first: u32, voxel: u32, a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, d: vec4<f32>) {
-    let n = voxel_count();
-    for (var unit = 0u; unit < hidden_count(); unit++) {
-        var four = d;
-        switch unit / 4u {
-            case 0u: { four = a; }
-            case 1u: { four = b; }
-            case 2u: { four = c; }
-            default: {}
-        }
-        hidden_units[(first + unit) * n + voxel] = max(four[unit % 4u], 0.0);
+    for (var unit = 0u; unit < h; unit++) {
+        hidden_units[unit * n + voxel] = max(acc_write[unit], 0.0);
+        hidden_units[(h + unit) * n + voxel] = max(acc_read[unit], 0.0);
     }
 }
 
@@ -87,7 +66,7 @@ fn store_units(first: u32, voxel: u32, a: vec4<f32>, b: vec4<f32>, c: vec4<f32>,
 fn conv_at(g: u32, voxel: u32) -> f32 {
     let n = voxel_count();
     let h = hidden_count();
-    let base = g * gate_stride() + gate_inputs() * MAX_HIDDEN + MAX_HIDDEN; // w2
+    let base = g * gate_stride() + h * gate_inputs() + h;
     let dims = params.grid_dims.xyz;
     let at = voxel_coords(voxel);
     var acc = weights[base + h * 27u];

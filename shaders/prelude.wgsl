@@ -80,14 +80,13 @@ fn thread_index(wg: vec3<u32>, num_wg: vec3<u32>, local: u32) -> u32 {
 fn voxel_count() -> u32 { return params.grid_dims.w; }
 fn channel_count() -> u32 { return params.channels.x; }
 
-// Layout of Weights::packed(): per gate [w1 transposed ((2C+2) x MAX_HIDDEN, units
-// padded with zeros), b1 (MAX_HIDDEN), w2 (H x 27), b2, zeros to a multiple of 4],
+// Layout of Weights::packed(): per gate [w1 (H x (2C+2)), b1 (H), w2 (H x 27), b2],
 // write gate, read gate, then the optional head.
-const MAX_HIDDEN: u32 = 16u; // memocc_core::weights::MAX_HIDDEN
 fn gate_inputs() -> u32 { return 2u * channel_count() + 2u; }
 fn hidden_count() -> u32 { return params.channels.z; }
 fn gate_stride() -> u32 {
-    return (gate_inputs() * MAX_HIDDEN + MAX_HIDDEN + hidden_count() * 27u + 1u + 3u) & ~3u;
+    let h = hidden_count();
+    return h * gate_inputs() + h + h * 27u + 1u;
 }
 
 // The one place that knows the dense layout (GridSpec::voxel_index): C-order (nx, ny, nz).

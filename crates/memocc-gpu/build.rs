@@ -18,7 +18,6 @@ const CONSTANTS: &[(&str, &str)] = &[
     ("FEATURE_LIMIT", "memocc_core::params::FEATURE_LIMIT"),
     ("UNOBSERVED", "(memocc_core::params::UNOBSERVED as u32)"),
     ("LABELS_PER_WORD", "memocc_core::params::LABELS_PER_WORD"),
-    ("MAX_HIDDEN", "(memocc_core::weights::MAX_HIDDEN as u32)"),
     ("SEM_LABELS", "memocc_core::cpu::SEM_LABELS"),
     ("SEM_PROBS", "memocc_core::cpu::SEM_PROBS"),
     ("SEM_FEATURES", "memocc_core::cpu::SEM_FEATURES"),

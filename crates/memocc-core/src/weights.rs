@@ -348,29 +348,21 @@ impl Weights {
         Ok(())
     }
 
-    /// Floats per gate in `packed()`: (2C+2)*16 + 16 + H*27 + 1, rounded up to a
-    /// multiple of 4 (`gate_stride` in prelude.wgsl).
+    /// Floats per gate in `packed()`: H*(2C+2) + H + H*27 + 1.
     pub fn gate_stride(&self) -> usize {
-        let inputs = 2 * self.channels + 2;
-        (inputs * MAX_HIDDEN + MAX_HIDDEN + self.hidden * 27 + 1).next_multiple_of(4)
+        let (c, h) = (self.channels, self.hidden);
+        h * (2 * c + 2) + h + h * 27 + 1
     }
 
-    /// One flat f32 buffer for the GPU, per gate (gate g starts at `g * gate_stride()`):
-    /// the 1x1x1 weights transposed to input-major with the units padded to
-    /// [`MAX_HIDDEN`] (`w1t[j * 16 + unit] = w1[unit][j]`, zero past H), so the shader
-    /// reads the 16 units of one input as four aligned vec4s; `b1` padded to 16; `w2`;
-    /// `b2`; zeros to a multiple of 4. Then `head.w`, `head.b` if any.
+    /// One flat f32 buffer for the GPU: write gate `[w1, b1, w2, b2]`, read gate in the
+    /// same layout (gate g starts at `g * gate_stride()`), then `head.w`, `head.b` if any.
     pub fn packed(&self) -> Vec<f32> {
-        let inputs = 2 * self.channels + 2;
         let mut out = Vec::with_capacity(2 * self.gate_stride());
         for g in [&self.write_gate, &self.read_gate] {
-            for j in 0..inputs {
-                out.extend((0..MAX_HIDDEN).map(|unit| if unit < self.hidden { g.w1[unit * inputs + j] } else { 0.0 }));
-            }
-            out.extend((0..MAX_HIDDEN).map(|unit| g.b1.get(unit).copied().unwrap_or(0.0)));
+            out.extend(&g.w1);
+            out.extend(&g.b1);
             out.extend(&g.w2);
             out.push(g.b2);
-            out.resize(out.len().next_multiple_of(4), 0.0);
         }
         if let Some(head) = &self.head {
             out.extend(&head.w);

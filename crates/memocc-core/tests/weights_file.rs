@@ -458,37 +458,29 @@ fn load_missing_file_names_path() {
 
 #[test]
 fn packed_layout() {
-    // Per gate: w1 transposed to input-major with 16 (padded) units per input, b1 padded
-    // to 16, w2, b2, zeros to a multiple of 4.
-    let (c, h) = (82usize, 8usize);
+    let (c, h) = (82, 8);
     let w = Weights::prior(c);
-    let inputs = 2 * c + 2;
-    let stride = (inputs * 16 + 16 + h * 27 + 1).next_multiple_of(4);
+    let stride = h * (2 * c + 2) + h + h * 27 + 1;
     assert_eq!(w.gate_stride(), stride);
     let p = w.packed();
     assert_eq!(p.len(), 2 * stride);
-    let w2 = inputs * 16 + 16; // start of w2 within a gate
-    let g = &w.write_gate;
-    assert_eq!(p[(2 * c + 1) * 16], g.w1[2 * c + 1], "unit 0 of input 2C+1");
-    assert_eq!((p[(2 * c + 1) * 16], p[w2 + 13], p[w2 + h * 27]), (1.0, -4.0, 2.0));
-    assert_eq!((p[stride + (2 * c + 1) * 16], p[stride + w2 + 13], p[stride + w2 + h * 27]), (1.0, 5.0, -3.0));
+    let w2 = h * (2 * c + 2) + h; // start of w2 within a gate
+    assert_eq!((p[2 * c + 1], p[w2 + 13], p[stride - 1]), (1.0, -4.0, 2.0));
+    assert_eq!((p[stride + 2 * c + 1], p[stride + w2 + 13], p[2 * stride - 1]), (1.0, 5.0, -3.0));
     assert_eq!(p.iter().filter(|v| **v != 0.0).count(), 6);
 
     let w = random_weights(5, 3, 4, 20);
-    let (c, h) = (5usize, 3usize);
-    let inputs = 2 * c + 2;
+    let (c, h) = (5, 3);
     let stride = w.gate_stride();
-    assert_eq!(stride, (inputs * 16 + 16 + h * 27 + 1).next_multiple_of(4));
+    assert_eq!(stride, h * 12 + h + h * 27 + 1);
     let p = w.packed();
     assert_eq!(p.len(), 2 * stride + 4 * c + 4);
     let g = &w.read_gate;
-    assert_eq!(p[stride + 7 * 16 + 2], g.w1[2 * inputs + 7], "unit 2 of input 7");
-    assert_eq!(p[stride + 7 * 16 + h], 0.0, "units past H are zero");
-    assert_eq!(p[stride + inputs * 16 + 1], g.b1[1]);
-    assert_eq!(p[stride + inputs * 16 + h], 0.0);
-    assert_eq!(p[stride + inputs * 16 + 16 + 27 + 4], g.w2[27 + 4]);
-    assert_eq!(p[stride + inputs * 16 + 16 + h * 27], g.b2);
-    assert_eq!(p[inputs * 16 + 16 + h * 27], w.write_gate.b2);
+    assert_eq!(p[stride + 2 * 12 + 7], g.w1[2 * 12 + 7]);
+    assert_eq!(p[stride + h * 12 + 1], g.b1[1]);
+    assert_eq!(p[stride + h * 12 + h + 27 + 4], g.w2[27 + 4]);
+    assert_eq!(p[2 * stride - 1], g.b2);
+    assert_eq!(p[stride - 1], w.write_gate.b2);
     let head = w.head.as_ref().unwrap();
     assert_eq!(p[2 * stride + 3 * c + 2], head.w[3 * c + 2]);
     assert_eq!(p[2 * stride + 4 * c + 3], head.b[3]);

@@ -314,7 +314,7 @@ impl GpuMapper {
             Stage::Lift => (PassId::Lift, lift::main::Bindings { params, depth, labels, values, hits, obs, surface: &self.surface }.in_order().to_vec()),
             Stage::ProjectVote => (PassId::ProjectVote, project_vote::main::Bindings { params, depth, labels, values, obs }.in_order().to_vec()),
             Stage::GatesHidden => {
-                let bindings = gates::hidden::Bindings { params, weights4: weights, obs, memory, confidence, hidden_units: &self.hidden };
+                let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden };
                 (PassId::GatesHidden, bindings.in_order().to_vec())
             }
             Stage::GatesConv => {
