@@ -98,6 +98,7 @@ fn frame(pose: Pose, depth: Vec<f32>, color_width: Option<u32>) -> Frame {
         width,
         height: H,
         intrinsics: K,
+        color_from_depth: Pose::IDENTITY,
         rgb: (0..width * H).flat_map(|i| [(i % width * 255 / width) as u8, (i / width * 2) as u8, 77]).collect(),
     });
     Frame { width: W, height: H, intrinsics: K, camera_to_world: pose, depth: Some(depth), semantics: Semantics::None, color }
@@ -121,7 +122,13 @@ fn frames() -> Vec<Frame> {
                 3 => Some(W / 2 + 3),
                 _ => Some(W),
             };
-            frame(pose, depth, color)
+            let mut f = frame(pose, depth, color);
+            if i == 0 {
+                // A colour camera beside the depth camera (3 cm, turned 4 degrees about y).
+                let (s, c) = 4f64.to_radians().sin_cos();
+                f.color.as_mut().unwrap().color_from_depth = Pose([[c, 0.0, s, -0.03], [0.0, 1.0, 0.0, 0.0], [-s, 0.0, c, 0.0], [0.0, 0.0, 0.0, 1.0]]);
+            }
+            f
         })
         .collect()
 }

@@ -47,6 +47,9 @@ pub struct ColorImage {
     pub width: u32,
     pub height: u32,
     pub intrinsics: Intrinsics,
+    /// Depth camera to colour camera (rigid; identity where colour is registered to
+    /// depth, as 7-Scenes is used and most ScanNet exports are).
+    pub color_from_depth: Pose,
     /// RGB, 3 bytes per pixel, row-major.
     pub rgb: Vec<u8>,
 }

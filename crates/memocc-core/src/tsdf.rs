@@ -124,8 +124,7 @@ pub struct TsdfParams {
 
 impl TsdfParams {
     /// The uniform for `frame` over `index`. `stamp` must differ from every earlier
-    /// allocation's (it dedupes the active list); colour extrinsics are the identity
-    /// because `Frame` carries none.
+    /// allocation's (it dedupes the active list).
     pub fn new(config: &TsdfConfig, index: &BrickIndex, frame: &Frame, scene_from_world: &Pose, stamp: u32) -> TsdfParams {
         let scene_from_camera = scene_from_world.mul(&frame.camera_to_world);
         let camera_from_scene = scene_from_camera.rigid_inverse();
@@ -136,7 +135,7 @@ impl TsdfParams {
         };
         let brick = 8.0 * config.voxel;
         let stride = config.alloc_stride.max(1);
-        let color_from_depth = Pose::IDENTITY.rows_f32();
+        let color_from_depth = frame.color.as_ref().map_or(Pose::IDENTITY, |c| c.color_from_depth).rows_f32();
         let registered = frame.color.as_ref().is_some_and(|c| {
             let same_k = [c.intrinsics.fx, c.intrinsics.fy, c.intrinsics.cx, c.intrinsics.cy].map(f32::to_bits) == [k.fx, k.fy, k.cx, k.cy].map(f32::to_bits);
             same_k && (c.width, c.height) == (frame.width, frame.height) && color_from_depth == Pose::IDENTITY.rows_f32()

@@ -111,6 +111,7 @@ fn frame(pose: Pose, depth: Vec<f32>, color: Option<(u32, [u8; 3])>) -> Frame {
         width,
         height: H,
         intrinsics: K,
+        color_from_depth: Pose::IDENTITY,
         rgb: (0..width * H).flat_map(|_| rgb).collect(),
     });
     Frame { width: W, height: H, intrinsics: K, camera_to_world: pose, depth: Some(depth), semantics: Semantics::None, color }
@@ -554,5 +555,33 @@ fn tsdf_integrate_pack_rgb_packs_every_pixel() {
         for (i, c) in bytes.chunks_exact(3).enumerate() {
             assert_eq!(words[i], c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16, "pixel {i} of {n}");
         }
+    }
+}
+
+/// The colour camera's own pose: a colour camera turned away or far to the side sees
+/// none of the voxels, which keep their TSDF and get no colour; beside the depth camera
+/// it colours them.
+#[test]
+fn tsdf_integrate_colour_goes_through_the_colour_extrinsics() {
+    let pose = plane_poses()[0];
+    let depth = render(plane(), &pose);
+    let coloured = |color_from_depth: Pose| {
+        let mut f = frame(pose, depth.clone(), Some((W, [10, 20, 30])));
+        f.color.as_mut().unwrap().color_from_depth = color_from_depth;
+        let mut v = TsdfVolume::new(config()).unwrap();
+        v.integrate(&f, &Pose::IDENTITY).unwrap();
+        let seen = v.layers.weight.iter().filter(|&&w| w > 0.0).count();
+        let with_colour = v.layers.color.iter().filter(|&&c| unpack_color(c).1 > 0).count();
+        (seen, with_colour)
+    };
+    let mut beside = Pose::IDENTITY;
+    beside.0[0][3] = -0.02;
+    let (seen, near) = coloured(beside);
+    assert!(seen > 1000 && near * 10 > seen * 8, "{near} of {seen} voxels coloured by a camera 2 cm aside");
+    let turned = Pose([[-1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]);
+    let mut far = Pose::IDENTITY;
+    far.0[0][3] = 10.0;
+    for other in [turned, far] {
+        assert_eq!(coloured(other), (seen, 0), "{other:?}");
     }
 }

@@ -34,7 +34,7 @@ pub fn read_label_png(path: &Path) -> Result<(u32, u32, Vec<u16>)> {
 
 /// A colour image (JPEG or PNG) as RGB bytes; a truncated or corrupt file is an error
 /// naming it.
-pub fn read_color(path: &Path, intrinsics: memocc_core::Intrinsics) -> Result<memocc_core::ColorImage> {
+pub fn read_color(path: &Path, intrinsics: memocc_core::Intrinsics, color_from_depth: memocc_core::Pose) -> Result<memocc_core::ColorImage> {
     let image = image::ImageReader::open(path)
         .map_err(|source| Error::Io { path: path.into(), source })?
         .with_guessed_format()
@@ -42,7 +42,7 @@ pub fn read_color(path: &Path, intrinsics: memocc_core::Intrinsics) -> Result<me
         .decode()
         .map_err(|source| Error::Image { path: path.into(), source })?
         .into_rgb8();
-    Ok(memocc_core::ColorImage { width: image.width(), height: image.height(), intrinsics, rgb: image.into_raw() })
+    Ok(memocc_core::ColorImage { width: image.width(), height: image.height(), intrinsics, color_from_depth, rgb: image.into_raw() })
 }
 
 /// Intrinsics belong to one image size: a colour image of another size would sample

@@ -26,12 +26,26 @@ fn read_k(path: &Path) -> Result<Intrinsics> {
     Ok(k)
 }
 
+/// A 4x4 camera-to-rig matrix (ScanNet's `extrinsic_*.txt`): finite and rigid, or an
+/// error naming the file.
+fn read_extrinsic(path: &Path) -> Result<Pose> {
+    let v = read_numbers(path, 16)?;
+    let m = matrix(&v);
+    let r = |i: usize, j: usize| m.0[i][j];
+    let orthonormal = (0..3).all(|i| (0..3).all(|j| ((0..3).map(|k| r(i, k) * r(j, k)).sum::<f64>() - (i == j) as u8 as f64).abs() < 1e-3));
+    if v.iter().any(|x| !x.is_finite()) || !orthonormal || m.0[3] != [0.0, 0.0, 0.0, 1.0] {
+        return Err(Error::invalid(path, "an extrinsic must be a rigid 4x4 transform (rotation, translation, last row 0 0 0 1)"));
+    }
+    Ok(m)
+}
+
 fn source(layout: Layout, dir: &Path, intrinsics: Intrinsics, depth_scale: f32, frames: Vec<FrameFiles>) -> FrameFolder {
     FrameFolder {
         layout,
         dir: dir.into(),
         intrinsics,
         color_intrinsics: intrinsics,
+        color_from_depth: Pose::IDENTITY,
         depth_scale,
         frames,
         scene_from_world: Pose::IDENTITY,
@@ -85,6 +99,10 @@ pub fn scannet(dir: &Path) -> Result<FrameFolder> {
         s.scene_from_world = alignment;
     }
     s.color_size = color_size(dir)?;
+    let (color_e, depth_e) = (dir.join("intrinsic/extrinsic_color.txt"), dir.join("intrinsic/extrinsic_depth.txt"));
+    if color_e.exists() && depth_e.exists() {
+        s.color_from_depth = read_extrinsic(&color_e)?.rigid_inverse().mul(&read_extrinsic(&depth_e)?);
+    }
     Ok(s)
 }
 

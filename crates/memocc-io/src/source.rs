@@ -100,6 +100,10 @@ pub struct FrameFolder {
     pub intrinsics: Intrinsics,
     /// Of the colour images (the depth camera's where the layout gives no other).
     pub color_intrinsics: Intrinsics,
+    /// Depth camera to colour camera: ScanNet's `inverse(extrinsic_color) *
+    /// extrinsic_depth` (each a camera-to-rig matrix) where the export has both files,
+    /// else the identity.
+    pub color_from_depth: Pose,
     /// Raw depth units per metre.
     pub depth_scale: f32,
     pub frames: Vec<FrameFiles>,
@@ -206,7 +210,7 @@ impl FrameSource for FrameFolder {
         };
         let color = match &files.color {
             Some(path) if path.exists() => {
-                let mut color = crate::image_files::read_color(path, self.color_intrinsics)?;
+                let mut color = crate::image_files::read_color(path, self.color_intrinsics, self.color_from_depth)?;
                 // Colour with no intrinsics of its own is the depth camera's image size.
                 let size = self.color_size.or((self.color_intrinsics == self.intrinsics).then_some((width, height)));
                 crate::image_files::fit_color_intrinsics(path, &mut color, size)?;

@@ -12,8 +12,8 @@
 //! a scene that changes (nvblox caps its weights for the same reason).
 //!
 //! Colour: the centre in the depth camera goes through `color_from_depth` (the frame's
-//! colour extrinsics; identity where the dataset registers colour to depth, as 7-Scenes
-//! is used in practice and memocc's `Frame` carries no extrinsics today) and the colour
+//! colour extrinsics, `ColorImage::color_from_depth`; identity where the dataset
+//! registers colour to depth, as 7-Scenes is used in practice) and the colour
 //! intrinsics. A projection behind the colour camera or outside the colour image (and
 //! every voxel of a frame without colour, whose colour size is 0 x 0) leaves the colour
 //! untouched while the TSDF is still updated. The colour is a running mean in whole
