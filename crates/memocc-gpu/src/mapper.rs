@@ -334,7 +334,8 @@ impl GpuMapper {
         (pass, self.ctx.pipeline(pass).bind(&self.ctx.device, &buffers))
     }
 
-    /// Record one stage's pass (the bank stage is `record_bank`).
+    /// Record one stage's pass (the bank stage is `record_bank`, the geometry layer's
+    /// frame `fuse_geometry`).
     fn record(&self, stage: Stage, encoder: &mut wgpu::CommandEncoder, timer: Option<&mut PassTimer>) {
         if stage == Stage::Surface {
             let geometry = self.geometry.as_ref().expect("scheduled with a TSDF");
