@@ -60,7 +60,7 @@ pub fn run(args: Args) -> Result<()> {
     let modes: Vec<FusionMode> = args.fusion.split(',').map(|m| m.trim().parse()).collect::<Result<_, _>>()?;
     let geometries: Vec<String> = args.geometry.split(',').map(|g| g.trim().to_string()).collect();
     for g in &geometries {
-        crate::engine::geometry(g, None, 1.0)?;
+        crate::engine::geometry(g, None, 1.0)?; // refuse a bad name before decoding anything
     }
     let backend = Backend::pick(args.backend.as_deref())?;
     let classes = ClassList::embodiedscan();

@@ -1,6 +1,6 @@
 //! Configurations and frames that cannot work are refused before anything runs.
 
-use memocc_core::{CpuMapper, Frame, GridSpec, Intrinsics, LiftMode, MapperConfig, Pose, Semantics, Weights};
+use memocc_core::{CpuMapper, Frame, FusionMode, Geometry, GridSpec, Intrinsics, LiftMode, MapperConfig, Pose, Semantics, Weights};
 
 fn config() -> MapperConfig {
     MapperConfig::new(GridSpec { min: [0.0; 3], voxel: 0.5, dims: [4, 4, 4] }, 3, Weights::prior(5))
@@ -33,6 +33,29 @@ fn bad_configurations_are_refused() {
     refused(c, "at least 1");
     refused(MapperConfig::new(config().grid, 3, Weights::prior(6)), "C = 6");
     CpuMapper::new(config()).unwrap();
+}
+
+#[test]
+fn tsdf_geometries_that_cannot_work_are_refused() {
+    let tsdf = |c: &mut MapperConfig| c.geometry = Geometry::tsdf_for(c.grid.voxel);
+    let mut c = config();
+    tsdf(&mut c);
+    c.lift = LiftMode::Ray;
+    refused(c, "ray lift");
+    let mut c = config();
+    tsdf(&mut c);
+    c.fusion = FusionMode::ProjectVote;
+    refused(c, "project-vote");
+    let mut c = config();
+    c.geometry = Geometry::Tsdf { voxel: 0.6, trunc: 2.0 };
+    refused(c, "TSDF voxel 0.6");
+    let mut c = config();
+    c.geometry = Geometry::Tsdf { voxel: 0.1, trunc: 0.01 };
+    refused(c, "trunc");
+    let mut c = config();
+    tsdf(&mut c);
+    assert_eq!(c.geometry, Geometry::Tsdf { voxel: 0.125, trunc: 0.5 });
+    CpuMapper::new(c).unwrap();
 }
 
 #[test]
