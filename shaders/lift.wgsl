@@ -1,15 +1,17 @@
 // Pass 2, per voxel (CPU twin: memocc_core::cpu::lift): the observation x (C channels),
 // visibility v and weight w (depth points behind a surface observation, else 1 where
-// seen), written as (C + 2) x N planes: x, then v, then w.
+// seen), written as (C + 2) x N planes: x, then v, then w. The host clears `obs` before
+// the pass, so a voxel writes only what is not zero (on lavapipe each store is a loop
+// over the lanes: zeroing C + 2 planes per voxel was most of the pass).
 // Depth mode: hits make a surface observation (even where the centre projects off the
 // image): each channel's share, or the mean feature. Else the centre is projected: free
 // (one-hot free; zero features) when more than mu in front of the measured depth,
 // unseen otherwise. With the TSDF geometry (params.geometry.x), `surface` marks the
 // voxels the fused TSDF's zero level set passes through (tsdf_surface.wgsl): a marked
 // voxel (its centre behind the surface, or params.geometry.y crossings) is a surface
-// observation from its hits, else from the pixel its centre projects
-// to when the depth there is within mu of it; an unmarked one is never a surface, and
-// free wherever its centre is in front of the depth.
+// observation from its hits, else from the pixel its centre projects to when the
+// depth there is within mu of it; an unmarked one is never a surface, and free wherever
+// its centre is in front of the depth.
 // Ray mode: the frustum sees its pixel's labels, probs or features.
 
 @group(0) @binding(1) var<storage, read> depth: array<f32>;
@@ -53,9 +55,6 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     }
     let c = channel_count();
     let kind = params.image.z;
-    for (var ch = 0u; ch <= c + 1u; ch++) {
-        obs[ch * n + voxel] = 0.0;
-    }
     if (params.image.w != 0u) {
         let proj = project_voxel(voxel, true);
         if (proj.pixel >= 0) {

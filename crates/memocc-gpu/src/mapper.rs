@@ -344,8 +344,10 @@ impl GpuMapper {
         }
         let inputs = self.inputs.as_ref().expect("upload() runs before record()");
         let (_, pass, group) = inputs.groups.iter().find(|g| g.0 == stage).expect("every scheduled stage is bound");
-        if stage == Stage::Splat {
-            encoder.clear_buffer(&self.hits, 0, None);
+        match stage {
+            Stage::Splat => encoder.clear_buffer(&self.hits, 0, None),
+            Stage::Lift => encoder.clear_buffer(&self.obs, 0, None),
+            _ => {}
         }
         let pipeline = self.ctx.pipeline(*pass);
         let n = self.config.grid.voxel_count();
