@@ -28,12 +28,34 @@ fn gate_input(voxel: u32, j: u32) -> f32 {
     return clamp(confidence[voxel] / params.memory.x, 0.0, 1.0);
 }
 
+// Whether the frame sees the voxel or one of its 26 neighbours: only those hidden units
+// are read (conv skips unseen voxels, and a seen voxel reads its 3x3x3 neighbourhood).
+// The host clears hidden_units, so the others stay zero, as in the twin.
+fn near_seen(voxel: u32) -> bool {
+    let n = voxel_count();
+    let v = channel_count() * n;
+    let dims = params.grid_dims.xyz;
+    let at = voxel_coords(voxel);
+    var seen = false;
+    for (var kd = 0u; kd < 3u; kd++) {
+        for (var kh = 0u; kh < 3u; kh++) {
+            for (var kw = 0u; kw < 3u; kw++) {
+                let nb = at + vec3<u32>(kd, kh, kw) - vec3<u32>(1u);
+                if (all(nb < dims)) {
+                    seen = seen || obs[v + voxel_index(nb)] != 0.0;
+                }
+            }
+        }
+    }
+    return seen;
+}
+
 @compute @workgroup_size(WG)
 fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
           @builtin(local_invocation_index) local: u32) {
     let voxel = thread_index(wg, num_wg, local);
     let n = voxel_count();
-    if (voxel >= n) {
+    if (voxel >= n || !near_seen(voxel)) {
         return;
     }
     let h = hidden_count();

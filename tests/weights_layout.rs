@@ -58,7 +58,7 @@ fn first_layer_reads_x_v_h_rho_in_that_order() {
         mapper.load_state(state.clone()).unwrap();
         mapper.integrate(&frame).unwrap();
         let inter = mapper.read_intermediates().unwrap();
-        let mut surfaces = 0;
+        let (mut surfaces, mut computed) = (0, 0);
         for voxel in 0..n {
             let x: Vec<f32> = (0..C).map(|k| inter.obs[k * n + voxel]).collect();
             let mixed = x[1..].iter().filter(|&&e| e > 0.0).count() >= 2;
@@ -67,13 +67,24 @@ fn first_layer_reads_x_v_h_rho_in_that_order() {
             z.push(inter.obs[C * n + voxel]); // v
             z.extend((0..C).map(|k| state.memory[k * n + voxel])); // h
             z.push(0.5); // rho = c / tau
+            // Only voxels with a seen voxel in their 3x3x3 neighbourhood are computed (the
+            // 3x3x3 layer reads nothing else); the rest stay zero.
+            let g = Room::grid();
+            let [ix, iy, iz] = g.voxel_coords(voxel);
+            let near_seen = (0..27u32).any(|t| {
+                let (x, y, z) = ((ix + t / 9).wrapping_sub(1), (iy + (t / 3) % 3).wrapping_sub(1), (iz + t % 3).wrapping_sub(1));
+                x < g.dims[0] && y < g.dims[1] && z < g.dims[2] && inter.obs[C * n + g.voxel_index(x, y, z)] != 0.0
+            });
+            computed += near_seen as usize;
             for unit in 0..H {
-                let want = (b1[unit] + (0..INPUTS).map(|j| w1[unit * INPUTS + j] * z[j]).sum::<f32>()).max(0.0);
+                let full = (b1[unit] + (0..INPUTS).map(|j| w1[unit * INPUTS + j] * z[j]).sum::<f32>()).max(0.0);
+                let want = if near_seen { full } else { 0.0 };
                 let got = inter.hidden[unit * n + voxel];
                 assert!((got - want).abs() < 1e-5, "{}: hidden unit {unit} at voxel {voxel} is {got}, the [x, v, h, rho] layout gives {want}", mapper.backend());
             }
         }
         assert!(surfaces >= 10, "{}: the frame must see voxels holding several classes, saw {surfaces}", mapper.backend());
+        assert!(computed > 100 && computed < n, "{}: {computed} of {n} voxels near the seen ones", mapper.backend());
     }
 }
 

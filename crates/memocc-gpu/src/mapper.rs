@@ -347,6 +347,7 @@ impl GpuMapper {
         match stage {
             Stage::Splat => encoder.clear_buffer(&self.hits, 0, None),
             Stage::Lift => encoder.clear_buffer(&self.obs, 0, None),
+            Stage::GatesHidden => encoder.clear_buffer(&self.hidden, 0, None),
             _ => {}
         }
         let pipeline = self.ctx.pipeline(*pass);

@@ -25,7 +25,20 @@ fn gate_input(p: &PassParams, obs: &[f32], memory: &[f32], confidence: &[f32], v
     }
 }
 
-/// The 1x1x1 layer and ReLU of both gates: 2H x N channel-major, write gate's H first.
+/// Whether the frame sees the voxel or one of its 26 neighbours (`near_seen` in the
+/// shader): only those hidden units are ever read, by the 3x3x3 layer of a seen voxel.
+fn near_seen(p: &PassParams, obs: &[f32], voxel: usize) -> bool {
+    let (n, c) = (p.voxel_count(), p.channels());
+    let grid = p.grid();
+    let [ix, iy, iz] = grid.voxel_coords(voxel);
+    (0..27u32).any(|t| {
+        let (x, y, z) = ((ix + t / 9).wrapping_sub(1), (iy + (t / 3) % 3).wrapping_sub(1), (iz + t % 3).wrapping_sub(1));
+        x < grid.dims[0] && y < grid.dims[1] && z < grid.dims[2] && obs[c * n + grid.voxel_index(x, y, z)] != 0.0
+    })
+}
+
+/// The 1x1x1 layer and ReLU of both gates: 2H x N channel-major, write gate's H first;
+/// zero where no voxel of the 3x3x3 neighbourhood is seen (nothing reads those).
 /// Voxels run in parallel (rayon), each as one invocation of the shader.
 pub fn hidden(p: &PassParams, weights: &Weights, obs: &[f32], memory: &[f32], confidence: &[f32]) -> Vec<f32> {
     let (n, c, h) = (p.voxel_count(), p.channels(), p.hidden());
@@ -34,6 +47,9 @@ pub fn hidden(p: &PassParams, weights: &Weights, obs: &[f32], memory: &[f32], co
         .into_par_iter()
         .map(|voxel| {
             let mut units = [0.0f32; 2 * MAX_HIDDEN];
+            if !near_seen(p, obs, voxel) {
+                return units;
+            }
             let z: Vec<f32> = (0..inputs).map(|j| gate_input(p, obs, memory, confidence, voxel, j)).collect();
             for (g, gate) in [&weights.write_gate, &weights.read_gate].into_iter().enumerate() {
                 for unit in 0..h {
