@@ -11,8 +11,17 @@
 @group(0) @binding(3) var<storage, read> confidence: array<f32>;
 @group(0) @binding(4) var<storage, read> aux: array<f32>;
 @group(0) @binding(5) var<storage, read_write> labels: array<u32>; // packed, see above
+@group(0) @binding(6) var<storage, read> memory: array<f32>;
+@group(0) @binding(7) var<storage, read> obs: array<f32>;
+
+// r: the readout where the frame saw the voxel, else its memory (fuse left the readout
+// unwritten there, the memory equal to it; memocc_core::cpu::decode).
+var<private> from_memory: bool;
 
 fn r_at(k: u32, voxel: u32) -> f32 {
+    if (from_memory) {
+        return memory[k * voxel_count() + voxel];
+    }
     return readout[k * voxel_count() + voxel];
 }
 
@@ -75,6 +84,7 @@ fn decode_voxel(voxel: u32) -> u32 {
     if (!(confidence[voxel] > 0.0)) {
         return UNOBSERVED;
     }
+    from_memory = skips_unseen(params.channels.w) && obs[channel_count() * voxel_count() + voxel] == 0.0;
     if (params.memory.z != 0.0) {
         return decode_head(voxel);
     }

@@ -112,6 +112,11 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let c = channel_count();
     let mode = params.channels.w;
     let v = obs[c * n + voxel];
+    // memocc_core::cpu::fuse::skips_unseen: an unseen voxel keeps its state and reads its
+    // memory in decode (the host cleared the readout).
+    if (v == 0.0 && skips_unseen(mode)) {
+        return;
+    }
     let c_prev = confidence[voxel];
     switch mode {
         case MODE_NO_MEMORY: {

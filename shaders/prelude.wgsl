@@ -44,6 +44,11 @@ const MODE_LOGODDS: u32 = 10u;
 
 const WG: u32 = 64u; // memocc_core::params::WORKGROUP_SIZE
 
+// memocc_core::cpu::fuse::skips_unseen: modes that leave an unseen voxel alone.
+fn skips_unseen(mode: u32) -> bool {
+    return mode != MODE_NO_MEMORY && mode != MODE_WINDOW;
+}
+
 // Geometry codes: memocc_core::Geometry::code.
 const GEOMETRY_HITS: u32 = 0u;
 const GEOMETRY_TSDF: u32 = 1u;

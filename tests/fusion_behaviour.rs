@@ -177,9 +177,12 @@ fn prior_gates_follow_confidence_and_no_confidence_ignores_it() {
 
 #[test]
 fn write_only_reads_the_memory() {
-    each_frame(FusionMode::SmecWriteOnly, 4, |name, t, _, _, after, inter| {
+    // Where the frame sees a voxel; elsewhere fuse leaves the readout unwritten (zero)
+    // and decode reads the memory itself (cpu::fuse::skips_unseen).
+    each_frame(FusionMode::SmecWriteOnly, 4, |name, t, obs, _, after, inter| {
         for i in 0..C * N {
-            assert!(close(inter.readout[i], after.state.memory[i]), "{name} frame {t}: readout {i} is not h_t");
+            let want = if obs[C * N + i % N] != 0.0 { after.state.memory[i] } else { 0.0 };
+            assert!(close(inter.readout[i], want), "{name} frame {t}: readout {i} is not h_t where seen, 0 elsewhere");
         }
     });
 }

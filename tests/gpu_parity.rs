@@ -219,7 +219,7 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             assert_close(&pass("fuse window ring"), &after.ring, &state.ring, n, TOL, TOL);
         }
         if checks.contains(&Check::Decode) {
-            let words = cpu::decode::decode(&p, config.weights.head.as_ref(), &got.readout, &after.confidence, &after.aux);
+            let words = cpu::decode::decode(&p, config.weights.head.as_ref(), &got.readout, &after.memory, &got.obs, &after.confidence, &after.aux);
             assert_equal(&pass("decode"), &gpu.read_labels().unwrap(), &cpu::decode::unpack_labels(&words, n));
         }
         cover(&p, &depth, &got.obs, &mut cov);

@@ -109,7 +109,7 @@ impl CpuMapper {
                 Stage::Fuse => last.readout = cpu::fuse::fuse(&p, &last.obs, &last.gates, &mut self.state),
                 Stage::Decode => {
                     let head = self.config.weights.head.as_ref();
-                    self.labels = cpu::decode::decode(&p, head, &last.readout, &self.state.confidence, &self.state.aux);
+                    self.labels = cpu::decode::decode(&p, head, &last.readout, &self.state.memory, &last.obs, &self.state.confidence, &self.state.aux);
                 }
             }
             times.record(stage, lap());

@@ -326,7 +326,7 @@ impl GpuMapper {
                 (PassId::Fuse, fuse::main::Bindings { params, obs, gates, memory, confidence, aux, ring, readout }.in_order().to_vec())
             }
             Stage::Decode => {
-                let bindings = decode::main::Bindings { params, weights, readout: &self.readout, confidence, aux: &self.aux, labels: &self.labels };
+                let bindings = decode::main::Bindings { params, weights, readout: &self.readout, confidence, aux: &self.aux, labels: &self.labels, memory, obs };
                 (PassId::Decode, bindings.in_order().to_vec())
             }
             Stage::Bank | Stage::Tsdf | Stage::Surface => unreachable!("bound by bank_passes and GpuTsdf"),
@@ -348,6 +348,7 @@ impl GpuMapper {
             Stage::Splat => encoder.clear_buffer(&self.hits, 0, None),
             Stage::Lift => encoder.clear_buffer(&self.obs, 0, None),
             Stage::GatesHidden => encoder.clear_buffer(&self.hidden, 0, None),
+            Stage::Fuse => encoder.clear_buffer(&self.readout, 0, None),
             _ => {}
         }
         let pipeline = self.ctx.pipeline(*pass);

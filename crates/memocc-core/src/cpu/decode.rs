@@ -1,5 +1,6 @@
 //! CPU twin of shaders/decode.wgsl.
 
+use super::fuse::skips_unseen;
 use crate::params::{label_words, mode, PassParams, LABELS_PER_WORD, UNOBSERVED};
 use crate::weights::Head;
 
@@ -12,11 +13,15 @@ use crate::weights::Head;
 /// the strongest class, K + 1 when no class has evidence. `bayes` holds log-scores, so
 /// it takes the plain argmax over every channel.
 ///
+/// r is the readout where the frame saw the voxel, else the memory, which fuse left equal
+/// to it without writing the readout (`fuse::skips_unseen`); `obs` gives v.
+///
 /// The labels come packed four to a u32, voxel i in byte i % 4 (least significant
 /// first), as the shader writes them; [`unpack_labels`] gives one byte per voxel.
-pub fn decode(p: &PassParams, head: Option<&Head>, readout: &[f32], confidence: &[f32], aux: &[f32]) -> Vec<u32> {
+pub fn decode(p: &PassParams, head: Option<&Head>, readout: &[f32], memory: &[f32], obs: &[f32], confidence: &[f32], aux: &[f32]) -> Vec<u32> {
     let (n, c, k) = (p.voxel_count(), p.channels(), p.classes());
-    let r = |voxel: usize, ch: usize| readout[ch * n + voxel];
+    let skips = skips_unseen(p.mode());
+    let r = |voxel: usize, ch: usize| if skips && obs[c * n + voxel] == 0.0 { memory[ch * n + voxel] } else { readout[ch * n + voxel] };
     let labels: Vec<u32> = (0..n)
         .map(|voxel| {
             if !(confidence[voxel] > 0.0) {

@@ -33,7 +33,16 @@ impl MemoryState {
     }
 }
 
-/// Update the state in place and return the readout r (C x N) that decode reads.
+/// Whether a voxel the frame does not see (v = 0) is left alone in `mode`: its memory,
+/// confidence and log-odds do not change and its readout equals its memory, so fuse
+/// skips it (readout stays 0) and decode reads its memory (`decode_source`). Not
+/// `smec-no-memory` (its confidence is this frame's v) nor `window:N` (its ring moves).
+pub fn skips_unseen(fusion_mode: u32) -> bool {
+    !matches!(fusion_mode, mode::NO_MEMORY | mode::WINDOW)
+}
+
+/// Update the state in place and return the readout r (C x N) that decode reads; zero
+/// at the voxels [`skips_unseen`] leaves alone.
 /// (paper eqs. 3-5): `h = v (alpha x + (1 - alpha) h') + (1 - v) h'`,
 /// `y = (1 - beta) x + beta h'`, `c = clamp(c' + v, 0, c_max)`, and the readout
 /// `r = v y + (1 - v) h`: eq. 4 alone would read every voxel the frame does not see as
@@ -45,6 +54,9 @@ pub fn fuse(p: &PassParams, obs: &[f32], gates: &[f32], state: &mut MemoryState)
     let mut readout = vec![0.0f32; c * n];
     for voxel in 0..n {
         let v = obs[c * n + voxel];
+        if v == 0.0 && skips_unseen(m) {
+            continue;
+        }
         let c_prev = state.confidence[voxel];
         let x = |k: usize| obs[k * n + voxel];
         match m {
