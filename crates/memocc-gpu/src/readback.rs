@@ -105,6 +105,21 @@ impl Drop for PendingRead {
     }
 }
 
+/// Map all of `staging` (MAP_READ) once `submission` is done and take its bytes: for a
+/// caller that filled its own staging buffer in a submission it needs back at once.
+pub(crate) fn wait_mapped(ctx: &Context, what: &'static str, staging: &wgpu::Buffer, submission: wgpu::SubmissionIndex) -> Result<Vec<u8>> {
+    let (sender, mapped) = mpsc::channel();
+    staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+        let _ = sender.send(r);
+    });
+    ctx.device.poll(wgpu::PollType::Wait { submission_index: Some(submission), timeout: Some(crate::POLL_TIMEOUT) })?;
+    let failed = |detail: String| Error::Readback { what, detail };
+    mapped.recv_timeout(crate::POLL_TIMEOUT).map_err(|e| failed(e.to_string()))?.map_err(|e| failed(e.to_string()))?;
+    let bytes = staging.slice(..).get_mapped_range().map_err(|e| failed(e.to_string()))?.to_vec();
+    staging.unmap();
+    Ok(bytes)
+}
+
 /// Copy `len` elements of `buffer` back to the host and wait for them.
 pub(crate) fn read<T: bytemuck::Pod>(ctx: &Context, what: &'static str, buffer: &wgpu::Buffer, len: usize) -> Result<Vec<T>> {
     let size = (len * std::mem::size_of::<T>()) as u64;

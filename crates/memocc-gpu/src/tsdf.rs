@@ -34,7 +34,7 @@ use memocc_core::{Frame, Pose};
 
 use crate::buffers::{storage, storage_init, uniform, STORAGE};
 use crate::passes::{shaders, PassId};
-use crate::readback::read;
+use crate::readback::{read, wait_mapped};
 use crate::timer::PassTimer;
 use crate::{Context, Error, Result};
 
@@ -154,16 +154,7 @@ fn indirect_buffer(ctx: &Context) -> wgpu::Buffer {
 
 /// Map the state's staging copy once `submission` is done and take its words.
 fn read_state(ctx: &Context, staging: &wgpu::Buffer, submission: wgpu::SubmissionIndex) -> Result<Vec<u32>> {
-    let (sender, mapped) = std::sync::mpsc::channel();
-    staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-        let _ = sender.send(r);
-    });
-    ctx.device.poll(wgpu::PollType::Wait { submission_index: Some(submission), timeout: Some(crate::POLL_TIMEOUT) })?;
-    let failed = |detail: String| Error::Readback { what: "tsdf state", detail };
-    mapped.recv_timeout(crate::POLL_TIMEOUT).map_err(|e| failed(e.to_string()))?.map_err(|e| failed(e.to_string()))?;
-    let words = bytemuck::pod_collect_to_vec(&staging.slice(..).get_mapped_range().map_err(|e| failed(e.to_string()))?);
-    staging.unmap();
-    Ok(words)
+    Ok(bytemuck::pod_collect_to_vec(&wait_mapped(ctx, "tsdf state", staging, submission)?))
 }
 
 impl GpuTsdf {

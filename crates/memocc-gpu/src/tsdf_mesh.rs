@@ -21,7 +21,7 @@ use crate::buffers::{storage, storage_init, STORAGE};
 use crate::passes::{shaders, PassId};
 use crate::readback::read;
 use crate::tsdf::GpuTsdf;
-use crate::{Context, Error, Result};
+use crate::{Context, Result};
 
 /// Output estimate per brick: a brick of the 7-Scenes meshes holds about 30 vertices
 /// and 50 triangles at 2 to 5 cm, so a rerun is rare and the outputs stay small.
@@ -258,14 +258,7 @@ fn read_all<const N: usize>(ctx: &Context, parts: [(&wgpu::Buffer, usize); N]) -
         at += 4 * n as u64;
     }
     let submission = ctx.queue.submit([encoder.finish()]);
-    let (sender, mapped) = std::sync::mpsc::channel();
-    staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-        let _ = sender.send(r);
-    });
-    ctx.device.poll(wgpu::PollType::Wait { submission_index: Some(submission), timeout: Some(crate::POLL_TIMEOUT) })?;
-    let failed = |detail: String| Error::Readback { what: "mesh", detail };
-    mapped.recv_timeout(crate::POLL_TIMEOUT).map_err(|e| failed(e.to_string()))?.map_err(|e| failed(e.to_string()))?;
-    let bytes = staging.slice(..).get_mapped_range().map_err(|e| failed(e.to_string()))?.to_vec();
+    let bytes = crate::readback::wait_mapped(ctx, "mesh", &staging, submission)?;
     let mut at = 0;
     Ok(parts.map(|(_, n)| {
         let part = bytes[at..at + 4 * n].to_vec();
