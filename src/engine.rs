@@ -66,7 +66,7 @@ pub fn geometry(name: &str, tsdf_voxel: Option<f32>, voxel: f32) -> Result<Geome
     Ok(match (name, tsdf_voxel) {
         ("hits", _) => Geometry::Hits,
         ("tsdf", None) => Geometry::tsdf_for(voxel),
-        ("tsdf", Some(v)) => Geometry::Tsdf { voxel: v, trunc: Geometry::TRUNC_VOXELS * v },
+        ("tsdf", Some(v)) => Geometry::tsdf_of(v),
         (other, _) => bail!("--geometry {other}: expected tsdf or hits"),
     })
 }

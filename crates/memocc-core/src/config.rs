@@ -31,11 +31,14 @@ impl Geometry {
     /// Default TSDF truncation in TSDF voxels (nvblox's default).
     pub const TRUNC_VOXELS: f32 = 4.0;
 
-    /// The TSDF for semantic voxels of `voxel` metres: a quarter of the voxel, truncation
-    /// four TSDF voxels.
+    /// The TSDF for semantic voxels of `voxel` metres: a quarter of the voxel.
     pub fn tsdf_for(voxel: f32) -> Geometry {
-        let tsdf = voxel / Self::TSDF_PER_VOXEL as f32;
-        Geometry::Tsdf { voxel: tsdf, trunc: Self::TRUNC_VOXELS * tsdf }
+        Self::tsdf_of(voxel / Self::TSDF_PER_VOXEL as f32)
+    }
+
+    /// A TSDF of `voxel` metres with the default truncation, four TSDF voxels.
+    pub fn tsdf_of(voxel: f32) -> Geometry {
+        Geometry::Tsdf { voxel, trunc: Self::TRUNC_VOXELS * voxel }
     }
 
     /// The pass-parameter code (`PassParams::geometry`, GEOMETRY_* in the shaders).
