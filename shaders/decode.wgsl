@@ -1,5 +1,9 @@
-// Pass 5, per word of LABELS_PER_WORD voxels (CPU twin: memocc_core::cpu::decode): the
-// label of each voxel: 0 free, 1..K a class, K+1 occupied with unknown class, 255 never
+// Pass 5, per voxel of the active bricks that the frame sees (every voxel of them when
+// params.geometry.z asks for every brick) (CPU twin: memocc_core::cpu::decode): the
+// label of the voxel, written into its byte with two atomics (a word's four voxels may
+// lie in two bricks). A voxel not seen reads its memory, which the frame does not change:
+// `settle` decoded it from there at the start of the frame if the frame before saw it,
+// and its label stands since. Labels: 0 free, 1..K a class, K+1 occupied with unknown class, 255 never
 // observed (c = 0), as bytes packed four to a u32 (voxel i in byte i % 4, little end
 // first), so a readback moves a byte per voxel and the buffer reads as u8 on the host.
 // With a head: argmax of Conv3d(C -> K+1, 1x1x1)(r). Without: occupied when occupied
@@ -10,9 +14,10 @@
 @group(0) @binding(2) var<storage, read> readout: array<f32>;
 @group(0) @binding(3) var<storage, read> confidence: array<f32>;
 @group(0) @binding(4) var<storage, read> aux: array<f32>;
-@group(0) @binding(5) var<storage, read_write> labels: array<u32>; // packed, see above
+@group(0) @binding(5) var<storage, read_write> labels: array<atomic<u32>>; // packed, see above
 @group(0) @binding(6) var<storage, read> memory: array<f32>;
 @group(0) @binding(7) var<storage, read> obs: array<f32>;
+@group(0) @binding(8) var<storage, read> lists: array<u32>;
 
 // r: the readout where the frame saw the voxel, else its memory (fuse left the readout
 // unwritten there, the memory equal to it; memocc_core::cpu::decode).
@@ -80,28 +85,61 @@ fn decode_evidence(voxel: u32) -> u32 {
     return best;
 }
 
-fn decode_voxel(voxel: u32) -> u32 {
+// The label of a voxel from its readout, or from its memory when `memory_source`.
+fn decode_voxel(voxel: u32, memory_source: bool) -> u32 {
     if (!(confidence[voxel] > 0.0)) {
         return UNOBSERVED;
     }
-    from_memory = skips_unseen(params.channels.w) && obs[channel_count() * voxel_count() + voxel] == 0.0;
+    from_memory = memory_source;
     if (params.memory.z != 0.0) {
         return decode_head(voxel);
     }
     return decode_evidence(voxel);
 }
 
+fn write_label(voxel: u32, label: u32) {
+    let shift = 8u * (voxel % LABELS_PER_WORD);
+    let word = voxel / LABELS_PER_WORD;
+    atomicAnd(&labels[word], ~(0xFFu << shift));
+    atomicOr(&labels[word], label << shift);
+}
+
+// The voxel of invocation t over the active list, NO_VOXEL past it.
+fn listed_voxel(t: u32) -> u32 {
+    if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
+        return NO_VOXEL;
+    }
+    return brick_voxel(lists[LISTS_HEADER + t / BRICK_VOXELS], t % BRICK_VOXELS);
+}
+
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
-    let word = thread_index(wg, num_wg, local);
-    let first = word * LABELS_PER_WORD;
-    if (first >= voxel_count()) {
+    let voxel = listed_voxel(thread_index(wg, num_wg, local));
+    if (voxel == NO_VOXEL) {
         return;
     }
-    var packed = 0u;
-    for (var i = 0u; i < LABELS_PER_WORD && first + i < voxel_count(); i++) {
-        packed |= decode_voxel(first + i) << (8u * i);
+    let seen = obs[channel_count() * voxel_count() + voxel] != 0.0;
+    if (params.geometry.z == 0u && !seen) {
+        return;
     }
-    labels[word] = packed;
+    write_label(voxel, decode_voxel(voxel, skips_unseen(params.channels.w) && !seen));
+}
+
+// Before active_bricks.wgsl's reset, over the previous frame's active bricks (the lists
+// still hold them): a voxel that frame saw has the label of its readout; unless this
+// frame sees it again its label is its memory's, as the dense schedule decodes it, so
+// decode it from memory now (this frame leaves its memory alone; a voxel seen again is
+// decoded at the end of the frame). Not needed when every voxel is decoded anyway.
+@compute @workgroup_size(WG)
+fn settle(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
+          @builtin(local_invocation_index) local: u32) {
+    if (params.geometry.z != 0u || !skips_unseen(params.channels.w)) {
+        return;
+    }
+    let voxel = listed_voxel(thread_index(wg, num_wg, local));
+    if (voxel == NO_VOXEL || obs[channel_count() * voxel_count() + voxel] == 0.0) {
+        return;
+    }
+    write_label(voxel, decode_voxel(voxel, true));
 }

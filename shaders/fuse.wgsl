@@ -3,6 +3,7 @@
 //   h = v (alpha x + (1 - alpha) h') + (1 - v) h',  y = (1 - beta) x + beta h',
 //   c = clamp(c' + v, 0, c_max),  readout r = v y + (1 - v) h
 // (eq. 4 alone would read unseen voxels as the empty observation; r keeps the memory).
+// Over the active bricks; x counts as zero where v is (lift wrote no x there).
 
 @group(0) @binding(1) var<storage, read> obs: array<f32>;
 @group(0) @binding(2) var<storage, read> gates: array<f32>;
@@ -11,6 +12,7 @@
 @group(0) @binding(5) var<storage, read_write> aux: array<f32>;
 @group(0) @binding(6) var<storage, read_write> ring: array<f32>;
 @group(0) @binding(7) var<storage, read_write> readout: array<f32>;
+@group(0) @binding(8) var<storage, read> lists: array<u32>;
 
 // memocc_core::cpu::fuse constants.
 const LN_HIT: f32 = -0.10536052;
@@ -20,7 +22,13 @@ const LOGODDS_MISS: f32 = -0.4;
 const LOGODDS_MIN: f32 = -2.0;
 const LOGODDS_MAX: f32 = 3.5;
 
+// This frame's v, for x_at.
+var<private> seen_now: bool;
+
 fn x_at(k: u32, voxel: u32) -> f32 {
+    if (!seen_now) {
+        return 0.0;
+    }
     return obs[k * voxel_count() + voxel];
 }
 
@@ -53,9 +61,10 @@ fn fuse_window(voxel: u32) {
     let c = channel_count();
     let len = params.window.x;
     let slot_size = (c + 1u) * n;
-    for (var k = 0u; k <= c; k++) {
-        ring[params.window.y * slot_size + k * n + voxel] = obs[k * n + voxel];
+    for (var k = 0u; k < c; k++) {
+        ring[params.window.y * slot_size + k * n + voxel] = x_at(k, voxel);
     }
+    ring[params.window.y * slot_size + c * n + voxel] = obs[c * n + voxel];
     var seen = 0.0;
     for (var s = 0u; s < len; s++) {
         seen += ring[s * slot_size + c * n + voxel];
@@ -104,16 +113,21 @@ fn fuse_counts(voxel: u32, v: f32) {
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
-    let voxel = thread_index(wg, num_wg, local);
-    let n = voxel_count();
-    if (voxel >= n) {
+    let t = thread_index(wg, num_wg, local);
+    if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
         return;
     }
+    let voxel = brick_voxel(lists[LISTS_HEADER + t / BRICK_VOXELS], t % BRICK_VOXELS);
+    if (voxel == NO_VOXEL) {
+        return;
+    }
+    let n = voxel_count();
     let c = channel_count();
     let mode = params.channels.w;
     let v = obs[c * n + voxel];
+    seen_now = v != 0.0;
     // memocc_core::cpu::fuse::skips_unseen: an unseen voxel keeps its state and reads its
-    // memory in decode (the host cleared the readout).
+    // memory in decode (its readout is not written).
     if (v == 0.0 && skips_unseen(mode)) {
         return;
     }

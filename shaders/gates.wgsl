@@ -10,14 +10,20 @@
 @group(0) @binding(4) var<storage, read> confidence: array<f32>;
 @group(0) @binding(5) var<storage, read_write> hidden_units: array<f32>;
 @group(0) @binding(6) var<storage, read_write> gates: array<f32>;
+@group(0) @binding(7) var<storage, read> lists: array<u32>;
 
 const MAX_HIDDEN: u32 = 16u; // memocc_core::weights::MAX_HIDDEN
 
-fn gate_input(voxel: u32, j: u32) -> f32 {
+// Input j of z at a voxel with visibility v; the caller skips x where v is zero (lift
+// wrote no x there: it reads as zero).
+fn gate_input(voxel: u32, j: u32, v: f32) -> f32 {
     let n = voxel_count();
     let c = channel_count();
-    if (j <= c) {
+    if (j < c) {
         return obs[j * n + voxel];
+    }
+    if (j == c) {
+        return v;
     }
     if (j < 2u * c + 1u) {
         return memory[(j - c - 1u) * n + voxel];
@@ -29,8 +35,8 @@ fn gate_input(voxel: u32, j: u32) -> f32 {
 }
 
 // Whether the frame sees the voxel or one of its 26 neighbours: only those hidden units
-// are read (conv skips unseen voxels, and a seen voxel reads its 3x3x3 neighbourhood).
-// The host clears hidden_units, so the others stay zero, as in the twin.
+// are read (conv skips unseen voxels, and a seen voxel reads its 3x3x3 neighbourhood),
+// and only those are written; the others keep what an earlier frame left, as in the twin.
 fn near_seen(voxel: u32) -> bool {
     let n = voxel_count();
     let v = channel_count() * n;
@@ -50,14 +56,21 @@ fn near_seen(voxel: u32) -> bool {
     return seen;
 }
 
+// Over the dilated bricks (the active ones and their neighbours).
 @compute @workgroup_size(WG)
 fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
           @builtin(local_invocation_index) local: u32) {
-    let voxel = thread_index(wg, num_wg, local);
-    let n = voxel_count();
-    if (voxel >= n || !near_seen(voxel)) {
+    let t = thread_index(wg, num_wg, local);
+    if (t / BRICK_VOXELS >= lists[LISTS_DILATED_COUNT]) {
         return;
     }
+    let bricks = (params.grid_dims.xyz + vec3<u32>(7u)) / 8u;
+    let voxel = brick_voxel(lists[LISTS_HEADER + bricks.x * bricks.y * bricks.z + t / BRICK_VOXELS], t % BRICK_VOXELS);
+    if (voxel == NO_VOXEL || !near_seen(voxel)) {
+        return;
+    }
+    let n = voxel_count();
+    let v = obs[channel_count() * n + voxel];
     let h = hidden_count();
     let inputs = gate_inputs();
     let read_base = gate_stride();
@@ -67,8 +80,9 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
         acc_write[unit] = weights[h * inputs + unit];
         acc_read[unit] = weights[read_base + h * inputs + unit];
     }
-    for (var j = 0u; j < inputs; j++) {
-        let zj = gate_input(voxel, j);
+    // An unseen voxel's x is zero: start at v.
+    for (var j = select(0u, channel_count(), v == 0.0); j < inputs; j++) {
+        let zj = gate_input(voxel, j, v);
         // Exact: a zero input adds nothing, and most of z is zero (one-hot x, sparse h).
         if (zj == 0.0) {
             continue;
@@ -109,25 +123,27 @@ fn conv_at(g: u32, voxel: u32) -> f32 {
     return acc;
 }
 
+// Over the active bricks; writes the seen voxels only (fuse reads no others).
 @compute @workgroup_size(WG)
 fn conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
-    let voxel = thread_index(wg, num_wg, local);
-    let n = voxel_count();
-    if (voxel >= n) {
+    let t = thread_index(wg, num_wg, local);
+    if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
         return;
     }
+    let voxel = brick_voxel(lists[LISTS_HEADER + t / BRICK_VOXELS], t % BRICK_VOXELS);
+    if (voxel == NO_VOXEL) {
+        return;
+    }
+    let n = voxel_count();
     let v = obs[channel_count() * n + voxel];
-    var alpha = 0.0;
-    var beta = 0.0;
-    // Exact: both gates are multiplied by v, so unseen voxels skip the 3x3x3 sums.
-    if (v != 0.0) {
-        alpha = sigmoid(conv_at(0u, voxel)) * v;
-        if (params.channels.w == MODE_FIXED_BETA) {
-            beta = params.depth.w * v;
-        } else {
-            beta = sigmoid(conv_at(1u, voxel)) * v;
-        }
+    if (v == 0.0) {
+        return;
+    }
+    let alpha = sigmoid(conv_at(0u, voxel)) * v;
+    var beta = params.depth.w * v;
+    if (params.channels.w != MODE_FIXED_BETA) {
+        beta = sigmoid(conv_at(1u, voxel)) * v;
     }
     gates[voxel] = alpha;
     gates[n + voxel] = beta;

@@ -1,8 +1,8 @@
-// Pass 2, per voxel (CPU twin: memocc_core::cpu::lift): the observation x (C channels),
-// visibility v and weight w (depth points behind a surface observation, else 1 where
-// seen), written as (C + 2) x N planes: x, then v, then w. The host clears `obs` before
-// the pass, so a voxel writes only what is not zero (on lavapipe each store is a loop
-// over the lanes: zeroing C + 2 planes per voxel was most of the pass).
+// Pass 2, per voxel of the active bricks (CPU twin: memocc_core::cpu::lift): the
+// observation x (C channels), visibility v and weight w (depth points behind a surface
+// observation, else 1 where seen), written as (C + 2) x N planes: x, then v, then w,
+// all C + 2 at the voxels the frame sees and nothing elsewhere (active_bricks.wgsl's
+// reset zeroed v where the previous frame saw; x and w are read only where v is set).
 // Depth mode: hits make a surface observation (even where the centre projects off the
 // image): each channel's share, or the mean feature. Else the centre is projected: free
 // (one-hot free; zero features) when more than mu in front of the measured depth,
@@ -20,22 +20,30 @@
 @group(0) @binding(4) var<storage, read> hits: array<u32>;
 @group(0) @binding(5) var<storage, read_write> obs: array<f32>;
 @group(0) @binding(6) var<storage, read> surface: array<u32>;
+@group(0) @binding(7) var<storage, read> lists: array<u32>;
 
-// The pixel's labels, probabilities or features as the observation of `voxel`.
+// The pixel's labels, probabilities or features as the observation of `voxel`, every
+// channel.
 fn pixel_evidence(voxel: u32, pixel: u32) {
     let n = voxel_count();
+    let c = channel_count();
     let kind = params.image.z;
     if (kind == SEM_PROBS) {
         let classes = params.channels.y;
+        obs[voxel] = 0.0;
         for (var class_index = 0u; class_index < classes; class_index++) {
             obs[(1u + class_index) * n + voxel] = values[pixel * classes + class_index];
         }
+        obs[(classes + 1u) * n + voxel] = 0.0;
     } else if (kind == SEM_FEATURES) {
-        for (var ch = 0u; ch < channel_count(); ch++) {
-            obs[ch * n + voxel] = values[pixel * channel_count() + ch];
+        for (var ch = 0u; ch < c; ch++) {
+            obs[ch * n + voxel] = values[pixel * c + ch];
         }
     } else {
-        obs[label_channel(labels[pixel]) * n + voxel] = 1.0;
+        let label = label_channel(labels[pixel]);
+        for (var ch = 0u; ch < c; ch++) {
+            obs[ch * n + voxel] = select(0.0, 1.0, ch == label);
+        }
     }
 }
 
@@ -48,11 +56,15 @@ fn seen(voxel: u32, w: f32) {
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
-    let voxel = thread_index(wg, num_wg, local);
-    let n = voxel_count();
-    if (voxel >= n) {
+    let t = thread_index(wg, num_wg, local);
+    if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
         return;
     }
+    let voxel = brick_voxel(lists[LISTS_HEADER + t / BRICK_VOXELS], t % BRICK_VOXELS);
+    if (voxel == NO_VOXEL) {
+        return;
+    }
+    let n = voxel_count();
     let c = channel_count();
     let kind = params.image.z;
     if (params.image.w != 0u) {
@@ -97,8 +109,9 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         // Free: more than mu in front of the depth; with the TSDF, anywhere in front.
         let margin = select(params.depth.z, 0.0, tsdf);
         if (d > 0.0 && d - proj.z > margin) {
-            if (kind != SEM_FEATURES) {
-                obs[voxel] = 1.0;
+            // one-hot(free); features see zeros
+            for (var ch = 0u; ch < c; ch++) {
+                obs[ch * n + voxel] = select(0.0, 1.0, ch == 0u && kind != SEM_FEATURES);
             }
             seen(voxel, 1.0);
         }

@@ -234,6 +234,30 @@ fn unpack_brick_key(key: u32, origin: vec3<i32>) -> vec3<i32> {
     return origin + f;
 }
 
+// ---- Brick lists of the semantic grid (active_bricks.wgsl; memocc_core::cpu::active_bricks) ----
+
+// Words of the lists buffer (memocc_core::cpu::active_bricks::lists): indirect dispatch
+// arguments of the active and the dilated list, their counts, then both lists of packed
+// brick entries (active from LISTS_HEADER, dilated after one per brick of the grid).
+const LISTS_ACTIVE_ARGS: u32 = 0u;
+const LISTS_DILATED_ARGS: u32 = 4u;
+const LISTS_ACTIVE_COUNT: u32 = 8u;
+const LISTS_DILATED_COUNT: u32 = 9u;
+const LISTS_HEADER: u32 = 16u;
+const NO_VOXEL: u32 = 0xFFFFFFFFu;
+
+// Voxel `local` (brick order) of a packed brick entry as a dense index, NO_VOXEL beyond
+// the grid (memocc_core::cpu::active_bricks::brick_voxels). A per-voxel pass over a list
+// runs BRICK_VOXELS invocations per entry: entry t / BRICK_VOXELS, voxel t % BRICK_VOXELS.
+fn brick_voxel(entry: u32, local: u32) -> u32 {
+    let b = vec3<u32>(entry >> 20u, (entry >> 10u) & 0x3FFu, entry & 0x3FFu);
+    let c = 8u * b + vec3<u32>(local >> 6u, (local >> 3u) & 7u, local & 7u);
+    if (any(c >= params.grid_dims.xyz)) {
+        return NO_VOXEL;
+    }
+    return voxel_index(c);
+}
+
 // A workgroup per brick over a 1-D list split in 2-D past 65535 workgroups.
 fn group_index(wg: vec3<u32>, num_wg: vec3<u32>) -> u32 {
     return wg.y * num_wg.x + wg.x;

@@ -51,6 +51,22 @@ struct Coverage {
     invalid_depth: usize,
     border_visible: usize,
     image_border: usize,
+    /// Frames whose active bricks were not the whole grid.
+    sparse_frames: usize,
+}
+
+/// Equal element for element; else how many differ and the first.
+fn same<T: PartialEq + std::fmt::Debug>(what: &str, a: &[T], b: &[T]) {
+    assert_eq!(a.len(), b.len(), "{what}: lengths");
+    let differ: Vec<usize> = (0..a.len()).filter(|&i| a[i] != b[i]).collect();
+    if let Some(&i) = differ.first() {
+        panic!("{what}: {} of {} differ, first at {i}: {:?} vs {:?}", differ.len(), a.len(), a[i], b[i]);
+    }
+}
+
+/// Labels packed four to a word, as `cpu::decode` keeps them.
+fn pack_labels(bytes: &[u8]) -> Vec<u32> {
+    bytes.chunks(4).map(|c| c.iter().enumerate().fold(0u32, |w, (i, &b)| w | (b as u32) << (8 * i))).collect()
 }
 
 fn cover(p: &PassParams, depth: &[f32], obs: &[f32], cov: &mut Coverage) {
@@ -162,6 +178,10 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             frame.depth = None;
         }
         let before = gpu.read_state().unwrap();
+        // Per-frame buffers keep what earlier frames left where a pass does not write:
+        // the twins start from the GPU's own buffers, as the GPU does.
+        let prev = gpu.read_intermediates().unwrap();
+        let labels_before = pack_labels(&gpu.read_labels().unwrap());
         gpu.integrate(&frame).unwrap();
         reference.integrate(&frame).unwrap();
         let got = gpu.read_intermediates().unwrap();
@@ -172,10 +192,22 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
         let values = frame.pixel_values();
         let pass = |what: &str| format!("{name}, frame {t}, {what}");
         let n = config.grid.voxel_count();
+        // The twin's brick lists: the GPU's must be the same sets (a brick at the margin
+        // may differ where the box test rounds the other way; no voxel depends on it).
+        let bricks = cpu::active_bricks::active_bricks(&p);
+        for (what, gpu_list, cpu_list) in [("active", &got.bricks.active, &bricks.active), ("dilated", &got.bricks.dilated, &bricks.dilated)] {
+            let differ = gpu_list.iter().filter(|b| !cpu_list.contains(b)).count() + cpu_list.iter().filter(|b| !gpu_list.contains(b)).count();
+            assert!(differ * 100 <= cpu_list.len(), "{}: {differ} of {} bricks differ", pass(what), cpu_list.len());
+        }
+        cov.sparse_frames += (bricks.active.len() < cpu::active_bricks::brick_count(&config.grid)) as usize;
+        let mut reset_obs = prev.obs.clone();
+        cpu::active_bricks::reset(&p, &prev.bricks.active, &mut vec![0; (config.channels() as usize + 1) * n], &mut reset_obs);
 
         if checks.contains(&Check::Splat) {
             assert_eq!(config.lift, LiftMode::Depth, "splat runs in depth mode only");
-            let want = cpu::splat::splat(&p, &depth, &labels, values);
+            // The reset left every counter zero: the splat's counts alone.
+            let mut want = vec![0; got.hits.len()];
+            cpu::splat::splat(&p, &depth, &labels, values, &mut want);
             if ctx.is_software() {
                 assert_equal(&pass("splat hits"), &got.hits, &want);
             } else {
@@ -197,7 +229,9 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             assert!(differ * 200 <= marked, "{}: {differ} of {marked} words differ", pass("surface words"));
         }
         if checks.contains(&Check::Lift) {
-            assert_close(&pass("lift"), &got.obs, &cpu::lift::lift(&p, &depth, &labels, values, &got.hits, &got.surface), n, TOL, TOL);
+            let mut obs = reset_obs.clone();
+            cpu::lift::lift(&p, &bricks.active, &depth, &labels, values, &got.hits, &got.surface, &mut obs);
+            assert_close(&pass("lift"), &got.obs, &obs, n, TOL, TOL);
         }
         if checks.contains(&Check::ProjectVote) {
             assert_close(&pass("project_vote"), &got.obs, &cpu::project_vote::project_vote(&p, &depth, &labels, values), n, TOL, TOL);
@@ -205,13 +239,17 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
         if checks.contains(&Check::Gates) {
             assert!(config.fusion.uses_gates(), "{name} has no gates to compare");
             let w = &config.weights;
-            let hidden = cpu::gates::hidden(&p, w, &got.obs, &before.memory, &before.confidence);
+            let mut hidden = prev.hidden.clone();
+            cpu::gates::hidden(&p, &bricks.dilated, w, &got.obs, &before.memory, &before.confidence, &mut hidden);
             assert_close(&pass("gates.hidden"), &got.hidden, &hidden, n, TOL, TOL);
-            assert_close(&pass("gates.conv (alpha, beta)"), &got.gates, &cpu::gates::conv(&p, w, &got.obs, &got.hidden), n, TOL, 0.0);
+            let mut gates = prev.gates.clone();
+            cpu::gates::conv(&p, &bricks.active, w, &got.obs, &got.hidden, &mut gates);
+            assert_close(&pass("gates.conv (alpha, beta)"), &got.gates, &gates, n, TOL, 0.0);
         }
         if checks.contains(&Check::Fuse) {
             let mut state = before.clone();
-            let readout = cpu::fuse::fuse(&p, &got.obs, &got.gates, &mut state);
+            let mut readout = prev.readout.clone();
+            cpu::fuse::fuse(&p, &bricks.active, &got.obs, &got.gates, &mut state, &mut readout);
             assert_close(&pass("fuse readout"), &got.readout, &readout, n, TOL, TOL);
             assert_close(&pass("fuse memory"), &after.memory, &state.memory, n, TOL, TOL);
             assert_close(&pass("fuse confidence"), &after.confidence, &state.confidence, n, TOL, TOL);
@@ -219,7 +257,10 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             assert_close(&pass("fuse window ring"), &after.ring, &state.ring, n, TOL, TOL);
         }
         if checks.contains(&Check::Decode) {
-            let words = cpu::decode::decode(&p, config.weights.head.as_ref(), &got.readout, &after.memory, &got.obs, &after.confidence, &after.aux);
+            let mut words = labels_before.clone();
+            let head = config.weights.head.as_ref();
+            cpu::decode::settle(&p, &prev.bricks.active, head, &before.memory, &prev.obs, &before.confidence, &before.aux, &mut words);
+            cpu::decode::decode(&p, &bricks.active, config.weights.head.as_ref(), &got.readout, &after.memory, &got.obs, &after.confidence, &after.aux, &mut words);
             assert_equal(&pass("decode"), &gpu.read_labels().unwrap(), &cpu::decode::unpack_labels(&words, n));
         }
         cover(&p, &depth, &got.obs, &mut cov);
@@ -229,7 +270,8 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             && cov.off_image > 0
             && cov.border_visible > 0
             && cov.image_border > 0
-            && (config.lift == LiftMode::Ray || cov.invalid_depth > 0),
+            && (config.lift == LiftMode::Ray || cov.invalid_depth > 0)
+            && (config.every_brick() || cov.sparse_frames > 0),
         "{name}: the frames missed an edge case: {cov:?}"
     );
     if checks.contains(&Check::EndToEnd) {
@@ -353,10 +395,56 @@ fn pipelines_are_built_once_per_context() {
         mapper.integrate(&frame).unwrap();
     }
     let built = ctx.pipelines_built();
-    assert_eq!(built, 6, "splat, lift, gates.hidden, gates.conv, fuse, decode: each once");
+    assert_eq!(built, 11, "active_bricks (4 entry points), splat, lift, gates.hidden, gates.conv, fuse, decode (2): each once");
     let mut again = GpuMapper::new(&ctx, config(FusionMode::Smec, LiftMode::Depth, Weights::prior(C))).unwrap();
     again.integrate(&frame).unwrap();
     memocc_gpu::bank_passes::pool(&ctx, &memocc_core::cpu::pool::ResampleParams::new([4, 4, 4], [2, 2, 2], 1), &[1.0; 64]).unwrap();
     memocc_gpu::bank_passes::pool(&ctx, &memocc_core::cpu::pool::ResampleParams::new([4, 4, 4], [2, 2, 2], 1), &[1.0; 64]).unwrap();
     assert_eq!(ctx.pipelines_built(), built + 1, "a second mapper builds nothing; the pool pass once");
+}
+
+/// The sparse schedule (passes over the bricks a frame can see) against the dense one
+/// (`all_bricks`: every brick, every frame) of the same rule: the same map on every
+/// voxel, bit for bit, on both backends, in every mode that skips unseen voxels, on the
+/// EmbodiedScan grid and on the test room's (whose bricks are cut by its far faces).
+#[test]
+fn sparse_passes_give_the_dense_result_on_every_voxel() {
+    let Some(ctx) = gpu() else { return };
+    let room = Room::new();
+    let embodiedscan = memocc_core::GridSpec { min: [-2.4, -2.4, -0.3], ..memocc_core::GridSpec::EMBODIEDSCAN };
+    for (grid, fusion, geometry) in [
+        (Room::grid(), FusionMode::Smec, memocc_core::Geometry::Hits),
+        (Room::grid(), FusionMode::Vote, memocc_core::Geometry::tsdf_for(Room::grid().voxel)),
+        (embodiedscan, FusionMode::Smec, memocc_core::Geometry::tsdf_for(embodiedscan.voxel)),
+        (embodiedscan, FusionMode::LogOdds, memocc_core::Geometry::Hits),
+    ] {
+        let mut sparse = config(fusion, LiftMode::Depth, random_weights(C, 5, K, false, 41));
+        sparse.grid = grid;
+        sparse.geometry = geometry;
+        let dense = MapperConfig { all_bricks: true, ..sparse.clone() };
+        let (mut gpu_sparse, mut gpu_dense) = (GpuMapper::new(&ctx, sparse.clone()).unwrap(), GpuMapper::new(&ctx, dense.clone()).unwrap());
+        let (mut cpu_sparse, mut cpu_dense) = (CpuMapper::new(sparse).unwrap(), CpuMapper::new(dense).unwrap());
+        let mut rng = Rng(3);
+        let opts = RenderOptions { depth_sigma: 0.01, label_noise: 0.2, invalid: 0.08, ..Default::default() };
+        let mut skipped = 0;
+        for pose in orbit(6) {
+            let frame = render(&room, pose, &opts, &mut rng);
+            for m in [&mut gpu_sparse, &mut gpu_dense] {
+                m.integrate(&frame).unwrap();
+            }
+            cpu_sparse.integrate(&frame).unwrap();
+            cpu_dense.integrate(&frame).unwrap();
+            skipped += memocc_core::cpu::active_bricks::brick_count(&grid) - cpu_sparse.intermediates().bricks.active.len();
+            let name = format!("{fusion} on {:?}", grid.dims);
+            same(&format!("{name}: GPU labels"), &gpu_sparse.read_labels().unwrap(), &gpu_dense.read_labels().unwrap());
+            same(&format!("{name}: CPU labels"), &cpu_sparse.read_labels(), &cpu_dense.read_labels());
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            for (what, a, b) in [("GPU", gpu_sparse.read_state().unwrap(), gpu_dense.read_state().unwrap()), ("CPU", cpu_sparse.state().clone(), cpu_dense.state().clone())] {
+                same(&format!("{name}: {what} memory"), &bits(&a.memory), &bits(&b.memory));
+                same(&format!("{name}: {what} confidence"), &bits(&a.confidence), &bits(&b.confidence));
+                same(&format!("{name}: {what} log-odds"), &bits(&a.aux), &bits(&b.aux));
+            }
+        }
+        assert!(skipped > 0, "{fusion} on {:?}: every frame saw every brick, so nothing was sparse", grid.dims);
+    }
 }

@@ -193,6 +193,10 @@ pub struct MapperConfig {
     pub features: Option<u32>,
     /// Surfaces from this frame's depth points, or from the fused TSDF.
     pub geometry: Geometry,
+    /// Run lift, gates, fuse and decode over every brick of the grid each frame (the
+    /// dense schedule) instead of the bricks the frame can see (`cpu::active_bricks`).
+    /// The map comes out the same (a test holds the two equal); for checks only.
+    pub all_bricks: bool,
 }
 
 impl MapperConfig {
@@ -212,7 +216,14 @@ impl MapperConfig {
             fixed_beta: 0.3,
             features: None,
             geometry: Geometry::Hits,
+            all_bricks: false,
         }
+    }
+
+    /// Whether every brick is active in every frame: with `all_bricks`, and in the modes
+    /// that change voxels a frame does not see (`cpu::fuse::skips_unseen`).
+    pub fn every_brick(&self) -> bool {
+        self.all_bricks || !crate::cpu::fuse::skips_unseen(self.fusion.code())
     }
 
     /// The geometry layer's configuration for `Geometry::Tsdf { voxel, trunc }`: this
@@ -246,6 +257,10 @@ impl MapperConfig {
 
     pub fn validate(&self) -> Result<()> {
         self.grid.validate()?;
+        let edge = crate::cpu::active_bricks::MAX_GRID_EDGE;
+        if self.grid.dims.iter().any(|&d| d > edge) {
+            return Err(Error::Config(format!("grid {:?}: at most {edge} voxels per axis (the brick lists address 1024 bricks of 8)", self.grid.dims)));
+        }
         if self.classes == 0 || self.classes > 253 {
             return Err(Error::Config(format!(
                 "{} classes: expected 1..=253 (labels are u8: K + 1 marks an unknown class, 255 unobserved)",

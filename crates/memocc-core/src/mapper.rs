@@ -7,15 +7,19 @@ use std::collections::VecDeque;
 use std::time::Instant;
 
 use crate::bank::{BankLayout, BankSession, Recall, SceneMemory};
-use crate::cpu::{self, fuse::MemoryState};
+use crate::cpu::{self, active_bricks::ActiveBricks, fuse::MemoryState};
 use crate::params::{label_words, PassParams, UNOBSERVED};
 use crate::schedule::{schedule, Stage, StageTimes};
 use crate::tsdf::{TsdfParams, TsdfVolume};
 use crate::{Frame, Geometry, MapperConfig, Result};
 
 /// The per-frame buffers of the last integrated frame, for parity tests and debugging.
+/// Each pass writes only the voxels it is defined on (`cpu::active_bricks` says which);
+/// elsewhere a buffer holds what an earlier frame left, on the GPU as in the twins.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Intermediates {
+    /// The bricks the frame could see, and those next to them.
+    pub bricks: ActiveBricks,
     /// tsdf_surface: 1 where the TSDF's zero level set passes through the voxel, N
     /// (empty for the hits geometry).
     pub surface: Vec<u32>,
@@ -39,7 +43,10 @@ pub struct CpuMapper {
     /// The geometry layer (`Geometry::Tsdf`).
     geometry: Option<TsdfVolume>,
     frames: u32,
+    /// The per-frame buffers, kept between frames as the GPU keeps its own.
     last: Intermediates,
+    /// The state was replaced (`load_state`): the next frame decodes every voxel.
+    state_replaced: bool,
     times: StageTimes,
     bank: Option<BankSession>,
     /// Label snapshots asked for by `request_labels`, oldest first.
@@ -56,7 +63,17 @@ impl CpuMapper {
             Geometry::Tsdf { voxel, trunc } => Some(TsdfVolume::new(config.tsdf_config(voxel, trunc))?),
             Geometry::Hits => None,
         };
-        Ok(CpuMapper { config, state, labels, geometry, frames: 0, last: Intermediates::default(), times: StageTimes::default(), bank: None, requested: VecDeque::new() })
+        let (c, h) = (config.channels() as usize, config.weights.hidden);
+        let gated = config.fusion.uses_gates();
+        let last = Intermediates {
+            hits: vec![0; if config.lift == crate::LiftMode::Ray { 0 } else { (c + 1) * n }],
+            obs: vec![0.0; (c + 2) * n],
+            hidden: vec![0.0; if gated { 2 * h * n } else { 0 }],
+            gates: vec![0.0; if gated { 2 * n } else { 0 }],
+            readout: vec![0.0; c * n],
+            ..Default::default()
+        };
+        Ok(CpuMapper { config, state, labels, geometry, frames: 0, last, state_replaced: false, times: StageTimes::default(), bank: None, requested: VecDeque::new() })
     }
 
     pub fn config(&self) -> &MapperConfig {
@@ -74,12 +91,15 @@ impl CpuMapper {
             elapsed
         };
         self.config.check_frame(frame)?;
-        let p = PassParams::new(&self.config, frame, self.frames);
+        let mut p = PassParams::new(&self.config, frame, self.frames);
+        if std::mem::take(&mut self.state_replaced) {
+            p.geometry[2] = 1; // every label is decoded again
+        }
         let depth = frame.sanitized_depth(self.config.depth_max);
         let labels = frame.label_ids();
         let mut times = StageTimes { upload: lap(), ..Default::default() };
         let values = frame.pixel_values();
-        let mut last = Intermediates::default();
+        let last = &mut self.last;
         for stage in schedule(&self.config, self.bank.is_some()) {
             match stage {
                 Stage::Tsdf => {
@@ -91,8 +111,14 @@ impl CpuMapper {
                     let tp = TsdfParams::for_mesh(&v.config, &v.index);
                     last.surface = cpu::tsdf_surface::tsdf_surface(&tp, &p, &v.index.table, &v.index.coords, &v.layers.tsdf, &v.layers.weight, &v.last_active);
                 }
-                Stage::Splat => last.hits = cpu::splat::splat(&p, &depth, &labels, values),
-                Stage::Lift => last.obs = cpu::lift::lift(&p, &depth, &labels, values, &last.hits, &last.surface),
+                Stage::Bricks => {
+                    let (head, s) = (self.config.weights.head.as_ref(), &self.state);
+                    cpu::decode::settle(&p, &last.bricks.active, head, &s.memory, &last.obs, &s.confidence, &s.aux, &mut self.labels);
+                    cpu::active_bricks::reset(&p, &last.bricks.active, &mut last.hits, &mut last.obs);
+                    last.bricks = cpu::active_bricks::active_bricks(&p);
+                }
+                Stage::Splat => cpu::splat::splat(&p, &depth, &labels, values, &mut last.hits),
+                Stage::Lift => cpu::lift::lift(&p, &last.bricks.active, &depth, &labels, values, &last.hits, &last.surface, &mut last.obs),
                 Stage::ProjectVote => last.obs = cpu::project_vote::project_vote(&p, &depth, &labels, values),
                 Stage::Bank => {
                     let session = self.bank.as_mut().expect("scheduled with a bank");
@@ -104,17 +130,19 @@ impl CpuMapper {
                         self.state.confidence.iter_mut().for_each(|c| *c = 0.0);
                     }
                 }
-                Stage::GatesHidden => last.hidden = cpu::gates::hidden(&p, &self.config.weights, &last.obs, &self.state.memory, &self.state.confidence),
-                Stage::GatesConv => last.gates = cpu::gates::conv(&p, &self.config.weights, &last.obs, &last.hidden),
-                Stage::Fuse => last.readout = cpu::fuse::fuse(&p, &last.obs, &last.gates, &mut self.state),
+                Stage::GatesHidden => {
+                    let (memory, confidence) = (&self.state.memory, &self.state.confidence);
+                    cpu::gates::hidden(&p, &last.bricks.dilated, &self.config.weights, &last.obs, memory, confidence, &mut last.hidden);
+                }
+                Stage::GatesConv => cpu::gates::conv(&p, &last.bricks.active, &self.config.weights, &last.obs, &last.hidden, &mut last.gates),
+                Stage::Fuse => cpu::fuse::fuse(&p, &last.bricks.active, &last.obs, &last.gates, &mut self.state, &mut last.readout),
                 Stage::Decode => {
-                    let head = self.config.weights.head.as_ref();
-                    self.labels = cpu::decode::decode(&p, head, &last.readout, &self.state.memory, &last.obs, &self.state.confidence, &self.state.aux);
+                    let (head, s) = (self.config.weights.head.as_ref(), &self.state);
+                    cpu::decode::decode(&p, &last.bricks.active, head, &last.readout, &s.memory, &last.obs, &s.confidence, &s.aux, &mut self.labels);
                 }
             }
             times.record(stage, lap());
         }
-        self.last = last;
         self.times = times;
         self.frames += 1;
         Ok(())
@@ -174,6 +202,7 @@ impl CpuMapper {
             return Err(crate::Error::Config(format!("state sizes {sizes:?} (got, expected) do not fit the grid")));
         }
         self.state = state;
+        self.state_replaced = true;
         Ok(())
     }
 

@@ -53,7 +53,8 @@ pub struct PassParams {
     /// x: 1 / voxel size (the splat multiplies by it; see `GridSpec::voxel_of_point`).
     pub inv_voxel: [f32; 4],
     /// Geometry code (`Geometry::code`: 0 hits, 1 TSDF), the crossings that make a
-    /// surface (`Geometry::min_crossings`), unused x 2.
+    /// surface (`Geometry::min_crossings`), every brick active this frame (0/1,
+    /// [`Self::every_brick`]), unused.
     pub geometry: [u32; 4],
 }
 
@@ -84,8 +85,16 @@ impl PassParams {
             memory: [w.meta.tau, w.meta.c_max, w.head.is_some() as u32 as f32, 0.0],
             window: [window, if window > 0 { frame_index % window } else { 0 }, frame_index, 0],
             inv_voxel: [1.0 / g.voxel, 0.0, 0.0, 0.0],
-            geometry: [config.geometry.code(), config.geometry.min_crossings(g.voxel), 0, 0],
+            geometry: [config.geometry.code(), config.geometry.min_crossings(g.voxel), config.every_brick() as u32, 0],
         }
+    }
+
+    /// Whether every brick of the grid is active this frame (`cpu::active_bricks`): in
+    /// the modes that change voxels the frame does not see, with
+    /// `MapperConfig::every_brick`, and (set by the mappers) on the first frame after the
+    /// state was replaced, whose labels are all decoded again.
+    pub fn every_brick(&self) -> bool {
+        self.geometry[2] != 0
     }
 
     pub fn voxel_count(&self) -> usize {

@@ -18,6 +18,9 @@ pub enum Stage {
     /// `tsdf_surface.wgsl` / `cpu::tsdf_surface::tsdf_surface`: the semantic voxels the
     /// TSDF's zero level set passes through.
     Surface,
+    /// `active_bricks.wgsl` / `cpu::active_bricks`: reset what the previous frame left,
+    /// then the bricks this frame can see, which lift, gates, fuse and decode run over.
+    Bricks,
     /// `splat.wgsl` / `cpu::splat::splat`: depth points into per-voxel counters.
     Splat,
     /// `lift.wgsl` / `cpu::lift::lift`: the observation x and visibility v.
@@ -38,13 +41,14 @@ pub enum Stage {
 }
 
 impl Stage {
-    pub const ALL: [Stage; 10] =
-        [Stage::Tsdf, Stage::Surface, Stage::Splat, Stage::Lift, Stage::ProjectVote, Stage::Bank, Stage::GatesHidden, Stage::GatesConv, Stage::Fuse, Stage::Decode];
+    pub const ALL: [Stage; 11] =
+        [Stage::Tsdf, Stage::Surface, Stage::Bricks, Stage::Splat, Stage::Lift, Stage::ProjectVote, Stage::Bank, Stage::GatesHidden, Stage::GatesConv, Stage::Fuse, Stage::Decode];
 
     pub fn name(self) -> &'static str {
         match self {
             Stage::Tsdf => "tsdf",
             Stage::Surface => "tsdf_surface",
+            Stage::Bricks => "active_bricks",
             Stage::Splat => "splat",
             Stage::Lift => "lift",
             Stage::ProjectVote => "project_vote",

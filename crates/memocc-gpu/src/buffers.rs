@@ -10,13 +10,22 @@ pub(crate) const STORAGE: wgpu::BufferUsages =
 /// A zeroed storage buffer of `len` 4-byte elements, refused when the device cannot
 /// bind it (lavapipe: 128 MiB per binding).
 pub(crate) fn storage(ctx: &Context, label: &'static str, len: usize) -> Result<wgpu::Buffer> {
+    checked_buffer(ctx, label, len, STORAGE)
+}
+
+/// [`storage`] that indirect dispatches can also read their workgroup counts from.
+pub(crate) fn indirect_storage(ctx: &Context, label: &'static str, len: usize) -> Result<wgpu::Buffer> {
+    checked_buffer(ctx, label, len, STORAGE.union(wgpu::BufferUsages::INDIRECT))
+}
+
+fn checked_buffer(ctx: &Context, label: &'static str, len: usize, usage: wgpu::BufferUsages) -> Result<wgpu::Buffer> {
     let size = (len.max(1) * 4) as u64;
     let limits = ctx.device.limits();
     let limit = limits.max_storage_buffer_binding_size.min(limits.max_buffer_size);
     if size > limit {
         return Err(Error::TooLarge { what: label, needed: size, limit });
     }
-    Ok(ctx.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage: STORAGE, mapped_at_creation: false }))
+    Ok(ctx.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage, mapped_at_creation: false }))
 }
 
 pub(crate) fn storage_init(ctx: &Context, label: &'static str, data: &[u8]) -> wgpu::Buffer {

@@ -6,13 +6,14 @@ use std::collections::VecDeque;
 use std::time::Instant;
 
 use memocc_core::bank::{BankSession, Recall, SceneMemory};
+use memocc_core::cpu::active_bricks::{self, ActiveBricks};
 use memocc_core::cpu::fuse::MemoryState;
 use memocc_core::params::{label_words, PassParams, UNOBSERVED};
 use memocc_core::{schedule, Frame, Geometry, GridSpec, Intermediates, LiftMode, MapperConfig, Stage, StageTimes, Timing};
 
 use crate::bank_passes::GpuBank;
 use crate::buffers::{self, storage};
-use crate::passes::{shaders, PassId, Threads};
+use crate::passes::{shaders, PassId, Threads, Workgroups};
 use crate::readback::{read, PendingRead};
 use crate::timer::PassTimer;
 use crate::{Context, GpuTsdf, Result};
@@ -66,6 +67,12 @@ pub struct GpuMapper {
     /// voxel (one u32 each; a placeholder word for the hits geometry).
     geometry: Option<GpuTsdf>,
     surface: wgpu::Buffer,
+    /// The frame's brick lists and their dispatch arguments (`cpu::active_bricks::lists`
+    /// layout; indirect usage), and a mark per brick of the grid.
+    lists: wgpu::Buffer,
+    marks: wgpu::Buffer,
+    /// The state was replaced (`load_state`): the next frame decodes every voxel.
+    state_replaced: bool,
     inputs: Option<FrameInputs>,
     frames: u32,
     in_flight: VecDeque<wgpu::SubmissionIndex>,
@@ -105,6 +112,9 @@ impl GpuMapper {
             Geometry::Hits => None,
         };
         let surface = storage(&ctx, "surface marks", if geometry.is_some() { n } else { 1 })?;
+        let bricks = active_bricks::brick_count(&config.grid);
+        let lists = buffers::indirect_storage(&ctx, "brick lists", active_bricks::lists::words(bricks))?;
+        let marks = storage(&ctx, "brick marks", bricks)?;
         Ok(GpuMapper {
             ctx,
             config,
@@ -122,6 +132,9 @@ impl GpuMapper {
             weights,
             geometry,
             surface,
+            lists,
+            marks,
+            state_replaced: false,
             inputs: None,
             frames: 0,
             in_flight: Default::default(),
@@ -280,7 +293,10 @@ impl GpuMapper {
     /// Write the frame's uniform, depth and labels; (re)allocate the per-pixel buffers
     /// when the image size changes. Callers check the frame first.
     fn upload(&mut self, frame: &Frame) -> Result<()> {
-        let params = PassParams::new(&self.config, frame, self.frames);
+        let mut params = PassParams::new(&self.config, frame, self.frames);
+        if std::mem::take(&mut self.state_replaced) {
+            params.geometry[2] = 1; // every label is decoded again
+        }
         let pixels = frame.pixel_count();
         let values_len = frame.pixel_values().len();
         if self.inputs.as_ref().is_none_or(|i| i.pixels != pixels || i.values_len != values_len) {
@@ -288,7 +304,7 @@ impl GpuMapper {
             let labels = storage(&self.ctx, "pixel labels", pixels)?;
             let values = storage(&self.ctx, "pixel probabilities or features", values_len)?;
             let mut inputs = FrameInputs { pixels, values_len, depth, labels, values, groups: Vec::new() };
-            for stage in schedule(&self.config, false).into_iter().filter(|s| !matches!(s, Stage::Tsdf | Stage::Surface)) {
+            for stage in schedule(&self.config, false).into_iter().filter(|s| !matches!(s, Stage::Tsdf | Stage::Surface | Stage::Bricks)) {
                 let (pass, group) = self.bind(stage, &inputs);
                 inputs.groups.push((stage, pass, group));
             }
@@ -308,28 +324,28 @@ impl GpuMapper {
     fn bind(&self, stage: Stage, i: &FrameInputs) -> (PassId, wgpu::BindGroup) {
         use shaders::*;
         let (params, weights, obs, hits, memory, confidence) = (&self.params, &self.weights, &self.obs, &self.hits, &self.memory, &self.confidence);
-        let (depth, labels, values) = (&i.depth, &i.labels, &i.values);
+        let (depth, labels, values, lists) = (&i.depth, &i.labels, &i.values, &self.lists);
         let (pass, buffers) = match stage {
             Stage::Splat => (PassId::Splat, splat::main::Bindings { params, depth, labels, values, hits }.in_order().to_vec()),
-            Stage::Lift => (PassId::Lift, lift::main::Bindings { params, depth, labels, values, hits, obs, surface: &self.surface }.in_order().to_vec()),
+            Stage::Lift => (PassId::Lift, lift::main::Bindings { params, depth, labels, values, hits, obs, surface: &self.surface, lists }.in_order().to_vec()),
             Stage::ProjectVote => (PassId::ProjectVote, project_vote::main::Bindings { params, depth, labels, values, obs }.in_order().to_vec()),
             Stage::GatesHidden => {
-                let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden };
+                let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden, lists };
                 (PassId::GatesHidden, bindings.in_order().to_vec())
             }
             Stage::GatesConv => {
-                let bindings = gates::conv::Bindings { params, weights, obs, hidden_units: &self.hidden, gates: &self.gates };
+                let bindings = gates::conv::Bindings { params, weights, obs, hidden_units: &self.hidden, gates: &self.gates, lists };
                 (PassId::GatesConv, bindings.in_order().to_vec())
             }
             Stage::Fuse => {
                 let (gates, aux, ring, readout) = (&self.gates, &self.aux, &self.ring, &self.readout);
-                (PassId::Fuse, fuse::main::Bindings { params, obs, gates, memory, confidence, aux, ring, readout }.in_order().to_vec())
+                (PassId::Fuse, fuse::main::Bindings { params, obs, gates, memory, confidence, aux, ring, readout, lists }.in_order().to_vec())
             }
             Stage::Decode => {
-                let bindings = decode::main::Bindings { params, weights, readout: &self.readout, confidence, aux: &self.aux, labels: &self.labels, memory, obs };
+                let bindings = decode::main::Bindings { params, weights, readout: &self.readout, confidence, aux: &self.aux, labels: &self.labels, memory, obs, lists };
                 (PassId::Decode, bindings.in_order().to_vec())
             }
-            Stage::Bank | Stage::Tsdf | Stage::Surface => unreachable!("bound by bank_passes and GpuTsdf"),
+            Stage::Bank | Stage::Tsdf | Stage::Surface | Stage::Bricks => unreachable!("bound by bank_passes, GpuTsdf and record_bricks"),
         };
         (pass, self.ctx.pipeline(pass).bind(&self.ctx.device, &buffers))
     }
@@ -337,29 +353,50 @@ impl GpuMapper {
     /// Record one stage's pass (the bank stage is `record_bank`, the geometry layer's
     /// frame `fuse_geometry`).
     fn record(&self, stage: Stage, encoder: &mut wgpu::CommandEncoder, timer: Option<&mut PassTimer>) {
-        if stage == Stage::Surface {
-            let geometry = self.geometry.as_ref().expect("scheduled with a TSDF");
-            geometry.record_surface(encoder, &self.params, &self.surface, timer.map(|t| t.next(stage.name())));
-            return;
+        let timestamps = timer.map(|t| t.next(stage.name()));
+        match stage {
+            Stage::Surface => {
+                let geometry = self.geometry.as_ref().expect("scheduled with a TSDF");
+                return geometry.record_surface(encoder, &self.params, &self.surface, timestamps);
+            }
+            Stage::Bricks => return self.record_bricks(encoder, timestamps),
+            _ => {}
         }
         let inputs = self.inputs.as_ref().expect("upload() runs before record()");
         let (_, pass, group) = inputs.groups.iter().find(|g| g.0 == stage).expect("every scheduled stage is bound");
-        match stage {
-            Stage::Splat => encoder.clear_buffer(&self.hits, 0, None),
-            Stage::Lift => encoder.clear_buffer(&self.obs, 0, None),
-            Stage::GatesHidden => encoder.clear_buffer(&self.hidden, 0, None),
-            Stage::Fuse => encoder.clear_buffer(&self.readout, 0, None),
-            _ => {}
-        }
         let pipeline = self.ctx.pipeline(*pass);
-        let n = self.config.grid.voxel_count();
-        let threads = match pipeline.def.threads {
-            Threads::Pixels => inputs.pixels,
-            Threads::Voxels => n,
-            Threads::LabelWords => label_words(n),
-            _ => unreachable!("per-frame passes run over pixels or voxels"),
-        };
-        pipeline.dispatch(encoder, group, threads, timer.map(|t| t.next(stage.name())));
+        let bytes = |word: u32| 4 * word as u64;
+        match pipeline.def.threads {
+            Threads::Pixels => pipeline.dispatch(encoder, group, inputs.pixels, timestamps),
+            Threads::Voxels => pipeline.dispatch(encoder, group, self.config.grid.voxel_count(), timestamps),
+            Threads::ActiveVoxels => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::ACTIVE_ARGS), timestamps),
+            Threads::DilatedVoxels => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::DILATED_ARGS), timestamps),
+            _ => unreachable!("per-frame passes run over pixels, voxels or brick lists"),
+        }
+    }
+
+    /// The Bricks stage, in one compute pass: settle the labels and reset what the
+    /// previous frame's bricks left, then mark, list and count this frame's
+    /// (`decode.wgsl::settle`, `active_bricks.wgsl`).
+    fn record_bricks(&self, encoder: &mut wgpu::CommandEncoder, timestamps: Option<wgpu::ComputePassTimestampWrites>) {
+        use shaders::active_bricks::*;
+        let (ctx, params, lists, marks) = (&self.ctx, &self.params, &self.lists, &self.marks);
+        let group = |id: PassId, buffers: &[&wgpu::Buffer]| ctx.pipeline(id).bind(&ctx.device, buffers);
+        let (weights, readout, confidence, aux, labels, memory, obs) = (&self.weights, &self.readout, &self.confidence, &self.aux, &self.labels, &self.memory, &self.obs);
+        let settle = shaders::decode::settle::Bindings { params, weights, readout, confidence, aux, labels, memory, obs, lists };
+        let settle_group = group(PassId::DecodeSettle, &settle.in_order());
+        let reset_group = group(PassId::ActiveBricksReset, &reset::Bindings { params, hits: &self.hits, obs: &self.obs, previous: lists }.in_order());
+        let mark_group = group(PassId::ActiveBricksMark, &mark::Bindings { params, lists, marks }.in_order());
+        let list_group = group(PassId::ActiveBricksList, &list::Bindings { params, lists, marks }.in_order());
+        let finish_group = group(PassId::ActiveBricksFinish, &finish::Bindings { lists }.in_order());
+        let bricks = active_bricks::brick_count(&self.config.grid);
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("active_bricks"), timestamp_writes: timestamps });
+        let args = 4 * active_bricks::lists::ACTIVE_ARGS as u64;
+        ctx.pipeline(PassId::DecodeSettle).record(&mut pass, &settle_group, Workgroups::Indirect(lists, args));
+        ctx.pipeline(PassId::ActiveBricksReset).record(&mut pass, &reset_group, Workgroups::Indirect(lists, args));
+        ctx.pipeline(PassId::ActiveBricksMark).record(&mut pass, &mark_group, Workgroups::Threads(bricks));
+        ctx.pipeline(PassId::ActiveBricksList).record(&mut pass, &list_group, Workgroups::Threads(bricks));
+        ctx.pipeline(PassId::ActiveBricksFinish).record(&mut pass, &finish_group, Workgroups::Threads(1));
     }
 
     fn layout(&self, channels: u32, element: Element) -> GridLayout {
@@ -448,6 +485,7 @@ impl GpuMapper {
         if window > 0 {
             q.write_buffer(&self.ring, 0, bytemuck::cast_slice(&state.ring));
         }
+        self.state_replaced = true;
         Ok(())
     }
 
@@ -466,7 +504,22 @@ impl GpuMapper {
             hidden: read(&self.ctx, "gate hidden units", &self.hidden, if gated { 2 * h * n } else { 0 })?,
             gates: read(&self.ctx, "gates", &self.gates, if gated { 2 * n } else { 0 })?,
             readout: read(&self.ctx, "readout", &self.readout, c * n)?,
+            bricks: self.read_bricks()?,
         })
+    }
+
+    /// The last frame's brick lists, each sorted (the GPU appends in any order).
+    fn read_bricks(&self) -> Result<ActiveBricks> {
+        use active_bricks::lists::*;
+        let bricks = active_bricks::brick_count(&self.config.grid);
+        let words: Vec<u32> = read(&self.ctx, "brick lists", &self.lists, words(bricks))?;
+        let list = |from: usize, count: u32| {
+            let mut list = words[from..from + count as usize].to_vec();
+            list.sort_unstable();
+            list
+        };
+        let header = HEADER as usize;
+        Ok(ActiveBricks { active: list(header, words[ACTIVE_COUNT as usize]), dilated: list(header + bricks, words[DILATED_COUNT as usize]) })
     }
 }
 

@@ -23,6 +23,11 @@ use shaders::{Access, BindingInfo};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum PassId {
+    DecodeSettle,
+    ActiveBricksReset,
+    ActiveBricksMark,
+    ActiveBricksList,
+    ActiveBricksFinish,
     Splat,
     Lift,
     GatesHidden,
@@ -52,8 +57,13 @@ pub enum PassId {
 pub enum Threads {
     Pixels,
     Voxels,
-    /// One word of four packed labels.
-    LabelWords,
+    /// BRICK_VOXELS per entry of the frame's active brick list (dispatched indirectly
+    /// from the count `active_bricks.wgsl` left on the device).
+    ActiveVoxels,
+    /// The same over the dilated list (the active bricks and their neighbours).
+    DilatedVoxels,
+    /// One per brick of the semantic grid.
+    GridBricks,
     /// Given by the caller (the bank passes: channels x cells or voxels).
     Given,
     /// One workgroup (of the entry point's size) per allocated brick (slot).
@@ -102,12 +112,17 @@ macro_rules! pass {
 
 /// Every pass, in [`PassId`] order.
 pub const PASSES: &[PassDef] = &[
+    pass!(DecodeSettle, "decode.settle", decode::settle, ActiveVoxels, memocc_core::cpu::decode::settle),
+    pass!(ActiveBricksReset, "active_bricks.reset", active_bricks::reset, ActiveVoxels, memocc_core::cpu::active_bricks::reset),
+    pass!(ActiveBricksMark, "active_bricks.mark", active_bricks::mark, GridBricks, memocc_core::cpu::active_bricks::maybe_seen),
+    pass!(ActiveBricksList, "active_bricks.list", active_bricks::list, GridBricks, memocc_core::cpu::active_bricks::active_bricks),
+    pass!(ActiveBricksFinish, "active_bricks.finish", active_bricks::finish, Single, memocc_core::cpu::active_bricks::lists),
     pass!(Splat, "splat", splat::main, Pixels, memocc_core::cpu::splat::splat),
-    pass!(Lift, "lift", lift::main, Voxels, memocc_core::cpu::lift::lift),
-    pass!(GatesHidden, "gates.hidden", gates::hidden, Voxels, memocc_core::cpu::gates::hidden),
-    pass!(GatesConv, "gates.conv", gates::conv, Voxels, memocc_core::cpu::gates::conv),
-    pass!(Fuse, "fuse", fuse::main, Voxels, memocc_core::cpu::fuse::fuse),
-    pass!(Decode, "decode", decode::main, LabelWords, memocc_core::cpu::decode::decode),
+    pass!(Lift, "lift", lift::main, ActiveVoxels, memocc_core::cpu::lift::lift),
+    pass!(GatesHidden, "gates.hidden", gates::hidden, DilatedVoxels, memocc_core::cpu::gates::hidden),
+    pass!(GatesConv, "gates.conv", gates::conv, ActiveVoxels, memocc_core::cpu::gates::conv),
+    pass!(Fuse, "fuse", fuse::main, ActiveVoxels, memocc_core::cpu::fuse::fuse),
+    pass!(Decode, "decode", decode::main, ActiveVoxels, memocc_core::cpu::decode::decode),
     pass!(Pool, "pool", pool::main, Given, memocc_core::cpu::pool::pool),
     pass!(Upsample, "upsample", upsample::main, Given, memocc_core::cpu::upsample::upsample),
     pass!(ProjectVote, "project_vote", project_vote::main, Voxels, memocc_core::cpu::project_vote::project_vote),
@@ -203,13 +218,8 @@ impl Pipeline {
     /// Record one dispatch of `threads` invocations, split over two dimensions past the
     /// 65,535-workgroup limit (shaders rebuild the 1-D id with `thread_index`).
     pub fn dispatch(&self, encoder: &mut wgpu::CommandEncoder, group: &wgpu::BindGroup, threads: usize, timestamps: Option<wgpu::ComputePassTimestampWrites>) {
-        let groups = (threads as u32).div_ceil(self.def.workgroup_size[0]).max(1);
-        let x = groups.min(65_535);
-        let y = groups.div_ceil(x);
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(self.def.label), timestamp_writes: timestamps });
-        pass.set_pipeline(&self.pipeline);
-        pass.set_bind_group(0, group, &[]);
-        pass.dispatch_workgroups(x, y, 1);
+        self.record(&mut pass, group, Workgroups::Threads(threads));
     }
 
     /// Record one dispatch whose workgroup counts (three u32) a previous pass wrote at
@@ -223,10 +233,31 @@ impl Pipeline {
         timestamps: Option<wgpu::ComputePassTimestampWrites>,
     ) {
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(self.def.label), timestamp_writes: timestamps });
+        self.record(&mut pass, group, Workgroups::Indirect(args, offset));
+    }
+
+    /// Record this pass's dispatch into an open compute pass (several passes in one,
+    /// as the brick lists are made; each dispatch sees the writes of the one before).
+    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, group: &wgpu::BindGroup, workgroups: Workgroups<'_>) {
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, group, &[]);
-        pass.dispatch_workgroups_indirect(args, offset);
+        match workgroups {
+            Workgroups::Threads(threads) => {
+                let groups = (threads as u32).div_ceil(self.def.workgroup_size[0]).max(1);
+                let x = groups.min(65_535);
+                pass.dispatch_workgroups(x, groups.div_ceil(x), 1);
+            }
+            Workgroups::Indirect(args, offset) => pass.dispatch_workgroups_indirect(args, offset),
+        }
     }
+}
+
+/// How many workgroups one dispatch runs.
+pub enum Workgroups<'a> {
+    /// Enough for this many invocations (split in 2-D past 65,535 workgroups).
+    Threads(usize),
+    /// Read from three u32 at a byte offset of an `INDIRECT` buffer.
+    Indirect(&'a wgpu::Buffer, u64),
 }
 
 /// Pipelines of one device, built on first use. Keyed by pass: no pass has

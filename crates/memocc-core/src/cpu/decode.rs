@@ -1,7 +1,10 @@
 //! CPU twin of shaders/decode.wgsl.
 
+use rayon::prelude::*;
+
+use super::active_bricks::brick_voxels;
 use super::fuse::skips_unseen;
-use crate::params::{label_words, mode, PassParams, LABELS_PER_WORD, UNOBSERVED};
+use crate::params::{mode, PassParams, LABELS_PER_WORD, UNOBSERVED};
 use crate::weights::Head;
 
 /// Per voxel label: 0 free, 1..=K a class, K + 1 occupied with unknown class,
@@ -16,58 +19,101 @@ use crate::weights::Head;
 /// r is the readout where the frame saw the voxel, else the memory, which fuse left equal
 /// to it without writing the readout (`fuse::skips_unseen`); `obs` gives v.
 ///
-/// The labels come packed four to a u32, voxel i in byte i % 4 (least significant
+/// The labels are packed four to a u32, voxel i in byte i % 4 (least significant
 /// first), as the shader writes them; [`unpack_labels`] gives one byte per voxel.
-pub fn decode(p: &PassParams, head: Option<&Head>, readout: &[f32], memory: &[f32], obs: &[f32], confidence: &[f32], aux: &[f32]) -> Vec<u32> {
-    let (n, c, k) = (p.voxel_count(), p.channels(), p.classes());
-    let skips = skips_unseen(p.mode());
-    let r = |voxel: usize, ch: usize| if skips && obs[c * n + voxel] == 0.0 { memory[ch * n + voxel] } else { readout[ch * n + voxel] };
-    let labels: Vec<u32> = (0..n)
-        .map(|voxel| {
-            if !(confidence[voxel] > 0.0) {
-                return UNOBSERVED as u32;
-            }
-            if let Some(head) = head {
-                let mut best = (0u32, f32::MIN);
-                for class in 0..=k {
-                    let mut logit = head.b[class];
-                    for ch in 0..c {
-                        logit += head.w[class * c + ch] * r(voxel, ch);
-                    }
-                    if logit > best.1 {
-                        best = (class as u32, logit);
-                    }
-                }
-                return best.0;
-            }
-            if p.mode() == mode::BAYES {
-                let mut best = (0u32, f32::MIN);
-                for ch in 0..c {
-                    if r(voxel, ch) > best.1 {
-                        best = (ch as u32, r(voxel, ch));
-                    }
-                }
-                return best.0;
-            }
-            let mut occupied = 0.0f32;
-            for ch in 1..c {
-                occupied += r(voxel, ch);
-            }
-            let is_occupied = if p.mode() == mode::LOGODDS { aux[voxel] > 0.0 } else { occupied > r(voxel, 0) };
-            if !is_occupied {
-                return 0;
-            }
-            let mut best = (k as u32 + 1, 0.0f32);
-            for class in 1..=k {
-                if r(voxel, class) > best.1 {
-                    best = (class as u32, r(voxel, class));
-                }
-            }
-            best.0
+///
+/// Runs over the active bricks (bricks in parallel, rayon) and rewrites the label of
+/// each voxel the frame sees, or of every voxel of them when `PassParams::every_brick`;
+/// a voxel not seen keeps its label, since in the modes that leave it alone nothing it is
+/// decoded from changed.
+#[allow(clippy::too_many_arguments)]
+pub fn decode(p: &PassParams, active: &[u32], head: Option<&Head>, readout: &[f32], memory: &[f32], obs: &[f32], confidence: &[f32], aux: &[f32], labels: &mut [u32]) {
+    let (n, c) = (p.voxel_count(), p.channels());
+    let grid = p.grid();
+    let decoded: Vec<(usize, u32)> = active
+        .par_iter()
+        .flat_map_iter(|&brick| {
+            brick_voxels(&grid, brick)
+                .filter_map(|voxel| {
+                    let seen = obs[c * n + voxel] != 0.0;
+                    let from_memory = skips_unseen(p.mode()) && !seen;
+                    (p.every_brick() || seen).then(|| (voxel, decode_voxel(p, head, if from_memory { memory } else { readout }, confidence, aux, voxel)))
+                })
+                .collect::<Vec<_>>()
         })
         .collect();
+    write_labels(&decoded, labels);
+}
+
+/// The shader's `settle`, before `active_bricks::reset` and over the previous frame's
+/// active bricks: the voxels that frame saw are decoded from their memory, the label
+/// they have unless this frame sees them again (a voxel's readout is its memory where
+/// the frame does not see it). Nothing to do when every voxel is decoded anyway.
+#[allow(clippy::too_many_arguments)]
+pub fn settle(p: &PassParams, previous: &[u32], head: Option<&Head>, memory: &[f32], obs: &[f32], confidence: &[f32], aux: &[f32], labels: &mut [u32]) {
+    if p.every_brick() || !skips_unseen(p.mode()) {
+        return;
+    }
+    let (n, c) = (p.voxel_count(), p.channels());
+    let grid = p.grid();
+    let seen: Vec<usize> = previous.iter().flat_map(|&b| brick_voxels(&grid, b)).filter(|&voxel| obs[c * n + voxel] != 0.0).collect();
+    let decoded: Vec<(usize, u32)> = seen.into_par_iter().map(|voxel| (voxel, decode_voxel(p, head, memory, confidence, aux, voxel))).collect();
+    write_labels(&decoded, labels);
+}
+
+fn write_labels(decoded: &[(usize, u32)], labels: &mut [u32]) {
     let per_word = LABELS_PER_WORD as usize;
-    (0..label_words(n)).map(|w| labels[w * per_word..n.min((w + 1) * per_word)].iter().enumerate().fold(0, |word, (i, &l)| word | l << (8 * i))).collect()
+    for &(voxel, label) in decoded {
+        let shift = 8 * (voxel % per_word);
+        let word = &mut labels[voxel / per_word];
+        *word = (*word & !(0xFF << shift)) | label << shift;
+    }
+}
+
+/// The label of one voxel from `r` (C x N: the readout, or the memory).
+fn decode_voxel(p: &PassParams, head: Option<&Head>, r: &[f32], confidence: &[f32], aux: &[f32], voxel: usize) -> u32 {
+    let (n, c, k) = (p.voxel_count(), p.channels(), p.classes());
+    let r = |ch: usize| r[ch * n + voxel];
+    if !(confidence[voxel] > 0.0) {
+        return UNOBSERVED as u32;
+    }
+    if let Some(head) = head {
+        let mut best = (0u32, f32::MIN);
+        for class in 0..=k {
+            let mut logit = head.b[class];
+            for ch in 0..c {
+                logit += head.w[class * c + ch] * r(ch);
+            }
+            if logit > best.1 {
+                best = (class as u32, logit);
+            }
+        }
+        return best.0;
+    }
+    if p.mode() == mode::BAYES {
+        let mut best = (0u32, f32::MIN);
+        for ch in 0..c {
+            if r(ch) > best.1 {
+                best = (ch as u32, r(ch));
+            }
+        }
+        return best.0;
+    }
+    let mut occupied = 0.0f32;
+    for ch in 1..c {
+        occupied += r(ch);
+    }
+    let is_occupied = if p.mode() == mode::LOGODDS { aux[voxel] > 0.0 } else { occupied > r(0) };
+    if !is_occupied {
+        return 0;
+    }
+    let mut best = (k as u32 + 1, 0.0f32);
+    for class in 1..=k {
+        if r(class) > best.1 {
+            best = (class as u32, r(class));
+        }
+    }
+    best.0
 }
 
 /// One byte per voxel from the packed words of [`decode`].

@@ -1,5 +1,9 @@
 //! CPU twin of shaders/fuse.wgsl: the memory update of every fusion mode and the readout.
 
+use rayon::prelude::*;
+
+use super::active_bricks::brick_voxels;
+use super::BrickWrites;
 use crate::params::{mode, PassParams};
 
 /// Bayes (Kimera-Semantics) log-likelihoods of the observed class and of the others.
@@ -41,89 +45,95 @@ pub fn skips_unseen(fusion_mode: u32) -> bool {
     !matches!(fusion_mode, mode::NO_MEMORY | mode::WINDOW)
 }
 
-/// Update the state in place and return the readout r (C x N) that decode reads; zero
-/// at the voxels [`skips_unseen`] leaves alone.
+/// Update the state in place and write the readout r (C x N) that decode reads, over
+/// the voxels of the active bricks, bricks in parallel (rayon); the voxels that
+/// [`skips_unseen`] leaves alone are not touched (their readout is not written).
 /// (paper eqs. 3-5): `h = v (alpha x + (1 - alpha) h') + (1 - v) h'`,
 /// `y = (1 - beta) x + beta h'`, `c = clamp(c' + v, 0, c_max)`, and the readout
 /// `r = v y + (1 - v) h`: eq. 4 alone would read every voxel the frame does not see as
 /// the current (empty) observation, so unseen voxels read their memory instead.
-pub fn fuse(p: &PassParams, obs: &[f32], gates: &[f32], state: &mut MemoryState) -> Vec<f32> {
+/// x counts as zero where v is (lift writes no x there).
+pub fn fuse(p: &PassParams, active: &[u32], obs: &[f32], gates: &[f32], state: &mut MemoryState, readout: &mut [f32]) {
     let (n, c) = (p.voxel_count(), p.channels());
     let c_max = p.memory[1];
     let m = p.mode();
-    let mut readout = vec![0.0f32; c * n];
-    for voxel in 0..n {
-        let v = obs[c * n + voxel];
-        if v == 0.0 && skips_unseen(m) {
-            continue;
-        }
-        let c_prev = state.confidence[voxel];
-        let x = |k: usize| obs[k * n + voxel];
-        match m {
-            mode::SMEC | mode::NO_CONFIDENCE | mode::WRITE_ONLY | mode::FIXED_BETA | mode::MEAN | mode::LAST => {
-                let (alpha, beta) = match m {
-                    mode::MEAN => (1.0 / (c_prev + 1.0), 0.0),
-                    mode::LAST => (1.0, 0.0),
-                    _ => (gates[voxel], gates[n + voxel]),
-                };
-                let memory_readout = matches!(m, mode::WRITE_ONLY | mode::MEAN | mode::LAST);
-                for k in 0..c {
-                    let h_prev = state.memory[k * n + voxel];
-                    let h = v * (alpha * x(k) + (1.0 - alpha) * h_prev) + (1.0 - v) * h_prev;
-                    let y = (1.0 - beta) * x(k) + beta * h_prev;
-                    state.memory[k * n + voxel] = h;
-                    readout[k * n + voxel] = if memory_readout { h } else { v * y + (1.0 - v) * h };
-                }
+    let grid = p.grid();
+    let (memory, confidence) = (BrickWrites::new(&mut state.memory), BrickWrites::new(&mut state.confidence));
+    let (aux, ring, readout) = (BrickWrites::new(&mut state.aux), BrickWrites::new(&mut state.ring), BrickWrites::new(readout));
+    active.par_iter().for_each(|&brick| {
+        for voxel in brick_voxels(&grid, brick) {
+            let v = obs[c * n + voxel];
+            if v == 0.0 && skips_unseen(m) {
+                continue;
             }
-            mode::NO_MEMORY => {
-                for k in 0..c {
-                    state.memory[k * n + voxel] = 0.0;
-                    readout[k * n + voxel] = v * x(k);
+            let c_prev = confidence.get(voxel);
+            let x = |k: usize| if v == 0.0 { 0.0 } else { obs[k * n + voxel] };
+            match m {
+                mode::SMEC | mode::NO_CONFIDENCE | mode::WRITE_ONLY | mode::FIXED_BETA | mode::MEAN | mode::LAST => {
+                    let (alpha, beta) = match m {
+                        mode::MEAN => (1.0 / (c_prev + 1.0), 0.0),
+                        mode::LAST => (1.0, 0.0),
+                        _ => (gates[voxel], gates[n + voxel]),
+                    };
+                    let memory_readout = matches!(m, mode::WRITE_ONLY | mode::MEAN | mode::LAST);
+                    for k in 0..c {
+                        let h_prev = memory.get(k * n + voxel);
+                        let h = v * (alpha * x(k) + (1.0 - alpha) * h_prev) + (1.0 - v) * h_prev;
+                        let y = (1.0 - beta) * x(k) + beta * h_prev;
+                        memory.set(k * n + voxel, h);
+                        readout.set(k * n + voxel, if memory_readout { h } else { v * y + (1.0 - v) * h });
+                    }
                 }
-            }
-            mode::WINDOW => {
-                let (len, slot) = (p.window[0] as usize, p.window[1] as usize);
-                let slot_size = (c + 1) * n;
-                for k in 0..=c {
-                    state.ring[slot * slot_size + k * n + voxel] = obs[k * n + voxel];
+                mode::NO_MEMORY => {
+                    for k in 0..c {
+                        memory.set(k * n + voxel, 0.0);
+                        readout.set(k * n + voxel, v * x(k));
+                    }
                 }
-                let mut seen = 0.0f32;
-                for s in 0..len {
-                    seen += state.ring[s * slot_size + c * n + voxel];
-                }
-                for k in 0..c {
-                    let mut sum = 0.0f32;
+                mode::WINDOW => {
+                    let (len, slot) = (p.window[0] as usize, p.window[1] as usize);
+                    let slot_size = (c + 1) * n;
+                    for k in 0..c {
+                        ring.set(slot * slot_size + k * n + voxel, x(k));
+                    }
+                    ring.set(slot * slot_size + c * n + voxel, v);
+                    let mut seen = 0.0f32;
                     for s in 0..len {
-                        let base = s * slot_size;
-                        sum += state.ring[base + c * n + voxel] * state.ring[base + k * n + voxel];
+                        seen += ring.get(s * slot_size + c * n + voxel);
                     }
-                    // Not seen in the window: keep the last estimate rather than forget the voxel.
-                    let h = if seen > 0.0 { sum / seen } else { state.memory[k * n + voxel] };
-                    state.memory[k * n + voxel] = h;
-                    readout[k * n + voxel] = h;
-                }
-            }
-            mode::VOTE | mode::BAYES | mode::LOGODDS => {
-                // Per point: w points (1 for a free view) with class shares x.
-                let w = obs[(c + 1) * n + voxel];
-                for k in 0..c {
-                    let add = if m == mode::BAYES { x(k) * LN_HIT + (1.0 - x(k)) * LN_MISS } else { x(k) };
-                    let h = state.memory[k * n + voxel] + v * w * add;
-                    state.memory[k * n + voxel] = h;
-                    readout[k * n + voxel] = h;
-                }
-                if m == mode::LOGODDS {
-                    let mut occupied = 0.0f32;
-                    for k in 1..c {
-                        occupied += x(k);
+                    for k in 0..c {
+                        let mut sum = 0.0f32;
+                        for s in 0..len {
+                            let base = s * slot_size;
+                            sum += ring.get(base + c * n + voxel) * ring.get(base + k * n + voxel);
+                        }
+                        // Not seen in the window: keep the last estimate rather than forget the voxel.
+                        let h = if seen > 0.0 { sum / seen } else { memory.get(k * n + voxel) };
+                        memory.set(k * n + voxel, h);
+                        readout.set(k * n + voxel, h);
                     }
-                    let step = if occupied > x(0) { LOGODDS_HIT } else { LOGODDS_MISS };
-                    state.aux[voxel] = (state.aux[voxel] + v * step).clamp(LOGODDS_MIN, LOGODDS_MAX);
                 }
+                mode::VOTE | mode::BAYES | mode::LOGODDS => {
+                    // Per point: w points (1 for a free view) with class shares x.
+                    let w = obs[(c + 1) * n + voxel];
+                    for k in 0..c {
+                        let add = if m == mode::BAYES { x(k) * LN_HIT + (1.0 - x(k)) * LN_MISS } else { x(k) };
+                        let h = memory.get(k * n + voxel) + v * w * add;
+                        memory.set(k * n + voxel, h);
+                        readout.set(k * n + voxel, h);
+                    }
+                    if m == mode::LOGODDS {
+                        let mut occupied = 0.0f32;
+                        for k in 1..c {
+                            occupied += x(k);
+                        }
+                        let step = if occupied > x(0) { LOGODDS_HIT } else { LOGODDS_MISS };
+                        aux.set(voxel, (aux.get(voxel) + v * step).clamp(LOGODDS_MIN, LOGODDS_MAX));
+                    }
+                }
+                _ => unreachable!("fusion mode code {m} is not defined"),
             }
-            _ => unreachable!("fusion mode code {m} is not defined"),
+            confidence.set(voxel, if m == mode::NO_MEMORY { v } else { (c_prev + v).clamp(0.0, c_max) });
         }
-        state.confidence[voxel] = if m == mode::NO_MEMORY { v } else { (c_prev + v).clamp(0.0, c_max) };
-    }
-    readout
+    });
 }

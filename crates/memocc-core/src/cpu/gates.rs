@@ -5,17 +5,21 @@
 
 use rayon::prelude::*;
 
-use super::sigmoid;
+use super::active_bricks::brick_voxels;
+use super::{sigmoid, BrickWrites};
 use crate::params::{mode, PassParams};
 use crate::weights::{GateWeights, MAX_HIDDEN};
 use crate::Weights;
 
-/// Input channel j of `z` at a voxel.
+/// Input channel j of `z` at a voxel. x is zero where the frame does not see the voxel
+/// (lift wrote no x there this frame).
 #[inline]
 fn gate_input(p: &PassParams, obs: &[f32], memory: &[f32], confidence: &[f32], voxel: usize, j: usize) -> f32 {
     let (n, c) = (p.voxel_count(), p.channels());
-    if j <= c {
-        obs[j * n + voxel] // x (0..C) then v (C)
+    if j < c {
+        if obs[c * n + voxel] == 0.0 { 0.0 } else { obs[j * n + voxel] }
+    } else if j == c {
+        obs[c * n + voxel] // v
     } else if j < 2 * c + 1 {
         memory[(j - c - 1) * n + voxel]
     } else if p.mode() == mode::NO_CONFIDENCE {
@@ -37,20 +41,25 @@ fn near_seen(p: &PassParams, obs: &[f32], voxel: usize) -> bool {
     })
 }
 
-/// The 1x1x1 layer and ReLU of both gates: 2H x N channel-major, write gate's H first;
-/// zero where no voxel of the 3x3x3 neighbourhood is seen (nothing reads those).
-/// Voxels run in parallel (rayon), each as one invocation of the shader.
-pub fn hidden(p: &PassParams, weights: &Weights, obs: &[f32], memory: &[f32], confidence: &[f32]) -> Vec<f32> {
+/// The 1x1x1 layer and ReLU of both gates into `hidden`, 2H x N channel-major, write
+/// gate's H first, at the voxels of the dilated bricks with a seen voxel in their 3x3x3
+/// neighbourhood (the only hidden units the 3x3x3 layer of a seen voxel reads; the others
+/// keep what an earlier frame left). Bricks run in parallel (rayon).
+pub fn hidden(p: &PassParams, dilated: &[u32], weights: &Weights, obs: &[f32], memory: &[f32], confidence: &[f32], hidden: &mut [f32]) {
     let (n, c, h) = (p.voxel_count(), p.channels(), p.hidden());
     let inputs = 2 * c + 2;
-    let per_voxel: Vec<[f32; 2 * MAX_HIDDEN]> = (0..n)
-        .into_par_iter()
-        .map(|voxel| {
-            let mut units = [0.0f32; 2 * MAX_HIDDEN];
+    let grid = p.grid();
+    let out = BrickWrites::new(hidden);
+    dilated.par_iter().for_each(|&brick| {
+        let mut z = vec![0.0f32; inputs];
+        for voxel in brick_voxels(&grid, brick) {
             if !near_seen(p, obs, voxel) {
-                return units;
+                continue;
             }
-            let z: Vec<f32> = (0..inputs).map(|j| gate_input(p, obs, memory, confidence, voxel, j)).collect();
+            for (j, zj) in z.iter_mut().enumerate() {
+                *zj = gate_input(p, obs, memory, confidence, voxel, j);
+            }
+            let mut units = [0.0f32; 2 * MAX_HIDDEN];
             for (g, gate) in [&weights.write_gate, &weights.read_gate].into_iter().enumerate() {
                 for unit in 0..h {
                     let mut acc = gate.b1[unit];
@@ -63,16 +72,11 @@ pub fn hidden(p: &PassParams, weights: &Weights, obs: &[f32], memory: &[f32], co
                     units[g * h + unit] = acc.max(0.0);
                 }
             }
-            units
-        })
-        .collect();
-    let mut out = vec![0.0f32; 2 * h * n];
-    for (voxel, units) in per_voxel.iter().enumerate() {
-        for (k, &u) in units[..2 * h].iter().enumerate() {
-            out[k * n + voxel] = u;
+            for (k, &u) in units[..2 * h].iter().enumerate() {
+                out.set(k * n + voxel, u);
+            }
         }
-    }
-    out
+    });
 }
 
 /// The 3x3x3 layer of one gate at one voxel: PyTorch cross-correlation with zero
@@ -99,23 +103,22 @@ fn conv_at(p: &PassParams, gate: &GateWeights, hidden: &[f32], g: usize, voxel: 
 }
 
 /// `alpha = sigmoid(G_W) * v` and `beta = sigmoid(G_R) * v` (beta = fixed_beta * v in
-/// `smec-fixed-beta`): 2 x N, alpha first.
-/// Voxels run in parallel (rayon).
-pub fn conv(p: &PassParams, weights: &Weights, obs: &[f32], hidden: &[f32]) -> Vec<f32> {
+/// `smec-fixed-beta`) into `gates`, 2 x N, alpha first, at the seen voxels of the active
+/// bricks (fuse reads no others). Bricks run in parallel (rayon).
+pub fn conv(p: &PassParams, active: &[u32], weights: &Weights, obs: &[f32], hidden: &[f32], gates: &mut [f32]) {
     let (n, c) = (p.voxel_count(), p.channels());
-    let per_voxel: Vec<(f32, f32)> = (0..n)
-        .into_par_iter()
-        .map(|voxel| {
+    let grid = p.grid();
+    let out = BrickWrites::new(gates);
+    active.par_iter().for_each(|&brick| {
+        for voxel in brick_voxels(&grid, brick) {
             let v = obs[c * n + voxel];
-            // Exact: both gates are multiplied by v, so unseen voxels skip the 3x3x3 sums.
             if v == 0.0 {
-                return (0.0, 0.0);
+                continue;
             }
             let alpha = sigmoid(conv_at(p, &weights.write_gate, hidden, 0, voxel)) * v;
             let beta = if p.mode() == mode::FIXED_BETA { p.depth[3] * v } else { sigmoid(conv_at(p, &weights.read_gate, hidden, 1, voxel)) * v };
-            (alpha, beta)
-        })
-        .collect();
-    let (alpha, beta): (Vec<f32>, Vec<f32>) = per_voxel.into_iter().unzip();
-    [alpha, beta].concat()
+            out.set(voxel, alpha);
+            out.set(n + voxel, beta);
+        }
+    });
 }

@@ -1,11 +1,14 @@
 //! CPU twin of shaders/lift.wgsl.
 
+use rayon::prelude::*;
+
+use super::active_bricks::brick_voxels;
 use super::tsdf_surface::is_surface;
-use super::{label_channel, project_voxel, GEOMETRY_TSDF, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
+use super::{label_channel, project_voxel, BrickWrites, GEOMETRY_TSDF, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
 use crate::params::{PassParams, HIT_UNIT};
 
 /// Per voxel: the observation `x_t` (C channels), visibility `v_t` and the weight of the
-/// observation `w_t`, returned as (C + 2) x N channel-major: planes 0..C are x, plane C
+/// observation `w_t`, in `obs`, (C + 2) x N channel-major: planes 0..C are x, plane C
 /// is v, plane C + 1 is w (the number of depth points behind a surface observation, 1
 /// for an observed-free or ray observation, 0 where unseen; the hit-counting baselines
 /// use it).
@@ -28,66 +31,82 @@ use crate::params::{PassParams, HIT_UNIT};
 /// frame's own TSDF band covers the first trunc in front of the depth), unseen otherwise.
 /// Ray mode: every voxel in the frustum (depth_min..depth_max) sees its pixel's
 /// label, probabilities or features.
-pub fn lift(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32], hits: &[u32], surface: &[u32]) -> Vec<f32> {
+///
+/// Runs over the voxels of the frame's active bricks (`cpu::active_bricks`), in
+/// parallel over bricks (rayon), and writes only the voxels it sees: all C + 2 planes of
+/// each (so nothing of an earlier frame survives there); v of the others was zeroed by
+/// `active_bricks::reset`, and x and w are read only where v is set.
+#[allow(clippy::too_many_arguments)]
+pub fn lift(p: &PassParams, active: &[u32], depth: &[f32], labels: &[u32], values: &[f32], hits: &[u32], surface: &[u32], obs: &mut [f32]) {
     let n = p.voxel_count();
     let (c, k) = (p.channels(), p.classes());
     let kind = p.image[2];
     let ray_mode = p.image[3] != 0;
     let tsdf = p.geometry[0] == GEOMETRY_TSDF;
-    let mut obs = vec![0.0f32; (c + 2) * n];
-    let seen = |obs: &mut [f32], voxel: usize, w: f32| {
-        obs[c * n + voxel] = 1.0;
-        obs[(c + 1) * n + voxel] = w;
+    let grid = p.grid();
+    let obs = BrickWrites::new(obs);
+    let seen = |voxel: usize, w: f32| {
+        obs.set(c * n + voxel, 1.0);
+        obs.set((c + 1) * n + voxel, w);
     };
-    // The pixel's evidence as the observation of `voxel`.
-    let pixel_evidence = |obs: &mut [f32], voxel: usize, pixel: usize| match kind {
-        SEM_PROBS => (0..k).for_each(|class| obs[(1 + class) * n + voxel] = values[pixel * k + class]),
-        SEM_FEATURES => (0..c).for_each(|ch| obs[ch * n + voxel] = values[pixel * c + ch]),
-        _ => obs[label_channel(labels[pixel], kind == SEM_LABELS, k as u32) as usize * n + voxel] = 1.0,
+    // The pixel's evidence as the observation of `voxel`, every channel.
+    let pixel_evidence = |voxel: usize, pixel: usize| {
+        let label = label_channel(labels[pixel], kind == SEM_LABELS, k as u32) as usize;
+        for ch in 0..c {
+            let x = match kind {
+                SEM_PROBS if (1..=k).contains(&ch) => values[pixel * k + ch - 1],
+                SEM_PROBS => 0.0,
+                SEM_FEATURES => values[pixel * c + ch],
+                _ => (ch == label) as u32 as f32,
+            };
+            obs.set(ch * n + voxel, x);
+        }
     };
-    for voxel in 0..n {
-        if ray_mode {
-            if let (Some(pixel), _) = project_voxel(p, voxel, true) {
-                pixel_evidence(&mut obs, voxel, pixel);
-                seen(&mut obs, voxel, 1.0);
-            }
-            continue;
-        }
-        let marked = tsdf && is_surface(surface[voxel], p.geometry[1]);
-        let points = hits[c * n + voxel];
-        if points > 0 && (marked || !tsdf) {
-            if kind == SEM_FEATURES {
-                for ch in 0..c {
-                    obs[ch * n + voxel] = hits[ch * n + voxel] as i32 as f32 / points as f32;
-                }
-            } else {
-                let total: u32 = (0..c).map(|ch| hits[ch * n + voxel]).sum();
-                for ch in 0..c {
-                    obs[ch * n + voxel] = hits[ch * n + voxel] as f32 / total as f32;
-                }
-            }
-            seen(&mut obs, voxel, points as f32 / HIT_UNIT as f32);
-            continue;
-        }
-        if let (Some(pixel), z) = project_voxel(p, voxel, false) {
-            let d = depth[pixel];
-            if marked {
-                if d > 0.0 && (d - z).abs() <= p.depth[2] {
-                    pixel_evidence(&mut obs, voxel, pixel);
-                    seen(&mut obs, voxel, 1.0);
+    active.par_iter().for_each(|&brick| {
+        for voxel in brick_voxels(&grid, brick) {
+            if ray_mode {
+                if let (Some(pixel), _) = project_voxel(p, voxel, true) {
+                    pixel_evidence(voxel, pixel);
+                    seen(voxel, 1.0);
                 }
                 continue;
             }
-            // Free: more than mu in front of the depth; with the TSDF, anywhere in front
-            // (the surface does not pass through the voxel, so all of it is in front).
-            let margin = if tsdf { 0.0 } else { p.depth[2] };
-            if d > 0.0 && d - z > margin {
-                if kind != SEM_FEATURES {
-                    obs[voxel] = 1.0; // one-hot(free)
+            let marked = tsdf && is_surface(surface[voxel], p.geometry[1]);
+            let points = hits[c * n + voxel];
+            if points > 0 && (marked || !tsdf) {
+                if kind == SEM_FEATURES {
+                    for ch in 0..c {
+                        obs.set(ch * n + voxel, hits[ch * n + voxel] as i32 as f32 / points as f32);
+                    }
+                } else {
+                    let total: u32 = (0..c).map(|ch| hits[ch * n + voxel]).sum();
+                    for ch in 0..c {
+                        obs.set(ch * n + voxel, hits[ch * n + voxel] as f32 / total as f32);
+                    }
                 }
-                seen(&mut obs, voxel, 1.0);
+                seen(voxel, points as f32 / HIT_UNIT as f32);
+                continue;
+            }
+            if let (Some(pixel), z) = project_voxel(p, voxel, false) {
+                let d = depth[pixel];
+                if marked {
+                    if d > 0.0 && (d - z).abs() <= p.depth[2] {
+                        pixel_evidence(voxel, pixel);
+                        seen(voxel, 1.0);
+                    }
+                    continue;
+                }
+                // Free: more than mu in front of the depth; with the TSDF, anywhere in front
+                // (the surface does not pass through the voxel, so all of it is in front).
+                let margin = if tsdf { 0.0 } else { p.depth[2] };
+                if d > 0.0 && d - z > margin {
+                    for ch in 0..c {
+                        // one-hot(free); features see zeros
+                        obs.set(ch * n + voxel, (ch == 0 && kind != SEM_FEATURES) as u32 as f32);
+                    }
+                    seen(voxel, 1.0);
+                }
             }
         }
-    }
-    obs
+    });
 }

@@ -3,6 +3,7 @@
 //! side by side with it. Twins are plain and pure (slices in, vectors out) so that they
 //! can also carry training later.
 
+pub mod active_bricks;
 pub mod decode;
 pub mod fuse;
 pub mod gates;
@@ -79,4 +80,38 @@ pub fn project_voxel(p: &crate::params::PassParams, voxel: usize, limit_far: boo
         return (None, z);
     }
     (Some(py as usize * p.image[0] as usize + px as usize), z)
+}
+
+/// A buffer that the bricks of a parallel twin write at disjoint voxels, as the GPU's
+/// invocations write theirs: a brick list names each brick once and a voxel lies in one
+/// brick, so no two threads touch one element. Reads of elements another brick writes
+/// in the same pass do not happen (each twin says which buffers it reads and writes).
+pub(crate) struct BrickWrites<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    _buffer: std::marker::PhantomData<&'a mut [T]>,
+}
+
+// Safety: see the type's comment; every pass that shares one writes disjoint elements.
+unsafe impl<T: Send> Send for BrickWrites<'_, T> {}
+unsafe impl<T: Send> Sync for BrickWrites<'_, T> {}
+
+impl<'a, T: Copy> BrickWrites<'a, T> {
+    pub(crate) fn new(buffer: &'a mut [T]) -> Self {
+        BrickWrites { ptr: buffer.as_mut_ptr(), len: buffer.len(), _buffer: std::marker::PhantomData }
+    }
+
+    #[inline]
+    pub(crate) fn get(&self, i: usize) -> T {
+        assert!(i < self.len);
+        // Safety: in bounds; only the brick that writes element i reads it.
+        unsafe { *self.ptr.add(i) }
+    }
+
+    #[inline]
+    pub(crate) fn set(&self, i: usize, value: T) {
+        assert!(i < self.len);
+        // Safety: in bounds; element i belongs to one voxel, so to one thread.
+        unsafe { *self.ptr.add(i) = value }
+    }
 }

@@ -9,14 +9,14 @@ use crate::Pose;
 /// evidence to the counters of the voxel it falls in, in units of 1/256 point:
 /// a label adds a whole point to its channel, probabilities add their share to each
 /// class (a pixel with none adds to "class unknown"), features add their signed values.
-/// Plane C counts the points. Returns (C + 1) x N counters, channel-major.
-pub fn splat(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32]) -> Vec<u32> {
+/// Plane C counts the points. Adds to `hits`, (C + 1) x N counters, channel-major,
+/// which `active_bricks::reset` zeroed where the previous frame left points.
+pub fn splat(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32], hits: &mut [u32]) {
     let n = p.voxel_count();
     let (c, k) = (p.channels(), p.classes());
     let grid = p.grid();
     let width = p.image[0] as usize;
     let kind = p.image[2];
-    let mut hits = vec![0u32; (c + 1) * n];
     for (pixel, &d) in depth.iter().enumerate() {
         if !(d > 0.0) {
             continue;
@@ -50,5 +50,4 @@ pub fn splat(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32]) -> V
         }
         add(c, HIT_UNIT);
     }
-    hits
 }

@@ -1,0 +1,185 @@
+//! CPU twin of shaders/active_bricks.wgsl: the bricks of the semantic grid that a frame
+//! can see, so that lift, gates, fuse and decode run over those voxels only.
+//!
+//! The semantic grid is tiled by bricks of 8^3 voxels (brick `b` holds voxels
+//! `8 b + l`, `l` in 0..8 per axis, ordered `(lx * 8 + ly) * 8 + lz` as DESIGN.md section
+//! 3 orders them; bricks on the far faces are cut by the grid). A frame's **active**
+//! bricks are those whose box (grown by half a voxel, for rounding) can hold a voxel the
+//! frame sees: some corner nearer than `depth_max + mu + voxel` and some in front of the
+//! camera (depth points nearer than `depth_min` still count as hits), and, when the whole box lies in front of the camera, its projected
+//! corners overlapping the image (one pixel of margin). A voxel is seen through a depth
+//! point inside it, or through its centre's pixel at most `mu` behind the depth; either
+//! lies in this box, so the list is a superset of what the frame sees and the GPU and the
+//! twin may differ on a brick at the margin without a voxel coming out differently.
+//! The **dilated** bricks are the active ones and their 26 neighbours: the gates' 3x3x3
+//! layer of a seen voxel reads the hidden units of voxels next to it, across brick borders.
+//!
+//! In the modes that change voxels the frame does not see (`fuse::skips_unseen` false),
+//! and on the first frame after the state was replaced, every brick is active
+//! (`PassParams::every_brick`): then the passes are the dense ones.
+//!
+//! Per-frame buffers are not cleared: every pass writes only the voxels it is defined on
+//! (lift the seen voxels, with every channel; gates.hidden the voxels next to a seen one;
+//! gates.conv and fuse the seen ones) and reads only what this frame wrote. What must be
+//! zero again, the splat counters and v, is zeroed by [`reset`] over the previous
+//! frame's active bricks, the only ones where it can be non-zero.
+
+use crate::bricks::BRICK_SIDE;
+use crate::params::PassParams;
+use crate::{GridSpec, Pose};
+
+/// Words of the GPU's lists buffer (`LISTS_*` in prelude.wgsl): the indirect dispatch
+/// arguments of the active and the dilated list (x, y, z, pad), their counts, then the
+/// lists, the active one from [`lists::HEADER`], the dilated one a grid's bricks later.
+pub mod lists {
+    pub const ACTIVE_ARGS: u32 = 0;
+    pub const DILATED_ARGS: u32 = 4;
+    pub const ACTIVE_COUNT: u32 = 8;
+    pub const DILATED_COUNT: u32 = 9;
+    pub const HEADER: u32 = 16;
+
+    /// Words of the buffer for a grid of `bricks` bricks.
+    pub fn words(bricks: usize) -> usize {
+        HEADER as usize + 2 * bricks
+    }
+}
+
+/// Bricks per axis of the semantic grid.
+pub fn brick_dims(grid: &GridSpec) -> [u32; 3] {
+    grid.dims.map(|d| d.div_ceil(BRICK_SIDE))
+}
+
+pub fn brick_count(grid: &GridSpec) -> usize {
+    brick_dims(grid).iter().map(|&d| d as usize).product()
+}
+
+/// A brick as a list entry: its coordinates packed 10 bits each (`unpack_brick` in
+/// active_bricks.wgsl), so a per-voxel pass finds its voxel without a division. Grids are
+/// at most 8192 voxels per axis (`MapperConfig::validate`).
+pub fn pack_brick(b: [u32; 3]) -> u32 {
+    (b[0] << 20) | (b[1] << 10) | b[2]
+}
+
+pub fn unpack_brick(entry: u32) -> [u32; 3] {
+    [entry >> 20, (entry >> 10) & 0x3FF, entry & 0x3FF]
+}
+
+/// The largest grid edge, in voxels, that a packed brick entry can address.
+pub const MAX_GRID_EDGE: u32 = 1024 * BRICK_SIDE;
+
+/// The dense indices of the voxels of a brick (a packed entry), in brick order, without
+/// those beyond the grid. Mirrors `brick_voxel` in prelude.wgsl.
+pub fn brick_voxels(grid: &GridSpec, entry: u32) -> impl Iterator<Item = usize> + '_ {
+    let b = unpack_brick(entry);
+    (0..crate::bricks::BRICK_VOXELS).filter_map(move |l| {
+        let l = crate::bricks::local_coords(l);
+        let c = [8 * b[0] + l[0], 8 * b[1] + l[1], 8 * b[2] + l[2]];
+        (c[0] < grid.dims[0] && c[1] < grid.dims[1] && c[2] < grid.dims[2]).then(|| grid.voxel_index(c[0], c[1], c[2]))
+    })
+}
+
+/// The bricks of one frame, as packed entries in brick order (the GPU's lists come in
+/// any order; compare them as sets).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ActiveBricks {
+    pub active: Vec<u32>,
+    pub dilated: Vec<u32>,
+}
+
+impl ActiveBricks {
+    /// Every voxel of the lists: the active bricks' or the dilated ones'.
+    pub fn voxels<'a>(grid: &'a GridSpec, list: &'a [u32]) -> impl Iterator<Item = usize> + 'a {
+        list.iter().flat_map(move |&entry| brick_voxels(grid, entry))
+    }
+}
+
+/// Whether brick `b` can hold a voxel the frame sees (the module comment gives the test).
+/// Mirrors `maybe_seen` in active_bricks.wgsl.
+pub fn maybe_seen(p: &PassParams, b: [u32; 3]) -> bool {
+    if p.every_brick() {
+        return true;
+    }
+    let s = p.grid_min[3];
+    let edge = BRICK_SIDE as f32 * s;
+    let far = p.depth[1] + p.depth[2] + s;
+    let [fx, fy, cx, cy] = p.intrinsics;
+    let (mut z_min, mut z_max) = (f32::MAX, f32::MIN);
+    let (mut u_min, mut u_max, mut v_min, mut v_max) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+    let mut in_front = true;
+    for corner in 0..8u32 {
+        let mut q = [0.0f32; 3];
+        for a in 0..3 {
+            let side = ((corner >> (2 - a)) & 1) as f32;
+            q[a] = p.grid_min[a] + b[a] as f32 * edge - 0.5 * s + side * (edge + s);
+        }
+        let c = Pose::apply_rows(&p.camera_from_scene, q);
+        z_min = z_min.min(c[2]);
+        z_max = z_max.max(c[2]);
+        if c[2] > 0.0 {
+            let (u, v) = (fx * c[0] / c[2] + cx, fy * c[1] / c[2] + cy);
+            u_min = u_min.min(u);
+            u_max = u_max.max(u);
+            v_min = v_min.min(v);
+            v_max = v_max.max(v);
+        } else {
+            in_front = false;
+        }
+    }
+    if z_max <= 0.0 || z_min > far {
+        return false;
+    }
+    if !in_front {
+        return true; // the box reaches the camera plane: its projection is unbounded
+    }
+    let (w, h) = (p.image[0] as f32, p.image[1] as f32);
+    u_max >= -1.5 && u_min <= w + 0.5 && v_max >= -1.5 && v_min <= h + 0.5
+}
+
+/// The frame's active and dilated bricks (the `mark` and `list` entry points).
+pub fn active_bricks(p: &PassParams) -> ActiveBricks {
+    let grid = p.grid();
+    let [bx, by, bz] = brick_dims(&grid);
+    let index = |x: u32, y: u32, z: u32| ((x * by + y) * bz + z) as usize;
+    let mut marks = vec![false; brick_count(&grid)];
+    for x in 0..bx {
+        for y in 0..by {
+            for z in 0..bz {
+                marks[index(x, y, z)] = maybe_seen(p, [x, y, z]);
+            }
+        }
+    }
+    let mut out = ActiveBricks::default();
+    for x in 0..bx {
+        for y in 0..by {
+            for z in 0..bz {
+                if marks[index(x, y, z)] {
+                    out.active.push(pack_brick([x, y, z]));
+                }
+                let near_active = (0..27u32).any(|t| {
+                    let (nx, ny, nz) = ((x + t / 9).wrapping_sub(1), (y + (t / 3) % 3).wrapping_sub(1), (z + t % 3).wrapping_sub(1));
+                    nx < bx && ny < by && nz < bz && marks[index(nx, ny, nz)]
+                });
+                if near_active {
+                    out.dilated.push(pack_brick([x, y, z]));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The `reset` entry point, before this frame's lists are made: over the previous
+/// frame's active bricks, zero the splat counters of the voxels that had points and v
+/// (plane C of `obs`), the only per-frame values a later frame reads before it writes them.
+pub fn reset(p: &PassParams, previous: &[u32], hits: &mut [u32], obs: &mut [f32]) {
+    let (n, c) = (p.voxel_count(), p.channels());
+    let grid = p.grid();
+    for voxel in ActiveBricks::voxels(&grid, previous) {
+        if hits.len() > c * n && hits[c * n + voxel] != 0 {
+            for ch in 0..=c {
+                hits[ch * n + voxel] = 0;
+            }
+        }
+        obs[c * n + voxel] = 0.0;
+    }
+}

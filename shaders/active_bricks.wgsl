@@ -1,0 +1,152 @@
+// The bricks of the semantic grid that a frame can see (CPU twin:
+// memocc_core::cpu::active_bricks, whose module comment gives the rule), so lift, gates,
+// fuse and decode run over their voxels only, dispatched indirectly from the counts left
+// here. Four entry points, recorded in one compute pass in this order:
+//   reset  over the previous frame's active bricks (its lists are still here): zero the
+//          splat counters where it left points, and v;
+//   mark   per brick of the grid: may the frame see a voxel of it? (thread 0 also
+//          zeroes the counts for `list`);
+//   list   per brick: append the marked ones to the active list, the ones with a marked
+//          brick among their 27 to the dilated list (the gates' 1x1x1 layer);
+//   finish one invocation: the indirect dispatch arguments of both lists.
+// `lists` layout (memocc_core::cpu::active_bricks::lists): LISTS_* in prelude.wgsl.
+
+@group(0) @binding(1) var<storage, read_write> lists: array<atomic<u32>>;
+@group(0) @binding(2) var<storage, read_write> marks: array<u32>;
+@group(0) @binding(3) var<storage, read_write> hits: array<u32>;
+@group(0) @binding(4) var<storage, read_write> obs: array<f32>;
+// The same lists buffer, read-only for `reset`, which is dispatched from it.
+@group(0) @binding(5) var<storage, read> previous: array<u32>;
+
+fn brick_dims() -> vec3<u32> {
+    return (params.grid_dims.xyz + vec3<u32>(7u)) / 8u;
+}
+
+fn brick_id(b: vec3<u32>) -> u32 {
+    let nb = brick_dims();
+    return (b.x * nb.y + b.y) * nb.z + b.z;
+}
+
+@compute @workgroup_size(WG)
+fn reset(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
+         @builtin(local_invocation_index) local: u32) {
+    let t = thread_index(wg, num_wg, local);
+    let a = t / BRICK_VOXELS;
+    if (a >= previous[LISTS_ACTIVE_COUNT]) {
+        return;
+    }
+    let voxel = brick_voxel(previous[LISTS_HEADER + a], t % BRICK_VOXELS);
+    if (voxel == NO_VOXEL) {
+        return;
+    }
+    let n = voxel_count();
+    let c = channel_count();
+    if (arrayLength(&hits) > c * n && hits[c * n + voxel] != 0u) {
+        for (var ch = 0u; ch <= c; ch++) {
+            hits[ch * n + voxel] = 0u;
+        }
+    }
+    obs[c * n + voxel] = 0.0;
+}
+
+// The twin's maybe_seen: the brick's box grown by half a voxel, its eight corners in
+// the camera frame.
+fn maybe_seen(b: vec3<u32>) -> bool {
+    if (params.geometry.z != 0u) {
+        return true;
+    }
+    let s = params.grid_min.w;
+    let edge = 8.0 * s;
+    let far = params.depth.y + params.depth.z + s;
+    let k = params.intrinsics;
+    var z_min = 3.4028235e38;
+    var z_max = -3.4028235e38;
+    var uv_min = vec2<f32>(3.4028235e38);
+    var uv_max = vec2<f32>(-3.4028235e38);
+    var in_front = true;
+    for (var corner = 0u; corner < 8u; corner++) {
+        let side = vec3<f32>(vec3<u32>(corner >> 2u, corner >> 1u, corner) & vec3<u32>(1u));
+        let q = params.grid_min.xyz + vec3<f32>(b) * edge - 0.5 * s + side * (edge + s);
+        let c = apply_rows(params.camera_from_scene, q);
+        z_min = min(z_min, c.z);
+        z_max = max(z_max, c.z);
+        if (c.z > 0.0) {
+            let uv = vec2<f32>(k.x * c.x / c.z + k.z, k.y * c.y / c.z + k.w);
+            uv_min = min(uv_min, uv);
+            uv_max = max(uv_max, uv);
+        } else {
+            in_front = false;
+        }
+    }
+    if (z_max <= 0.0 || z_min > far) {
+        return false;
+    }
+    if (!in_front) {
+        return true;
+    }
+    let size = vec2<f32>(f32(params.image.x), f32(params.image.y));
+    return all(uv_max >= vec2<f32>(-1.5)) && all(uv_min <= size + 0.5);
+}
+
+fn brick_of_thread(t: u32) -> vec3<u32> {
+    let nb = brick_dims();
+    return vec3<u32>(t / (nb.y * nb.z), (t / nb.z) % nb.y, t % nb.z);
+}
+
+@compute @workgroup_size(WG)
+fn mark(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
+        @builtin(local_invocation_index) local: u32) {
+    let t = thread_index(wg, num_wg, local);
+    if (t == 0u) {
+        atomicStore(&lists[LISTS_ACTIVE_COUNT], 0u);
+        atomicStore(&lists[LISTS_DILATED_COUNT], 0u);
+    }
+    let nb = brick_dims();
+    if (t >= nb.x * nb.y * nb.z) {
+        return;
+    }
+    marks[t] = u32(maybe_seen(brick_of_thread(t)));
+}
+
+@compute @workgroup_size(WG)
+fn list(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
+        @builtin(local_invocation_index) local: u32) {
+    let t = thread_index(wg, num_wg, local);
+    let nb = brick_dims();
+    let count = nb.x * nb.y * nb.z;
+    if (t >= count) {
+        return;
+    }
+    let b = brick_of_thread(t);
+    let entry = (b.x << 20u) | (b.y << 10u) | b.z;
+    if (marks[t] != 0u) {
+        let a = atomicAdd(&lists[LISTS_ACTIVE_COUNT], 1u);
+        atomicStore(&lists[LISTS_HEADER + a], entry);
+    }
+    var near_active = false;
+    for (var n = 0u; n < 27u; n++) {
+        let nbr = b + vec3<u32>(n / 9u, (n / 3u) % 3u, n % 3u) - vec3<u32>(1u);
+        if (all(nbr < nb)) {
+            near_active = near_active || marks[brick_id(nbr)] != 0u;
+        }
+    }
+    if (near_active) {
+        let a = atomicAdd(&lists[LISTS_DILATED_COUNT], 1u);
+        atomicStore(&lists[LISTS_HEADER + count + a], entry);
+    }
+}
+
+// Workgroups for `bricks` bricks of BRICK_VOXELS invocations, split in 2-D past 65535.
+fn write_args(at: u32, bricks: u32) {
+    let groups = bricks * (BRICK_VOXELS / WG);
+    let x = max(min(groups, 65535u), 1u);
+    atomicStore(&lists[at], x);
+    atomicStore(&lists[at + 1u], (groups + x - 1u) / x);
+    atomicStore(&lists[at + 2u], 1u);
+}
+
+@compute @workgroup_size(1)
+fn finish() {
+    write_args(LISTS_ACTIVE_ARGS, atomicLoad(&lists[LISTS_ACTIVE_COUNT]));
+    write_args(LISTS_DILATED_ARGS, atomicLoad(&lists[LISTS_DILATED_COUNT]));
+}
