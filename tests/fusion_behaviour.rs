@@ -141,7 +141,9 @@ const N: usize = 20 * 20 * 12;
 fn no_memory_reads_the_current_observation() {
     each_frame(FusionMode::SmecNoMemory, 4, |name, t, obs, _, after, inter| {
         for i in 0..C * N {
-            assert!(close(inter.readout[i], obs[i]), "{name} frame {t}: readout {i} is {} not x = {}", inter.readout[i], obs[i]);
+            // x where seen; lift writes no x elsewhere, and the readout there is v x = 0.
+            let want = if obs[C * N + i % N] != 0.0 { obs[i] } else { 0.0 };
+            assert!(close(inter.readout[i], want), "{name} frame {t}: readout {i} is {} not v x = {want}", inter.readout[i]);
         }
         assert!(after.state.memory.iter().all(|&h| h == 0.0), "{name}: memory must stay empty");
         for i in 0..N {
@@ -152,8 +154,9 @@ fn no_memory_reads_the_current_observation() {
 
 #[test]
 fn fixed_beta_is_three_tenths_where_visible() {
+    // gates.conv writes the seen voxels only (fuse reads no others).
     each_frame(FusionMode::SmecFixedBeta, 3, |name, t, obs, _, _, inter| {
-        for i in 0..N {
+        for i in (0..N).filter(|&i| obs[C * N + i] != 0.0) {
             let beta = inter.gates[N + i];
             assert!(close(beta, 0.3 * obs[C * N + i]), "{name} frame {t}: beta {beta} at voxel {i}, v = {}", obs[C * N + i]);
         }
@@ -164,7 +167,7 @@ fn fixed_beta_is_three_tenths_where_visible() {
 fn prior_gates_follow_confidence_and_no_confidence_ignores_it() {
     for (fusion, use_rho) in [(FusionMode::Smec, true), (FusionMode::SmecNoConfidence, false)] {
         each_frame(fusion, 12, |name, t, obs, before, _, inter| {
-            for i in 0..N {
+            for i in (0..N).filter(|&i| obs[C * N + i] != 0.0) {
                 let v = obs[C * N + i];
                 let rho = if use_rho { (before.state.confidence[i] / 8.0).clamp(0.0, 1.0) } else { 0.0 };
                 let (alpha, beta) = (sigmoid(2.0 - 4.0 * rho) * v, sigmoid(-3.0 + 5.0 * rho) * v);
@@ -177,12 +180,11 @@ fn prior_gates_follow_confidence_and_no_confidence_ignores_it() {
 
 #[test]
 fn write_only_reads_the_memory() {
-    // Where the frame sees a voxel; elsewhere fuse leaves the readout unwritten (zero)
-    // and decode reads the memory itself (cpu::fuse::skips_unseen).
+    // Where the frame sees a voxel; elsewhere fuse leaves the readout unwritten and
+    // decode reads the memory itself (cpu::fuse::skips_unseen).
     each_frame(FusionMode::SmecWriteOnly, 4, |name, t, obs, _, after, inter| {
-        for i in 0..C * N {
-            let want = if obs[C * N + i % N] != 0.0 { after.state.memory[i] } else { 0.0 };
-            assert!(close(inter.readout[i], want), "{name} frame {t}: readout {i} is not h_t where seen, 0 elsewhere");
+        for i in (0..C * N).filter(|&i| obs[C * N + i % N] != 0.0) {
+            assert!(close(inter.readout[i], after.state.memory[i]), "{name} frame {t}: readout {i} is not h_t where seen");
         }
     });
 }
@@ -255,6 +257,12 @@ fn counting_baselines_match_their_definitions() {
         each_frame(fusion, 5, |name, t, obs, before, after, inter| {
             for i in 0..N {
                 let v = obs[C * N + i];
+                if v == 0.0 {
+                    // Unseen: nothing moves (lift wrote no x or w here).
+                    assert!((0..C).all(|k| after.state.memory[k * N + i] == before.state.memory[k * N + i]), "{name} frame {t}: voxel {i} unseen but changed");
+                    assert_eq!(after.state.aux[i], before.state.aux[i], "{name} frame {t}: log-odds of unseen voxel {i}");
+                    continue;
+                }
                 let x: Vec<f32> = (0..C).map(|k| obs[k * N + i]).collect();
                 let w = obs[(C + 1) * N + i];
                 let total_hits = inter.hits[C * N + i] as f32 / 256.0; // points, in 1/256 units
