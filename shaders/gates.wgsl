@@ -37,11 +37,10 @@ fn gate_input(voxel: u32, j: u32, v: f32) -> f32 {
 // Whether the frame sees the voxel or one of its 26 neighbours: only those hidden units
 // are read (conv skips unseen voxels, and a seen voxel reads its 3x3x3 neighbourhood),
 // and only those are written; the others keep what an earlier frame left, as in the twin.
-fn near_seen(voxel: u32) -> bool {
+fn near_seen(at: vec3<u32>) -> bool {
     let n = voxel_count();
     let v = channel_count() * n;
     let dims = params.grid_dims.xyz;
-    let at = voxel_coords(voxel);
     var seen = false;
     for (var kd = 0u; kd < 3u; kd++) {
         for (var kh = 0u; kh < 3u; kh++) {
@@ -65,10 +64,11 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
         return;
     }
     let bricks = (params.grid_dims.xyz + vec3<u32>(7u)) / 8u;
-    let voxel = brick_voxel(lists[LISTS_HEADER + bricks.x * bricks.y * bricks.z + t / BRICK_VOXELS], t % BRICK_VOXELS);
-    if (voxel == NO_VOXEL || !near_seen(voxel)) {
+    let at = brick_cell(lists[LISTS_HEADER + bricks.x * bricks.y * bricks.z + t / BRICK_VOXELS], t % BRICK_VOXELS);
+    if (any(at >= params.grid_dims.xyz) || !near_seen(at)) {
         return;
     }
+    let voxel = voxel_index(at);
     let n = voxel_count();
     let v = obs[channel_count() * n + voxel];
     let h = hidden_count();
@@ -99,12 +99,11 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
 }
 
 // The 3x3x3 layer of gate g: PyTorch cross-correlation, zero padding, (kd, kh, kw) = (x, y, z).
-fn conv_at(g: u32, voxel: u32) -> f32 {
+fn conv_at(g: u32, at: vec3<u32>) -> f32 {
     let n = voxel_count();
     let h = hidden_count();
     let base = g * gate_stride() + h * gate_inputs() + h;
     let dims = params.grid_dims.xyz;
-    let at = voxel_coords(voxel);
     var acc = weights[base + h * 27u];
     for (var unit = 0u; unit < h; unit++) {
         for (var kd = 0u; kd < 3u; kd++) {
@@ -131,19 +130,20 @@ fn conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
         return;
     }
-    let voxel = brick_voxel(lists[LISTS_HEADER + t / BRICK_VOXELS], t % BRICK_VOXELS);
-    if (voxel == NO_VOXEL) {
+    let at = brick_cell(lists[LISTS_HEADER + t / BRICK_VOXELS], t % BRICK_VOXELS);
+    if (any(at >= params.grid_dims.xyz)) {
         return;
     }
+    let voxel = voxel_index(at);
     let n = voxel_count();
     let v = obs[channel_count() * n + voxel];
     if (v == 0.0) {
         return;
     }
-    let alpha = sigmoid(conv_at(0u, voxel)) * v;
+    let alpha = sigmoid(conv_at(0u, at)) * v;
     var beta = params.depth.w * v;
     if (params.channels.w != MODE_FIXED_BETA) {
-        beta = sigmoid(conv_at(1u, voxel)) * v;
+        beta = sigmoid(conv_at(1u, at)) * v;
     }
     gates[voxel] = alpha;
     gates[n + voxel] = beta;

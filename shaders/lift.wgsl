@@ -60,15 +60,16 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
         return;
     }
-    let voxel = brick_voxel(lists[LISTS_HEADER + t / BRICK_VOXELS], t % BRICK_VOXELS);
-    if (voxel == NO_VOXEL) {
+    let at = brick_cell(lists[LISTS_HEADER + t / BRICK_VOXELS], t % BRICK_VOXELS);
+    if (any(at >= params.grid_dims.xyz)) {
         return;
     }
+    let voxel = voxel_index(at);
     let n = voxel_count();
     let c = channel_count();
     let kind = params.image.z;
     if (params.image.w != 0u) {
-        let proj = project_voxel(voxel, true);
+        let proj = project_cell(at, true);
         if (proj.pixel >= 0) {
             pixel_evidence(voxel, u32(proj.pixel));
             seen(voxel, 1.0);
@@ -96,7 +97,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         seen(voxel, f32(points) / f32(HIT_UNIT));
         return;
     }
-    let proj = project_voxel(voxel, false);
+    let proj = project_cell(at, false);
     if (proj.pixel >= 0) {
         let d = depth[u32(proj.pixel)];
         if (marked) {

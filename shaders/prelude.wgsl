@@ -109,14 +109,24 @@ fn voxel_centre(c: vec3<u32>) -> vec3<f32> {
     return params.grid_min.xyz + (vec3<f32>(c) + 0.5) * params.grid_min.w;
 }
 
-// Voxel containing a scene point, or -1 outside the grid (GridSpec::voxel_of_point).
-fn voxel_of_point(p: vec3<f32>) -> i32 {
+// Coordinates of the voxel containing a scene point, x = -1 outside the grid
+// (GridSpec::voxel_of_point).
+fn voxel_cell_of_point(p: vec3<f32>) -> vec3<i32> {
     // A multiply rounds the same on every device; a division may not (2.5 ulp in Vulkan).
     let f = floor((p - params.grid_min.xyz) * params.inv_voxel.x);
     if (!(all(f >= vec3<f32>(0.0)) && all(f < vec3<f32>(params.grid_dims.xyz)))) {
+        return vec3<i32>(-1);
+    }
+    return vec3<i32>(f);
+}
+
+// Voxel containing a scene point, or -1 outside the grid.
+fn voxel_of_point(p: vec3<f32>) -> i32 {
+    let c = voxel_cell_of_point(p);
+    if (c.x < 0) {
         return -1;
     }
-    return i32(voxel_index(vec3<u32>(f)));
+    return i32(voxel_index(vec3<u32>(c)));
 }
 
 // Pixel (px, py) at depth d to the camera frame; k = fx, fy, cx, cy. The one
@@ -154,7 +164,13 @@ struct Projection {
 
 // memocc_core::cpu::project_voxel.
 fn project_voxel(voxel: u32, limit_far: bool) -> Projection {
-    let c = apply_rows(params.camera_from_scene, voxel_centre(voxel_coords(voxel)));
+    return project_cell(voxel_coords(voxel), limit_far);
+}
+
+// project_voxel from the voxel's coordinates (per-brick passes know them: u32 division
+// is a loop of scalar divides on lavapipe).
+fn project_cell(at: vec3<u32>, limit_far: bool) -> Projection {
+    let c = apply_rows(params.camera_from_scene, voxel_centre(at));
     let z = c.z;
     if (!(z >= params.depth.x) || (limit_far && z > params.depth.y)) {
         return Projection(-1, z);
@@ -250,12 +266,17 @@ const NO_VOXEL: u32 = 0xFFFFFFFFu;
 // the grid (memocc_core::cpu::active_bricks::brick_voxels). A per-voxel pass over a list
 // runs BRICK_VOXELS invocations per entry: entry t / BRICK_VOXELS, voxel t % BRICK_VOXELS.
 fn brick_voxel(entry: u32, local: u32) -> u32 {
-    let b = vec3<u32>(entry >> 20u, (entry >> 10u) & 0x3FFu, entry & 0x3FFu);
-    let c = 8u * b + vec3<u32>(local >> 6u, (local >> 3u) & 7u, local & 7u);
+    let c = brick_cell(entry, local);
     if (any(c >= params.grid_dims.xyz)) {
         return NO_VOXEL;
     }
     return voxel_index(c);
+}
+
+// The grid coordinates of that voxel (beyond the grid on a cut brick's far side).
+fn brick_cell(entry: u32, local: u32) -> vec3<u32> {
+    let b = vec3<u32>(entry >> 20u, (entry >> 10u) & 0x3FFu, entry & 0x3FFu);
+    return 8u * b + vec3<u32>(local >> 6u, (local >> 3u) & 7u, local & 7u);
 }
 
 // A workgroup per brick over a 1-D list split in 2-D past 65535 workgroups.

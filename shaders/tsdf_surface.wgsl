@@ -92,11 +92,11 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         let fa = tsdf[v];
         let centre = base + (vec3<f32>(l) + 0.5) * tp.voxel.x;
         if (fa < 0.0) {
-            let found = voxel_of_point(centre);
-            if (found >= 0) {
-                let semantic_centre = voxel_centre(voxel_coords(u32(found)));
+            let cell = voxel_cell_of_point(centre);
+            if (cell.x >= 0) {
+                let semantic_centre = voxel_centre(vec3<u32>(cell));
                 if (all(vec3<i32>(floor(semantic_centre * tp.voxel.y)) == 8 * b + vec3<i32>(l))) {
-                    atomicOr(&surface[u32(found)], CENTRE_INSIDE);
+                    atomicOr(&surface[voxel_index(vec3<u32>(cell))], CENTRE_INSIDE);
                 }
             }
         }
