@@ -59,28 +59,29 @@ fn decode_evidence(voxel: u32) -> u32 {
         var best = 0u;
         var best_score = -3.4028235e38;
         for (var ch = 0u; ch < c; ch++) {
-            if (r_at(ch, voxel) > best_score) {
+            let r = r_at(ch, voxel);
+            if (r > best_score) {
                 best = ch;
-                best_score = r_at(ch, voxel);
+                best_score = r;
             }
         }
         return best;
     }
+    // One walk over the channels: each is a load per lane on lavapipe.
     var occupied = 0.0;
+    var best = k + 1u;
+    var best_value = 0.0;
     for (var ch = 1u; ch < c; ch++) {
-        occupied += r_at(ch, voxel);
+        let r = r_at(ch, voxel);
+        occupied += r;
+        if (ch <= k && r > best_value) {
+            best = ch;
+            best_value = r;
+        }
     }
     let is_occupied = select(occupied > r_at(0u, voxel), aux[voxel] > 0.0, mode == MODE_LOGODDS);
     if (!is_occupied) {
         return 0u;
-    }
-    var best = k + 1u;
-    var best_value = 0.0;
-    for (var label = 1u; label <= k; label++) {
-        if (r_at(label, voxel) > best_value) {
-            best = label;
-            best_value = r_at(label, voxel);
-        }
     }
     return best;
 }

@@ -99,19 +99,18 @@ fn decode_voxel(p: &PassParams, head: Option<&Head>, r: &[f32], confidence: &[f3
         }
         return best.0;
     }
+    // One walk over the channels, as the shader's.
     let mut occupied = 0.0f32;
+    let mut best = (k as u32 + 1, 0.0f32);
     for ch in 1..c {
         occupied += r(ch);
+        if ch <= k && r(ch) > best.1 {
+            best = (ch as u32, r(ch));
+        }
     }
     let is_occupied = if p.mode() == mode::LOGODDS { aux[voxel] > 0.0 } else { occupied > r(0) };
     if !is_occupied {
         return 0;
-    }
-    let mut best = (k as u32 + 1, 0.0f32);
-    for class in 1..=k {
-        if r(class) > best.1 {
-            best = (class as u32, r(class));
-        }
     }
     best.0
 }
