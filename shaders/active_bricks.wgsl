@@ -1,9 +1,11 @@
 // The bricks of the semantic grid that a frame can see (CPU twin:
 // memocc_core::cpu::active_bricks, whose module comment gives the rule), so lift, gates,
 // fuse and decode run over their voxels only, dispatched indirectly from the counts left
-// here. Four entry points, recorded in one compute pass in this order:
+// here. Entry points, recorded in one compute pass (after decode.wgsl's settle) in this
+// order:
 //   reset  over the previous frame's active bricks (its lists are still here): zero the
 //          splat counters where it left points, and v;
+//   tiles_of_depth  per TILE x TILE block of the depth image: its farthest valid depth;
 //   mark   per brick of the grid: may the frame see a voxel of it? (thread 0 also
 //          zeroes the counts for `list`);
 //   list   per brick: append the marked ones to the active list, the ones with a marked
@@ -17,6 +19,14 @@
 @group(0) @binding(4) var<storage, read_write> obs: array<f32>;
 // The same lists buffer, read-only for `reset`, which is dispatched from it.
 @group(0) @binding(5) var<storage, read> previous: array<u32>;
+@group(0) @binding(6) var<storage, read> depth: array<f32>;
+@group(0) @binding(7) var<storage, read_write> tiles: array<f32>;
+
+const TILE: u32 = 16u; // memocc_core::cpu::active_bricks::TILE
+
+fn tile_dims() -> vec2<u32> {
+    return (params.image.xy + vec2<u32>(TILE - 1u)) / TILE;
+}
 
 fn brick_dims() -> vec3<u32> {
     return (params.grid_dims.xyz + vec3<u32>(7u)) / 8u;
@@ -47,6 +57,30 @@ fn reset(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: 
         }
     }
     obs[c * n + voxel] = 0.0;
+}
+
+@compute @workgroup_size(WG)
+fn tiles_of_depth(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
+                  @builtin(local_invocation_index) local: u32) {
+    let t = thread_index(wg, num_wg, local);
+    let td = tile_dims();
+    if (t >= td.x * td.y) {
+        return;
+    }
+    let first = vec2<u32>(t % td.x, t / td.x) * TILE;
+    let last = min(first + vec2<u32>(TILE), params.image.xy);
+    var deepest = 0.0;
+    for (var y = first.y; y < last.y; y++) {
+        for (var x = first.x; x < last.x; x++) {
+            deepest = max(deepest, depth[y * params.image.x + x]);
+        }
+    }
+    tiles[t] = deepest;
+}
+
+// The twin's tile_of: the tile holding pixel coordinate x of n tiles, clamped.
+fn tile_of(x: f32, n: u32) -> u32 {
+    return min(u32(clamp(x, 0.0, f32(n * TILE - 1u))) / TILE, n - 1u);
 }
 
 // The twin's maybe_seen: the brick's box grown by half a voxel, its eight corners in
@@ -85,7 +119,22 @@ fn maybe_seen(b: vec3<u32>) -> bool {
         return true;
     }
     let size = vec2<f32>(f32(params.image.x), f32(params.image.y));
-    return all(uv_max >= vec2<f32>(-1.5)) && all(uv_min <= size + 0.5);
+    if (!(all(uv_max >= vec2<f32>(-1.5)) && all(uv_min <= size + 0.5))) {
+        return false;
+    }
+    if (params.image.w != 0u) {
+        return true; // ray mode sees the frustum, with no depth
+    }
+    let td = tile_dims();
+    let t0 = vec2<u32>(tile_of(uv_min.x - 1.5, td.x), tile_of(uv_min.y - 1.5, td.y));
+    let t1 = vec2<u32>(tile_of(uv_max.x + 1.5, td.x), tile_of(uv_max.y + 1.5, td.y));
+    var deepest = 0.0;
+    for (var ty = t0.y; ty <= t1.y; ty++) {
+        for (var tx = t0.x; tx <= t1.x; tx++) {
+            deepest = max(deepest, tiles[ty * td.x + tx]);
+        }
+    }
+    return deepest > 0.0 && z_min <= deepest + params.depth.z + s;
 }
 
 fn brick_of_thread(t: u32) -> vec3<u32> {

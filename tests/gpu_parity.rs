@@ -194,7 +194,7 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
         let n = config.grid.voxel_count();
         // The twin's brick lists: the GPU's must be the same sets (a brick at the margin
         // may differ where the box test rounds the other way; no voxel depends on it).
-        let bricks = cpu::active_bricks::active_bricks(&p);
+        let bricks = cpu::active_bricks::active_bricks(&p, &depth);
         for (what, gpu_list, cpu_list) in [("active", &got.bricks.active, &bricks.active), ("dilated", &got.bricks.dilated, &bricks.dilated)] {
             let differ = gpu_list.iter().filter(|b| !cpu_list.contains(b)).count() + cpu_list.iter().filter(|b| !gpu_list.contains(b)).count();
             assert!(differ * 100 <= cpu_list.len(), "{}: {differ} of {} bricks differ", pass(what), cpu_list.len());
@@ -395,7 +395,7 @@ fn pipelines_are_built_once_per_context() {
         mapper.integrate(&frame).unwrap();
     }
     let built = ctx.pipelines_built();
-    assert_eq!(built, 11, "active_bricks (4 entry points), splat, lift, gates.hidden, gates.conv, fuse, decode (2): each once");
+    assert_eq!(built, 12, "active_bricks (5 entry points), splat, lift, gates.hidden, gates.conv, fuse, decode (2): each once");
     let mut again = GpuMapper::new(&ctx, config(FusionMode::Smec, LiftMode::Depth, Weights::prior(C))).unwrap();
     again.integrate(&frame).unwrap();
     memocc_gpu::bank_passes::pool(&ctx, &memocc_core::cpu::pool::ResampleParams::new([4, 4, 4], [2, 2, 2], 1), &[1.0; 64]).unwrap();

@@ -115,7 +115,7 @@ impl CpuMapper {
                     let (head, s) = (self.config.weights.head.as_ref(), &self.state);
                     cpu::decode::settle(&p, &last.bricks.active, head, &s.memory, &last.obs, &s.confidence, &s.aux, &mut self.labels);
                     cpu::active_bricks::reset(&p, &last.bricks.active, &mut last.hits, &mut last.obs);
-                    last.bricks = cpu::active_bricks::active_bricks(&p);
+                    last.bricks = cpu::active_bricks::active_bricks(&p, &depth);
                 }
                 Stage::Splat => cpu::splat::splat(&p, &depth, &labels, values, &mut last.hits),
                 Stage::Lift => cpu::lift::lift(&p, &last.bricks.active, &depth, &labels, values, &last.hits, &last.surface, &mut last.obs),

@@ -44,6 +44,8 @@ struct FrameInputs {
     depth: wgpu::Buffer,
     labels: wgpu::Buffer,
     values: wgpu::Buffer,
+    /// The farthest depth of each 16 x 16-pixel tile (`cpu::active_bricks::depth_tiles`).
+    tiles: wgpu::Buffer,
     groups: Vec<(Stage, PassId, wgpu::BindGroup)>,
 }
 
@@ -299,11 +301,14 @@ impl GpuMapper {
         }
         let pixels = frame.pixel_count();
         let values_len = frame.pixel_values().len();
-        if self.inputs.as_ref().is_none_or(|i| i.pixels != pixels || i.values_len != values_len) {
+        let [tw, th] = active_bricks::tile_dims(&params);
+        let tile_bytes = 4 * (tw * th).max(1) as u64;
+        if self.inputs.as_ref().is_none_or(|i| i.pixels != pixels || i.values_len != values_len || i.tiles.size() != tile_bytes) {
             let depth = storage(&self.ctx, "depth", pixels)?;
             let labels = storage(&self.ctx, "pixel labels", pixels)?;
             let values = storage(&self.ctx, "pixel probabilities or features", values_len)?;
-            let mut inputs = FrameInputs { pixels, values_len, depth, labels, values, groups: Vec::new() };
+            let tiles = storage(&self.ctx, "depth tiles", (tw * th) as usize)?;
+            let mut inputs = FrameInputs { pixels, values_len, depth, labels, values, tiles, groups: Vec::new() };
             for stage in schedule(&self.config, false).into_iter().filter(|s| !matches!(s, Stage::Tsdf | Stage::Surface | Stage::Bricks)) {
                 let (pass, group) = self.bind(stage, &inputs);
                 inputs.groups.push((stage, pass, group));
@@ -385,8 +390,11 @@ impl GpuMapper {
         let (weights, readout, confidence, aux, labels, memory, obs) = (&self.weights, &self.readout, &self.confidence, &self.aux, &self.labels, &self.memory, &self.obs);
         let settle = shaders::decode::settle::Bindings { params, weights, readout, confidence, aux, labels, memory, obs, lists };
         let settle_group = group(PassId::DecodeSettle, &settle.in_order());
+        let inputs = self.inputs.as_ref().expect("upload() runs before record()");
+        let (depth, tiles) = (&inputs.depth, &inputs.tiles);
         let reset_group = group(PassId::ActiveBricksReset, &reset::Bindings { params, hits: &self.hits, obs: &self.obs, previous: lists }.in_order());
-        let mark_group = group(PassId::ActiveBricksMark, &mark::Bindings { params, lists, marks }.in_order());
+        let tiles_group = group(PassId::ActiveBricksTiles, &tiles_of_depth::Bindings { params, depth, tiles }.in_order());
+        let mark_group = group(PassId::ActiveBricksMark, &mark::Bindings { params, lists, marks, tiles }.in_order());
         let list_group = group(PassId::ActiveBricksList, &list::Bindings { params, lists, marks }.in_order());
         let finish_group = group(PassId::ActiveBricksFinish, &finish::Bindings { lists }.in_order());
         let bricks = active_bricks::brick_count(&self.config.grid);
@@ -394,6 +402,8 @@ impl GpuMapper {
         let args = 4 * active_bricks::lists::ACTIVE_ARGS as u64;
         ctx.pipeline(PassId::DecodeSettle).record(&mut pass, &settle_group, Workgroups::Indirect(lists, args));
         ctx.pipeline(PassId::ActiveBricksReset).record(&mut pass, &reset_group, Workgroups::Indirect(lists, args));
+        let tile_count = inputs.tiles.size() as usize / 4;
+        ctx.pipeline(PassId::ActiveBricksTiles).record(&mut pass, &tiles_group, Workgroups::Threads(tile_count));
         ctx.pipeline(PassId::ActiveBricksMark).record(&mut pass, &mark_group, Workgroups::Threads(bricks));
         ctx.pipeline(PassId::ActiveBricksList).record(&mut pass, &list_group, Workgroups::Threads(bricks));
         ctx.pipeline(PassId::ActiveBricksFinish).record(&mut pass, &finish_group, Workgroups::Threads(1));

@@ -25,6 +25,7 @@ use shaders::{Access, BindingInfo};
 pub enum PassId {
     DecodeSettle,
     ActiveBricksReset,
+    ActiveBricksTiles,
     ActiveBricksMark,
     ActiveBricksList,
     ActiveBricksFinish,
@@ -114,6 +115,7 @@ macro_rules! pass {
 pub const PASSES: &[PassDef] = &[
     pass!(DecodeSettle, "decode.settle", decode::settle, ActiveVoxels, memocc_core::cpu::decode::settle),
     pass!(ActiveBricksReset, "active_bricks.reset", active_bricks::reset, ActiveVoxels, memocc_core::cpu::active_bricks::reset),
+    pass!(ActiveBricksTiles, "active_bricks.tiles_of_depth", active_bricks::tiles_of_depth, Given, memocc_core::cpu::active_bricks::depth_tiles),
     pass!(ActiveBricksMark, "active_bricks.mark", active_bricks::mark, GridBricks, memocc_core::cpu::active_bricks::maybe_seen),
     pass!(ActiveBricksList, "active_bricks.list", active_bricks::list, GridBricks, memocc_core::cpu::active_bricks::active_bricks),
     pass!(ActiveBricksFinish, "active_bricks.finish", active_bricks::finish, Single, memocc_core::cpu::active_bricks::lists),

@@ -7,10 +7,13 @@
 //! bricks are those whose box (grown by half a voxel, for rounding) can hold a voxel the
 //! frame sees: some corner nearer than `depth_max + mu + voxel` and some in front of the
 //! camera (depth points nearer than `depth_min` still count as hits), and, when the whole box lies in front of the camera, its projected
-//! corners overlapping the image (one pixel of margin). A voxel is seen through a depth
-//! point inside it, or through its centre's pixel at most `mu` behind the depth; either
-//! lies in this box, so the list is a superset of what the frame sees and the GPU and the
-//! twin may differ on a brick at the margin without a voxel coming out differently.
+//! corners overlapping the image (one pixel of margin), and not wholly behind the
+//! surface: the nearest corner at most `mu + voxel` behind the farthest valid depth of the
+//! 16 x 16-pixel tiles the box covers ([`depth_tiles`]; a box over invalid depth only is
+//! not seen; the ray lift, which has no depth, skips this test). A voxel is seen through a depth point inside it, or through its centre's
+//! pixel at most `mu` behind the depth; either lies in this box, so the list is a superset
+//! of what the frame sees and the GPU and the twin may differ on a brick at the margin
+//! without a voxel coming out differently.
 //! The **dilated** bricks are the active ones and their 26 neighbours: the gates' 3x3x3
 //! layer of a seen voxel reads the hidden units of voxels next to it, across brick borders.
 //!
@@ -93,9 +96,37 @@ impl ActiveBricks {
     }
 }
 
+/// Pixels per side of a depth tile.
+pub const TILE: u32 = 16;
+
+/// Tiles per row and per column of the frame's image.
+pub fn tile_dims(p: &PassParams) -> [u32; 2] {
+    [p.image[0].div_ceil(TILE), p.image[1].div_ceil(TILE)]
+}
+
+/// The farthest valid depth of each TILE x TILE block of the sanitised depth image (0
+/// where none is valid), rows of tiles: the `tiles` entry point.
+pub fn depth_tiles(p: &PassParams, depth: &[f32]) -> Vec<f32> {
+    let [tw, th] = tile_dims(p);
+    let (w, h) = (p.image[0], p.image[1]);
+    let mut tiles = vec![0.0f32; (tw * th) as usize];
+    for ty in 0..th {
+        for tx in 0..tw {
+            let mut far = 0.0f32;
+            for y in ty * TILE..((ty + 1) * TILE).min(h) {
+                for x in tx * TILE..((tx + 1) * TILE).min(w) {
+                    far = far.max(depth[(y * w + x) as usize]);
+                }
+            }
+            tiles[(ty * tw + tx) as usize] = far;
+        }
+    }
+    tiles
+}
+
 /// Whether brick `b` can hold a voxel the frame sees (the module comment gives the test).
 /// Mirrors `maybe_seen` in active_bricks.wgsl.
-pub fn maybe_seen(p: &PassParams, b: [u32; 3]) -> bool {
+pub fn maybe_seen(p: &PassParams, tiles: &[f32], b: [u32; 3]) -> bool {
     if p.every_brick() {
         return true;
     }
@@ -132,11 +163,29 @@ pub fn maybe_seen(p: &PassParams, b: [u32; 3]) -> bool {
         return true; // the box reaches the camera plane: its projection is unbounded
     }
     let (w, h) = (p.image[0] as f32, p.image[1] as f32);
-    u_max >= -1.5 && u_min <= w + 0.5 && v_max >= -1.5 && v_min <= h + 0.5
+    if !(u_max >= -1.5 && u_min <= w + 0.5 && v_max >= -1.5 && v_min <= h + 0.5) {
+        return false;
+    }
+    if p.image[3] != 0 {
+        return true; // ray mode sees the frustum, with no depth
+    }
+    // The tiles under the box's pixels (one pixel of margin), clamped to the image.
+    let [tw, th] = tile_dims(p);
+    let tile_of = |x: f32, n: u32| ((x.clamp(0.0, (n * TILE - 1) as f32)) as u32 / TILE).min(n - 1);
+    let (tx0, tx1) = (tile_of(u_min - 1.5, tw), tile_of(u_max + 1.5, tw));
+    let (ty0, ty1) = (tile_of(v_min - 1.5, th), tile_of(v_max + 1.5, th));
+    let mut deepest = 0.0f32;
+    for ty in ty0..=ty1 {
+        for tx in tx0..=tx1 {
+            deepest = deepest.max(tiles[(ty * tw + tx) as usize]);
+        }
+    }
+    deepest > 0.0 && z_min <= deepest + p.depth[2] + s
 }
 
-/// The frame's active and dilated bricks (the `mark` and `list` entry points).
-pub fn active_bricks(p: &PassParams) -> ActiveBricks {
+/// The frame's active and dilated bricks (the `tiles`, `mark` and `list` entry points).
+pub fn active_bricks(p: &PassParams, depth: &[f32]) -> ActiveBricks {
+    let tiles = depth_tiles(p, depth);
     let grid = p.grid();
     let [bx, by, bz] = brick_dims(&grid);
     let index = |x: u32, y: u32, z: u32| ((x * by + y) * bz + z) as usize;
@@ -144,7 +193,7 @@ pub fn active_bricks(p: &PassParams) -> ActiveBricks {
     for x in 0..bx {
         for y in 0..by {
             for z in 0..bz {
-                marks[index(x, y, z)] = maybe_seen(p, [x, y, z]);
+                marks[index(x, y, z)] = maybe_seen(p, &tiles, [x, y, z]);
             }
         }
     }
