@@ -47,6 +47,16 @@ struct FrameInputs {
     /// The farthest depth of each 16 x 16-pixel tile (`cpu::active_bricks::depth_tiles`).
     tiles: wgpu::Buffer,
     groups: Vec<(Stage, PassId, wgpu::BindGroup)>,
+    /// The Bricks stage's dispatches (`GpuMapper::bind_bricks`).
+    bricks: Vec<(PassId, wgpu::BindGroup, BrickWork)>,
+}
+
+/// What one dispatch of the Bricks stage runs over.
+#[derive(Clone, Copy)]
+enum BrickWork {
+    /// The previous frame's active bricks (the lists before this frame rewrites them).
+    PreviousList,
+    Threads(usize),
 }
 
 pub struct GpuMapper {
@@ -308,11 +318,12 @@ impl GpuMapper {
             let labels = storage(&self.ctx, "pixel labels", pixels)?;
             let values = storage(&self.ctx, "pixel probabilities or features", values_len)?;
             let tiles = storage(&self.ctx, "depth tiles", (tw * th) as usize)?;
-            let mut inputs = FrameInputs { pixels, values_len, depth, labels, values, tiles, groups: Vec::new() };
+            let mut inputs = FrameInputs { pixels, values_len, depth, labels, values, tiles, groups: Vec::new(), bricks: Vec::new() };
             for stage in schedule(&self.config, false).into_iter().filter(|s| !matches!(s, Stage::Tsdf | Stage::Surface | Stage::Bricks)) {
                 let (pass, group) = self.bind(stage, &inputs);
                 inputs.groups.push((stage, pass, group));
             }
+            inputs.bricks = self.bind_bricks(&inputs);
             self.inputs = Some(inputs);
         }
         let inputs = self.inputs.as_ref().expect("allocated above");
@@ -380,33 +391,39 @@ impl GpuMapper {
         }
     }
 
-    /// The Bricks stage, in one compute pass: settle the labels and reset what the
-    /// previous frame's bricks left, then mark, list and count this frame's
-    /// (`decode.wgsl::settle`, `active_bricks.wgsl`).
-    fn record_bricks(&self, encoder: &mut wgpu::CommandEncoder, timestamps: Option<wgpu::ComputePassTimestampWrites>) {
+    /// The Bricks stage's dispatches in recording order, each with its bind group and
+    /// workgroups (made with the frame inputs): settle the labels and reset what the
+    /// previous frame's bricks left, then this frame's depth tiles, marks, lists and
+    /// counts (`decode.wgsl::settle`, `active_bricks.wgsl`).
+    fn bind_bricks(&self, inputs: &FrameInputs) -> Vec<(PassId, wgpu::BindGroup, BrickWork)> {
         use shaders::active_bricks::*;
-        let (ctx, params, lists, marks) = (&self.ctx, &self.params, &self.lists, &self.marks);
-        let group = |id: PassId, buffers: &[&wgpu::Buffer]| ctx.pipeline(id).bind(&ctx.device, buffers);
-        let (weights, readout, confidence, aux, labels, memory, obs) = (&self.weights, &self.readout, &self.confidence, &self.aux, &self.labels, &self.memory, &self.obs);
-        let settle = shaders::decode::settle::Bindings { params, weights, readout, confidence, aux, labels, memory, obs, lists };
-        let settle_group = group(PassId::DecodeSettle, &settle.in_order());
-        let inputs = self.inputs.as_ref().expect("upload() runs before record()");
+        let (ctx, params, lists, marks, obs) = (&self.ctx, &self.params, &self.lists, &self.marks, &self.obs);
+        let (weights, readout, confidence, aux, labels, memory) = (&self.weights, &self.readout, &self.confidence, &self.aux, &self.labels, &self.memory);
         let (depth, tiles) = (&inputs.depth, &inputs.tiles);
-        let reset_group = group(PassId::ActiveBricksReset, &reset::Bindings { params, hits: &self.hits, obs: &self.obs, previous: lists }.in_order());
-        let tiles_group = group(PassId::ActiveBricksTiles, &tiles_of_depth::Bindings { params, depth, tiles }.in_order());
-        let mark_group = group(PassId::ActiveBricksMark, &mark::Bindings { params, lists, marks, tiles }.in_order());
-        let list_group = group(PassId::ActiveBricksList, &list::Bindings { params, lists, marks }.in_order());
-        let finish_group = group(PassId::ActiveBricksFinish, &finish::Bindings { lists }.in_order());
         let bricks = active_bricks::brick_count(&self.config.grid);
+        let settle = shaders::decode::settle::Bindings { params, weights, readout, confidence, aux, labels, memory, obs, lists };
+        let passes: [(PassId, Vec<&wgpu::Buffer>, BrickWork); 6] = [
+            (PassId::DecodeSettle, settle.in_order().to_vec(), BrickWork::PreviousList),
+            (PassId::ActiveBricksReset, reset::Bindings { params, hits: &self.hits, obs, previous: lists }.in_order().to_vec(), BrickWork::PreviousList),
+            (PassId::ActiveBricksTiles, tiles_of_depth::Bindings { params, depth, tiles }.in_order().to_vec(), BrickWork::Threads(tiles.size() as usize / 4)),
+            (PassId::ActiveBricksMark, mark::Bindings { params, lists, marks, tiles }.in_order().to_vec(), BrickWork::Threads(bricks)),
+            (PassId::ActiveBricksList, list::Bindings { params, lists, marks }.in_order().to_vec(), BrickWork::Threads(bricks)),
+            (PassId::ActiveBricksFinish, finish::Bindings { lists }.in_order().to_vec(), BrickWork::Threads(1)),
+        ];
+        passes.into_iter().map(|(id, buffers, work)| (id, ctx.pipeline(id).bind(&ctx.device, &buffers), work)).collect()
+    }
+
+    /// The Bricks stage, in one compute pass (each dispatch sees the one before).
+    fn record_bricks(&self, encoder: &mut wgpu::CommandEncoder, timestamps: Option<wgpu::ComputePassTimestampWrites>) {
+        let inputs = self.inputs.as_ref().expect("upload() runs before record()");
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("active_bricks"), timestamp_writes: timestamps });
-        let args = 4 * active_bricks::lists::ACTIVE_ARGS as u64;
-        ctx.pipeline(PassId::DecodeSettle).record(&mut pass, &settle_group, Workgroups::Indirect(lists, args));
-        ctx.pipeline(PassId::ActiveBricksReset).record(&mut pass, &reset_group, Workgroups::Indirect(lists, args));
-        let tile_count = inputs.tiles.size() as usize / 4;
-        ctx.pipeline(PassId::ActiveBricksTiles).record(&mut pass, &tiles_group, Workgroups::Threads(tile_count));
-        ctx.pipeline(PassId::ActiveBricksMark).record(&mut pass, &mark_group, Workgroups::Threads(bricks));
-        ctx.pipeline(PassId::ActiveBricksList).record(&mut pass, &list_group, Workgroups::Threads(bricks));
-        ctx.pipeline(PassId::ActiveBricksFinish).record(&mut pass, &finish_group, Workgroups::Threads(1));
+        for (id, group, work) in &inputs.bricks {
+            let workgroups = match *work {
+                BrickWork::PreviousList => Workgroups::Indirect(&self.lists, 4 * active_bricks::lists::ACTIVE_ARGS as u64),
+                BrickWork::Threads(threads) => Workgroups::Threads(threads),
+            };
+            self.ctx.pipeline(*id).record(&mut pass, group, workgroups);
+        }
     }
 
     fn layout(&self, channels: u32, element: Element) -> GridLayout {
