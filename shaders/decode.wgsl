@@ -18,6 +18,15 @@
 @group(0) @binding(6) var<storage, read> memory: array<f32>;
 @group(0) @binding(7) var<storage, read> obs: array<f32>;
 @group(0) @binding(8) var<storage, read> lists: array<u32>;
+// The channels where r may be non-zero (fuse's support of the memory): decode walks those.
+@group(0) @binding(9) var<storage, read> support: array<u32>;
+
+// The next channel of a support word's bits (cleared as they are taken).
+fn next_channel(bits: ptr<function, u32>, w: u32) -> u32 {
+    let k = 32u * w + countTrailingZeros(*bits);
+    *bits &= *bits - 1u;
+    return k;
+}
 
 // r: the readout where the frame saw the voxel, else its memory (fuse left the readout
 // unwritten there, the memory equal to it; memocc_core::cpu::decode).
@@ -33,6 +42,7 @@ fn r_at(k: u32, voxel: u32) -> f32 {
 fn decode_head(voxel: u32) -> u32 {
     let c = channel_count();
     let k = params.channels.y;
+    let n = voxel_count();
     // The head follows both gates in Weights::packed().
     let w_base = 2u * gate_stride();
     let b_base = w_base + (k + 1u) * c;
@@ -40,8 +50,12 @@ fn decode_head(voxel: u32) -> u32 {
     var best_logit = -3.4028235e38;
     for (var label = 0u; label <= k; label++) {
         var logit = weights[b_base + label];
-        for (var ch = 0u; ch < c; ch++) {
-            logit += weights[w_base + label * c + ch] * r_at(ch, voxel);
+        for (var w = 0u; w < support_words(); w++) {
+            var bits = support[w * n + voxel];
+            while (bits != 0u) {
+                let ch = next_channel(&bits, w);
+                logit += weights[w_base + label * c + ch] * r_at(ch, voxel);
+            }
         }
         if (logit > best_logit) {
             best = label;
@@ -52,34 +66,41 @@ fn decode_head(voxel: u32) -> u32 {
 }
 
 fn decode_evidence(voxel: u32) -> u32 {
-    let c = channel_count();
     let k = params.channels.y;
+    let n = voxel_count();
     let mode = params.channels.w;
-    if (mode == MODE_BAYES) {
-        var best = 0u;
-        var best_score = -3.4028235e38;
-        for (var ch = 0u; ch < c; ch++) {
-            let r = r_at(ch, voxel);
-            if (r > best_score) {
-                best = ch;
-                best_score = r;
-            }
-        }
-        return best;
-    }
-    // One walk over the channels: each is a load per lane on lavapipe.
+    // One walk over the support's channels (r is zero elsewhere): each is a load per lane
+    // on lavapipe.
+    var best_score = -3.4028235e38; // bayes: the plain argmax
+    var bayes_best = 0u;
+    var free = 0.0;
     var occupied = 0.0;
     var best = k + 1u;
     var best_value = 0.0;
-    for (var ch = 1u; ch < c; ch++) {
-        let r = r_at(ch, voxel);
-        occupied += r;
-        if (ch <= k && r > best_value) {
-            best = ch;
-            best_value = r;
+    for (var w = 0u; w < support_words(); w++) {
+        var bits = support[w * n + voxel];
+        while (bits != 0u) {
+            let ch = next_channel(&bits, w);
+            let r = r_at(ch, voxel);
+            if (r > best_score) {
+                bayes_best = ch;
+                best_score = r;
+            }
+            if (ch == 0u) {
+                free = r;
+                continue;
+            }
+            occupied += r;
+            if (ch <= k && r > best_value) {
+                best = ch;
+                best_value = r;
+            }
         }
     }
-    let is_occupied = select(occupied > r_at(0u, voxel), aux[voxel] > 0.0, mode == MODE_LOGODDS);
+    if (mode == MODE_BAYES) {
+        return bayes_best;
+    }
+    let is_occupied = select(occupied > free, aux[voxel] > 0.0, mode == MODE_LOGODDS);
     if (!is_occupied) {
         return 0u;
     }

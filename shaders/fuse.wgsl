@@ -13,6 +13,17 @@
 @group(0) @binding(6) var<storage, read_write> ring: array<f32>;
 @group(0) @binding(7) var<storage, read_write> readout: array<f32>;
 @group(0) @binding(8) var<storage, read> lists: array<u32>;
+@group(0) @binding(9) var<storage, read> xsupport: array<u32>;       // lift's, this frame
+@group(0) @binding(10) var<storage, read_write> support: array<u32>; // the memory's
+
+// The channels fuse_gated and fuse_counts walk: the memory's support (every channel in
+// the modes without a sparse one), which main has already joined with x's. h and x are
+// zero outside it, and stay so (cpu::fuse).
+fn next_channel(bits: ptr<function, u32>, w: u32) -> u32 {
+    let k = 32u * w + countTrailingZeros(*bits);
+    *bits &= *bits - 1u;
+    return k;
+}
 
 // memocc_core::cpu::fuse constants.
 const LN_HIT: f32 = -0.10536052;
@@ -45,7 +56,10 @@ fn fuse_gated(voxel: u32, v: f32, c_prev: f32) {
         beta = 0.0;
     }
     let memory_readout = mode == MODE_WRITE_ONLY || mode == MODE_MEAN || mode == MODE_LAST;
-    for (var k = 0u; k < channel_count(); k++) {
+    for (var w = 0u; w < support_words(); w++) {
+      var bits = support[w * n + voxel];
+      while (bits != 0u) {
+        let k = next_channel(&bits, w);
         let i = k * n + voxel;
         let h_prev = memory[i];
         let x = x_at(k, voxel);
@@ -53,6 +67,7 @@ fn fuse_gated(voxel: u32, v: f32, c_prev: f32) {
         let y = (1.0 - beta) * x + beta * h_prev;
         memory[i] = h;
         readout[i] = select(v * y + (1.0 - v) * h, h, memory_readout);
+      }
     }
 }
 
@@ -91,7 +106,11 @@ fn fuse_counts(voxel: u32, v: f32) {
     let mode = params.channels.w;
     // Per point: w points (1 for a free view) with class shares x.
     let w = obs[(c + 1u) * n + voxel];
-    for (var k = 0u; k < c; k++) {
+    var occupied = 0.0; // logodds: the occupied share of x
+    for (var word = 0u; word < support_words(); word++) {
+      var bits = support[word * n + voxel];
+      while (bits != 0u) {
+        let k = next_channel(&bits, word);
         var add = x_at(k, voxel);
         if (mode == MODE_BAYES) {
             add = x_at(k, voxel) * LN_HIT + (1.0 - x_at(k, voxel)) * LN_MISS;
@@ -99,12 +118,12 @@ fn fuse_counts(voxel: u32, v: f32) {
         let h = memory[k * n + voxel] + v * w * add;
         memory[k * n + voxel] = h;
         readout[k * n + voxel] = h;
-    }
-    if (mode == MODE_LOGODDS) {
-        var occupied = 0.0;
-        for (var k = 1u; k < c; k++) {
+        if (k >= 1u) {
             occupied += x_at(k, voxel);
         }
+      }
+    }
+    if (mode == MODE_LOGODDS) {
         let step = select(LOGODDS_MISS, LOGODDS_HIT, occupied > x_at(0u, voxel));
         aux[voxel] = clamp(aux[voxel] + v * step, LOGODDS_MIN, LOGODDS_MAX);
     }
@@ -130,6 +149,12 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     // memory in decode (its readout is not written).
     if (v == 0.0 && skips_unseen(mode)) {
         return;
+    }
+    // A sparse support takes in this frame's channels of x (only seen voxels get here).
+    if (params.geometry.w != 0u) {
+        for (var w = 0u; w < support_words(); w++) {
+            support[w * n + voxel] = support[w * n + voxel] | xsupport[w * n + voxel];
+        }
     }
     let c_prev = confidence[voxel];
     switch mode {

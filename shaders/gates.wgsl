@@ -11,23 +11,13 @@
 @group(0) @binding(5) var<storage, read_write> hidden_units: array<f32>;
 @group(0) @binding(6) var<storage, read_write> gates: array<f32>;
 @group(0) @binding(7) var<storage, read> lists: array<u32>;
+@group(0) @binding(8) var<storage, read> xsupport: array<u32>; // lift's, this frame
+@group(0) @binding(9) var<storage, read> support: array<u32>;  // the memory's
 
 const MAX_HIDDEN: u32 = 16u; // memocc_core::weights::MAX_HIDDEN
 
-// Input j of z at a voxel with visibility v; the caller skips x where v is zero (lift
-// wrote no x there: it reads as zero).
-fn gate_input(voxel: u32, j: u32, v: f32) -> f32 {
-    let n = voxel_count();
-    let c = channel_count();
-    if (j < c) {
-        return obs[j * n + voxel];
-    }
-    if (j == c) {
-        return v;
-    }
-    if (j < 2u * c + 1u) {
-        return memory[(j - c - 1u) * n + voxel];
-    }
+// rho = clamp(c / tau, 0, 1), the last input of z (0 in smec-no-confidence).
+fn rho(voxel: u32) -> f32 {
     if (params.channels.w == MODE_NO_CONFIDENCE) {
         return 0.0;
     }
@@ -55,6 +45,23 @@ fn near_seen(at: vec3<u32>) -> bool {
     return seen;
 }
 
+var<private> acc_write: array<f32, MAX_HIDDEN>;
+var<private> acc_read: array<f32, MAX_HIDDEN>;
+
+// Input j of z into both gates' hidden accumulators. Exact: a zero input adds nothing.
+fn accumulate(j: u32, zj: f32) {
+    if (zj == 0.0) {
+        return;
+    }
+    let h = hidden_count();
+    let inputs = gate_inputs();
+    let read_base = gate_stride();
+    for (var unit = 0u; unit < h; unit++) {
+        acc_write[unit] += weights[unit * inputs + j] * zj;
+        acc_read[unit] += weights[read_base + unit * inputs + j] * zj;
+    }
+}
+
 // Over the dilated bricks (the active ones and their neighbours).
 @compute @workgroup_size(WG)
 fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
@@ -74,24 +81,31 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     let h = hidden_count();
     let inputs = gate_inputs();
     let read_base = gate_stride();
-    var acc_write: array<f32, MAX_HIDDEN>;
-    var acc_read: array<f32, MAX_HIDDEN>;
     for (var unit = 0u; unit < h; unit++) {
         acc_write[unit] = weights[h * inputs + unit];
         acc_read[unit] = weights[read_base + h * inputs + unit];
     }
-    // An unseen voxel's x is zero: start at v.
-    for (var j = select(0u, channel_count(), v == 0.0); j < inputs; j++) {
-        let zj = gate_input(voxel, j, v);
-        // Exact: a zero input adds nothing, and most of z is zero (one-hot x, sparse h).
-        if (zj == 0.0) {
-            continue;
-        }
-        for (var unit = 0u; unit < h; unit++) {
-            acc_write[unit] += weights[unit * inputs + j] * zj;
-            acc_read[unit] += weights[read_base + unit * inputs + j] * zj;
+    // z in input order, only where it may be non-zero: x on lift's support of it (zero
+    // where the voxel is unseen), v, h on the memory's support, rho (cpu::gates::gate_inputs).
+    let c = channel_count();
+    for (var w = 0u; w < support_words(); w++) {
+        var bits = select(xsupport[w * n + voxel], 0u, v == 0.0);
+        while (bits != 0u) {
+            let k = 32u * w + countTrailingZeros(bits);
+            bits &= bits - 1u;
+            accumulate(k, obs[k * n + voxel]);
         }
     }
+    accumulate(c, v);
+    for (var w = 0u; w < support_words(); w++) {
+        var bits = support[w * n + voxel];
+        while (bits != 0u) {
+            let k = 32u * w + countTrailingZeros(bits);
+            bits &= bits - 1u;
+            accumulate(c + 1u + k, memory[k * n + voxel]);
+        }
+    }
+    accumulate(2u * c + 1u, rho(voxel));
     for (var unit = 0u; unit < h; unit++) {
         hidden_units[unit * n + voxel] = max(acc_write[unit], 0.0);
         hidden_units[(h + unit) * n + voxel] = max(acc_read[unit], 0.0);

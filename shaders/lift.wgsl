@@ -21,6 +21,23 @@
 @group(0) @binding(5) var<storage, read_write> obs: array<f32>;
 @group(0) @binding(6) var<storage, read> surface: array<u32>;
 @group(0) @binding(7) var<storage, read> lists: array<u32>;
+// The channels of each seen voxel's x that are not zero (support planes).
+@group(0) @binding(8) var<storage, read_write> xsupport: array<u32>;
+
+// x[ch] of a seen voxel, and its bit in the support (cleared by `seen_x` first).
+fn put_x(voxel: u32, ch: u32, x: f32) {
+    obs[ch * voxel_count() + voxel] = x;
+    if (x != 0.0) {
+        let i = (ch / 32u) * voxel_count() + voxel;
+        xsupport[i] = xsupport[i] | (1u << (ch % 32u));
+    }
+}
+
+fn seen_x(voxel: u32) {
+    for (var w = 0u; w < support_words(); w++) {
+        xsupport[w * voxel_count() + voxel] = 0u;
+    }
+}
 
 // The pixel's labels, probabilities or features as the observation of `voxel`, every
 // channel.
@@ -28,22 +45,24 @@ fn pixel_evidence(voxel: u32, pixel: u32) {
     let n = voxel_count();
     let c = channel_count();
     let kind = params.image.z;
+    seen_x(voxel);
     if (kind == SEM_PROBS) {
         let classes = params.channels.y;
         obs[voxel] = 0.0;
         for (var class_index = 0u; class_index < classes; class_index++) {
-            obs[(1u + class_index) * n + voxel] = values[pixel * classes + class_index];
+            put_x(voxel, 1u + class_index, values[pixel * classes + class_index]);
         }
         obs[(classes + 1u) * n + voxel] = 0.0;
     } else if (kind == SEM_FEATURES) {
         for (var ch = 0u; ch < c; ch++) {
-            obs[ch * n + voxel] = values[pixel * c + ch];
+            put_x(voxel, ch, values[pixel * c + ch]);
         }
     } else {
         let label = label_channel(labels[pixel]);
         for (var ch = 0u; ch < c; ch++) {
-            obs[ch * n + voxel] = select(0.0, 1.0, ch == label);
+            obs[ch * n + voxel] = 0.0;
         }
+        put_x(voxel, label, 1.0);
     }
 }
 
@@ -81,9 +100,10 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let marked = tsdf && ((word & CENTRE_INSIDE) != 0u || (word & ~CENTRE_INSIDE) >= params.geometry.y);
     let points = hits[c * n + voxel];
     if (points > 0u && (marked || !tsdf)) {
+        seen_x(voxel);
         if (kind == SEM_FEATURES) {
             for (var ch = 0u; ch < c; ch++) {
-                obs[ch * n + voxel] = f32(bitcast<i32>(hits[ch * n + voxel])) / f32(points);
+                put_x(voxel, ch, f32(bitcast<i32>(hits[ch * n + voxel])) / f32(points));
             }
         } else {
             var total = 0u;
@@ -91,7 +111,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
                 total += hits[ch * n + voxel];
             }
             for (var ch = 0u; ch < c; ch++) {
-                obs[ch * n + voxel] = f32(hits[ch * n + voxel]) / f32(total);
+                put_x(voxel, ch, f32(hits[ch * n + voxel]) / f32(total));
             }
         }
         seen(voxel, f32(points) / f32(HIT_UNIT));
@@ -111,8 +131,12 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         let margin = select(params.depth.z, 0.0, tsdf);
         if (d > 0.0 && d - proj.z > margin) {
             // one-hot(free); features see zeros
+            seen_x(voxel);
             for (var ch = 0u; ch < c; ch++) {
-                obs[ch * n + voxel] = select(0.0, 1.0, ch == 0u && kind != SEM_FEATURES);
+                obs[ch * n + voxel] = 0.0;
+            }
+            if (kind != SEM_FEATURES) {
+                put_x(voxel, 0u, 1.0);
             }
             seen(voxel, 1.0);
         }

@@ -84,6 +84,9 @@ fn thread_index(wg: vec3<u32>, num_wg: vec3<u32>, local: u32) -> u32 {
 
 fn voxel_count() -> u32 { return params.grid_dims.w; }
 fn channel_count() -> u32 { return params.channels.x; }
+// Words of a voxel's channel support (memocc_core::cpu::fuse::support_words): bit k % 32
+// of word k / 32 for channel k, planes of N words.
+fn support_words() -> u32 { return (channel_count() + 31u) / 32u; }
 
 // Layout of Weights::packed(): per gate [w1 (H x (2C+2)), b1 (H), w2 (H x 27), b2],
 // write gate, read gate, then the optional head.

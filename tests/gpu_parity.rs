@@ -229,9 +229,10 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             assert!(differ * 200 <= marked, "{}: {differ} of {marked} words differ", pass("surface words"));
         }
         if checks.contains(&Check::Lift) {
-            let mut obs = reset_obs.clone();
-            cpu::lift::lift(&p, &bricks.active, &depth, &labels, values, &got.hits, &got.surface, &mut obs);
+            let (mut obs, mut xsupport) = (reset_obs.clone(), prev.xsupport.clone());
+            cpu::lift::lift(&p, &bricks.active, &depth, &labels, values, &got.hits, &got.surface, &mut obs, &mut xsupport);
             assert_close(&pass("lift"), &got.obs, &obs, n, TOL, TOL);
+            assert_equal(&pass("lift, support of x"), &got.xsupport, &xsupport);
         }
         if checks.contains(&Check::ProjectVote) {
             assert_close(&pass("project_vote"), &got.obs, &cpu::project_vote::project_vote(&p, &depth, &labels, values), n, TOL, TOL);
@@ -240,7 +241,7 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             assert!(config.fusion.uses_gates(), "{name} has no gates to compare");
             let w = &config.weights;
             let mut hidden = prev.hidden.clone();
-            cpu::gates::hidden(&p, &bricks.dilated, w, &got.obs, &before.memory, &before.confidence, &mut hidden);
+            cpu::gates::hidden(&p, &bricks.dilated, w, &got.obs, &got.xsupport, &before.memory, &before.support, &before.confidence, &mut hidden);
             assert_close(&pass("gates.hidden"), &got.hidden, &hidden, n, TOL, TOL);
             let mut gates = prev.gates.clone();
             cpu::gates::conv(&p, &bricks.active, w, &got.obs, &got.hidden, &mut gates);
@@ -249,18 +250,19 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
         if checks.contains(&Check::Fuse) {
             let mut state = before.clone();
             let mut readout = prev.readout.clone();
-            cpu::fuse::fuse(&p, &bricks.active, &got.obs, &got.gates, &mut state, &mut readout);
+            cpu::fuse::fuse(&p, &bricks.active, &got.obs, &got.xsupport, &got.gates, &mut state, &mut readout);
             assert_close(&pass("fuse readout"), &got.readout, &readout, n, TOL, TOL);
             assert_close(&pass("fuse memory"), &after.memory, &state.memory, n, TOL, TOL);
             assert_close(&pass("fuse confidence"), &after.confidence, &state.confidence, n, TOL, TOL);
             assert_close(&pass("fuse log-odds"), &after.aux, &state.aux, n, TOL, TOL);
             assert_close(&pass("fuse window ring"), &after.ring, &state.ring, n, TOL, TOL);
+            assert_equal(&pass("fuse support"), &after.support, &state.support);
         }
         if checks.contains(&Check::Decode) {
             let mut words = labels_before.clone();
             let head = config.weights.head.as_ref();
-            cpu::decode::settle(&p, &prev.bricks.active, head, &before.memory, &prev.obs, &before.confidence, &before.aux, &mut words);
-            cpu::decode::decode(&p, &bricks.active, config.weights.head.as_ref(), &got.readout, &after.memory, &got.obs, &after.confidence, &after.aux, &mut words);
+            cpu::decode::settle(&p, &prev.bricks.active, head, &before.memory, &before.support, &prev.obs, &before.confidence, &before.aux, &mut words);
+            cpu::decode::decode(&p, &bricks.active, head, &got.readout, &after.memory, &after.support, &got.obs, &after.confidence, &after.aux, &mut words);
             assert_equal(&pass("decode"), &gpu.read_labels().unwrap(), &cpu::decode::unpack_labels(&words, n));
         }
         cover(&p, &depth, &got.obs, &mut cov);
@@ -403,25 +405,28 @@ fn pipelines_are_built_once_per_context() {
     assert_eq!(ctx.pipelines_built(), built + 1, "a second mapper builds nothing; the pool pass once");
 }
 
-/// The sparse schedule (passes over the bricks a frame can see) against the dense one
-/// (`all_bricks`: every brick, every frame) of the same rule: the same map on every
-/// voxel, bit for bit, on both backends, in every mode that skips unseen voxels, on the
+/// The sparse schedule (passes over the bricks a frame can see, and over the channels a
+/// voxel holds) against the dense one (`dense_passes`: every brick and every channel,
+/// every frame) of the same rule: the same map on every voxel, bit for bit, on both
+/// backends, in modes that skip unseen voxels, with and without a head, on the
 /// EmbodiedScan grid and on the test room's (whose bricks are cut by its far faces).
 #[test]
 fn sparse_passes_give_the_dense_result_on_every_voxel() {
     let Some(ctx) = gpu() else { return };
     let room = Room::new();
     let embodiedscan = memocc_core::GridSpec { min: [-2.4, -2.4, -0.3], ..memocc_core::GridSpec::EMBODIEDSCAN };
-    for (grid, fusion, geometry) in [
-        (Room::grid(), FusionMode::Smec, memocc_core::Geometry::Hits),
-        (Room::grid(), FusionMode::Vote, memocc_core::Geometry::tsdf_for(Room::grid().voxel)),
-        (embodiedscan, FusionMode::Smec, memocc_core::Geometry::tsdf_for(embodiedscan.voxel)),
-        (embodiedscan, FusionMode::LogOdds, memocc_core::Geometry::Hits),
+    for (grid, fusion, geometry, head) in [
+        (Room::grid(), FusionMode::Smec, memocc_core::Geometry::Hits, false),
+        (Room::grid(), FusionMode::Smec, memocc_core::Geometry::Hits, true),
+        (Room::grid(), FusionMode::Vote, memocc_core::Geometry::tsdf_for(Room::grid().voxel), false),
+        (Room::grid(), FusionMode::Mean, memocc_core::Geometry::Hits, false),
+        (embodiedscan, FusionMode::Smec, memocc_core::Geometry::tsdf_for(embodiedscan.voxel), false),
+        (embodiedscan, FusionMode::LogOdds, memocc_core::Geometry::Hits, false),
     ] {
-        let mut sparse = config(fusion, LiftMode::Depth, random_weights(C, 5, K, false, 41));
+        let mut sparse = config(fusion, LiftMode::Depth, random_weights(C, 5, K, head, 41));
         sparse.grid = grid;
         sparse.geometry = geometry;
-        let dense = MapperConfig { all_bricks: true, ..sparse.clone() };
+        let dense = MapperConfig { dense_passes: true, ..sparse.clone() };
         let (mut gpu_sparse, mut gpu_dense) = (GpuMapper::new(&ctx, sparse.clone()).unwrap(), GpuMapper::new(&ctx, dense.clone()).unwrap());
         let (mut cpu_sparse, mut cpu_dense) = (CpuMapper::new(sparse).unwrap(), CpuMapper::new(dense).unwrap());
         let mut rng = Rng(3);

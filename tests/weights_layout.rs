@@ -29,7 +29,7 @@ fn probe_voxel_and_frame() -> (usize, MemoryState, memocc_core::Frame) {
     let q = grid.voxel_of_point([-0.5, 0.1, 1.1]).unwrap();
     let qi = grid.voxel_index(q[0], q[1], q[2]);
     let n = grid.voxel_count();
-    let mut state = MemoryState::empty(n, C, 0);
+    let mut state = MemoryState::empty(n, C, 0, true); // load_state derives the support
     for k in 0..C {
         state.memory[k * n + qi] = 0.05 * (k + 1) as f32;
     }
@@ -46,7 +46,7 @@ fn first_layer_reads_x_v_h_rho_in_that_order() {
     let gate = GateWeights { w1: w1.clone(), b1: b1.to_vec(), w2: vec![0.0; H * 27], b2: 0.0 };
     let n = Room::grid().voxel_count();
     // The same memory everywhere, distinct per channel, and rho = 0.5.
-    let mut state = MemoryState::empty(n, C, 0);
+    let mut state = MemoryState::empty(n, C, 0, true); // load_state derives the support
     for k in 0..C {
         state.memory[k * n..(k + 1) * n].fill(0.05 * (k + 1) as f32);
     }

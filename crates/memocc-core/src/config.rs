@@ -96,6 +96,14 @@ impl FusionMode {
         matches!(self, Self::Smec | Self::SmecNoConfidence | Self::SmecWriteOnly | Self::SmecFixedBeta)
     }
 
+    /// Whether a voxel's memory stays on the channels it was seen with, so fuse keeps
+    /// and walks their support (`cpu::fuse::MemoryState::support`): not `bayes` (every
+    /// frame moves every channel), `window:N` and `smec-no-memory` (no running memory),
+    /// nor `project-vote` (its observation pass keeps no support).
+    pub fn sparse_support(self) -> bool {
+        !matches!(self, Self::Bayes | Self::Window(_) | Self::SmecNoMemory | Self::ProjectVote)
+    }
+
     /// The code fuse and decode switch on (`MODE_*` in shaders/prelude.wgsl).
     /// `project-vote` differs from `vote` in its observation pass only, so it runs
     /// vote's fuse and decode.
@@ -193,10 +201,11 @@ pub struct MapperConfig {
     pub features: Option<u32>,
     /// Surfaces from this frame's depth points, or from the fused TSDF.
     pub geometry: Geometry,
-    /// Run lift, gates, fuse and decode over every brick of the grid each frame (the
-    /// dense schedule) instead of the bricks the frame can see (`cpu::active_bricks`).
+    /// Run lift, gates, fuse and decode over every brick of the grid each frame, and
+    /// over every channel (the dense schedule), instead of the bricks the frame can see
+    /// (`cpu::active_bricks`) and the channels a voxel holds (`MemoryState::support`).
     /// The map comes out the same (a test holds the two equal); for checks only.
-    pub all_bricks: bool,
+    pub dense_passes: bool,
 }
 
 impl MapperConfig {
@@ -216,14 +225,20 @@ impl MapperConfig {
             fixed_beta: 0.3,
             features: None,
             geometry: Geometry::Hits,
-            all_bricks: false,
+            dense_passes: false,
         }
     }
 
-    /// Whether every brick is active in every frame: with `all_bricks`, and in the modes
+    /// Whether every brick is active in every frame: with `dense_passes`, and in the modes
     /// that change voxels a frame does not see (`cpu::fuse::skips_unseen`).
     pub fn every_brick(&self) -> bool {
-        self.all_bricks || !crate::cpu::fuse::skips_unseen(self.fusion.code())
+        self.dense_passes || !crate::cpu::fuse::skips_unseen(self.fusion.code())
+    }
+
+    /// Whether fuse keeps and walks each voxel's channel support: the mode's
+    /// `FusionMode::sparse_support`, unless `dense_passes`.
+    pub fn sparse_support(&self) -> bool {
+        self.fusion.sparse_support() && !self.dense_passes
     }
 
     /// The geometry layer's configuration for `Geometry::Tsdf { voxel, trunc }`: this

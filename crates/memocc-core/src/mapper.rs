@@ -27,6 +27,9 @@ pub struct Intermediates {
     pub hits: Vec<u32>,
     /// lift: x, then v, then w, (C + 2) x N.
     pub obs: Vec<f32>,
+    /// lift: the channels of x that are not zero, support planes
+    /// (`cpu::fuse::support_words`); valid where v is set.
+    pub xsupport: Vec<u32>,
     /// gates: hidden units, 2H x N (empty when the mode has no gates).
     pub hidden: Vec<f32>,
     /// gates: alpha then beta, 2 x N (empty when the mode has no gates).
@@ -57,7 +60,7 @@ impl CpuMapper {
     pub fn new(config: MapperConfig) -> Result<Self> {
         config.validate()?;
         let n = config.grid.voxel_count();
-        let state = MemoryState::empty(n, config.channels() as usize, config.fusion.window_len() as usize);
+        let state = MemoryState::empty(n, config.channels() as usize, config.fusion.window_len() as usize, config.sparse_support());
         let labels = vec![u32::from_le_bytes([UNOBSERVED; 4]); label_words(n)];
         let geometry = match config.geometry {
             Geometry::Tsdf { voxel, trunc } => Some(TsdfVolume::new(config.tsdf_config(voxel, trunc))?),
@@ -68,6 +71,7 @@ impl CpuMapper {
         let last = Intermediates {
             hits: vec![0; if config.lift == crate::LiftMode::Ray { 0 } else { (c + 1) * n }],
             obs: vec![0.0; (c + 2) * n],
+            xsupport: vec![0; cpu::fuse::support_words(c) * n],
             hidden: vec![0.0; if gated { 2 * h * n } else { 0 }],
             gates: vec![0.0; if gated { 2 * n } else { 0 }],
             readout: vec![0.0; c * n],
@@ -113,12 +117,12 @@ impl CpuMapper {
                 }
                 Stage::Bricks => {
                     let (head, s) = (self.config.weights.head.as_ref(), &self.state);
-                    cpu::decode::settle(&p, &last.bricks.active, head, &s.memory, &last.obs, &s.confidence, &s.aux, &mut self.labels);
+                    cpu::decode::settle(&p, &last.bricks.active, head, &s.memory, &s.support, &last.obs, &s.confidence, &s.aux, &mut self.labels);
                     cpu::active_bricks::reset(&p, &last.bricks.active, &mut last.hits, &mut last.obs);
                     last.bricks = cpu::active_bricks::active_bricks(&p, &depth);
                 }
                 Stage::Splat => cpu::splat::splat(&p, &depth, &labels, values, &mut last.hits),
-                Stage::Lift => cpu::lift::lift(&p, &last.bricks.active, &depth, &labels, values, &last.hits, &last.surface, &mut last.obs),
+                Stage::Lift => cpu::lift::lift(&p, &last.bricks.active, &depth, &labels, values, &last.hits, &last.surface, &mut last.obs, &mut last.xsupport),
                 Stage::ProjectVote => last.obs = cpu::project_vote::project_vote(&p, &depth, &labels, values),
                 Stage::Bank => {
                     let session = self.bank.as_mut().expect("scheduled with a bank");
@@ -128,17 +132,19 @@ impl CpuMapper {
                         let tau = session.options().tau_ret;
                         self.state.memory = cpu::upsample::upsample(&layout.upsample_params(Some(tau)), &token, Some(&last.obs));
                         self.state.confidence.iter_mut().for_each(|c| *c = 0.0);
+                        // The warm start fills every channel.
+                        self.state.support = cpu::fuse::full_support(self.config.grid.voxel_count(), self.config.channels() as usize, true);
                     }
                 }
                 Stage::GatesHidden => {
-                    let (memory, confidence) = (&self.state.memory, &self.state.confidence);
-                    cpu::gates::hidden(&p, &last.bricks.dilated, &self.config.weights, &last.obs, memory, confidence, &mut last.hidden);
+                    let s = &self.state;
+                    cpu::gates::hidden(&p, &last.bricks.dilated, &self.config.weights, &last.obs, &last.xsupport, &s.memory, &s.support, &s.confidence, &mut last.hidden);
                 }
                 Stage::GatesConv => cpu::gates::conv(&p, &last.bricks.active, &self.config.weights, &last.obs, &last.hidden, &mut last.gates),
-                Stage::Fuse => cpu::fuse::fuse(&p, &last.bricks.active, &last.obs, &last.gates, &mut self.state, &mut last.readout),
+                Stage::Fuse => cpu::fuse::fuse(&p, &last.bricks.active, &last.obs, &last.xsupport, &last.gates, &mut self.state, &mut last.readout),
                 Stage::Decode => {
                     let (head, s) = (self.config.weights.head.as_ref(), &self.state);
-                    cpu::decode::decode(&p, &last.bricks.active, head, &last.readout, &s.memory, &last.obs, &s.confidence, &s.aux, &mut self.labels);
+                    cpu::decode::decode(&p, &last.bricks.active, head, &last.readout, &s.memory, &s.support, &last.obs, &s.confidence, &s.aux, &mut self.labels);
                 }
             }
             times.record(stage, lap());
@@ -189,9 +195,11 @@ impl CpuMapper {
         &self.state
     }
 
-    /// Replace the persistent state (a warm start, or a test's chosen state).
-    pub fn load_state(&mut self, state: MemoryState) -> Result<()> {
-        let want = MemoryState::empty(self.config.grid.voxel_count(), self.config.channels() as usize, self.config.fusion.window_len() as usize);
+    /// Replace the persistent state (a warm start, or a test's chosen state); its support
+    /// is derived from its memory.
+    pub fn load_state(&mut self, mut state: MemoryState) -> Result<()> {
+        let (n, c) = (self.config.grid.voxel_count(), self.config.channels() as usize);
+        let want = MemoryState::empty(n, c, self.config.fusion.window_len() as usize, false);
         let sizes = [
             (state.memory.len(), want.memory.len()),
             (state.confidence.len(), want.confidence.len()),
@@ -201,6 +209,7 @@ impl CpuMapper {
         if sizes.iter().any(|(got, want)| got != want) {
             return Err(crate::Error::Config(format!("state sizes {sizes:?} (got, expected) do not fit the grid")));
         }
+        state.derive_support(n, c, self.config.sparse_support());
         self.state = state;
         self.state_replaced = true;
         Ok(())

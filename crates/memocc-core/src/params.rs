@@ -54,7 +54,7 @@ pub struct PassParams {
     pub inv_voxel: [f32; 4],
     /// Geometry code (`Geometry::code`: 0 hits, 1 TSDF), the crossings that make a
     /// surface (`Geometry::min_crossings`), every brick active this frame (0/1,
-    /// [`Self::every_brick`]), unused.
+    /// [`Self::every_brick`]), sparse channel supports (0/1, [`Self::sparse_support`]).
     pub geometry: [u32; 4],
 }
 
@@ -85,7 +85,7 @@ impl PassParams {
             memory: [w.meta.tau, w.meta.c_max, w.head.is_some() as u32 as f32, 0.0],
             window: [window, if window > 0 { frame_index % window } else { 0 }, frame_index, 0],
             inv_voxel: [1.0 / g.voxel, 0.0, 0.0, 0.0],
-            geometry: [config.geometry.code(), config.geometry.min_crossings(g.voxel), config.every_brick() as u32, 0],
+            geometry: [config.geometry.code(), config.geometry.min_crossings(g.voxel), config.every_brick() as u32, config.sparse_support() as u32],
         }
     }
 
@@ -95,6 +95,12 @@ impl PassParams {
     /// state was replaced, whose labels are all decoded again.
     pub fn every_brick(&self) -> bool {
         self.geometry[2] != 0
+    }
+
+    /// Whether fuse keeps each voxel's channel support (`cpu::fuse::MemoryState::support`)
+    /// and walks it (`FusionMode::sparse_support`); else the support holds every channel.
+    pub fn sparse_support(&self) -> bool {
+        self.geometry[3] != 0
     }
 
     pub fn voxel_count(&self) -> usize {

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use memocc_core::bank::{BankSession, Recall, SceneMemory};
 use memocc_core::cpu::active_bricks::{self, ActiveBricks};
-use memocc_core::cpu::fuse::MemoryState;
+use memocc_core::cpu::fuse::{full_support, support_words, MemoryState};
 use memocc_core::params::{label_words, PassParams, UNOBSERVED};
 use memocc_core::{schedule, Frame, Geometry, GridSpec, Intermediates, LiftMode, MapperConfig, Stage, StageTimes, Timing};
 
@@ -69,6 +69,10 @@ pub struct GpuMapper {
     gates: wgpu::Buffer,
     memory: wgpu::Buffer,
     confidence: wgpu::Buffer,
+    /// The channels each voxel's memory may hold (`MemoryState::support`), and lift's
+    /// channels of this frame's x.
+    support: wgpu::Buffer,
+    xsupport: wgpu::Buffer,
     aux: wgpu::Buffer,
     ring: wgpu::Buffer,
     readout: wgpu::Buffer,
@@ -114,6 +118,10 @@ impl GpuMapper {
         let memory = storage(&ctx, "memory", c * n)?;
         let confidence = storage(&ctx, "confidence", n)?;
         let aux = storage(&ctx, "log-odds", n)?;
+        let words = support_words(c) * n;
+        let support = storage(&ctx, "memory support", words)?;
+        ctx.queue.write_buffer(&support, 0, bytemuck::cast_slice(&full_support(n, c, !config.sparse_support())));
+        let xsupport = storage(&ctx, "observation support", words)?;
         let ring = storage(&ctx, "window ring", window * (c + 1) * n)?;
         let readout = storage(&ctx, "readout", c * n)?;
         let labels = storage(&ctx, "labels", label_words(n))?;
@@ -137,6 +145,8 @@ impl GpuMapper {
             gates,
             memory,
             confidence,
+            support,
+            xsupport,
             aux,
             ring,
             readout,
@@ -271,6 +281,9 @@ impl GpuMapper {
         if let Some(token) = bank.session.frame(&pooled)? {
             bank.record_warm_start(&self.ctx, &token, encoder);
             encoder.clear_buffer(&self.confidence, 0, None);
+            // The warm start fills every channel.
+            let (n, c) = (self.config.grid.voxel_count(), self.config.channels() as usize);
+            self.ctx.queue.write_buffer(&self.support, 0, bytemuck::cast_slice(&full_support(n, c, true)));
         }
         Ok(())
     }
@@ -341,12 +354,13 @@ impl GpuMapper {
         use shaders::*;
         let (params, weights, obs, hits, memory, confidence) = (&self.params, &self.weights, &self.obs, &self.hits, &self.memory, &self.confidence);
         let (depth, labels, values, lists) = (&i.depth, &i.labels, &i.values, &self.lists);
+        let (support, xsupport) = (&self.support, &self.xsupport);
         let (pass, buffers) = match stage {
             Stage::Splat => (PassId::Splat, splat::main::Bindings { params, depth, labels, values, hits }.in_order().to_vec()),
-            Stage::Lift => (PassId::Lift, lift::main::Bindings { params, depth, labels, values, hits, obs, surface: &self.surface, lists }.in_order().to_vec()),
+            Stage::Lift => (PassId::Lift, lift::main::Bindings { params, depth, labels, values, hits, obs, surface: &self.surface, lists, xsupport }.in_order().to_vec()),
             Stage::ProjectVote => (PassId::ProjectVote, project_vote::main::Bindings { params, depth, labels, values, obs }.in_order().to_vec()),
             Stage::GatesHidden => {
-                let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden, lists };
+                let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden, lists, xsupport, support };
                 (PassId::GatesHidden, bindings.in_order().to_vec())
             }
             Stage::GatesConv => {
@@ -355,10 +369,10 @@ impl GpuMapper {
             }
             Stage::Fuse => {
                 let (gates, aux, ring, readout) = (&self.gates, &self.aux, &self.ring, &self.readout);
-                (PassId::Fuse, fuse::main::Bindings { params, obs, gates, memory, confidence, aux, ring, readout, lists }.in_order().to_vec())
+                (PassId::Fuse, fuse::main::Bindings { params, obs, gates, memory, confidence, aux, ring, readout, lists, xsupport, support }.in_order().to_vec())
             }
             Stage::Decode => {
-                let bindings = decode::main::Bindings { params, weights, readout: &self.readout, confidence, aux: &self.aux, labels: &self.labels, memory, obs, lists };
+                let bindings = decode::main::Bindings { params, weights, readout: &self.readout, confidence, aux: &self.aux, labels: &self.labels, memory, obs, lists, support };
                 (PassId::Decode, bindings.in_order().to_vec())
             }
             Stage::Bank | Stage::Tsdf | Stage::Surface | Stage::Bricks => unreachable!("bound by bank_passes, GpuTsdf and record_bricks"),
@@ -401,7 +415,7 @@ impl GpuMapper {
         let (weights, readout, confidence, aux, labels, memory) = (&self.weights, &self.readout, &self.confidence, &self.aux, &self.labels, &self.memory);
         let (depth, tiles) = (&inputs.depth, &inputs.tiles);
         let bricks = active_bricks::brick_count(&self.config.grid);
-        let settle = shaders::decode::settle::Bindings { params, weights, readout, confidence, aux, labels, memory, obs, lists };
+        let settle = shaders::decode::settle::Bindings { params, weights, readout, confidence, aux, labels, memory, obs, lists, support: &self.support };
         let passes: [(PassId, Vec<&wgpu::Buffer>, BrickWork); 6] = [
             (PassId::DecodeSettle, settle.in_order().to_vec(), BrickWork::PreviousList),
             (PassId::ActiveBricksReset, reset::Bindings { params, hits: &self.hits, obs, previous: lists }.in_order().to_vec(), BrickWork::PreviousList),
@@ -492,11 +506,13 @@ impl GpuMapper {
             confidence: self.read_confidence()?,
             aux: read(&self.ctx, "log-odds", &self.aux, n)?,
             ring: read(&self.ctx, "window ring", &self.ring, window * (self.config.channels() as usize + 1) * n)?,
+            support: read(&self.ctx, "memory support", &self.support, support_words(self.config.channels() as usize) * n)?,
         })
     }
 
     /// Replace the persistent state (a warm start, or a test's chosen state); labels are
-    /// decoded again at the next frame. Sizes must match `read_state`'s.
+    /// decoded again at the next frame, the support is derived from the memory. Sizes
+    /// must match `read_state`'s.
     pub fn load_state(&mut self, state: &MemoryState) -> Result<()> {
         let n = self.config.grid.voxel_count();
         let c = self.config.channels() as usize;
@@ -512,6 +528,9 @@ impl GpuMapper {
         if window > 0 {
             q.write_buffer(&self.ring, 0, bytemuck::cast_slice(&state.ring));
         }
+        let mut derived = MemoryState { support: Vec::new(), ..state.clone() };
+        derived.derive_support(n, c, self.config.sparse_support());
+        q.write_buffer(&self.support, 0, bytemuck::cast_slice(&derived.support));
         self.state_replaced = true;
         Ok(())
     }
@@ -528,6 +547,7 @@ impl GpuMapper {
             surface: if self.geometry.is_some() { read(&self.ctx, "surface marks", &self.surface, n)? } else { Vec::new() },
             hits: read(&self.ctx, "hits", &self.hits, if ray { 0 } else { (c + 1) * n })?,
             obs: read(&self.ctx, "observation", &self.obs, (c + 2) * n)?,
+            xsupport: read(&self.ctx, "observation support", &self.xsupport, support_words(c) * n)?,
             hidden: read(&self.ctx, "gate hidden units", &self.hidden, if gated { 2 * h * n } else { 0 })?,
             gates: read(&self.ctx, "gates", &self.gates, if gated { 2 * n } else { 0 })?,
             readout: read(&self.ctx, "readout", &self.readout, c * n)?,

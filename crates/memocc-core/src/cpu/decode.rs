@@ -3,7 +3,7 @@
 use rayon::prelude::*;
 
 use super::active_bricks::brick_voxels;
-use super::fuse::skips_unseen;
+use super::fuse::{skips_unseen, support_channels};
 use crate::params::{mode, PassParams, LABELS_PER_WORD, UNOBSERVED};
 use crate::weights::Head;
 
@@ -27,7 +27,7 @@ use crate::weights::Head;
 /// a voxel not seen keeps its label, since in the modes that leave it alone nothing it is
 /// decoded from changed.
 #[allow(clippy::too_many_arguments)]
-pub fn decode(p: &PassParams, active: &[u32], head: Option<&Head>, readout: &[f32], memory: &[f32], obs: &[f32], confidence: &[f32], aux: &[f32], labels: &mut [u32]) {
+pub fn decode(p: &PassParams, active: &[u32], head: Option<&Head>, readout: &[f32], memory: &[f32], support: &[u32], obs: &[f32], confidence: &[f32], aux: &[f32], labels: &mut [u32]) {
     let (n, c) = (p.voxel_count(), p.channels());
     let grid = p.grid();
     let decoded: Vec<(usize, u32)> = active
@@ -37,7 +37,7 @@ pub fn decode(p: &PassParams, active: &[u32], head: Option<&Head>, readout: &[f3
                 .filter_map(|voxel| {
                     let seen = obs[c * n + voxel] != 0.0;
                     let from_memory = skips_unseen(p.mode()) && !seen;
-                    (p.every_brick() || seen).then(|| (voxel, decode_voxel(p, head, if from_memory { memory } else { readout }, confidence, aux, voxel)))
+                    (p.every_brick() || seen).then(|| (voxel, decode_voxel(p, head, if from_memory { memory } else { readout }, support, confidence, aux, voxel)))
                 })
                 .collect::<Vec<_>>()
         })
@@ -50,14 +50,14 @@ pub fn decode(p: &PassParams, active: &[u32], head: Option<&Head>, readout: &[f3
 /// they have unless this frame sees them again (a voxel's readout is its memory where
 /// the frame does not see it). Nothing to do when every voxel is decoded anyway.
 #[allow(clippy::too_many_arguments)]
-pub fn settle(p: &PassParams, previous: &[u32], head: Option<&Head>, memory: &[f32], obs: &[f32], confidence: &[f32], aux: &[f32], labels: &mut [u32]) {
+pub fn settle(p: &PassParams, previous: &[u32], head: Option<&Head>, memory: &[f32], support: &[u32], obs: &[f32], confidence: &[f32], aux: &[f32], labels: &mut [u32]) {
     if p.every_brick() || !skips_unseen(p.mode()) {
         return;
     }
     let (n, c) = (p.voxel_count(), p.channels());
     let grid = p.grid();
     let seen: Vec<usize> = previous.iter().flat_map(|&b| brick_voxels(&grid, b)).filter(|&voxel| obs[c * n + voxel] != 0.0).collect();
-    let decoded: Vec<(usize, u32)> = seen.into_par_iter().map(|voxel| (voxel, decode_voxel(p, head, memory, confidence, aux, voxel))).collect();
+    let decoded: Vec<(usize, u32)> = seen.into_par_iter().map(|voxel| (voxel, decode_voxel(p, head, memory, support, confidence, aux, voxel))).collect();
     write_labels(&decoded, labels);
 }
 
@@ -71,17 +71,20 @@ fn write_labels(decoded: &[(usize, u32)], labels: &mut [u32]) {
 }
 
 /// The label of one voxel from `r` (C x N: the readout, or the memory).
-fn decode_voxel(p: &PassParams, head: Option<&Head>, r: &[f32], confidence: &[f32], aux: &[f32], voxel: usize) -> u32 {
+/// The label of one voxel from `r` (C x N: the readout, or the memory), walking the
+/// channels of its support: r is zero outside it (the readout is not written there).
+fn decode_voxel(p: &PassParams, head: Option<&Head>, r: &[f32], support: &[u32], confidence: &[f32], aux: &[f32], voxel: usize) -> u32 {
     let (n, c, k) = (p.voxel_count(), p.channels(), p.classes());
     let r = |ch: usize| r[ch * n + voxel];
     if !(confidence[voxel] > 0.0) {
         return UNOBSERVED as u32;
     }
+    let channels = || support_channels(support, n, voxel);
     if let Some(head) = head {
         let mut best = (0u32, f32::MIN);
         for class in 0..=k {
             let mut logit = head.b[class];
-            for ch in 0..c {
+            for ch in channels() {
                 logit += head.w[class * c + ch] * r(ch);
             }
             if logit > best.1 {
@@ -92,7 +95,7 @@ fn decode_voxel(p: &PassParams, head: Option<&Head>, r: &[f32], confidence: &[f3
     }
     if p.mode() == mode::BAYES {
         let mut best = (0u32, f32::MIN);
-        for ch in 0..c {
+        for ch in channels() {
             if r(ch) > best.1 {
                 best = (ch as u32, r(ch));
             }
@@ -100,15 +103,19 @@ fn decode_voxel(p: &PassParams, head: Option<&Head>, r: &[f32], confidence: &[f3
         return best.0;
     }
     // One walk over the channels, as the shader's.
-    let mut occupied = 0.0f32;
+    let (mut free, mut occupied) = (0.0f32, 0.0f32);
     let mut best = (k as u32 + 1, 0.0f32);
-    for ch in 1..c {
+    for ch in channels() {
+        if ch == 0 {
+            free = r(0);
+            continue;
+        }
         occupied += r(ch);
         if ch <= k && r(ch) > best.1 {
             best = (ch as u32, r(ch));
         }
     }
-    let is_occupied = if p.mode() == mode::LOGODDS { aux[voxel] > 0.0 } else { occupied > r(0) };
+    let is_occupied = if p.mode() == mode::LOGODDS { aux[voxel] > 0.0 } else { occupied > free };
     if !is_occupied {
         return 0;
     }

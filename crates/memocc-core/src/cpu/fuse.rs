@@ -17,24 +17,80 @@ pub const LOGODDS_MAX: f32 = 3.5;
 
 /// What persists between frames. `memory` is h (C x N), `confidence` c (N), `aux` the
 /// occupancy log-odds of `logodds` (N), `ring` the last W observations of `window:W`
-/// ((C + 1) x N per slot, x then v).
+/// ((C + 1) x N per slot, x then v), `support` the channels of each voxel's memory that
+/// may be non-zero ([`support_words`] planes of N, bit k % 32 of word k / 32 for channel
+/// k; h is exactly zero outside it), so that gates, fuse and decode walk those channels
+/// only: a voxel's memory holds the few classes it was ever seen as, of K = 80.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MemoryState {
     pub memory: Vec<f32>,
     pub confidence: Vec<f32>,
     pub aux: Vec<f32>,
     pub ring: Vec<f32>,
+    pub support: Vec<u32>,
 }
 
 impl MemoryState {
-    pub fn empty(voxels: usize, channels: usize, window: usize) -> Self {
+    /// The state before the first frame; `sparse` (`FusionMode::sparse_support`): an
+    /// empty support, else every channel (modes whose memory is not sparse).
+    pub fn empty(voxels: usize, channels: usize, window: usize, sparse: bool) -> Self {
         MemoryState {
             memory: vec![0.0; channels * voxels],
             confidence: vec![0.0; voxels],
             aux: vec![0.0; voxels],
             ring: vec![0.0; window * (channels + 1) * voxels],
+            support: full_support(voxels, channels, !sparse),
         }
     }
+
+    /// The support of a memory given from outside (`load_state`, a warm start): the
+    /// channels that are non-zero, or every channel when not `sparse`.
+    pub fn derive_support(&mut self, voxels: usize, channels: usize, sparse: bool) {
+        self.support = full_support(voxels, channels, !sparse);
+        if sparse {
+            for k in 0..channels {
+                for voxel in 0..voxels {
+                    if self.memory[k * voxels + voxel] != 0.0 {
+                        self.support[(k / 32) * voxels + voxel] |= 1 << (k % 32);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Words of one voxel's channel support: ceil(C / 32).
+pub fn support_words(channels: usize) -> usize {
+    channels.div_ceil(32)
+}
+
+/// Support planes with every channel set (`all`), or none.
+pub fn full_support(voxels: usize, channels: usize, all: bool) -> Vec<u32> {
+    let mut support = vec![0u32; support_words(channels) * voxels];
+    if all {
+        for (w, plane) in support.chunks_mut(voxels.max(1)).enumerate() {
+            let bits = (channels - 32 * w).min(32);
+            plane.fill(if bits == 32 { u32::MAX } else { (1 << bits) - 1 });
+        }
+    }
+    support
+}
+
+/// The channels set in a voxel's support words (planes of `n`), ascending. Mirrors the
+/// bit walks of gates.wgsl, fuse.wgsl and decode.wgsl.
+pub fn support_channels(support: &[u32], n: usize, voxel: usize) -> impl Iterator<Item = usize> + '_ {
+    let words = support.len() / n.max(1);
+    (0..words).flat_map(move |w| {
+        let mut bits = support[w * n + voxel];
+        std::iter::from_fn(move || {
+            if bits == 0 {
+                return None;
+            }
+            let k = bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            Some(32 * w + k)
+        })
+    })
 }
 
 /// Whether a voxel the frame does not see (v = 0) is left alone in `mode`: its memory,
@@ -53,18 +109,38 @@ pub fn skips_unseen(fusion_mode: u32) -> bool {
 /// `r = v y + (1 - v) h`: eq. 4 alone would read every voxel the frame does not see as
 /// the current (empty) observation, so unseen voxels read their memory instead.
 /// x counts as zero where v is (lift writes no x there).
-pub fn fuse(p: &PassParams, active: &[u32], obs: &[f32], gates: &[f32], state: &mut MemoryState, readout: &mut [f32]) {
+///
+/// With a sparse support (`PassParams::sparse_support`) a seen voxel's channels are those
+/// of its support and of this frame's x (`xsupport`, from lift): elsewhere h and x are
+/// zero and stay so, and the readout is not written (decode walks the support). The new
+/// support is their union. Other modes walk every channel.
+#[allow(clippy::too_many_arguments)]
+pub fn fuse(p: &PassParams, active: &[u32], obs: &[f32], xsupport: &[u32], gates: &[f32], state: &mut MemoryState, readout: &mut [f32]) {
     let (n, c) = (p.voxel_count(), p.channels());
     let c_max = p.memory[1];
     let m = p.mode();
     let grid = p.grid();
+    let words = support_words(c);
     let (memory, confidence) = (BrickWrites::new(&mut state.memory), BrickWrites::new(&mut state.confidence));
     let (aux, ring, readout) = (BrickWrites::new(&mut state.aux), BrickWrites::new(&mut state.ring), BrickWrites::new(readout));
+    let support = BrickWrites::new(&mut state.support);
     active.par_iter().for_each(|&brick| {
+        let mut union = vec![0u32; words];
+        let mut channels: Vec<usize> = Vec::with_capacity(c);
         for voxel in brick_voxels(&grid, brick) {
             let v = obs[c * n + voxel];
             if v == 0.0 && skips_unseen(m) {
                 continue;
+            }
+            channels.clear();
+            if p.sparse_support() {
+                for (w, word) in union.iter_mut().enumerate() {
+                    *word = support.get(w * n + voxel) | xsupport[w * n + voxel];
+                    support.set(w * n + voxel, *word);
+                }
+                channels.extend(support_channels(&union, 1, 0));
+            } else {
+                channels.extend(0..c);
             }
             let c_prev = confidence.get(voxel);
             let x = |k: usize| if v == 0.0 { 0.0 } else { obs[k * n + voxel] };
@@ -76,7 +152,7 @@ pub fn fuse(p: &PassParams, active: &[u32], obs: &[f32], gates: &[f32], state: &
                         _ => (gates[voxel], gates[n + voxel]),
                     };
                     let memory_readout = matches!(m, mode::WRITE_ONLY | mode::MEAN | mode::LAST);
-                    for k in 0..c {
+                    for &k in &channels {
                         let h_prev = memory.get(k * n + voxel);
                         let h = v * (alpha * x(k) + (1.0 - alpha) * h_prev) + (1.0 - v) * h_prev;
                         let y = (1.0 - beta) * x(k) + beta * h_prev;
@@ -116,7 +192,7 @@ pub fn fuse(p: &PassParams, active: &[u32], obs: &[f32], gates: &[f32], state: &
                 mode::VOTE | mode::BAYES | mode::LOGODDS => {
                     // Per point: w points (1 for a free view) with class shares x.
                     let w = obs[(c + 1) * n + voxel];
-                    for k in 0..c {
+                    for &k in &channels {
                         let add = if m == mode::BAYES { x(k) * LN_HIT + (1.0 - x(k)) * LN_MISS } else { x(k) };
                         let h = memory.get(k * n + voxel) + v * w * add;
                         memory.set(k * n + voxel, h);
@@ -124,7 +200,7 @@ pub fn fuse(p: &PassParams, active: &[u32], obs: &[f32], gates: &[f32], state: &
                     }
                     if m == mode::LOGODDS {
                         let mut occupied = 0.0f32;
-                        for k in 1..c {
+                        for &k in channels.iter().filter(|&&k| k >= 1) {
                             occupied += x(k);
                         }
                         let step = if occupied > x(0) { LOGODDS_HIT } else { LOGODDS_MISS };

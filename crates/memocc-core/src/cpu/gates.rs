@@ -6,27 +6,26 @@
 use rayon::prelude::*;
 
 use super::active_bricks::brick_voxels;
+use super::fuse::support_channels;
 use super::{sigmoid, BrickWrites};
 use crate::params::{mode, PassParams};
 use crate::weights::{GateWeights, MAX_HIDDEN};
 use crate::Weights;
 
-/// Input channel j of `z` at a voxel. x is zero where the frame does not see the voxel
-/// (lift wrote no x there this frame).
-#[inline]
-fn gate_input(p: &PassParams, obs: &[f32], memory: &[f32], confidence: &[f32], voxel: usize, j: usize) -> f32 {
+/// The inputs of `z` that may be non-zero at a voxel, as (j, z_j), ascending in j:
+/// x on this frame's support of x (x is zero elsewhere, and wherever the frame does not
+/// see the voxel), v, h on the voxel's memory support, rho.
+fn gate_inputs(p: &PassParams, obs: &[f32], xsupport: &[u32], memory: &[f32], support: &[u32], confidence: &[f32], voxel: usize, z: &mut Vec<(usize, f32)>) {
     let (n, c) = (p.voxel_count(), p.channels());
-    if j < c {
-        if obs[c * n + voxel] == 0.0 { 0.0 } else { obs[j * n + voxel] }
-    } else if j == c {
-        obs[c * n + voxel] // v
-    } else if j < 2 * c + 1 {
-        memory[(j - c - 1) * n + voxel]
-    } else if p.mode() == mode::NO_CONFIDENCE {
-        0.0
-    } else {
-        (confidence[voxel] / p.memory[0]).clamp(0.0, 1.0) // rho = clamp(c / tau, 0, 1)
+    z.clear();
+    let v = obs[c * n + voxel];
+    if v != 0.0 {
+        z.extend(support_channels(xsupport, n, voxel).map(|k| (k, obs[k * n + voxel])));
     }
+    z.push((c, v));
+    z.extend(support_channels(support, n, voxel).map(|k| (c + 1 + k, memory[k * n + voxel])));
+    let rho = if p.mode() == mode::NO_CONFIDENCE { 0.0 } else { (confidence[voxel] / p.memory[0]).clamp(0.0, 1.0) };
+    z.push((2 * c + 1, rho));
 }
 
 /// Whether the frame sees the voxel or one of its 26 neighbours (`near_seen` in the
@@ -45,25 +44,24 @@ fn near_seen(p: &PassParams, obs: &[f32], voxel: usize) -> bool {
 /// gate's H first, at the voxels of the dilated bricks with a seen voxel in their 3x3x3
 /// neighbourhood (the only hidden units the 3x3x3 layer of a seen voxel reads; the others
 /// keep what an earlier frame left). Bricks run in parallel (rayon).
-pub fn hidden(p: &PassParams, dilated: &[u32], weights: &Weights, obs: &[f32], memory: &[f32], confidence: &[f32], hidden: &mut [f32]) {
+#[allow(clippy::too_many_arguments)]
+pub fn hidden(p: &PassParams, dilated: &[u32], weights: &Weights, obs: &[f32], xsupport: &[u32], memory: &[f32], support: &[u32], confidence: &[f32], hidden: &mut [f32]) {
     let (n, c, h) = (p.voxel_count(), p.channels(), p.hidden());
     let inputs = 2 * c + 2;
     let grid = p.grid();
     let out = BrickWrites::new(hidden);
     dilated.par_iter().for_each(|&brick| {
-        let mut z = vec![0.0f32; inputs];
+        let mut z = Vec::with_capacity(inputs);
         for voxel in brick_voxels(&grid, brick) {
             if !near_seen(p, obs, voxel) {
                 continue;
             }
-            for (j, zj) in z.iter_mut().enumerate() {
-                *zj = gate_input(p, obs, memory, confidence, voxel, j);
-            }
+            gate_inputs(p, obs, xsupport, memory, support, confidence, voxel, &mut z);
             let mut units = [0.0f32; 2 * MAX_HIDDEN];
             for (g, gate) in [&weights.write_gate, &weights.read_gate].into_iter().enumerate() {
                 for unit in 0..h {
                     let mut acc = gate.b1[unit];
-                    for (j, &zj) in z.iter().enumerate() {
+                    for &(j, zj) in &z {
                         // Exact: a zero input adds nothing, and most of z is zero.
                         if zj != 0.0 {
                             acc += gate.w1[unit * inputs + j] * zj;

@@ -3,6 +3,7 @@
 use rayon::prelude::*;
 
 use super::active_bricks::brick_voxels;
+use super::fuse::support_words;
 use super::tsdf_surface::is_surface;
 use super::{label_channel, project_voxel, BrickWrites, GEOMETRY_TSDF, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
 use crate::params::{PassParams, HIT_UNIT};
@@ -37,7 +38,10 @@ use crate::params::{PassParams, HIT_UNIT};
 /// each (so nothing of an earlier frame survives there); v of the others was zeroed by
 /// `active_bricks::reset`, and x and w are read only where v is set.
 #[allow(clippy::too_many_arguments)]
-pub fn lift(p: &PassParams, active: &[u32], depth: &[f32], labels: &[u32], values: &[f32], hits: &[u32], surface: &[u32], obs: &mut [f32]) {
+///
+/// `xsupport` (support planes, `fuse::support_words`) gets the channels of each seen
+/// voxel's x that are not zero, which gates and fuse walk instead of all C.
+pub fn lift(p: &PassParams, active: &[u32], depth: &[f32], labels: &[u32], values: &[f32], hits: &[u32], surface: &[u32], obs: &mut [f32], xsupport: &mut [u32]) {
     let n = p.voxel_count();
     let (c, k) = (p.channels(), p.classes());
     let kind = p.image[2];
@@ -45,9 +49,15 @@ pub fn lift(p: &PassParams, active: &[u32], depth: &[f32], labels: &[u32], value
     let tsdf = p.geometry[0] == GEOMETRY_TSDF;
     let grid = p.grid();
     let obs = BrickWrites::new(obs);
+    let xsupport = BrickWrites::new(xsupport);
+    // After x is written: v, w and the support of x.
     let seen = |voxel: usize, w: f32| {
         obs.set(c * n + voxel, 1.0);
         obs.set((c + 1) * n + voxel, w);
+        for word in 0..support_words(c) {
+            let bits = (32 * word..c.min(32 * word + 32)).filter(|&ch| obs.get(ch * n + voxel) != 0.0).fold(0u32, |b, ch| b | 1 << (ch % 32));
+            xsupport.set(word * n + voxel, bits);
+        }
     };
     // The pixel's evidence as the observation of `voxel`, every channel.
     let pixel_evidence = |voxel: usize, pixel: usize| {
