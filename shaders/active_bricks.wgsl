@@ -86,7 +86,7 @@ fn tile_of(x: f32, n: u32) -> u32 {
 // The twin's maybe_seen: the brick's box grown by half a voxel, its eight corners in
 // the camera frame.
 fn maybe_seen(b: vec3<u32>) -> bool {
-    if (params.geometry.z != 0u) {
+    if (params.flags.x != 0u) {
         return true;
     }
     let s = params.grid_min.w;

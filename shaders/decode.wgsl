@@ -1,5 +1,5 @@
 // Pass 5, per voxel of the active bricks that the frame sees (every voxel of them when
-// params.geometry.z asks for every brick) (CPU twin: memocc_core::cpu::decode): the
+// params.flags.x asks for every brick) (CPU twin: memocc_core::cpu::decode): the
 // label of the voxel, written into its byte with two atomics (a word's four voxels may
 // lie in two bricks). A voxel not seen reads its memory, which the frame does not change:
 // `settle` decoded it from there at the start of the frame if the frame before saw it,
@@ -13,13 +13,12 @@
 @group(0) @binding(1) var<storage, read> weights: array<f32>;
 @group(0) @binding(2) var<storage, read> readout: array<f32>;
 @group(0) @binding(3) var<storage, read> confidence: array<f32>;
-@group(0) @binding(4) var<storage, read> aux: array<f32>;
 @group(0) @binding(5) var<storage, read_write> labels: array<atomic<u32>>; // packed, see above
 @group(0) @binding(6) var<storage, read> memory: array<f32>;
 @group(0) @binding(7) var<storage, read> obs: array<f32>;
 @group(0) @binding(8) var<storage, read> lists: array<u32>;
 // The channels where r may be non-zero (fuse's support of the memory): decode walks those.
-@group(0) @binding(9) var<storage, read> support: array<u32>;
+@group(0) @binding(9) var<storage, read> supports: array<u32>;
 
 // The next channel of a support word's bits (cleared as they are taken).
 fn next_channel(bits: ptr<function, u32>, w: u32) -> u32 {
@@ -51,7 +50,7 @@ fn decode_head(voxel: u32) -> u32 {
     for (var label = 0u; label <= k; label++) {
         var logit = weights[b_base + label];
         for (var w = 0u; w < support_words(); w++) {
-            var bits = support[w * n + voxel];
+            var bits = supports[support_at(w, voxel)];
             while (bits != 0u) {
                 let ch = next_channel(&bits, w);
                 logit += weights[w_base + label * c + ch] * r_at(ch, voxel);
@@ -78,7 +77,7 @@ fn decode_evidence(voxel: u32) -> u32 {
     var best = k + 1u;
     var best_value = 0.0;
     for (var w = 0u; w < support_words(); w++) {
-        var bits = support[w * n + voxel];
+        var bits = supports[support_at(w, voxel)];
         while (bits != 0u) {
             let ch = next_channel(&bits, w);
             let r = r_at(ch, voxel);
@@ -100,7 +99,7 @@ fn decode_evidence(voxel: u32) -> u32 {
     if (mode == MODE_BAYES) {
         return bayes_best;
     }
-    let is_occupied = select(occupied > free, aux[voxel] > 0.0, mode == MODE_LOGODDS);
+    let is_occupied = select(occupied > free, confidence[log_odds_at(voxel)] > 0.0, mode == MODE_LOGODDS);
     if (!is_occupied) {
         return 0u;
     }
@@ -142,7 +141,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     let seen = obs[channel_count() * voxel_count() + voxel] != 0.0;
-    if (params.geometry.z == 0u && !seen) {
+    if (params.flags.x == 0u && !seen) {
         return;
     }
     write_label(voxel, decode_voxel(voxel, skips_unseen(params.channels.w) && !seen));
@@ -156,7 +155,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
 @compute @workgroup_size(WG)
 fn settle(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
           @builtin(local_invocation_index) local: u32) {
-    if (params.geometry.z != 0u || !skips_unseen(params.channels.w)) {
+    if (params.flags.x != 0u || !skips_unseen(params.channels.w)) {
         return;
     }
     let voxel = listed_voxel(thread_index(wg, num_wg, local));

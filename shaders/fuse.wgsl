@@ -9,16 +9,27 @@
 @group(0) @binding(2) var<storage, read> gates: array<f32>;
 @group(0) @binding(3) var<storage, read_write> memory: array<f32>;
 @group(0) @binding(4) var<storage, read_write> confidence: array<f32>;
-@group(0) @binding(5) var<storage, read_write> aux: array<f32>;
 @group(0) @binding(6) var<storage, read_write> ring: array<f32>;
 @group(0) @binding(7) var<storage, read_write> readout: array<f32>;
 @group(0) @binding(8) var<storage, read> lists: array<u32>;
-@group(0) @binding(9) var<storage, read> xsupport: array<u32>;       // lift's, this frame
-@group(0) @binding(10) var<storage, read_write> support: array<u32>; // the memory's
+@group(0) @binding(9) var<storage, read_write> supports: array<u32>; // the memory's, lift's
 
 // The channels fuse_gated and fuse_counts walk: the memory's support (every channel in
 // the modes without a sparse one), which main has already joined with x's. h and x are
 // zero outside it, and stay so (cpu::fuse).
+// x[k]; with sparse supports zero where k is not in this frame's support of x (bits `xw`
+// of k's word): lift may not have written the other channels. Without (x written in
+// full, by lift or project_vote, which keeps no support) x_at's value.
+fn x_on(k: u32, voxel: u32, xw: u32) -> f32 {
+    if (!seen_now) {
+        return 0.0;
+    }
+    if (params.flags.y != 0u && ((xw >> (k % 32u)) & 1u) == 0u) {
+        return 0.0;
+    }
+    return obs[k * voxel_count() + voxel];
+}
+
 fn next_channel(bits: ptr<function, u32>, w: u32) -> u32 {
     let k = 32u * w + countTrailingZeros(*bits);
     *bits &= *bits - 1u;
@@ -57,12 +68,13 @@ fn fuse_gated(voxel: u32, v: f32, c_prev: f32) {
     }
     let memory_readout = mode == MODE_WRITE_ONLY || mode == MODE_MEAN || mode == MODE_LAST;
     for (var w = 0u; w < support_words(); w++) {
-      var bits = support[w * n + voxel];
+      var bits = supports[support_at(w, voxel)];
+      let xw = supports[xsupport_at(w, voxel)];
       while (bits != 0u) {
         let k = next_channel(&bits, w);
         let i = k * n + voxel;
         let h_prev = memory[i];
-        let x = x_at(k, voxel);
+        let x = x_on(k, voxel, xw);
         let h = v * (alpha * x + (1.0 - alpha) * h_prev) + (1.0 - v) * h_prev;
         let y = (1.0 - beta) * x + beta * h_prev;
         memory[i] = h;
@@ -106,26 +118,32 @@ fn fuse_counts(voxel: u32, v: f32) {
     let mode = params.channels.w;
     // Per point: w points (1 for a free view) with class shares x.
     let w = obs[(c + 1u) * n + voxel];
-    var occupied = 0.0; // logodds: the occupied share of x
+    var occupied = 0.0; // logodds: the occupied and the free share of x
+    var free = 0.0;
     for (var word = 0u; word < support_words(); word++) {
-      var bits = support[word * n + voxel];
+      var bits = supports[support_at(word, voxel)];
+      let xw = supports[xsupport_at(word, voxel)];
       while (bits != 0u) {
         let k = next_channel(&bits, word);
-        var add = x_at(k, voxel);
+        let x = x_on(k, voxel, xw);
+        var add = x;
         if (mode == MODE_BAYES) {
-            add = x_at(k, voxel) * LN_HIT + (1.0 - x_at(k, voxel)) * LN_MISS;
+            add = x * LN_HIT + (1.0 - x) * LN_MISS;
         }
         let h = memory[k * n + voxel] + v * w * add;
         memory[k * n + voxel] = h;
         readout[k * n + voxel] = h;
         if (k >= 1u) {
-            occupied += x_at(k, voxel);
+            occupied += x;
+        } else {
+            free = x;
         }
       }
     }
     if (mode == MODE_LOGODDS) {
-        let step = select(LOGODDS_MISS, LOGODDS_HIT, occupied > x_at(0u, voxel));
-        aux[voxel] = clamp(aux[voxel] + v * step, LOGODDS_MIN, LOGODDS_MAX);
+        let step = select(LOGODDS_MISS, LOGODDS_HIT, occupied > free);
+        let i = log_odds_at(voxel);
+        confidence[i] = clamp(confidence[i] + v * step, LOGODDS_MIN, LOGODDS_MAX);
     }
 }
 
@@ -151,9 +169,9 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     // A sparse support takes in this frame's channels of x (only seen voxels get here).
-    if (params.geometry.w != 0u) {
+    if (params.flags.y != 0u) {
         for (var w = 0u; w < support_words(); w++) {
-            support[w * n + voxel] = support[w * n + voxel] | xsupport[w * n + voxel];
+            supports[support_at(w, voxel)] = supports[support_at(w, voxel)] | supports[xsupport_at(w, voxel)];
         }
     }
     let c_prev = confidence[voxel];

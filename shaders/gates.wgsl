@@ -11,8 +11,7 @@
 @group(0) @binding(5) var<storage, read_write> hidden_units: array<f32>;
 @group(0) @binding(6) var<storage, read_write> gates: array<f32>;
 @group(0) @binding(7) var<storage, read> lists: array<u32>;
-@group(0) @binding(8) var<storage, read> xsupport: array<u32>; // lift's, this frame
-@group(0) @binding(9) var<storage, read> support: array<u32>;  // the memory's
+@group(0) @binding(8) var<storage, read> supports: array<u32>; // the memory's, lift's
 
 const MAX_HIDDEN: u32 = 16u; // memocc_core::weights::MAX_HIDDEN
 
@@ -89,7 +88,7 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     // where the voxel is unseen), v, h on the memory's support, rho (cpu::gates::gate_inputs).
     let c = channel_count();
     for (var w = 0u; w < support_words(); w++) {
-        var bits = select(xsupport[w * n + voxel], 0u, v == 0.0);
+        var bits = select(supports[xsupport_at(w, voxel)], 0u, v == 0.0);
         while (bits != 0u) {
             let k = 32u * w + countTrailingZeros(bits);
             bits &= bits - 1u;
@@ -98,7 +97,7 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     }
     accumulate(c, v);
     for (var w = 0u; w < support_words(); w++) {
-        var bits = support[w * n + voxel];
+        var bits = supports[support_at(w, voxel)];
         while (bits != 0u) {
             let k = 32u * w + countTrailingZeros(bits);
             bits &= bits - 1u;

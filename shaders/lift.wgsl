@@ -22,20 +22,32 @@
 @group(0) @binding(6) var<storage, read> surface: array<u32>;
 @group(0) @binding(7) var<storage, read> lists: array<u32>;
 // The channels of each seen voxel's x that are not zero (support planes).
-@group(0) @binding(8) var<storage, read_write> xsupport: array<u32>;
+@group(0) @binding(8) var<storage, read_write> supports: array<u32>; // writes lift's half
 
-// x[ch] of a seen voxel, and its bit in the support (cleared by `seen_x` first).
+// x[ch] of a seen voxel, and its bit in the support (cleared by `seen_x` first); a zero
+// is not written when x goes on its support only (params.flags.z: every reader walks it).
 fn put_x(voxel: u32, ch: u32, x: f32) {
-    obs[ch * voxel_count() + voxel] = x;
+    if (x != 0.0 || params.flags.z == 0u) {
+        obs[ch * voxel_count() + voxel] = x;
+    }
     if (x != 0.0) {
-        let i = (ch / 32u) * voxel_count() + voxel;
-        xsupport[i] = xsupport[i] | (1u << (ch % 32u));
+        let i = xsupport_at(ch / 32u, voxel);
+        supports[i] = supports[i] | (1u << (ch % 32u));
+    }
+}
+
+// Every channel of x zero, unless x goes on its support only.
+fn zero_x(voxel: u32) {
+    if (params.flags.z == 0u) {
+        for (var ch = 0u; ch < channel_count(); ch++) {
+            obs[ch * voxel_count() + voxel] = 0.0;
+        }
     }
 }
 
 fn seen_x(voxel: u32) {
     for (var w = 0u; w < support_words(); w++) {
-        xsupport[w * voxel_count() + voxel] = 0u;
+        supports[xsupport_at(w, voxel)] = 0u;
     }
 }
 
@@ -48,21 +60,18 @@ fn pixel_evidence(voxel: u32, pixel: u32) {
     seen_x(voxel);
     if (kind == SEM_PROBS) {
         let classes = params.channels.y;
-        obs[voxel] = 0.0;
+        put_x(voxel, 0u, 0.0);
         for (var class_index = 0u; class_index < classes; class_index++) {
             put_x(voxel, 1u + class_index, values[pixel * classes + class_index]);
         }
-        obs[(classes + 1u) * n + voxel] = 0.0;
+        put_x(voxel, classes + 1u, 0.0);
     } else if (kind == SEM_FEATURES) {
         for (var ch = 0u; ch < c; ch++) {
             put_x(voxel, ch, values[pixel * c + ch]);
         }
     } else {
-        let label = label_channel(labels[pixel]);
-        for (var ch = 0u; ch < c; ch++) {
-            obs[ch * n + voxel] = 0.0;
-        }
-        put_x(voxel, label, 1.0);
+        zero_x(voxel);
+        put_x(voxel, label_channel(labels[pixel]), 1.0);
     }
 }
 
@@ -132,9 +141,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         if (d > 0.0 && d - proj.z > margin) {
             // one-hot(free); features see zeros
             seen_x(voxel);
-            for (var ch = 0u; ch < c; ch++) {
-                obs[ch * n + voxel] = 0.0;
-            }
+            zero_x(voxel);
             if (kind != SEM_FEATURES) {
                 put_x(voxel, 0u, 1.0);
             }

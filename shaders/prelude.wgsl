@@ -15,7 +15,8 @@ struct Params {
     memory: vec4<f32>,                     // tau, c_max, has_head, -
     window: vec4<u32>,                     // window length, ring slot, frame index, -
     inv_voxel: vec4<f32>,                  // x: 1 / voxel size
-    geometry: vec4<u32>,                   // geometry code (GEOMETRY_*), min crossings, -
+    geometry: vec4<u32>,                   // geometry code (GEOMETRY_*), min crossings, -, -
+    flags: vec4<u32>,                      // every brick, sparse supports, x on its support, -
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -87,6 +88,12 @@ fn channel_count() -> u32 { return params.channels.x; }
 // Words of a voxel's channel support (memocc_core::cpu::fuse::support_words): bit k % 32
 // of word k / 32 for channel k, planes of N words.
 fn support_words() -> u32 { return (channel_count() + 31u) / 32u; }
+// One buffer holds both supports (the storage-buffer bindings per stage are few: 8 in
+// WebGPU's defaults): the memory's planes, then lift's planes of this frame's x.
+fn support_at(w: u32, voxel: u32) -> u32 { return w * voxel_count() + voxel; }
+fn xsupport_at(w: u32, voxel: u32) -> u32 { return (support_words() + w) * voxel_count() + voxel; }
+// confidence holds the log-odds of `logodds` after its N values, for the same reason.
+fn log_odds_at(voxel: u32) -> u32 { return voxel_count() + voxel; }
 
 // Layout of Weights::packed(): per gate [w1 (H x (2C+2)), b1 (H), w2 (H x 27), b2],
 // write gate, read gate, then the optional head.

@@ -61,5 +61,6 @@ fn mapper_runs_on_a_device_the_host_created() {
     assert!(same as f64 >= 0.999 * host_labels.len() as f64, "GPU on the host's device vs CPU: {same} of {} agree", host_labels.len());
     assert!(host_labels.iter().any(|&l| (1..=ROOM_CLASSES as u8).contains(&l)), "the map must hold some classes");
     let (confidence, layout) = mapper.confidence_buffer();
-    assert_eq!((confidence.size(), layout.element), (layout.grid.voxel_count() as u64 * 4, Element::F32));
+    // N f32 from the start of the buffer (the log-odds of `logodds` follow them).
+    assert!(confidence.size() >= layout.grid.voxel_count() as u64 * 4 && layout.element == Element::F32);
 }

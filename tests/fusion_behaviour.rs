@@ -121,7 +121,7 @@ fn each_frame(fusion: FusionMode, frames: usize, mut check: impl FnMut(&str, usi
             mapper.integrate(&render(&room, pose, &noisy(), &mut rng)).unwrap();
             let after = Snapshot { state: mapper.read_state().unwrap(), labels: mapper.read_labels().unwrap() };
             let inter = mapper.read_intermediates().unwrap();
-            check(mapper.backend(), t, &inter.obs, &before, &after, &inter);
+            check(mapper.backend(), t, &inter.dense_obs(C), &before, &after, &inter);
         }
     }
 }
@@ -232,7 +232,7 @@ fn mean_caps_its_weight_at_c_max() {
         for (t, pose) in orbit(8).into_iter().enumerate() {
             let before = mapper.read_state().unwrap();
             mapper.integrate(&render(&room, pose, &noisy(), &mut rng)).unwrap();
-            let (after, obs) = (mapper.read_state().unwrap(), mapper.read_intermediates().unwrap().obs);
+            let (after, obs) = (mapper.read_state().unwrap(), mapper.read_intermediates().unwrap().dense_obs(C));
             for i in 0..N {
                 let v = obs[C * N + i];
                 let alpha = 1.0 / (before.confidence[i] + 1.0);

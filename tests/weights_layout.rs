@@ -58,13 +58,14 @@ fn first_layer_reads_x_v_h_rho_in_that_order() {
         mapper.load_state(state.clone()).unwrap();
         mapper.integrate(&frame).unwrap();
         let inter = mapper.read_intermediates().unwrap();
+        let obs = inter.dense_obs(C); // x where lift wrote it, zero elsewhere
         let (mut surfaces, mut computed) = (0, 0);
         for voxel in 0..n {
-            let x: Vec<f32> = (0..C).map(|k| inter.obs[k * n + voxel]).collect();
+            let x: Vec<f32> = (0..C).map(|k| obs[k * n + voxel]).collect();
             let mixed = x[1..].iter().filter(|&&e| e > 0.0).count() >= 2;
             surfaces += mixed as usize;
             let mut z = x; // x
-            z.push(inter.obs[C * n + voxel]); // v
+            z.push(obs[C * n + voxel]); // v
             z.extend((0..C).map(|k| state.memory[k * n + voxel])); // h
             z.push(0.5); // rho = c / tau
             // Only voxels with a seen voxel in their 3x3x3 neighbourhood are computed (the
@@ -73,7 +74,7 @@ fn first_layer_reads_x_v_h_rho_in_that_order() {
             let [ix, iy, iz] = g.voxel_coords(voxel);
             let near_seen = (0..27u32).any(|t| {
                 let (x, y, z) = ((ix + t / 9).wrapping_sub(1), (iy + (t / 3) % 3).wrapping_sub(1), (iz + t % 3).wrapping_sub(1));
-                x < g.dims[0] && y < g.dims[1] && z < g.dims[2] && inter.obs[C * n + g.voxel_index(x, y, z)] != 0.0
+                x < g.dims[0] && y < g.dims[1] && z < g.dims[2] && obs[C * n + g.voxel_index(x, y, z)] != 0.0
             });
             computed += near_seen as usize;
             for unit in 0..H {
@@ -107,9 +108,10 @@ fn kernel_axes_are_grid_x_y_z() {
         mapper.load_state(state.clone()).unwrap();
         mapper.integrate(&frame).unwrap();
         let inter = mapper.read_intermediates().unwrap();
+        let obs = inter.dense_obs(C); // x where lift wrote it, zero elsewhere
         let mut checked = 0;
         for i in 0..n {
-            let v = inter.obs[C * n + i];
+            let v = obs[C * n + i];
             if v == 0.0 {
                 continue;
             }

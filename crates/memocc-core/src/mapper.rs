@@ -38,6 +38,25 @@ pub struct Intermediates {
     pub readout: Vec<f32>,
 }
 
+impl Intermediates {
+    /// `obs` as the full loops would read it, (C + 2) x N for C `channels`: x on its
+    /// support where the frame sees the voxel and zero elsewhere, v, and w where seen
+    /// (lift leaves the rest as an earlier frame wrote it).
+    pub fn dense_obs(&self, channels: usize) -> Vec<f32> {
+        let c = channels;
+        let n = self.obs.len() / (c + 2);
+        let mut dense = vec![0.0f32; (c + 2) * n];
+        for voxel in (0..n).filter(|&voxel| self.obs[c * n + voxel] != 0.0) {
+            for k in cpu::fuse::support_channels(&self.xsupport, n, voxel) {
+                dense[k * n + voxel] = self.obs[k * n + voxel];
+            }
+            dense[c * n + voxel] = self.obs[c * n + voxel];
+            dense[(c + 1) * n + voxel] = self.obs[(c + 1) * n + voxel];
+        }
+        dense
+    }
+}
+
 pub struct CpuMapper {
     config: MapperConfig,
     state: MemoryState,
@@ -97,7 +116,10 @@ impl CpuMapper {
         self.config.check_frame(frame)?;
         let mut p = PassParams::new(&self.config, frame, self.frames);
         if std::mem::take(&mut self.state_replaced) {
-            p.geometry[2] = 1; // every label is decoded again
+            p.flags[0] = 1; // every label is decoded again
+        }
+        if self.bank.is_some() {
+            p.flags[2] = 0; // the bank pools every channel of x into its keys
         }
         let depth = frame.sanitized_depth(self.config.depth_max);
         let labels = frame.label_ids();

@@ -53,9 +53,12 @@ pub struct PassParams {
     /// x: 1 / voxel size (the splat multiplies by it; see `GridSpec::voxel_of_point`).
     pub inv_voxel: [f32; 4],
     /// Geometry code (`Geometry::code`: 0 hits, 1 TSDF), the crossings that make a
-    /// surface (`Geometry::min_crossings`), every brick active this frame (0/1,
-    /// [`Self::every_brick`]), sparse channel supports (0/1, [`Self::sparse_support`]).
+    /// surface (`Geometry::min_crossings`), unused x 2.
     pub geometry: [u32; 4],
+    /// 0/1 each: every brick active this frame ([`Self::every_brick`]), sparse channel
+    /// supports ([`Self::sparse_support`]), lift writes x on its support only
+    /// ([`Self::x_on_support`]), unused.
+    pub flags: [u32; 4],
 }
 
 impl PassParams {
@@ -85,7 +88,8 @@ impl PassParams {
             memory: [w.meta.tau, w.meta.c_max, w.head.is_some() as u32 as f32, 0.0],
             window: [window, if window > 0 { frame_index % window } else { 0 }, frame_index, 0],
             inv_voxel: [1.0 / g.voxel, 0.0, 0.0, 0.0],
-            geometry: [config.geometry.code(), config.geometry.min_crossings(g.voxel), config.every_brick() as u32, config.sparse_support() as u32],
+            geometry: [config.geometry.code(), config.geometry.min_crossings(g.voxel), 0, 0],
+            flags: [config.every_brick() as u32, config.sparse_support() as u32, config.sparse_support() as u32, 0],
         }
     }
 
@@ -94,13 +98,20 @@ impl PassParams {
     /// `MapperConfig::every_brick`, and (set by the mappers) on the first frame after the
     /// state was replaced, whose labels are all decoded again.
     pub fn every_brick(&self) -> bool {
-        self.geometry[2] != 0
+        self.flags[0] != 0
     }
 
     /// Whether fuse keeps each voxel's channel support (`cpu::fuse::MemoryState::support`)
     /// and walks it (`FusionMode::sparse_support`); else the support holds every channel.
     pub fn sparse_support(&self) -> bool {
-        self.geometry[3] != 0
+        self.flags[1] != 0
+    }
+
+    /// Whether lift writes a seen voxel's x on its support only (the other channels keep
+    /// what an earlier frame left; every reader walks the support): with sparse supports,
+    /// unless a bank pools x into its keys (the mappers clear it then).
+    pub fn x_on_support(&self) -> bool {
+        self.flags[2] != 0
     }
 
     pub fn voxel_count(&self) -> usize {

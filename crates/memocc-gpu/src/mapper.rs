@@ -69,11 +69,11 @@ pub struct GpuMapper {
     gates: wgpu::Buffer,
     memory: wgpu::Buffer,
     confidence: wgpu::Buffer,
-    /// The channels each voxel's memory may hold (`MemoryState::support`), and lift's
-    /// channels of this frame's x.
-    support: wgpu::Buffer,
-    xsupport: wgpu::Buffer,
-    aux: wgpu::Buffer,
+    /// The channels each voxel's memory may hold (`MemoryState::support`), then lift's
+    /// channels of this frame's x, in one buffer (`support_at`, `xsupport_at` in
+    /// prelude.wgsl): fuse and decode stay within the 8 storage buffers per stage of
+    /// WebGPU's default limits, as `confidence` holds the log-odds after its N values.
+    supports: wgpu::Buffer,
     ring: wgpu::Buffer,
     readout: wgpu::Buffer,
     /// Packed four to a word ([`Element::LabelU8Packed`]).
@@ -116,12 +116,9 @@ impl GpuMapper {
         let hidden = storage(&ctx, "gate hidden units", if config.fusion.uses_gates() { 2 * h * n } else { 1 })?;
         let gates = storage(&ctx, "gates", 2 * n)?;
         let memory = storage(&ctx, "memory", c * n)?;
-        let confidence = storage(&ctx, "confidence", n)?;
-        let aux = storage(&ctx, "log-odds", n)?;
-        let words = support_words(c) * n;
-        let support = storage(&ctx, "memory support", words)?;
-        ctx.queue.write_buffer(&support, 0, bytemuck::cast_slice(&full_support(n, c, !config.sparse_support())));
-        let xsupport = storage(&ctx, "observation support", words)?;
+        let confidence = storage(&ctx, "confidence and log-odds", 2 * n)?;
+        let supports = storage(&ctx, "channel supports", 2 * support_words(c) * n)?;
+        ctx.queue.write_buffer(&supports, 0, bytemuck::cast_slice(&full_support(n, c, !config.sparse_support())));
         let ring = storage(&ctx, "window ring", window * (c + 1) * n)?;
         let readout = storage(&ctx, "readout", c * n)?;
         let labels = storage(&ctx, "labels", label_words(n))?;
@@ -145,9 +142,7 @@ impl GpuMapper {
             gates,
             memory,
             confidence,
-            support,
-            xsupport,
-            aux,
+            supports,
             ring,
             readout,
             labels,
@@ -280,10 +275,10 @@ impl GpuMapper {
         let pooled: Vec<f32> = read(&self.ctx, "bank key rows", &bank.rows, bank.pooled_len())?;
         if let Some(token) = bank.session.frame(&pooled)? {
             bank.record_warm_start(&self.ctx, &token, encoder);
-            encoder.clear_buffer(&self.confidence, 0, None);
+            encoder.clear_buffer(&self.confidence, 0, Some(4 * self.config.grid.voxel_count() as u64));
             // The warm start fills every channel.
             let (n, c) = (self.config.grid.voxel_count(), self.config.channels() as usize);
-            self.ctx.queue.write_buffer(&self.support, 0, bytemuck::cast_slice(&full_support(n, c, true)));
+            self.ctx.queue.write_buffer(&self.supports, 0, bytemuck::cast_slice(&full_support(n, c, true)));
         }
         Ok(())
     }
@@ -320,7 +315,10 @@ impl GpuMapper {
     fn upload(&mut self, frame: &Frame) -> Result<()> {
         let mut params = PassParams::new(&self.config, frame, self.frames);
         if std::mem::take(&mut self.state_replaced) {
-            params.geometry[2] = 1; // every label is decoded again
+            params.flags[0] = 1; // every label is decoded again
+        }
+        if self.bank.is_some() {
+            params.flags[2] = 0; // the bank pools every channel of x into its keys
         }
         let pixels = frame.pixel_count();
         let values_len = frame.pixel_values().len();
@@ -354,13 +352,13 @@ impl GpuMapper {
         use shaders::*;
         let (params, weights, obs, hits, memory, confidence) = (&self.params, &self.weights, &self.obs, &self.hits, &self.memory, &self.confidence);
         let (depth, labels, values, lists) = (&i.depth, &i.labels, &i.values, &self.lists);
-        let (support, xsupport) = (&self.support, &self.xsupport);
+        let supports = &self.supports;
         let (pass, buffers) = match stage {
             Stage::Splat => (PassId::Splat, splat::main::Bindings { params, depth, labels, values, hits }.in_order().to_vec()),
-            Stage::Lift => (PassId::Lift, lift::main::Bindings { params, depth, labels, values, hits, obs, surface: &self.surface, lists, xsupport }.in_order().to_vec()),
+            Stage::Lift => (PassId::Lift, lift::main::Bindings { params, depth, labels, values, hits, obs, surface: &self.surface, lists, supports }.in_order().to_vec()),
             Stage::ProjectVote => (PassId::ProjectVote, project_vote::main::Bindings { params, depth, labels, values, obs }.in_order().to_vec()),
             Stage::GatesHidden => {
-                let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden, lists, xsupport, support };
+                let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden, lists, supports };
                 (PassId::GatesHidden, bindings.in_order().to_vec())
             }
             Stage::GatesConv => {
@@ -368,11 +366,11 @@ impl GpuMapper {
                 (PassId::GatesConv, bindings.in_order().to_vec())
             }
             Stage::Fuse => {
-                let (gates, aux, ring, readout) = (&self.gates, &self.aux, &self.ring, &self.readout);
-                (PassId::Fuse, fuse::main::Bindings { params, obs, gates, memory, confidence, aux, ring, readout, lists, xsupport, support }.in_order().to_vec())
+                let (gates, ring, readout) = (&self.gates, &self.ring, &self.readout);
+                (PassId::Fuse, fuse::main::Bindings { params, obs, gates, memory, confidence, ring, readout, lists, supports }.in_order().to_vec())
             }
             Stage::Decode => {
-                let bindings = decode::main::Bindings { params, weights, readout: &self.readout, confidence, aux: &self.aux, labels: &self.labels, memory, obs, lists, support };
+                let bindings = decode::main::Bindings { params, weights, readout: &self.readout, confidence, labels: &self.labels, memory, obs, lists, supports };
                 (PassId::Decode, bindings.in_order().to_vec())
             }
             Stage::Bank | Stage::Tsdf | Stage::Surface | Stage::Bricks => unreachable!("bound by bank_passes, GpuTsdf and record_bricks"),
@@ -412,10 +410,10 @@ impl GpuMapper {
     fn bind_bricks(&self, inputs: &FrameInputs) -> Vec<(PassId, wgpu::BindGroup, BrickWork)> {
         use shaders::active_bricks::*;
         let (ctx, params, lists, marks, obs) = (&self.ctx, &self.params, &self.lists, &self.marks, &self.obs);
-        let (weights, readout, confidence, aux, labels, memory) = (&self.weights, &self.readout, &self.confidence, &self.aux, &self.labels, &self.memory);
+        let (weights, readout, confidence, labels, memory) = (&self.weights, &self.readout, &self.confidence, &self.labels, &self.memory);
         let (depth, tiles) = (&inputs.depth, &inputs.tiles);
         let bricks = active_bricks::brick_count(&self.config.grid);
-        let settle = shaders::decode::settle::Bindings { params, weights, readout, confidence, aux, labels, memory, obs, lists, support: &self.support };
+        let settle = shaders::decode::settle::Bindings { params, weights, readout, confidence, labels, memory, obs, lists, supports: &self.supports };
         let passes: [(PassId, Vec<&wgpu::Buffer>, BrickWork); 6] = [
             (PassId::DecodeSettle, settle.in_order().to_vec(), BrickWork::PreviousList),
             (PassId::ActiveBricksReset, reset::Bindings { params, hits: &self.hits, obs, previous: lists }.in_order().to_vec(), BrickWork::PreviousList),
@@ -450,7 +448,8 @@ impl GpuMapper {
         (&self.labels, self.layout(1, Element::LabelU8Packed))
     }
 
-    /// Confidence c on the GPU (f32 per voxel).
+    /// Confidence c on the GPU (f32 per voxel; the buffer holds the log-odds of
+    /// `logodds` after its N values).
     pub fn confidence_buffer(&self) -> (&wgpu::Buffer, GridLayout) {
         (&self.confidence, self.layout(1, Element::F32))
     }
@@ -504,9 +503,9 @@ impl GpuMapper {
         Ok(MemoryState {
             memory: self.read_memory()?,
             confidence: self.read_confidence()?,
-            aux: read(&self.ctx, "log-odds", &self.aux, n)?,
+            aux: read::<f32>(&self.ctx, "log-odds", &self.confidence, 2 * n)?.split_off(n),
             ring: read(&self.ctx, "window ring", &self.ring, window * (self.config.channels() as usize + 1) * n)?,
-            support: read(&self.ctx, "memory support", &self.support, support_words(self.config.channels() as usize) * n)?,
+            support: read(&self.ctx, "channel supports", &self.supports, support_words(self.config.channels() as usize) * n)?,
         })
     }
 
@@ -524,13 +523,13 @@ impl GpuMapper {
         let q = &self.ctx.queue;
         q.write_buffer(&self.memory, 0, bytemuck::cast_slice(&state.memory));
         q.write_buffer(&self.confidence, 0, bytemuck::cast_slice(&state.confidence));
-        q.write_buffer(&self.aux, 0, bytemuck::cast_slice(&state.aux));
+        q.write_buffer(&self.confidence, 4 * n as u64, bytemuck::cast_slice(&state.aux));
         if window > 0 {
             q.write_buffer(&self.ring, 0, bytemuck::cast_slice(&state.ring));
         }
         let mut derived = MemoryState { support: Vec::new(), ..state.clone() };
         derived.derive_support(n, c, self.config.sparse_support());
-        q.write_buffer(&self.support, 0, bytemuck::cast_slice(&derived.support));
+        q.write_buffer(&self.supports, 0, bytemuck::cast_slice(&derived.support));
         self.state_replaced = true;
         Ok(())
     }
@@ -547,7 +546,7 @@ impl GpuMapper {
             surface: if self.geometry.is_some() { read(&self.ctx, "surface marks", &self.surface, n)? } else { Vec::new() },
             hits: read(&self.ctx, "hits", &self.hits, if ray { 0 } else { (c + 1) * n })?,
             obs: read(&self.ctx, "observation", &self.obs, (c + 2) * n)?,
-            xsupport: read(&self.ctx, "observation support", &self.xsupport, support_words(c) * n)?,
+            xsupport: read::<u32>(&self.ctx, "channel supports", &self.supports, 2 * support_words(c) * n)?.split_off(support_words(c) * n),
             hidden: read(&self.ctx, "gate hidden units", &self.hidden, if gated { 2 * h * n } else { 0 })?,
             gates: read(&self.ctx, "gates", &self.gates, if gated { 2 * n } else { 0 })?,
             readout: read(&self.ctx, "readout", &self.readout, c * n)?,

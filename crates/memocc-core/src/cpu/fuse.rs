@@ -143,7 +143,10 @@ pub fn fuse(p: &PassParams, active: &[u32], obs: &[f32], xsupport: &[u32], gates
                 channels.extend(0..c);
             }
             let c_prev = confidence.get(voxel);
-            let x = |k: usize| if v == 0.0 { 0.0 } else { obs[k * n + voxel] };
+            // With sparse supports x off its support is zero (lift may not have written it
+            // there); else x is written in full (by lift, or project_vote, which keeps none).
+            let off_support = |k: usize| p.sparse_support() && xsupport[(k / 32) * n + voxel] >> (k % 32) & 1 == 0;
+            let x = |k: usize| if v == 0.0 || off_support(k) { 0.0 } else { obs[k * n + voxel] };
             match m {
                 mode::SMEC | mode::NO_CONFIDENCE | mode::WRITE_ONLY | mode::FIXED_BETA | mode::MEAN | mode::LAST => {
                     let (alpha, beta) = match m {
@@ -203,7 +206,9 @@ pub fn fuse(p: &PassParams, active: &[u32], obs: &[f32], xsupport: &[u32], gates
                         for &k in channels.iter().filter(|&&k| k >= 1) {
                             occupied += x(k);
                         }
-                        let step = if occupied > x(0) { LOGODDS_HIT } else { LOGODDS_MISS };
+                        // x[0] is zero off the walk (lift may not have written it).
+                        let free = if channels.first() == Some(&0) { x(0) } else { 0.0 };
+                        let step = if occupied > free { LOGODDS_HIT } else { LOGODDS_MISS };
                         aux.set(voxel, (aux.get(voxel) + v * step).clamp(LOGODDS_MIN, LOGODDS_MAX));
                     }
                 }

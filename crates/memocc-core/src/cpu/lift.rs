@@ -35,8 +35,9 @@ use crate::params::{PassParams, HIT_UNIT};
 ///
 /// Runs over the voxels of the frame's active bricks (`cpu::active_bricks`), in
 /// parallel over bricks (rayon), and writes only the voxels it sees: all C + 2 planes of
-/// each (so nothing of an earlier frame survives there); v of the others was zeroed by
-/// `active_bricks::reset`, and x and w are read only where v is set.
+/// each, or with `PassParams::x_on_support` x on its support only (every reader walks
+/// it); v of the others was zeroed by `active_bricks::reset`, and x and w are read only
+/// where v is set.
 #[allow(clippy::too_many_arguments)]
 ///
 /// `xsupport` (support planes, `fuse::support_words`) gets the channels of each seen
@@ -50,34 +51,43 @@ pub fn lift(p: &PassParams, active: &[u32], depth: &[f32], labels: &[u32], value
     let grid = p.grid();
     let obs = BrickWrites::new(obs);
     let xsupport = BrickWrites::new(xsupport);
-    // After x is written: v, w and the support of x.
-    let seen = |voxel: usize, w: f32| {
-        obs.set(c * n + voxel, 1.0);
-        obs.set((c + 1) * n + voxel, w);
+    // A seen voxel's x (every channel, or those not zero with `x_on_support`), its
+    // support, v and w.
+    let seen = |voxel: usize, x: &[f32], w: f32| {
         for word in 0..support_words(c) {
-            let bits = (32 * word..c.min(32 * word + 32)).filter(|&ch| obs.get(ch * n + voxel) != 0.0).fold(0u32, |b, ch| b | 1 << (ch % 32));
+            let mut bits = 0u32;
+            for ch in 32 * word..c.min(32 * word + 32) {
+                if x[ch] != 0.0 {
+                    bits |= 1 << (ch % 32);
+                }
+                if x[ch] != 0.0 || !p.x_on_support() {
+                    obs.set(ch * n + voxel, x[ch]);
+                }
+            }
             xsupport.set(word * n + voxel, bits);
         }
+        obs.set(c * n + voxel, 1.0);
+        obs.set((c + 1) * n + voxel, w);
     };
-    // The pixel's evidence as the observation of `voxel`, every channel.
-    let pixel_evidence = |voxel: usize, pixel: usize| {
+    // The pixel's evidence as x.
+    let pixel_evidence = |x: &mut [f32], pixel: usize| {
         let label = label_channel(labels[pixel], kind == SEM_LABELS, k as u32) as usize;
-        for ch in 0..c {
-            let x = match kind {
+        for (ch, x) in x.iter_mut().enumerate() {
+            *x = match kind {
                 SEM_PROBS if (1..=k).contains(&ch) => values[pixel * k + ch - 1],
                 SEM_PROBS => 0.0,
                 SEM_FEATURES => values[pixel * c + ch],
                 _ => (ch == label) as u32 as f32,
             };
-            obs.set(ch * n + voxel, x);
         }
     };
     active.par_iter().for_each(|&brick| {
+        let mut x = vec![0.0f32; c];
         for voxel in brick_voxels(&grid, brick) {
             if ray_mode {
                 if let (Some(pixel), _) = project_voxel(p, voxel, true) {
-                    pixel_evidence(voxel, pixel);
-                    seen(voxel, 1.0);
+                    pixel_evidence(&mut x, pixel);
+                    seen(voxel, &x, 1.0);
                 }
                 continue;
             }
@@ -85,24 +95,24 @@ pub fn lift(p: &PassParams, active: &[u32], depth: &[f32], labels: &[u32], value
             let points = hits[c * n + voxel];
             if points > 0 && (marked || !tsdf) {
                 if kind == SEM_FEATURES {
-                    for ch in 0..c {
-                        obs.set(ch * n + voxel, hits[ch * n + voxel] as i32 as f32 / points as f32);
+                    for (ch, x) in x.iter_mut().enumerate() {
+                        *x = hits[ch * n + voxel] as i32 as f32 / points as f32;
                     }
                 } else {
                     let total: u32 = (0..c).map(|ch| hits[ch * n + voxel]).sum();
-                    for ch in 0..c {
-                        obs.set(ch * n + voxel, hits[ch * n + voxel] as f32 / total as f32);
+                    for (ch, x) in x.iter_mut().enumerate() {
+                        *x = hits[ch * n + voxel] as f32 / total as f32;
                     }
                 }
-                seen(voxel, points as f32 / HIT_UNIT as f32);
+                seen(voxel, &x, points as f32 / HIT_UNIT as f32);
                 continue;
             }
             if let (Some(pixel), z) = project_voxel(p, voxel, false) {
                 let d = depth[pixel];
                 if marked {
                     if d > 0.0 && (d - z).abs() <= p.depth[2] {
-                        pixel_evidence(voxel, pixel);
-                        seen(voxel, 1.0);
+                        pixel_evidence(&mut x, pixel);
+                        seen(voxel, &x, 1.0);
                     }
                     continue;
                 }
@@ -110,11 +120,11 @@ pub fn lift(p: &PassParams, active: &[u32], depth: &[f32], labels: &[u32], value
                 // (the surface does not pass through the voxel, so all of it is in front).
                 let margin = if tsdf { 0.0 } else { p.depth[2] };
                 if d > 0.0 && d - z > margin {
-                    for ch in 0..c {
-                        // one-hot(free); features see zeros
-                        obs.set(ch * n + voxel, (ch == 0 && kind != SEM_FEATURES) as u32 as f32);
+                    // one-hot(free); features see zeros
+                    for (ch, x) in x.iter_mut().enumerate() {
+                        *x = (ch == 0 && kind != SEM_FEATURES) as u32 as f32;
                     }
-                    seen(voxel, 1.0);
+                    seen(voxel, &x, 1.0);
                 }
             }
         }
