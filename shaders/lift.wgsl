@@ -1,8 +1,10 @@
 // Pass 2, per voxel of the active bricks (CPU twin: memocc_core::cpu::lift): the
 // observation x (C channels), visibility v and weight w (depth points behind a surface
-// observation, else 1 where seen), written as (C + 2) x N planes: x, then v, then w,
-// all C + 2 at the voxels the frame sees and nothing elsewhere (active_bricks.wgsl's
-// reset zeroed v where the previous frame saw; x and w are read only where v is set).
+// observation, else 1 where seen), written as (C + 2) x N planes: x, then v, then w, at
+// the voxels the frame sees and nothing elsewhere (active_bricks.wgsl's reset zeroed v
+// where the previous frame saw; x and w are read only where v is set), and the support
+// of x (its channels that are not zero); with params.flags.z x goes on that support
+// only, the other channels keep what an earlier frame left (every reader walks it).
 // Depth mode: hits make a surface observation (even where the centre projects off the
 // image): each channel's share, or the mean feature. Else the centre is projected: free
 // (one-hot free; zero features) when more than mu in front of the measured depth,
