@@ -20,12 +20,6 @@
 // The channels where r may be non-zero (fuse's support of the memory): decode walks those.
 @group(0) @binding(9) var<storage, read> supports: array<u32>;
 
-// The next channel of a support word's bits (cleared as they are taken).
-fn next_channel(bits: ptr<function, u32>, w: u32) -> u32 {
-    let k = 32u * w + countTrailingZeros(*bits);
-    *bits &= *bits - 1u;
-    return k;
-}
 
 // r: the readout where the frame saw the voxel, else its memory (fuse left the readout
 // unwritten there, the memory equal to it; memocc_core::cpu::decode).

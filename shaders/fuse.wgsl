@@ -14,9 +14,10 @@
 @group(0) @binding(8) var<storage, read> lists: array<u32>;
 @group(0) @binding(9) var<storage, read_write> supports: array<u32>; // the memory's, lift's
 
-// The channels fuse_gated and fuse_counts walk: the memory's support (every channel in
-// the modes without a sparse one), which main has already joined with x's. h and x are
-// zero outside it, and stay so (cpu::fuse).
+// fuse_gated and fuse_counts walk the memory's support (every channel in the modes
+// without a sparse one), which main has already joined with x's: h and x are zero
+// outside it, and stay so (cpu::fuse).
+
 // x[k]; with sparse supports zero where k is not in this frame's support of x (bits `xw`
 // of k's word): lift may not have written the other channels. Without (x written in
 // full, by lift or project_vote, which keeps no support) x_at's value.
@@ -28,12 +29,6 @@ fn x_on(k: u32, voxel: u32, xw: u32) -> f32 {
         return 0.0;
     }
     return obs[k * voxel_count() + voxel];
-}
-
-fn next_channel(bits: ptr<function, u32>, w: u32) -> u32 {
-    let k = 32u * w + countTrailingZeros(*bits);
-    *bits &= *bits - 1u;
-    return k;
 }
 
 // memocc_core::cpu::fuse constants.

@@ -90,8 +90,7 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     for (var w = 0u; w < support_words(); w++) {
         var bits = select(supports[xsupport_at(w, voxel)], 0u, v == 0.0);
         while (bits != 0u) {
-            let k = 32u * w + countTrailingZeros(bits);
-            bits &= bits - 1u;
+            let k = next_channel(&bits, w);
             accumulate(k, obs[k * n + voxel]);
         }
     }
@@ -99,8 +98,7 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     for (var w = 0u; w < support_words(); w++) {
         var bits = supports[support_at(w, voxel)];
         while (bits != 0u) {
-            let k = 32u * w + countTrailingZeros(bits);
-            bits &= bits - 1u;
+            let k = next_channel(&bits, w);
             accumulate(c + 1u + k, memory[k * n + voxel]);
         }
     }

@@ -92,6 +92,13 @@ fn support_words() -> u32 { return (channel_count() + 31u) / 32u; }
 // WebGPU's defaults): the memory's planes, then lift's planes of this frame's x.
 fn support_at(w: u32, voxel: u32) -> u32 { return w * voxel_count() + voxel; }
 fn xsupport_at(w: u32, voxel: u32) -> u32 { return (support_words() + w) * voxel_count() + voxel; }
+// The next channel of word w of a support, whose bits are cleared as they are taken
+// (the walks of gates, fuse and decode; memocc_core::cpu::fuse::support_channels).
+fn next_channel(bits: ptr<function, u32>, w: u32) -> u32 {
+    let k = 32u * w + countTrailingZeros(*bits);
+    *bits &= *bits - 1u;
+    return k;
+}
 // confidence holds the log-odds of `logodds` after its N values, for the same reason.
 fn log_odds_at(voxel: u32) -> u32 { return voxel_count() + voxel; }
 
