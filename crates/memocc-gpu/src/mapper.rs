@@ -500,10 +500,13 @@ impl GpuMapper {
     pub fn read_state(&self) -> Result<MemoryState> {
         let n = self.config.grid.voxel_count();
         let window = self.config.fusion.window_len() as usize;
+        // One readback for both: the log-odds follow the confidence in its buffer.
+        let mut confidence: Vec<f32> = read(&self.ctx, "confidence and log-odds", &self.confidence, 2 * n)?;
+        let aux = confidence.split_off(n);
         Ok(MemoryState {
             memory: self.read_memory()?,
-            confidence: self.read_confidence()?,
-            aux: read::<f32>(&self.ctx, "log-odds", &self.confidence, 2 * n)?.split_off(n),
+            confidence,
+            aux,
             ring: read(&self.ctx, "window ring", &self.ring, window * (self.config.channels() as usize + 1) * n)?,
             support: read(&self.ctx, "channel supports", &self.supports, support_words(self.config.channels() as usize) * n)?,
         })
