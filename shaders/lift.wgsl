@@ -9,8 +9,8 @@
 // image): each channel's share, or the mean feature. Else the centre is projected: free
 // (one-hot free; zero features) when more than mu in front of the measured depth,
 // unseen otherwise. With the TSDF geometry (params.geometry.x), `surface` marks the
-// voxels the fused TSDF's zero level set passes through (tsdf_surface.wgsl): a marked
-// voxel (its centre behind the surface, or params.geometry.y crossings) is a surface
+// voxels the fused TSDF's zero level set passes through (tsdf_surface.wgsl; is_surface
+// says which): a marked voxel is a surface
 // observation from its hits, else from the pixel its centre projects to when the
 // depth there is within mu of it; an unmarked one is never a surface, and free wherever
 // its centre is in front of the depth.
@@ -77,6 +77,37 @@ fn pixel_evidence(voxel: u32, pixel: u32) {
     }
 }
 
+// The crossings on x-, y- and z-edges of a surface word.
+fn crossings(word: u32) -> vec3<u32> {
+    return (vec3<u32>(word) >> (CROSSING_BITS * vec3<u32>(0u, 1u, 2u))) & vec3<u32>((1u << CROSSING_BITS) - 1u);
+}
+
+// memocc_core::cpu::tsdf_surface::is_surface: centre inside, params.geometry.y
+// crossings, or more crossings along its main axis than both neighbours on that axis.
+fn is_surface(at: vec3<u32>) -> bool {
+    let word = surface[voxel_index(at)];
+    let counts = crossings(word);
+    if ((word & CENTRE_INSIDE) != 0u || counts.x + counts.y + counts.z >= params.geometry.y) {
+        return true;
+    }
+    var axis = 0u;
+    if (counts.y > counts.x) {
+        axis = 1u;
+    }
+    if (counts.z > counts[axis]) {
+        axis = 2u;
+    }
+    let most = counts[axis];
+    var below = at;
+    var above = at;
+    below[axis] -= 1u; // wraps past 0: then beyond the border like `above`
+    above[axis] += 1u;
+    let dims = params.grid_dims.xyz;
+    let below_fewer = below[axis] >= dims[axis] || crossings(surface[voxel_index(below)])[axis] < most;
+    let above_fewer = above[axis] >= dims[axis] || crossings(surface[voxel_index(above)])[axis] < most;
+    return most > 0u && below_fewer && above_fewer;
+}
+
 fn seen(voxel: u32, w: f32) {
     let n = voxel_count();
     obs[channel_count() * n + voxel] = 1.0;
@@ -107,8 +138,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     let tsdf = params.geometry.x == GEOMETRY_TSDF;
-    let word = surface[voxel];
-    let marked = tsdf && ((word & CENTRE_INSIDE) != 0u || (word & ~CENTRE_INSIDE) >= params.geometry.y);
+    let marked = tsdf && is_surface(at);
     let points = hits[c * n + voxel];
     if (points > 0u && (marked || !tsdf)) {
         seen_x(voxel);

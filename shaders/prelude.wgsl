@@ -54,8 +54,10 @@ fn skips_unseen(mode: u32) -> bool {
 const GEOMETRY_HITS: u32 = 0u;
 const GEOMETRY_TSDF: u32 = 1u;
 // tsdf_surface.wgsl's flag of a voxel whose centre lies behind the surface
-// (memocc_core::cpu::tsdf_surface::CENTRE_INSIDE); the rest of the word counts crossings.
+// (memocc_core::cpu::tsdf_surface::CENTRE_INSIDE); below it the word counts crossings
+// on x-, y- and z-edges in CROSSING_BITS each, x lowest.
 const CENTRE_INSIDE: u32 = 0x80000000u;
+const CROSSING_BITS: u32 = 10u;
 
 // Semantics codes: memocc_core::Semantics::code.
 const SEM_LABELS: u32 = 1u;

@@ -2,7 +2,7 @@
 // memocc_core::cpu::tsdf_surface), over the bricks the frame touched: for each voxel
 // and each of its forward edges (+x, +y, +z; the far end in the next brick through the
 // hash) with both ends observed and a sign change, the crossing point (marching cubes'
-// vertex) counts one crossing for the semantic voxel containing it; an observed voxel
+// vertex) counts one crossing on that axis for the semantic voxel containing it; an observed voxel
 // with tsdf < 0 that holds a semantic voxel's centre sets that voxel's CENTRE_INSIDE
 // (the twin's module comment says why both). Laid out as tsdf_integrate.wgsl and
 // dispatched from the same indirect counts: one workgroup per INTEGRATE_BRICKS bricks,
@@ -47,9 +47,9 @@ fn next_brick_slot(b: vec3<i32>, axis: vec3<i32>) -> u32 {
     return find_slot(key);
 }
 
-// The edge from the voxel at local l of `slot` (TSDF fa) along `axis`: mark the
-// semantic voxel of its zero crossing.
-fn edge(fa: f32, centre: vec3<f32>, slot: u32, l: vec3<u32>, axis: vec3<u32>, next_slot: u32) {
+// The edge from the voxel at local l of `slot` (TSDF fa) along `axis` (number
+// `axis_index`): count a crossing for the semantic voxel of its zero crossing.
+fn edge(fa: f32, centre: vec3<f32>, slot: u32, l: vec3<u32>, axis: vec3<u32>, axis_index: u32, next_slot: u32) {
     var m = l + axis;
     var far_slot = slot;
     if (any(m == vec3<u32>(8u))) {
@@ -67,7 +67,7 @@ fn edge(fa: f32, centre: vec3<f32>, slot: u32, l: vec3<u32>, axis: vec3<u32>, ne
     let s = fa / (fa - fb);
     let found = voxel_of_point(centre + vec3<f32>(axis) * (s * tp.voxel.x));
     if (found >= 0) {
-        atomicAdd(&surface[u32(found)], 1u);
+        atomicAdd(&surface[u32(found)], 1u << (CROSSING_BITS * axis_index));
     }
 }
 
@@ -100,8 +100,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
                 }
             }
         }
-        edge(fa, centre, slot, l, vec3<u32>(1u, 0u, 0u), next.x);
-        edge(fa, centre, slot, l, vec3<u32>(0u, 1u, 0u), next.y);
-        edge(fa, centre, slot, l, vec3<u32>(0u, 0u, 1u), next.z);
+        edge(fa, centre, slot, l, vec3<u32>(1u, 0u, 0u), 0u, next.x);
+        edge(fa, centre, slot, l, vec3<u32>(0u, 1u, 0u), 1u, next.y);
+        edge(fa, centre, slot, l, vec3<u32>(0u, 0u, 1u), 2u, next.z);
     }
 }

@@ -53,6 +53,9 @@ struct Coverage {
     image_border: usize,
     /// Frames whose active bricks were not the whole grid.
     sparse_frames: usize,
+    /// Voxels (TSDF geometry) a surface only through the neighbour test: too few
+    /// crossings, centre not inside.
+    neighbour_surfaces: usize,
 }
 
 /// Equal element for element; else how many differ and the first.
@@ -227,6 +230,14 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             assert!(marked > 20, "{}: only {marked} voxels hold a crossing", pass("surface words"));
             // A crossing on a voxel face can land next door where a*b+c is fused.
             assert!(differ * 200 <= marked, "{}: {differ} of {marked} words differ", pass("surface words"));
+            let grid = config.grid;
+            cov.neighbour_surfaces += (0..n)
+                .filter(|&v| {
+                    let word = want[v];
+                    let few = word & cpu::tsdf_surface::CENTRE_INSIDE == 0 && cpu::tsdf_surface::crossings(word).iter().sum::<u32>() < p.geometry[1];
+                    few && cpu::tsdf_surface::is_surface(want, &grid, grid.voxel_coords(v), p.geometry[1])
+                })
+                .count();
         }
         if checks.contains(&Check::Lift) {
             let (mut obs, mut xsupport) = (reset_obs.clone(), prev.xsupport.clone());
@@ -273,7 +284,8 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             && cov.border_visible > 0
             && cov.image_border > 0
             && (config.lift == LiftMode::Ray || cov.invalid_depth > 0)
-            && (config.every_brick() || cov.sparse_frames > 0),
+            && (config.every_brick() || cov.sparse_frames > 0)
+            && (!checks.contains(&Check::Surface) || cov.neighbour_surfaces > 0),
         "{name}: the frames missed an edge case: {cov:?}"
     );
     if checks.contains(&Check::EndToEnd) {

@@ -306,8 +306,13 @@ impl MapperConfig {
             if self.lift == LiftMode::Ray || self.fusion == FusionMode::ProjectVote {
                 return Err(Error::Config("the TSDF geometry is for the depth lift; the ray lift and project-vote take none".into()));
             }
-            if !(voxel > 0.0 && voxel <= self.grid.voxel) {
-                return Err(Error::Config(format!("TSDF voxel {voxel} m must be in (0, {}] (the semantic voxel)", self.grid.voxel)));
+            // The surface word counts crossings per axis in CROSSING_BITS each.
+            let finest = self.grid.voxel / crate::cpu::tsdf_surface::MAX_TSDF_PER_VOXEL;
+            if !(voxel >= finest && voxel <= self.grid.voxel) {
+                return Err(Error::Config(format!(
+                    "TSDF voxel {voxel} m must be in [{finest}, {}] (a ninth of the semantic voxel up to all of it)",
+                    self.grid.voxel
+                )));
             }
             self.tsdf_config(voxel, trunc).validate()?;
         }

@@ -2,7 +2,7 @@
 //! crossings lie on edges that reach into the next brick through the hash.
 
 use memocc_core::bricks::{local_coords, pack_key, BrickIndex, TsdfLayers, BRICK_VOXELS, EMPTY_KEY};
-use memocc_core::cpu::tsdf_surface::{is_surface, tsdf_surface, CENTRE_INSIDE};
+use memocc_core::cpu::tsdf_surface::{crossings, is_surface, tsdf_surface, CENTRE_INSIDE, CROSSING_BITS};
 use memocc_core::params::PassParams;
 use memocc_core::tsdf::{TsdfConfig, TsdfParams};
 use memocc_core::{Frame, Geometry, GridSpec, Intrinsics, MapperConfig, Pose, Semantics, Weights};
@@ -66,14 +66,15 @@ fn tsdf_surface_counts_crossings_across_a_brick_border_and_flags_centres_behind(
     for y in 0..2 {
         for z in 0..2 {
             // Every x-edge crossing lies at x = 0.33, in semantic voxel 2: a 4 x 4 patch.
-            assert_eq!(at(&words, 2, y, z) & !CENTRE_INSIDE, 16, "voxel (2, {y}, {z})");
+            assert_eq!(crossings(at(&words, 2, y, z)), [16, 0, 0], "voxel (2, {y}, {z})");
             // Centres at x = 0.40 and 0.56 are behind the plane; 0.08 and 0.24 in front.
             assert_ne!(at(&words, 2, y, z) & CENTRE_INSIDE, 0);
             assert_eq!(at(&words, 3, y, z), CENTRE_INSIDE);
             assert_eq!(at(&words, 0, y, z), 0);
             assert_eq!(at(&words, 1, y, z), 0);
-            assert!(is_surface(at(&words, 2, y, z), min) && is_surface(at(&words, 3, y, z), min));
-            assert!(!is_surface(at(&words, 1, y, z), min));
+            let grid = pass_params().grid();
+            assert!(is_surface(&words, &grid, [2, y as u32, z as u32], min) && is_surface(&words, &grid, [3, y as u32, z as u32], min));
+            assert!(!is_surface(&words, &grid, [1, y as u32, z as u32], min));
         }
     }
 }
@@ -102,4 +103,33 @@ fn tsdf_surface_ignores_crossings_outside_the_grid() {
     let tp = TsdfParams::for_mesh(&config, &index);
     let words = tsdf_surface(&tp, &p, &index.table, &index.coords, &layers.tsdf, &layers.weight, &entries(&index, &both));
     assert!(words.iter().all(|&w| w == 0), "{words:?}");
+}
+
+/// A surface word with `n` crossings on `axis`.
+fn word(axis: u32, n: u32) -> u32 {
+    n << (CROSSING_BITS * axis)
+}
+
+#[test]
+fn is_surface_gives_a_partly_seen_surface_to_the_voxel_with_more_of_its_crossings() {
+    // A row of 5 voxels along x in a 5 x 1 x 1 grid; min crossings 8.
+    let grid = GridSpec { min: [0.0; 3], voxel: 0.16, dims: [5, 1, 1] };
+    let surface = |words: [u32; 5], x: u32| is_surface(&words, &grid, [x, 0, 0], 8);
+    // A wall seen above a couch: 6 of its 16 crossings in voxel 1, 2 across the face in
+    // voxel 2 (depth noise). Voxel 1 holds it, voxel 2 does not.
+    let wall = [0, word(0, 6), word(0, 2), 0, 0];
+    assert!(surface(wall, 1));
+    assert!(!surface(wall, 2) && !surface(wall, 0) && !surface(wall, 3));
+    // A tie holds neither (the centre-inside flag decides such a face).
+    let tie = [0, word(0, 5), word(0, 5), 0, 0];
+    assert!(!surface(tie, 1) && !surface(tie, 2));
+    assert!(surface([0, word(0, 5) | CENTRE_INSIDE, word(0, 5), 0, 0], 1));
+    // Enough crossings make a surface whatever the neighbours hold.
+    assert!(surface([0, word(0, 9), word(0, 8), 0, 0], 2));
+    // Beyond the border counts as none: one crossing in the last voxel.
+    assert!(surface([0, 0, 0, 0, word(0, 1)], 4));
+    // The main axis decides: 3 crossings on y (no y neighbours in this grid) beat the
+    // x neighbour's 2 x-crossings against this voxel's 1.
+    assert!(surface([0, word(0, 2), word(0, 1) | word(1, 3), 0, 0], 2));
+    assert!(!surface([0, word(0, 2), word(0, 1), 0, 0], 2));
 }

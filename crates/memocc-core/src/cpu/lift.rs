@@ -22,7 +22,7 @@ use crate::params::{PassParams, HIT_UNIT};
 /// than `depth_min`, or where the depth is invalid.
 /// Depth mode with the TSDF geometry (`surface` from `cpu::tsdf_surface`, a word per
 /// voxel; empty for the hits geometry): surfaces come from the fused TSDF instead of
-/// raw hits. A voxel that word calls a surface (`is_surface`) is a surface observation when it
+/// raw hits. A voxel `is_surface` calls a surface (its word and its neighbours') is a surface observation when it
 /// has hits (x from them as above), or else when its centre projects onto valid depth
 /// within `mu` of it (x: that pixel's label, probabilities or features, w = 1); a
 /// marked voxel seen otherwise is unseen (occluded, or this frame's ray passes through
@@ -91,7 +91,7 @@ pub fn lift(p: &PassParams, active: &[u32], depth: &[f32], labels: &[u32], value
                 }
                 continue;
             }
-            let marked = tsdf && is_surface(surface[voxel], p.geometry[1]);
+            let marked = tsdf && is_surface(surface, &grid, grid.voxel_coords(voxel), p.geometry[1]);
             let points = hits[c * n + voxel];
             if points > 0 && (marked || !tsdf) {
                 if kind == SEM_FEATURES {

@@ -8,25 +8,63 @@
 //! mesh has its vertex; the semantic voxel that contains it counts one crossing. And
 //! the TSDF voxel that contains a semantic voxel's centre, when observed with
 //! `tsdf < 0`, says that centre lies behind the surface: the voxel gets
-//! [`CENTRE_INSIDE`]. One u32 per semantic voxel: the crossing count | CENTRE_INSIDE.
-//! The lift calls a voxel a surface when its centre is inside or it holds at least
-//! `PassParams::geometry[1]` crossings (half of the (voxel / TSDF voxel)^2 a plane
-//! through it makes): single crossings from depth noise near a voxel's face, where
-//! walls and floors often lie, do not make the neighbour a surface, while thin
-//! structures that cross the voxel do. The bricks of the frame are enough: the lift asks
-//! only about voxels this frame sees near its depth, and those surfaces lie in bricks the
-//! frame's truncation band touched.
+//! [`CENTRE_INSIDE`]. One u32 per semantic voxel: the crossings on x-, y- and z-edges in
+//! [`CROSSING_BITS`] bits each (x lowest) | CENTRE_INSIDE.
+//!
+//! The lift calls a voxel a surface ([`is_surface`]) when its centre is inside, when it
+//! holds at least `PassParams::geometry[1]` crossings (half of the (voxel / TSDF
+//! voxel)^2 a plane through it makes), or when along its main axis (the one with the
+//! most crossings, the surface's normal) it holds more crossings than both neighbours
+//! on that axis. The count alone keeps single crossings from depth noise near a voxel's
+//! face, where walls and floors often lie, from making the neighbour a surface, and
+//! lets thin structures that cross the voxel count; the neighbour test gives the voxel
+//! a surface back when only part of it is seen (a wall above a couch, the rim of a sink):
+//! the crossings of a surface's column are split between the two voxels of a face, and
+//! the one with more holds the surface. The bricks of the frame are enough: the lift
+//! asks only about voxels this frame sees near its depth, and those surfaces lie in
+//! bricks the frame's truncation band touched.
 
 use crate::bricks::{find_slot, local_coords, pack_key, BRICK_VOXELS, NO_SLOT};
+use crate::grid::GridSpec;
 use crate::params::PassParams;
 use crate::tsdf::TsdfParams;
 
 /// The flag of a voxel whose centre the TSDF puts behind the surface.
 pub const CENTRE_INSIDE: u32 = 1 << 31;
 
-/// Whether a surface word makes its voxel a surface: centre inside, or `min_crossings`.
-pub fn is_surface(word: u32, min_crossings: u32) -> bool {
-    word & CENTRE_INSIDE != 0 || word & !CENTRE_INSIDE >= min_crossings
+/// Bits of a surface word per axis's crossing count. A voxel r TSDF voxels wide holds
+/// at most (ceil(r) + 1) ceil(r)^2 crossings on one axis, so r <= [`MAX_TSDF_PER_VOXEL`]
+/// fits.
+pub const CROSSING_BITS: u32 = 10;
+
+/// The most TSDF voxels per semantic voxel edge whose counts fit [`CROSSING_BITS`].
+pub const MAX_TSDF_PER_VOXEL: f32 = 9.0;
+
+/// The crossings on x-, y- and z-edges of a surface word.
+pub fn crossings(word: u32) -> [u32; 3] {
+    [0, 1, 2].map(|axis| (word >> (CROSSING_BITS * axis)) & ((1 << CROSSING_BITS) - 1))
+}
+
+/// Whether the voxel at `at` is a surface (module docs): centre inside, at least
+/// `min_crossings` crossings, or more crossings along its main axis than both
+/// neighbours on that axis (none beyond the grid's border).
+pub fn is_surface(surface: &[u32], grid: &GridSpec, at: [u32; 3], min_crossings: u32) -> bool {
+    let word = surface[grid.voxel_index(at[0], at[1], at[2])];
+    let counts = crossings(word);
+    if word & CENTRE_INSIDE != 0 || counts.iter().sum::<u32>() >= min_crossings {
+        return true;
+    }
+    let axis = (0..3).fold(0, |best, a| if counts[a] > counts[best] { a } else { best });
+    let most = counts[axis];
+    most > 0
+        && [-1i64, 1].iter().all(|&step| {
+            let mut n = at.map(i64::from);
+            n[axis] += step;
+            if n[axis] < 0 || n[axis] >= grid.dims[axis] as i64 {
+                return true;
+            }
+            crossings(surface[grid.voxel_index(n[0] as u32, n[1] as u32, n[2] as u32)])[axis] < most
+        })
 }
 
 /// The slot of the brick one step along `axis` from `b` (NO_SLOT: not allocated or
@@ -90,7 +128,7 @@ pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, table: &[u32], coords: &[[i
                 let mut point = centre;
                 point[axis] += s * voxel;
                 if let Some(c) = grid.voxel_of_point(point) {
-                    surface[grid.voxel_index(c[0], c[1], c[2])] += 1;
+                    surface[grid.voxel_index(c[0], c[1], c[2])] += 1 << (CROSSING_BITS * axis as u32);
                 }
             }
         }
