@@ -140,7 +140,7 @@ fn compare_puts_both_geometries_in_one_table_and_the_tsdf_wins() {
     for fusion in ["smec", "mean"] {
         let ((tsdf, tsdf_miou), (hits, hits_miou)) = (iou("tsdf", fusion), iou("hits", fusion));
         println!("{fusion}: geometric IoU tsdf {tsdf:.3} hits {hits:.3}, mIoU {tsdf_miou:.3} {hits_miou:.3}");
-        assert!(tsdf >= 0.8 && tsdf > hits + 0.15, "{fusion}: geometric IoU tsdf {tsdf} vs hits {hits}");
+        assert!(tsdf >= 0.85 && tsdf > hits + 0.2, "{fusion}: geometric IoU tsdf {tsdf} vs hits {hits}");
         assert!(tsdf_miou > hits_miou, "{fusion}: mIoU tsdf {tsdf_miou} vs hits {hits_miou}");
     }
     let md = std::fs::read_to_string(out.with_extension("md")).unwrap();

@@ -49,6 +49,13 @@ fn tsdf_geometries_that_cannot_work_are_refused() {
     let mut c = config();
     c.geometry = Geometry::Tsdf { voxel: 0.6, trunc: 2.0 };
     refused(c, "TSDF voxel 0.6");
+    // Finer than a ninth of the 0.5 m voxel: the per-axis crossing counts could overflow.
+    let mut c = config();
+    c.geometry = Geometry::tsdf_of(0.05);
+    refused(c, "a ninth");
+    let mut c = config();
+    c.geometry = Geometry::tsdf_of(0.5 / 9.0);
+    CpuMapper::new(c).unwrap();
     let mut c = config();
     c.geometry = Geometry::Tsdf { voxel: 0.1, trunc: 0.01 };
     refused(c, "trunc");
