@@ -2,18 +2,20 @@
 // each Conv3d(2C+2 -> H, 1x1x1) -> ReLU -> Conv3d(H -> 1, 3x3x3, zero padding) over
 // z = [x (C), v, h_prev (C), rho]. Two entry points because the 3x3x3 layer needs
 // every neighbour's hidden units: `hidden`, then `conv`.
-// `weights` is Weights::packed() (layout in prelude.wgsl).
+// `weights` is Weights::packed() (layout in prelude.wgsl): hidden units in vec4 groups,
+// so both layers load four units at once and `hidden` keeps its accumulators in vec4
+// registers (at most MAX_HIDDEN / 4 = 4 groups per gate, by uniform branches) instead
+// of a dynamically indexed private array, which spills. `hidden_units` holds group q of
+// gate g at (g * groups + q) * N + voxel.
 
-@group(0) @binding(1) var<storage, read> weights: array<f32>;
+@group(0) @binding(1) var<storage, read> weights: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> obs: array<f32>;
 @group(0) @binding(3) var<storage, read> memory: array<f32>;
 @group(0) @binding(4) var<storage, read> confidence: array<f32>;
-@group(0) @binding(5) var<storage, read_write> hidden_units: array<f32>;
+@group(0) @binding(5) var<storage, read_write> hidden_units: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read_write> gates: array<f32>;
 @group(0) @binding(7) var<storage, read> lists: array<u32>;
 @group(0) @binding(8) var<storage, read> supports: array<u32>; // the memory's, lift's
-
-const MAX_HIDDEN: u32 = 16u; // memocc_core::weights::MAX_HIDDEN
 
 // rho = clamp(c / tau, 0, 1), the last input of z (0 in smec-no-confidence).
 fn rho(voxel: u32) -> f32 {
@@ -44,21 +46,50 @@ fn near_seen(at: vec3<u32>) -> bool {
     return seen;
 }
 
-var<private> acc_write: array<f32, MAX_HIDDEN>;
-var<private> acc_read: array<f32, MAX_HIDDEN>;
+// The accumulators of both gates' hidden units, four per register (groups past
+// hidden_groups() stay zero and are never stored).
+var<private> write0: vec4<f32>;
+var<private> write1: vec4<f32>;
+var<private> write2: vec4<f32>;
+var<private> write3: vec4<f32>;
+var<private> read0: vec4<f32>;
+var<private> read1: vec4<f32>;
+var<private> read2: vec4<f32>;
+var<private> read3: vec4<f32>;
 
-// Input j of z into both gates' hidden accumulators. Exact: a zero input adds nothing.
-fn accumulate(j: u32, zj: f32) {
+// Row `row` of both gates' [rows][P] blocks starting at vec4 `block` of the write gate:
+// added to the accumulators times `zj`. Exact: a zero input adds nothing.
+fn accumulate_row(block: u32, row: u32, zj: f32) {
     if (zj == 0.0) {
         return;
     }
-    let h = hidden_count();
-    let inputs = gate_inputs();
-    let read_base = gate_stride();
-    for (var unit = 0u; unit < h; unit++) {
-        acc_write[unit] += weights[unit * inputs + j] * zj;
-        acc_read[unit] += weights[read_base + unit * inputs + j] * zj;
+    let groups = hidden_groups();
+    let w = block + row * groups;
+    let r = w + gate_stride() / 4u;
+    write0 += weights[w] * zj;
+    read0 += weights[r] * zj;
+    if (groups > 1u) {
+        write1 += weights[w + 1u] * zj;
+        read1 += weights[r + 1u] * zj;
     }
+    if (groups > 2u) {
+        write2 += weights[w + 2u] * zj;
+        read2 += weights[r + 2u] * zj;
+    }
+    if (groups > 3u) {
+        write3 += weights[w + 3u] * zj;
+        read3 += weights[r + 3u] * zj;
+    }
+}
+
+// Input j of z (w1 is the first block of a gate).
+fn accumulate(j: u32, zj: f32) {
+    accumulate_row(0u, j, zj);
+}
+
+// Group q of gate g's hidden units after the ReLU.
+fn store_group(g: u32, q: u32, voxel: u32, units: vec4<f32>) {
+    hidden_units[(g * hidden_groups() + q) * voxel_count() + voxel] = max(units, vec4<f32>(0.0));
 }
 
 // Over the dilated bricks (the active ones and their neighbours).
@@ -77,13 +108,10 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     let voxel = voxel_index(at);
     let n = voxel_count();
     let v = obs[channel_count() * n + voxel];
-    let h = hidden_count();
-    let inputs = gate_inputs();
-    let read_base = gate_stride();
-    for (var unit = 0u; unit < h; unit++) {
-        acc_write[unit] = weights[h * inputs + unit];
-        acc_read[unit] = weights[read_base + h * inputs + unit];
-    }
+    // The biases b1 (the block after w1) start the sums.
+    write0 = vec4<f32>(0.0); write1 = write0; write2 = write0; write3 = write0;
+    read0 = write0; read1 = write0; read2 = write0; read3 = write0;
+    accumulate_row(gate_inputs() * hidden_groups(), 0u, 1.0);
     // z in input order, only where it may be non-zero: x on lift's support of it (zero
     // where the voxel is unseen), v, h on the memory's support, rho (cpu::gates::gate_inputs).
     let c = channel_count();
@@ -103,28 +131,41 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
         }
     }
     accumulate(2u * c + 1u, rho(voxel));
-    for (var unit = 0u; unit < h; unit++) {
-        hidden_units[unit * n + voxel] = max(acc_write[unit], 0.0);
-        hidden_units[(h + unit) * n + voxel] = max(acc_read[unit], 0.0);
+    let groups = hidden_groups();
+    store_group(0u, 0u, voxel, write0);
+    store_group(1u, 0u, voxel, read0);
+    if (groups > 1u) {
+        store_group(0u, 1u, voxel, write1);
+        store_group(1u, 1u, voxel, read1);
+    }
+    if (groups > 2u) {
+        store_group(0u, 2u, voxel, write2);
+        store_group(1u, 2u, voxel, read2);
+    }
+    if (groups > 3u) {
+        store_group(0u, 3u, voxel, write3);
+        store_group(1u, 3u, voxel, read3);
     }
 }
 
 // The 3x3x3 layer of gate g: PyTorch cross-correlation, zero padding, (kd, kh, kw) = (x, y, z).
 fn conv_at(g: u32, at: vec3<u32>) -> f32 {
     let n = voxel_count();
-    let h = hidden_count();
-    let base = g * gate_stride() + h * gate_inputs() + h;
+    let groups = hidden_groups();
+    // w2 is the block after w1 and b1; b2 the vec4 after it.
+    let base = (g * gate_stride()) / 4u + (gate_inputs() + 1u) * groups;
     let dims = params.grid_dims.xyz;
-    var acc = weights[base + h * 27u];
-    for (var unit = 0u; unit < h; unit++) {
-        for (var kd = 0u; kd < 3u; kd++) {
-            for (var kh = 0u; kh < 3u; kh++) {
-                for (var kw = 0u; kw < 3u; kw++) {
-                    // u32 wrap-around turns "-1" into a huge index that fails the bound.
-                    let nb = at + vec3<u32>(kd, kh, kw) - vec3<u32>(1u);
-                    if (all(nb < dims)) {
-                        let tap = (kd * 3u + kh) * 3u + kw;
-                        acc += weights[base + unit * 27u + tap] * hidden_units[(g * h + unit) * n + voxel_index(nb)];
+    var acc = weights[base + 27u * groups].x;
+    for (var kd = 0u; kd < 3u; kd++) {
+        for (var kh = 0u; kh < 3u; kh++) {
+            for (var kw = 0u; kw < 3u; kw++) {
+                // u32 wrap-around turns "-1" into a huge index that fails the bound.
+                let nb = at + vec3<u32>(kd, kh, kw) - vec3<u32>(1u);
+                if (all(nb < dims)) {
+                    let tap = (kd * 3u + kh) * 3u + kw;
+                    let units = g * groups * n + voxel_index(nb);
+                    for (var q = 0u; q < groups; q++) {
+                        acc += dot(weights[base + tap * groups + q], hidden_units[units + q * n]);
                     }
                 }
             }

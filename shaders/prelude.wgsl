@@ -104,13 +104,15 @@ fn next_channel(bits: ptr<function, u32>, w: u32) -> u32 {
 // confidence holds the log-odds of `logodds` after its N values, for the same reason.
 fn log_odds_at(voxel: u32) -> u32 { return voxel_count() + voxel; }
 
-// Layout of Weights::packed(): per gate [w1 (H x (2C+2)), b1 (H), w2 (H x 27), b2],
+// Layout of Weights::packed(), in vec4 groups of hidden units (P = H rounded up to 4,
+// units past H zero): per gate [w1 ((2C+2) x P), b1 (P), w2 (27 x P), b2, 0, 0, 0],
 // write gate, read gate, then the optional head.
 fn gate_inputs() -> u32 { return 2u * channel_count() + 2u; }
 fn hidden_count() -> u32 { return params.channels.z; }
+fn hidden_groups() -> u32 { return (hidden_count() + 3u) / 4u; }
 fn gate_stride() -> u32 {
-    let h = hidden_count();
-    return h * gate_inputs() + h + h * 27u + 1u;
+    let p = 4u * hidden_groups();
+    return gate_inputs() * p + p + 27u * p + 4u;
 }
 
 // The one place that knows the dense layout (GridSpec::voxel_index): C-order (nx, ny, nz).

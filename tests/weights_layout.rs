@@ -80,7 +80,7 @@ fn first_layer_reads_x_v_h_rho_in_that_order() {
             for unit in 0..H {
                 let full = (b1[unit] + (0..INPUTS).map(|j| w1[unit * INPUTS + j] * z[j]).sum::<f32>()).max(0.0);
                 let want = if near_seen { full } else { 0.0 };
-                let got = inter.hidden[unit * n + voxel];
+                let got = inter.hidden[memocc_core::cpu::gates::hidden_at(n, H.div_ceil(4), 0, unit, voxel)];
                 assert!((got - want).abs() < 1e-5, "{}: hidden unit {unit} at voxel {voxel} is {got}, the [x, v, h, rho] layout gives {want}", mapper.backend());
             }
         }

@@ -30,7 +30,8 @@ pub struct Intermediates {
     /// lift: the channels of x that are not zero, support planes
     /// (`cpu::fuse::support_words`); valid where v is set.
     pub xsupport: Vec<u32>,
-    /// gates: hidden units, 2H x N (empty when the mode has no gates).
+    /// gates: hidden units, 2 x `Weights::padded_hidden` x N in vec4 groups
+    /// (`cpu::gates::hidden_at`; empty when the mode has no gates).
     pub hidden: Vec<f32>,
     /// gates: alpha then beta, 2 x N (empty when the mode has no gates).
     pub gates: Vec<f32>,
@@ -85,7 +86,7 @@ impl CpuMapper {
             Geometry::Tsdf { voxel, trunc } => Some(TsdfVolume::new(config.tsdf_config(voxel, trunc))?),
             Geometry::Hits => None,
         };
-        let (c, h) = (config.channels() as usize, config.weights.hidden);
+        let (c, h) = (config.channels() as usize, config.weights.padded_hidden());
         let gated = config.fusion.uses_gates();
         let last = Intermediates {
             hits: vec![0; if config.lift == crate::LiftMode::Ray { 0 } else { (c + 1) * n }],

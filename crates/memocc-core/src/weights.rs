@@ -348,21 +348,36 @@ impl Weights {
         Ok(())
     }
 
-    /// Floats per gate in `packed()`: H*(2C+2) + H + H*27 + 1.
-    pub fn gate_stride(&self) -> usize {
-        let (c, h) = (self.channels, self.hidden);
-        h * (2 * c + 2) + h + h * 27 + 1
+    /// H rounded up to a multiple of 4: the hidden units of `packed()` and of the
+    /// shaders' hidden buffer come in vec4 groups, the ones past H zero.
+    pub fn padded_hidden(&self) -> usize {
+        self.hidden.div_ceil(4) * 4
     }
 
-    /// One flat f32 buffer for the GPU: write gate `[w1, b1, w2, b2]`, read gate in the
-    /// same layout (gate g starts at `g * gate_stride()`), then `head.w`, `head.b` if any.
+    /// Floats per gate in `packed()`: (2C+2)*P + P + 27*P + 4, P = `padded_hidden()`.
+    pub fn gate_stride(&self) -> usize {
+        let p = self.padded_hidden();
+        (2 * self.channels + 2) * p + p + 27 * p + 4
+    }
+
+    /// One flat f32 buffer for the GPU, in vec4 groups of hidden units (gates.wgsl reads
+    /// four units per load and keeps its accumulators in vec4 registers): per gate, w1
+    /// transposed to [input][P], b1 [P], w2 transposed to [tap][P], b2 and three zeros
+    /// (P = `padded_hidden()`, units past H zero); write gate, read gate (gate g starts
+    /// at `g * gate_stride()`), then `head.w`, `head.b` if any.
     pub fn packed(&self) -> Vec<f32> {
+        let (inputs, h, p) = (2 * self.channels + 2, self.hidden, self.padded_hidden());
         let mut out = Vec::with_capacity(2 * self.gate_stride());
+        let unit_major = |out: &mut Vec<f32>, w: &[f32], rows: usize| {
+            for row in 0..rows {
+                out.extend((0..p).map(|unit| if unit < h { w[unit * rows + row] } else { 0.0 }));
+            }
+        };
         for g in [&self.write_gate, &self.read_gate] {
-            out.extend(&g.w1);
-            out.extend(&g.b1);
-            out.extend(&g.w2);
-            out.push(g.b2);
+            unit_major(&mut out, &g.w1, inputs);
+            out.extend((0..p).map(|unit| if unit < h { g.b1[unit] } else { 0.0 }));
+            unit_major(&mut out, &g.w2, 27);
+            out.extend([g.b2, 0.0, 0.0, 0.0]);
         }
         if let Some(head) = &self.head {
             out.extend(&head.w);

@@ -458,29 +458,34 @@ fn load_missing_file_names_path() {
 
 #[test]
 fn packed_layout() {
+    // Hidden units in vec4 groups: per gate w1 as [input][P], b1 [P], w2 as [tap][P],
+    // b2 and three zeros; P = H rounded up to 4.
     let (c, h) = (82, 8);
     let w = Weights::prior(c);
-    let stride = h * (2 * c + 2) + h + h * 27 + 1;
-    assert_eq!(w.gate_stride(), stride);
+    let inputs = 2 * c + 2;
+    let stride = inputs * h + h + 27 * h + 4;
+    assert_eq!((w.padded_hidden(), w.gate_stride()), (8, stride));
     let p = w.packed();
     assert_eq!(p.len(), 2 * stride);
-    let w2 = h * (2 * c + 2) + h; // start of w2 within a gate
-    assert_eq!((p[2 * c + 1], p[w2 + 13], p[stride - 1]), (1.0, -4.0, 2.0));
-    assert_eq!((p[stride + 2 * c + 1], p[stride + w2 + 13], p[2 * stride - 1]), (1.0, 5.0, -3.0));
+    let w2 = inputs * h + h; // start of w2 within a gate
+    // The prior's non-zero weights (unit 0): w1 at input 2C+1 (rho), the centre tap, b2.
+    assert_eq!((p[(2 * c + 1) * h], p[w2 + 13 * h], p[stride - 4]), (1.0, -4.0, 2.0));
+    assert_eq!((p[stride + (2 * c + 1) * h], p[stride + w2 + 13 * h], p[2 * stride - 4]), (1.0, 5.0, -3.0));
     assert_eq!(p.iter().filter(|v| **v != 0.0).count(), 6);
 
     let w = random_weights(5, 3, 4, 20);
     let (c, h) = (5, 3);
     let stride = w.gate_stride();
-    assert_eq!(stride, h * 12 + h + h * 27 + 1);
+    assert_eq!((w.padded_hidden(), stride), (4, 12 * 4 + 4 + 27 * 4 + 4));
     let p = w.packed();
     assert_eq!(p.len(), 2 * stride + 4 * c + 4);
     let g = &w.read_gate;
-    assert_eq!(p[stride + 2 * 12 + 7], g.w1[2 * 12 + 7]);
-    assert_eq!(p[stride + h * 12 + 1], g.b1[1]);
-    assert_eq!(p[stride + h * 12 + h + 27 + 4], g.w2[27 + 4]);
-    assert_eq!(p[2 * stride - 1], g.b2);
-    assert_eq!(p[stride - 1], w.write_gate.b2);
+    assert_eq!(p[stride + 7 * 4 + 2], g.w1[2 * 12 + 7]); // unit 2, input 7
+    assert_eq!(p[stride + 12 * 4 + 1], g.b1[1]);
+    assert_eq!(p[stride + 12 * 4 + 4 + 4 * 4 + 1], g.w2[27 + 4]); // unit 1, tap 4
+    assert_eq!(p[stride + 7 * 4 + 3], 0.0, "unit 3 is padding");
+    assert_eq!(p[2 * stride - 4], g.b2);
+    assert_eq!(p[stride - 4], w.write_gate.b2);
     let head = w.head.as_ref().unwrap();
     assert_eq!(p[2 * stride + 3 * c + 2], head.w[3 * c + 2]);
     assert_eq!(p[2 * stride + 4 * c + 3], head.b[3]);

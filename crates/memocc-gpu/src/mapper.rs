@@ -107,10 +107,13 @@ impl GpuMapper {
         let ctx = ctx.clone();
         let n = config.grid.voxel_count();
         let c = config.channels() as usize;
-        let h = config.weights.hidden;
+        let h = config.weights.padded_hidden();
         let window = config.fusion.window_len() as usize;
         let params = buffers::uniform(&ctx, "params", &PassParams::default());
-        let weights = buffers::storage_init(&ctx, "weights", bytemuck::cast_slice(&config.weights.packed()));
+        // gates.wgsl reads the weights as vec4s: whole ones.
+        let mut packed = config.weights.packed();
+        packed.resize(packed.len().div_ceil(4) * 4, 0.0);
+        let weights = buffers::storage_init(&ctx, "weights", bytemuck::cast_slice(&packed));
         let hits = storage(&ctx, "hits", (c + 1) * n)?;
         let obs = storage(&ctx, "observation", (c + 2) * n)?;
         let hidden = storage(&ctx, "gate hidden units", if config.fusion.uses_gates() { 2 * h * n } else { 1 })?;
@@ -542,7 +545,7 @@ impl GpuMapper {
     pub fn read_intermediates(&self) -> Result<Intermediates> {
         let n = self.config.grid.voxel_count();
         let c = self.config.channels() as usize;
-        let h = self.config.weights.hidden;
+        let h = self.config.weights.padded_hidden();
         let gated = self.config.fusion.uses_gates();
         let ray = self.config.lift == LiftMode::Ray;
         Ok(Intermediates {

@@ -40,14 +40,22 @@ fn near_seen(p: &PassParams, obs: &[f32], voxel: usize) -> bool {
     })
 }
 
-/// The 1x1x1 layer and ReLU of both gates into `hidden`, 2H x N channel-major, write
-/// gate's H first, at the voxels of the dilated bricks with a seen voxel in their 3x3x3
-/// neighbourhood (the only hidden units the 3x3x3 layer of a seen voxel reads; the others
-/// keep what an earlier frame left). Bricks run in parallel (rayon).
+/// Where hidden unit `unit` of gate `g` (0 write, 1 read) of `voxel` lives in the
+/// hidden buffer: in vec4 groups of units, group q of gate g at (g * groups + q) * N +
+/// voxel, as gates.wgsl reads them (`Weights::padded_hidden` units per gate).
+pub fn hidden_at(n: usize, groups: usize, g: usize, unit: usize, voxel: usize) -> usize {
+    ((g * groups + unit / 4) * n + voxel) * 4 + unit % 4
+}
+
+/// The 1x1x1 layer and ReLU of both gates into `hidden`, 2 x `padded_hidden` x N
+/// (`hidden_at`; units past H zero), at the voxels of the dilated bricks with a seen
+/// voxel in their 3x3x3 neighbourhood (the only hidden units the 3x3x3 layer of a seen
+/// voxel reads; the others keep what an earlier frame left). Bricks run in parallel
+/// (rayon).
 #[allow(clippy::too_many_arguments)]
 pub fn hidden(p: &PassParams, dilated: &[u32], weights: &Weights, obs: &[f32], xsupport: &[u32], memory: &[f32], support: &[u32], confidence: &[f32], hidden: &mut [f32]) {
     let (n, c, h) = (p.voxel_count(), p.channels(), p.hidden());
-    let inputs = 2 * c + 2;
+    let (inputs, groups) = (2 * c + 2, h.div_ceil(4));
     let grid = p.grid();
     let out = BrickWrites::new(hidden);
     dilated.par_iter().for_each(|&brick| {
@@ -67,11 +75,13 @@ pub fn hidden(p: &PassParams, dilated: &[u32], weights: &Weights, obs: &[f32], x
                             acc += gate.w1[unit * inputs + j] * zj;
                         }
                     }
-                    units[g * h + unit] = acc.max(0.0);
+                    units[g * MAX_HIDDEN + unit] = acc.max(0.0);
                 }
             }
-            for (k, &u) in units[..2 * h].iter().enumerate() {
-                out.set(k * n + voxel, u);
+            for g in 0..2 {
+                for unit in 0..4 * groups {
+                    out.set(hidden_at(n, groups, g, unit, voxel), units[g * MAX_HIDDEN + unit]);
+                }
             }
         }
     });
@@ -81,6 +91,7 @@ pub fn hidden(p: &PassParams, dilated: &[u32], weights: &Weights, obs: &[f32], x
 /// padding, kernel axes (kd, kh, kw) = grid (x, y, z).
 fn conv_at(p: &PassParams, gate: &GateWeights, hidden: &[f32], g: usize, voxel: usize) -> f32 {
     let (n, h) = (p.voxel_count(), p.hidden());
+    let groups = h.div_ceil(4);
     let grid = p.grid();
     let [ix, iy, iz] = grid.voxel_coords(voxel);
     let mut acc = gate.b2;
@@ -91,7 +102,7 @@ fn conv_at(p: &PassParams, gate: &GateWeights, hidden: &[f32], g: usize, voxel: 
                     let (x, y, z) = ((ix + kd).wrapping_sub(1), (iy + kh).wrapping_sub(1), (iz + kw).wrapping_sub(1));
                     if x < grid.dims[0] && y < grid.dims[1] && z < grid.dims[2] {
                         let tap = ((kd * 3 + kh) * 3 + kw) as usize;
-                        acc += gate.w2[unit * 27 + tap] * hidden[(g * h + unit) * n + grid.voxel_index(x, y, z)];
+                        acc += gate.w2[unit * 27 + tap] * hidden[hidden_at(n, groups, g, unit, grid.voxel_index(x, y, z))];
                     }
                 }
             }
