@@ -22,10 +22,10 @@ use crate::params::{PassParams, HIT_UNIT};
 /// than `depth_min`, or where the depth is invalid.
 /// Depth mode with the TSDF geometry (`surface` from `cpu::tsdf_surface`, a word per
 /// voxel; empty for the hits geometry): surfaces come from the fused TSDF instead of
-/// raw hits. A voxel `is_surface` calls a surface (its word and its neighbours') is a surface observation when it
-/// has hits (x from them as above), or else when its centre projects onto valid depth
-/// within `mu` of it (x: that pixel's label, probabilities or features, w = 1); a
-/// marked voxel seen otherwise is unseen (occluded, or this frame's ray passes through
+/// raw hits. A voxel `is_surface` calls a surface (from its word and its neighbours')
+/// is a surface observation when it has hits (x from them as above), or else when its
+/// centre projects onto valid depth within `mu` of it (x: that pixel's label,
+/// probabilities or features, w = 1); a marked voxel seen otherwise is unseen (occluded, or this frame's ray passes through
 /// it). An unmarked voxel is never a surface (points without a zero crossing are depth
 /// noise): observed free when its centre is in front of the measured depth at all (the
 /// zero level set does not pass through it, so none of it is behind the surface; the
