@@ -28,10 +28,6 @@ fn tile_dims() -> vec2<u32> {
     return (params.image.xy + vec2<u32>(TILE - 1u)) / TILE;
 }
 
-fn brick_dims() -> vec3<u32> {
-    return (params.grid_dims.xyz + vec3<u32>(7u)) / 8u;
-}
-
 fn brick_id(b: vec3<u32>) -> u32 {
     let nb = brick_dims();
     return (b.x * nb.y + b.y) * nb.z + b.z;
@@ -167,7 +163,7 @@ fn list(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     let b = brick_of_thread(t);
-    let entry = (b.x << 20u) | (b.y << 10u) | b.z;
+    let entry = pack_brick(b);
     if (marks[t] != 0u) {
         let a = atomicAdd(&lists[LISTS_ACTIVE_COUNT], 1u);
         atomicStore(&lists[LISTS_HEADER + a], entry);
@@ -181,7 +177,7 @@ fn list(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     }
     if (near_active) {
         let a = atomicAdd(&lists[LISTS_DILATED_COUNT], 1u);
-        atomicStore(&lists[LISTS_HEADER + count + a], entry);
+        atomicStore(&lists[dilated_list_start() + a], entry);
     }
 }
 

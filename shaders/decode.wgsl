@@ -3,9 +3,10 @@
 // label of the voxel, written into its byte with two atomics (a word's four voxels may
 // lie in two bricks). A voxel not seen reads its memory, which the frame does not change:
 // `settle` decoded it from there at the start of the frame if the frame before saw it,
-// and its label stands since. Labels: 0 free, 1..K a class, K+1 occupied with unknown class, 255 never
-// observed (c = 0), as bytes packed four to a u32 (voxel i in byte i % 4, little end
-// first), so a readback moves a byte per voxel and the buffer reads as u8 on the host.
+// and its label stands since. Labels: 0 free, 1..K a class, K+1 occupied with unknown
+// class, 255 never observed (c = 0), as bytes packed four to a u32 (voxel i in byte
+// i % 4, little end first), so a readback moves a byte per voxel and the buffer reads as
+// u8 on the host.
 // With a head: argmax of Conv3d(C -> K+1, 1x1x1)(r). Without: occupied when occupied
 // evidence beats free evidence (logodds: log-odds > 0), label the strongest class;
 // bayes holds log-scores and takes the plain argmax.
@@ -19,7 +20,6 @@
 @group(0) @binding(8) var<storage, read> lists: array<u32>;
 // The channels where r may be non-zero (fuse's support of the memory): decode walks those.
 @group(0) @binding(9) var<storage, read> supports: array<u32>;
-
 
 // r: the readout where the frame saw the voxel, else its memory (fuse left the readout
 // unwritten there, the memory equal to it; memocc_core::cpu::decode).
@@ -35,7 +35,6 @@ fn r_at(k: u32, voxel: u32) -> f32 {
 fn decode_head(voxel: u32) -> u32 {
     let c = channel_count();
     let k = params.channels.y;
-    let n = voxel_count();
     // The head follows both gates in Weights::packed().
     let w_base = 2u * gate_stride();
     let b_base = w_base + (k + 1u) * c;
@@ -60,7 +59,6 @@ fn decode_head(voxel: u32) -> u32 {
 
 fn decode_evidence(voxel: u32) -> u32 {
     let k = params.channels.y;
-    let n = voxel_count();
     let mode = params.channels.w;
     // One walk over the support's channels (r is zero elsewhere): each is a load per lane
     // on lavapipe.

@@ -63,18 +63,18 @@ fn fuse_gated(voxel: u32, v: f32, c_prev: f32) {
     }
     let memory_readout = mode == MODE_WRITE_ONLY || mode == MODE_MEAN || mode == MODE_LAST;
     for (var w = 0u; w < support_words(); w++) {
-      var bits = supports[support_at(w, voxel)];
-      let xw = supports[xsupport_at(w, voxel)];
-      while (bits != 0u) {
-        let k = next_channel(&bits, w);
-        let i = k * n + voxel;
-        let h_prev = memory[i];
-        let x = x_on(k, voxel, xw);
-        let h = v * (alpha * x + (1.0 - alpha) * h_prev) + (1.0 - v) * h_prev;
-        let y = (1.0 - beta) * x + beta * h_prev;
-        memory[i] = h;
-        readout[i] = select(v * y + (1.0 - v) * h, h, memory_readout);
-      }
+        var bits = supports[support_at(w, voxel)];
+        let xw = supports[xsupport_at(w, voxel)];
+        while (bits != 0u) {
+            let k = next_channel(&bits, w);
+            let i = k * n + voxel;
+            let h_prev = memory[i];
+            let x = x_on(k, voxel, xw);
+            let h = v * (alpha * x + (1.0 - alpha) * h_prev) + (1.0 - v) * h_prev;
+            let y = (1.0 - beta) * x + beta * h_prev;
+            memory[i] = h;
+            readout[i] = select(v * y + (1.0 - v) * h, h, memory_readout);
+        }
     }
 }
 
@@ -116,24 +116,24 @@ fn fuse_counts(voxel: u32, v: f32) {
     var occupied = 0.0; // logodds: the occupied and the free share of x
     var free = 0.0;
     for (var word = 0u; word < support_words(); word++) {
-      var bits = supports[support_at(word, voxel)];
-      let xw = supports[xsupport_at(word, voxel)];
-      while (bits != 0u) {
-        let k = next_channel(&bits, word);
-        let x = x_on(k, voxel, xw);
-        var add = x;
-        if (mode == MODE_BAYES) {
-            add = x * LN_HIT + (1.0 - x) * LN_MISS;
+        var bits = supports[support_at(word, voxel)];
+        let xw = supports[xsupport_at(word, voxel)];
+        while (bits != 0u) {
+            let k = next_channel(&bits, word);
+            let x = x_on(k, voxel, xw);
+            var add = x;
+            if (mode == MODE_BAYES) {
+                add = x * LN_HIT + (1.0 - x) * LN_MISS;
+            }
+            let h = memory[k * n + voxel] + v * w * add;
+            memory[k * n + voxel] = h;
+            readout[k * n + voxel] = h;
+            if (k >= 1u) {
+                occupied += x;
+            } else {
+                free = x;
+            }
         }
-        let h = memory[k * n + voxel] + v * w * add;
-        memory[k * n + voxel] = h;
-        readout[k * n + voxel] = h;
-        if (k >= 1u) {
-            occupied += x;
-        } else {
-            free = x;
-        }
-      }
     }
     if (mode == MODE_LOGODDS) {
         let step = select(LOGODDS_MISS, LOGODDS_HIT, occupied > free);

@@ -100,8 +100,7 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     if (t / BRICK_VOXELS >= lists[LISTS_DILATED_COUNT]) {
         return;
     }
-    let bricks = (params.grid_dims.xyz + vec3<u32>(7u)) / 8u;
-    let at = brick_cell(lists[LISTS_HEADER + bricks.x * bricks.y * bricks.z + t / BRICK_VOXELS], t % BRICK_VOXELS);
+    let at = brick_cell(lists[dilated_list_start() + t / BRICK_VOXELS], t % BRICK_VOXELS);
     if (any(at >= params.grid_dims.xyz) || !near_seen(at)) {
         return;
     }

@@ -10,9 +10,9 @@
 // (one-hot free; zero features) when more than mu in front of the measured depth,
 // unseen otherwise. With the TSDF geometry (params.geometry.x), `surface` marks the
 // voxels the fused TSDF's zero level set passes through (tsdf_surface.wgsl; is_surface
-// says which): a marked voxel is a surface observation from its hits, else from the
-// pixel its centre projects to when the depth there is within mu of it; an unmarked one is never a surface, and free wherever
-// its centre is in front of the depth.
+// says which): a marked voxel is a surface observation from its hits, else from the pixel
+// its centre projects to when the depth there is within mu of it; an unmarked one is
+// never a surface, and free wherever its centre is in front of the depth.
 // Ray mode: the frustum sees its pixel's labels, probs or features.
 
 @group(0) @binding(1) var<storage, read> depth: array<f32>;

@@ -294,6 +294,23 @@ fn brick_voxel(entry: u32, local: u32) -> u32 {
     return voxel_index(c);
 }
 
+// Bricks per axis of the semantic grid (memocc_core::cpu::active_bricks::brick_dims).
+fn brick_dims() -> vec3<u32> {
+    return (params.grid_dims.xyz + vec3<u32>(7u)) / 8u;
+}
+
+// Where the dilated list starts: after a slot per brick of the grid for the active one.
+fn dilated_list_start() -> u32 {
+    let nb = brick_dims();
+    return LISTS_HEADER + nb.x * nb.y * nb.z;
+}
+
+// A brick as a list entry, 10 bits per axis (memocc_core::cpu::active_bricks::pack_brick;
+// brick_cell unpacks it).
+fn pack_brick(b: vec3<u32>) -> u32 {
+    return (b.x << 20u) | (b.y << 10u) | b.z;
+}
+
 // The grid coordinates of that voxel (beyond the grid on a cut brick's far side).
 fn brick_cell(entry: u32, local: u32) -> vec3<u32> {
     let b = vec3<u32>(entry >> 20u, (entry >> 10u) & 0x3FFu, entry & 0x3FFu);

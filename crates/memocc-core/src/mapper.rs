@@ -115,13 +115,7 @@ impl CpuMapper {
             elapsed
         };
         self.config.check_frame(frame)?;
-        let mut p = PassParams::new(&self.config, frame, self.frames);
-        if std::mem::take(&mut self.state_replaced) {
-            p.flags[0] = 1; // every label is decoded again
-        }
-        if self.bank.is_some() {
-            p.flags[2] = 0; // the bank pools every channel of x into its keys
-        }
+        let p = PassParams::new(&self.config, frame, self.frames).with_mapper_state(std::mem::take(&mut self.state_replaced), self.bank.is_some());
         let depth = frame.sanitized_depth(self.config.depth_max);
         let labels = frame.label_ids();
         let mut times = StageTimes { upload: lap(), ..Default::default() };

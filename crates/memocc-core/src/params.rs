@@ -93,6 +93,20 @@ impl PassParams {
         }
     }
 
+    /// The mappers' own say in a frame's flags: after the state was replaced
+    /// (`load_state`, a bank's warm start aside) every brick is active, so every label is
+    /// decoded again; with a memory bank lift writes x in full, as the bank pools every
+    /// channel of x into its keys.
+    pub fn with_mapper_state(mut self, state_replaced: bool, bank: bool) -> PassParams {
+        if state_replaced {
+            self.flags[0] = 1;
+        }
+        if bank {
+            self.flags[2] = 0;
+        }
+        self
+    }
+
     /// Whether every brick of the grid is active this frame (`cpu::active_bricks`): in
     /// the modes that change voxels the frame does not see, with
     /// `MapperConfig::every_brick`, and (set by the mappers) on the first frame after the

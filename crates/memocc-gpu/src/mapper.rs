@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use memocc_core::bank::{BankSession, Recall, SceneMemory};
 use memocc_core::cpu::active_bricks::{self, ActiveBricks};
-use memocc_core::cpu::fuse::{full_support, support_words, MemoryState};
+use memocc_core::cpu::fuse::{derive_support, full_support, support_words, MemoryState};
 use memocc_core::params::{label_words, PassParams, UNOBSERVED};
 use memocc_core::{schedule, Frame, Geometry, GridSpec, Intermediates, LiftMode, MapperConfig, Stage, StageTimes, Timing};
 
@@ -316,13 +316,7 @@ impl GpuMapper {
     /// Write the frame's uniform, depth and labels; (re)allocate the per-pixel buffers
     /// when the image size changes. Callers check the frame first.
     fn upload(&mut self, frame: &Frame) -> Result<()> {
-        let mut params = PassParams::new(&self.config, frame, self.frames);
-        if std::mem::take(&mut self.state_replaced) {
-            params.flags[0] = 1; // every label is decoded again
-        }
-        if self.bank.is_some() {
-            params.flags[2] = 0; // the bank pools every channel of x into its keys
-        }
+        let params = PassParams::new(&self.config, frame, self.frames).with_mapper_state(std::mem::take(&mut self.state_replaced), self.bank.is_some());
         let pixels = frame.pixel_count();
         let values_len = frame.pixel_values().len();
         let [tw, th] = active_bricks::tile_dims(&params);
@@ -533,9 +527,8 @@ impl GpuMapper {
         if window > 0 {
             q.write_buffer(&self.ring, 0, bytemuck::cast_slice(&state.ring));
         }
-        let mut derived = MemoryState { support: Vec::new(), ..state.clone() };
-        derived.derive_support(n, c, self.config.sparse_support());
-        q.write_buffer(&self.supports, 0, bytemuck::cast_slice(&derived.support));
+        let support = derive_support(&state.memory, n, c, self.config.sparse_support());
+        q.write_buffer(&self.supports, 0, bytemuck::cast_slice(&support));
         self.state_replaced = true;
         Ok(())
     }

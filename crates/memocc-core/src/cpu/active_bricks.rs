@@ -6,14 +6,15 @@
 //! 3 orders them; bricks on the far faces are cut by the grid). A frame's **active**
 //! bricks are those whose box (grown by half a voxel, for rounding) can hold a voxel the
 //! frame sees: some corner nearer than `depth_max + mu + voxel` and some in front of the
-//! camera (depth points nearer than `depth_min` still count as hits), and, when the whole box lies in front of the camera, its projected
-//! corners overlapping the image (one pixel of margin), and not wholly behind the
-//! surface: the nearest corner at most `mu + voxel` behind the farthest valid depth of the
-//! 16 x 16-pixel tiles the box covers ([`depth_tiles`]; a box over invalid depth only is
-//! not seen; the ray lift, which has no depth, skips this test). A voxel is seen through a depth point inside it, or through its centre's
-//! pixel at most `mu` behind the depth; either lies in this box, so the list is a superset
-//! of what the frame sees and the GPU and the twin may differ on a brick at the margin
-//! without a voxel coming out differently.
+//! camera (depth points nearer than `depth_min` still count as hits), and, when the
+//! whole box lies in front of the camera, its projected corners overlapping the image
+//! (one pixel of margin), and not wholly behind the surface: the nearest corner at most
+//! `mu + voxel` behind the farthest valid depth of the 16 x 16-pixel tiles the box
+//! covers ([`depth_tiles`]; a box over invalid depth only is not seen; the ray lift,
+//! which has no depth, skips this test). A voxel is seen through a depth point inside
+//! it, or through its centre's pixel at most `mu` behind the depth; either lies in this
+//! box, so the list is a superset of what the frame sees and the GPU and the twin may
+//! differ on a brick at the margin without a voxel coming out differently.
 //! The **dilated** bricks are the active ones and their 26 neighbours: the gates' 3x3x3
 //! layer of a seen voxel reads the hidden units of voxels next to it, across brick borders.
 //!

@@ -70,7 +70,6 @@ fn write_labels(decoded: &[(usize, u32)], labels: &mut [u32]) {
     }
 }
 
-/// The label of one voxel from `r` (C x N: the readout, or the memory).
 /// The label of one voxel from `r` (C x N: the readout, or the memory), walking the
 /// channels of its support: r is zero outside it (the readout is not written there).
 fn decode_voxel(p: &PassParams, head: Option<&Head>, r: &[f32], support: &[u32], confidence: &[f32], aux: &[f32], voxel: usize) -> u32 {

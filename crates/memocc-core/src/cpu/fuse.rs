@@ -43,20 +43,27 @@ impl MemoryState {
         }
     }
 
-    /// The support of a memory given from outside (`load_state`, a warm start): the
-    /// channels that are non-zero, or every channel when not `sparse`.
+    /// The support of a memory given from outside (`load_state`, a warm start):
+    /// [`derive_support`].
     pub fn derive_support(&mut self, voxels: usize, channels: usize, sparse: bool) {
-        self.support = full_support(voxels, channels, !sparse);
-        if sparse {
-            for k in 0..channels {
-                for voxel in 0..voxels {
-                    if self.memory[k * voxels + voxel] != 0.0 {
-                        self.support[(k / 32) * voxels + voxel] |= 1 << (k % 32);
-                    }
+        self.support = derive_support(&self.memory, voxels, channels, sparse);
+    }
+}
+
+/// The support of `memory` (C x N): the channels that are non-zero, or every channel
+/// when not `sparse`.
+pub fn derive_support(memory: &[f32], voxels: usize, channels: usize, sparse: bool) -> Vec<u32> {
+    let mut support = full_support(voxels, channels, !sparse);
+    if sparse {
+        for k in 0..channels {
+            for voxel in 0..voxels {
+                if memory[k * voxels + voxel] != 0.0 {
+                    support[(k / 32) * voxels + voxel] |= 1 << (k % 32);
                 }
             }
         }
     }
+    support
 }
 
 /// Words of one voxel's channel support: ceil(C / 32).
@@ -95,7 +102,7 @@ pub fn support_channels(support: &[u32], n: usize, voxel: usize) -> impl Iterato
 
 /// Whether a voxel the frame does not see (v = 0) is left alone in `mode`: its memory,
 /// confidence and log-odds do not change and its readout equals its memory, so fuse
-/// skips it (readout stays 0) and decode reads its memory (`decode_source`). Not
+/// skips it (readout stays 0) and decode reads its memory (`decode::decode`). Not
 /// `smec-no-memory` (its confidence is this frame's v) nor `window:N` (its ring moves).
 pub fn skips_unseen(fusion_mode: u32) -> bool {
     !matches!(fusion_mode, mode::NO_MEMORY | mode::WINDOW)

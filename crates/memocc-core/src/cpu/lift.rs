@@ -25,11 +25,12 @@ use crate::params::{PassParams, HIT_UNIT};
 /// raw hits. A voxel `is_surface` calls a surface (from its word and its neighbours')
 /// is a surface observation when it has hits (x from them as above), or else when its
 /// centre projects onto valid depth within `mu` of it (x: that pixel's label,
-/// probabilities or features, w = 1); a marked voxel seen otherwise is unseen
-/// (occluded, or this frame's ray passes through it). An unmarked voxel is never a surface (points without a zero crossing are depth
-/// noise): observed free when its centre is in front of the measured depth at all (the
-/// zero level set does not pass through it, so none of it is behind the surface; the
-/// frame's own TSDF band covers the first trunc in front of the depth), unseen otherwise.
+/// probabilities or features, w = 1); a marked voxel seen otherwise is unseen (occluded,
+/// or this frame's ray passes through it). An unmarked voxel is never a surface (points
+/// without a zero crossing are depth noise): observed free when its centre is in front of
+/// the measured depth at all (the zero level set does not pass through it, so none of it
+/// is behind the surface; the frame's own TSDF band covers the first trunc in front of
+/// the depth), unseen otherwise.
 /// Ray mode: every voxel in the frustum (depth_min..depth_max) sees its pixel's
 /// label, probabilities or features.
 ///
