@@ -176,6 +176,10 @@ impl fmt::Display for FusionMode {
     }
 }
 
+/// The largest per-voxel buffer the default pool allows: WebGPU's default
+/// `maxStorageBufferBindingSize`, which lavapipe also has.
+pub const BINDING_BUDGET: usize = 128 << 20;
+
 #[derive(Clone, Debug)]
 pub struct MapperConfig {
     pub grid: GridSpec,
@@ -206,6 +210,8 @@ pub struct MapperConfig {
     /// (`cpu::active_bricks`) and the channels a voxel holds (`MemoryState::support`).
     /// The map comes out the same (a test holds the two equal); for checks only.
     pub dense_passes: bool,
+    /// Brick slots of the semantic layers (`brick_slots`); None: [`Self::default_pool_bricks`].
+    pub pool_bricks: Option<u32>,
 }
 
 impl MapperConfig {
@@ -226,7 +232,35 @@ impl MapperConfig {
             features: None,
             geometry: Geometry::Hits,
             dense_passes: false,
+            pool_bricks: None,
         }
+    }
+
+    /// Bytes per voxel of the largest per-voxel buffer the mappers bind: memory (C),
+    /// observation (C + 2), splat counters (C + 1), the window ring (W (C + 1)), the
+    /// gates' hidden units (2 P), supports (2 ceil(C / 32)), 4 bytes each.
+    pub fn largest_bytes_per_voxel(&self) -> usize {
+        let c = self.channels() as usize;
+        let ring = self.fusion.window_len() as usize * (c + 1);
+        let hidden = if self.fusion.uses_gates() { 2 * self.weights.padded_hidden() } else { 0 };
+        4 * [c + 2, ring, hidden, 2 * crate::cpu::fuse::support_words(c)].into_iter().max().unwrap_or(0)
+    }
+
+    /// Every brick of the grid when each per-voxel buffer then fits WebGPU's default
+    /// binding limit (128 MiB, `BINDING_BUDGET`), else as many bricks as fit it.
+    pub fn default_pool_bricks(&self) -> u32 {
+        let fit = BINDING_BUDGET / (self.largest_bytes_per_voxel() * crate::bricks::BRICK_VOXELS);
+        fit.min(crate::cpu::active_bricks::brick_count(&self.grid)) as u32
+    }
+
+    /// The brick slots of the semantic layers.
+    pub fn pool_bricks(&self) -> u32 {
+        self.pool_bricks.unwrap_or_else(|| self.default_pool_bricks())
+    }
+
+    /// N, the length of every semantic buffer's plane: the pool's voxels.
+    pub fn pool_voxels(&self) -> usize {
+        self.pool_bricks() as usize * crate::bricks::BRICK_VOXELS
     }
 
     /// Whether every brick is active in every frame: with `dense_passes`, and in the modes
@@ -317,10 +351,19 @@ impl MapperConfig {
             self.tsdf_config(voxel, trunc).validate()?;
         }
         let c = self.channels() as usize;
-        let n = self.grid.voxel_count();
-        let ring = self.fusion.window_len() as usize * (c + 1);
-        if (c.max(ring)) * n > u32::MAX as usize / 4 {
-            return Err(Error::Config(format!("{n} voxels x {c} channels does not fit a dense grid")));
+        let (bricks, grid_bricks) = (self.pool_bricks() as usize, crate::cpu::active_bricks::brick_count(&self.grid));
+        if bricks == 0 || bricks > grid_bricks {
+            return Err(Error::Config(format!("a pool of {bricks} brick slots: expected 1..={grid_bricks} (the bricks of the grid)")));
+        }
+        if self.largest_bytes_per_voxel() * self.pool_voxels() > u32::MAX as usize {
+            return Err(Error::Config(format!("{bricks} brick slots x {c} channels: a buffer would pass 4 GiB; use fewer --pool-bricks")));
+        }
+        if self.every_brick() && bricks < grid_bricks {
+            return Err(Error::Config(format!(
+                "fusion mode {}{} works on every brick each frame, so it needs a slot for each of the grid's {grid_bricks} bricks; the pool holds {bricks}",
+                self.fusion,
+                if self.dense_passes { " with dense passes" } else { "" }
+            )));
         }
         self.weights.check_fits(c, self.classes as usize)
     }

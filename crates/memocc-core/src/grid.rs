@@ -20,6 +20,9 @@ impl GridSpec {
     pub const EMBODIEDSCAN: GridSpec =
         GridSpec { min: [-3.2, -3.2, -0.78], voxel: 0.16, dims: [40, 40, 16] };
 
+    /// The most voxels of a grid: its dense outputs (`occupancy.npy`, ...) are allocated whole.
+    pub const MAX_DENSE_VOXELS: usize = 1 << 30;
+
     pub fn voxel_count(&self) -> usize {
         self.dims.iter().map(|&d| d as usize).product()
     }
@@ -31,8 +34,9 @@ impl GridSpec {
         if self.dims.contains(&0) {
             return Err(Error::Config(format!("grid {self:?}: every dimension must be at least 1")));
         }
-        if self.voxel_count() > u32::MAX as usize / 256 {
-            return Err(Error::Config(format!("grid {self:?}: {} voxels is more than a dense grid can address", self.voxel_count())));
+        // The semantic layers are sparse (`brick_slots`); the dense outputs are not.
+        if self.voxel_count() > Self::MAX_DENSE_VOXELS {
+            return Err(Error::Config(format!("grid {self:?}: {} voxels is more than the dense outputs hold (2^30)", self.voxel_count())));
         }
         Ok(())
     }

@@ -7,6 +7,7 @@
 
 pub mod bank;
 mod atomic;
+pub mod brick_slots;
 pub mod bricks;
 pub mod camera;
 pub mod classes;

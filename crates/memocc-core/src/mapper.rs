@@ -7,17 +7,22 @@ use std::collections::VecDeque;
 use std::time::Instant;
 
 use crate::bank::{BankLayout, BankSession, Recall, SceneMemory};
+use crate::brick_slots::SlotTable;
 use crate::cpu::{self, active_bricks::ActiveBricks, fuse::MemoryState};
 use crate::params::{label_words, PassParams, UNOBSERVED};
 use crate::schedule::{schedule, Stage, StageTimes};
 use crate::tsdf::{TsdfParams, TsdfVolume};
 use crate::{Frame, Geometry, MapperConfig, Result};
 
-/// The per-frame buffers of the last integrated frame, for parity tests and debugging.
-/// Each pass writes only the voxels it is defined on (`cpu::active_bricks` says which);
-/// elsewhere a buffer holds what an earlier frame left, on the GPU as in the twins.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// The per-frame buffers of the last integrated frame, for parity tests and debugging,
+/// by voxel id (`brick_slots`: the GPU and the twins hand out the same slots, so they
+/// compare element for element; `slots.gather` gives grid order). Each pass writes only
+/// the voxels it is defined on (`cpu::active_bricks` says which); elsewhere a buffer
+/// holds what an earlier frame left, on the GPU as in the twins.
+#[derive(Clone, Debug, PartialEq)]
 pub struct Intermediates {
+    /// The brick pool's table after the frame (kept across frames).
+    pub slots: SlotTable,
     /// The bricks the frame could see, and those next to them.
     pub bricks: ActiveBricks,
     /// tsdf_surface: 1 where the TSDF's zero level set passes through the voxel, N
@@ -60,6 +65,7 @@ impl Intermediates {
 
 pub struct CpuMapper {
     config: MapperConfig,
+    /// By voxel id (`brick_slots`), as the GPU holds it.
     state: MemoryState,
     /// Packed four to a word, as `cpu::decode` gives them.
     labels: Vec<u32>,
@@ -79,7 +85,7 @@ pub struct CpuMapper {
 impl CpuMapper {
     pub fn new(config: MapperConfig) -> Result<Self> {
         config.validate()?;
-        let n = config.grid.voxel_count();
+        let n = config.pool_voxels();
         let state = MemoryState::empty(n, config.channels() as usize, config.fusion.window_len() as usize, config.sparse_support());
         let labels = vec![u32::from_le_bytes([UNOBSERVED; 4]); label_words(n)];
         let geometry = match config.geometry {
@@ -89,13 +95,15 @@ impl CpuMapper {
         let (c, h) = (config.channels() as usize, config.weights.padded_hidden());
         let gated = config.fusion.uses_gates();
         let last = Intermediates {
+            slots: SlotTable::new(config.grid, config.pool_bricks()),
+            bricks: ActiveBricks::default(),
+            surface: Vec::new(),
             hits: vec![0; if config.lift == crate::LiftMode::Ray { 0 } else { (c + 1) * n }],
             obs: vec![0.0; (c + 2) * n],
             xsupport: vec![0; cpu::fuse::support_words(c) * n],
             hidden: vec![0.0; if gated { 2 * h * n } else { 0 }],
             gates: vec![0.0; if gated { 2 * n } else { 0 }],
             readout: vec![0.0; c * n],
-            ..Default::default()
         };
         Ok(CpuMapper { config, state, labels, geometry, frames: 0, last, state_replaced: false, times: StageTimes::default(), bank: None, requested: VecDeque::new() })
     }
@@ -127,20 +135,20 @@ impl CpuMapper {
                     let volume = self.geometry.as_mut().expect("scheduled with a TSDF");
                     volume.integrate(frame, &self.config.scene_from_world)?;
                 }
+                Stage::Bricks => {
+                    let (head, s) = (self.config.weights.head.as_ref(), &self.state);
+                    cpu::decode::settle(&p, &last.slots, &last.bricks.active, head, &s.memory, &s.support, &last.obs, &s.confidence, &s.aux, &mut self.labels);
+                    cpu::active_bricks::reset(&p, &last.slots, &last.bricks.active, &mut last.hits, &mut last.obs);
+                    last.bricks = cpu::active_bricks::active_bricks(&p, &mut last.slots, &depth);
+                }
                 Stage::Surface => {
                     let v = self.geometry.as_ref().expect("scheduled with a TSDF");
                     let tp = TsdfParams::for_mesh(&v.config, &v.index);
-                    last.surface = cpu::tsdf_surface::tsdf_surface(&tp, &p, &v.index.table, &v.index.coords, &v.layers.tsdf, &v.layers.weight, &v.last_active);
+                    last.surface = cpu::tsdf_surface::tsdf_surface(&tp, &p, &last.slots, &v.index.table, &v.index.coords, &v.layers.tsdf, &v.layers.weight, &v.last_active);
                 }
-                Stage::Bricks => {
-                    let (head, s) = (self.config.weights.head.as_ref(), &self.state);
-                    cpu::decode::settle(&p, &last.bricks.active, head, &s.memory, &s.support, &last.obs, &s.confidence, &s.aux, &mut self.labels);
-                    cpu::active_bricks::reset(&p, &last.bricks.active, &mut last.hits, &mut last.obs);
-                    last.bricks = cpu::active_bricks::active_bricks(&p, &depth);
-                }
-                Stage::Splat => cpu::splat::splat(&p, &depth, &labels, values, &mut last.hits),
-                Stage::Lift => cpu::lift::lift(&p, &last.bricks.active, &depth, &labels, values, &last.hits, &last.surface, &mut last.obs, &mut last.xsupport),
-                Stage::ProjectVote => last.obs = cpu::project_vote::project_vote(&p, &depth, &labels, values),
+                Stage::Splat => cpu::splat::splat(&p, &last.slots, &depth, &labels, values, &mut last.hits),
+                Stage::Lift => cpu::lift::lift(&p, &last.slots, &last.bricks.active, &depth, &labels, values, &last.hits, &last.surface, &mut last.obs, &mut last.xsupport),
+                Stage::ProjectVote => last.obs = cpu::project_vote::project_vote(&p, &last.slots, &depth, &labels, values),
                 Stage::Bank => {
                     let session = self.bank.as_mut().expect("scheduled with a bank");
                     let layout = session.layout().clone();
@@ -150,18 +158,18 @@ impl CpuMapper {
                         self.state.memory = cpu::upsample::upsample(&layout.upsample_params(Some(tau)), &token, Some(&last.obs));
                         self.state.confidence.iter_mut().for_each(|c| *c = 0.0);
                         // The warm start fills every channel.
-                        self.state.support = cpu::fuse::full_support(self.config.grid.voxel_count(), self.config.channels() as usize, true);
+                        self.state.support = cpu::fuse::full_support(self.config.pool_voxels(), self.config.channels() as usize, true);
                     }
                 }
                 Stage::GatesHidden => {
                     let s = &self.state;
-                    cpu::gates::hidden(&p, &last.bricks.dilated, &self.config.weights, &last.obs, &last.xsupport, &s.memory, &s.support, &s.confidence, &mut last.hidden);
+                    cpu::gates::hidden(&p, &last.slots, &last.bricks.dilated, &self.config.weights, &last.obs, &last.xsupport, &s.memory, &s.support, &s.confidence, &mut last.hidden);
                 }
-                Stage::GatesConv => cpu::gates::conv(&p, &last.bricks.active, &self.config.weights, &last.obs, &last.hidden, &mut last.gates),
-                Stage::Fuse => cpu::fuse::fuse(&p, &last.bricks.active, &last.obs, &last.xsupport, &last.gates, &mut self.state, &mut last.readout),
+                Stage::GatesConv => cpu::gates::conv(&p, &last.slots, &last.bricks.active, &self.config.weights, &last.obs, &last.hidden, &mut last.gates),
+                Stage::Fuse => cpu::fuse::fuse(&p, &last.slots, &last.bricks.active, &last.obs, &last.xsupport, &last.gates, &mut self.state, &mut last.readout),
                 Stage::Decode => {
                     let (head, s) = (self.config.weights.head.as_ref(), &self.state);
-                    cpu::decode::decode(&p, &last.bricks.active, head, &last.readout, &s.memory, &s.support, &last.obs, &s.confidence, &s.aux, &mut self.labels);
+                    cpu::decode::decode(&p, &last.slots, &last.bricks.active, head, &last.readout, &s.memory, &s.support, &last.obs, &s.confidence, &s.aux, &mut self.labels);
                 }
             }
             times.record(stage, lap());
@@ -183,7 +191,8 @@ impl CpuMapper {
     /// Labels, one per voxel in grid order: 0 free, 1..=K class, K+1 occupied with
     /// unknown class, 255 never observed.
     pub fn read_labels(&self) -> Vec<u8> {
-        cpu::decode::unpack_labels(&self.labels, self.config.grid.voxel_count())
+        let by_id = cpu::decode::unpack_labels(&self.labels, self.config.pool_voxels());
+        self.last.slots.gather(&by_id, 0, UNOBSERVED)
     }
 
     /// Queue a snapshot of the labels after the last frame, for [`Self::next_labels`]
@@ -197,36 +206,35 @@ impl CpuMapper {
         self.requested.pop_front()
     }
 
-    /// Confidence c per voxel (observation count, capped at c_max).
+    /// Confidence c per voxel in grid order (observation count, capped at c_max).
     pub fn read_confidence(&self) -> Vec<f32> {
-        self.state.confidence.clone()
+        self.last.slots.gather(&self.state.confidence, 0, 0.0)
     }
 
-    /// Memory h, C x N channel-major.
+    /// Memory h, C x N channel-major, in grid order.
     pub fn read_memory(&self) -> Vec<f32> {
-        self.state.memory.clone()
+        self.last.slots.gather_planes(&self.state.memory, self.config.channels() as usize, 0.0)
     }
 
-    /// The whole persistent state (memory, confidence, log-odds, window ring).
-    pub fn state(&self) -> &MemoryState {
-        &self.state
+    /// The whole persistent state (memory, confidence, log-odds, window ring) in grid
+    /// order, as `load_state` takes it (the support is left empty).
+    pub fn state(&self) -> MemoryState {
+        dense_state(&self.config, &self.last.slots, &self.state)
     }
 
-    /// Replace the persistent state (a warm start, or a test's chosen state); its support
-    /// is derived from its memory.
-    pub fn load_state(&mut self, mut state: MemoryState) -> Result<()> {
-        let (n, c) = (self.config.grid.voxel_count(), self.config.channels() as usize);
-        let want = MemoryState::empty(n, c, self.config.fusion.window_len() as usize, false);
-        let sizes = [
-            (state.memory.len(), want.memory.len()),
-            (state.confidence.len(), want.confidence.len()),
-            (state.aux.len(), want.aux.len()),
-            (state.ring.len(), want.ring.len()),
-        ];
-        if sizes.iter().any(|(got, want)| got != want) {
-            return Err(crate::Error::Config(format!("state sizes {sizes:?} (got, expected) do not fit the grid")));
+    /// Replace the persistent state (a warm start, or a test's chosen state), given in
+    /// grid order; its support is derived from its memory. Every brick of the grid takes
+    /// a slot (refused when the pool cannot hold them all).
+    pub fn load_state(&mut self, state: MemoryState) -> Result<()> {
+        check_state(&self.config, &state)?;
+        let mut slots = self.last.slots.clone();
+        if !slots.allocate_all() {
+            return Err(pool_too_small(&self.config, "a state to load"));
         }
+        let (n, c) = (self.config.pool_voxels(), self.config.channels() as usize);
+        let mut state = pooled_state(&self.config, &slots, &state);
         state.derive_support(n, c, self.config.sparse_support());
+        self.last.slots = slots;
         self.state = state;
         self.state_replaced = true;
         Ok(())
@@ -246,6 +254,9 @@ impl CpuMapper {
     /// whose memory a token cannot warm-start, or a session made for another layout.
     pub fn attach_bank(&mut self, session: BankSession) -> Result<()> {
         check_bank(&self.config, self.frames, &session)?;
+        if !self.last.slots.allocate_all() {
+            return Err(pool_too_small(&self.config, "a memory bank"));
+        }
         self.bank = Some(session);
         Ok(())
     }
@@ -262,6 +273,55 @@ impl CpuMapper {
         let session = self.bank.take()?;
         let token = cpu::pool::pool(&session.layout().token_pool_params(), &self.state.memory);
         session.finish(token)
+    }
+}
+
+/// Shared by both mappers: a state given in grid order fits the grid and channels.
+pub fn check_state(config: &MapperConfig, state: &MemoryState) -> Result<()> {
+    let (n, c) = (config.grid.voxel_count(), config.channels() as usize);
+    let want = MemoryState::empty(n, c, config.fusion.window_len() as usize, false);
+    let sizes = [
+        (state.memory.len(), want.memory.len()),
+        (state.confidence.len(), want.confidence.len()),
+        (state.aux.len(), want.aux.len()),
+        (state.ring.len(), want.ring.len()),
+    ];
+    if sizes.iter().any(|(got, want)| got != want) {
+        return Err(crate::Error::Config(format!("state sizes {sizes:?} (got, expected) do not fit the grid")));
+    }
+    Ok(())
+}
+
+/// The refusal of what needs a slot for every brick of the grid.
+pub fn pool_too_small(config: &MapperConfig, what: &str) -> crate::Error {
+    crate::Error::Config(format!(
+        "{what} needs a slot for each of the grid's {} bricks; the pool holds {} (--pool-bricks)",
+        cpu::active_bricks::brick_count(&config.grid),
+        config.pool_bricks()
+    ))
+}
+
+/// A state by voxel id (support left empty) in grid order.
+pub fn dense_state(config: &MapperConfig, slots: &SlotTable, state: &MemoryState) -> MemoryState {
+    let (c, w) = (config.channels() as usize, config.fusion.window_len() as usize);
+    MemoryState {
+        memory: slots.gather_planes(&state.memory, c, 0.0),
+        confidence: slots.gather(&state.confidence, 0, 0.0),
+        aux: slots.gather(&state.aux, 0, 0.0),
+        ring: slots.gather_planes(&state.ring, w * (c + 1), 0.0),
+        support: Vec::new(),
+    }
+}
+
+/// A state in grid order by voxel id, over the allocated bricks (support left empty).
+pub fn pooled_state(config: &MapperConfig, slots: &SlotTable, state: &MemoryState) -> MemoryState {
+    let (c, w) = (config.channels() as usize, config.fusion.window_len() as usize);
+    MemoryState {
+        memory: slots.scatter_planes(&state.memory, c),
+        confidence: slots.scatter_planes(&state.confidence, 1),
+        aux: slots.scatter_planes(&state.aux, 1),
+        ring: slots.scatter_planes(&state.ring, w * (c + 1)),
+        support: Vec::new(),
     }
 }
 

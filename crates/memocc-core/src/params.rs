@@ -31,7 +31,8 @@ pub fn label_words(voxels: usize) -> usize {
 pub struct PassParams {
     /// xyz: scene-frame corner of the grid; w: voxel size.
     pub grid_min: [f32; 4],
-    /// nx, ny, nz, N.
+    /// nx, ny, nz, N (the plane length of the semantic buffers: the brick pool's
+    /// voxels, `brick_slots`).
     pub grid_dims: [u32; 4],
     /// Rows of the camera-to-scene transform (splat: pixel ray to scene point).
     pub scene_from_camera: [[f32; 4]; 3],
@@ -73,7 +74,7 @@ impl PassParams {
         let window = config.fusion.window_len();
         PassParams {
             grid_min: [g.min[0], g.min[1], g.min[2], g.voxel],
-            grid_dims: [g.dims[0], g.dims[1], g.dims[2], g.voxel_count() as u32],
+            grid_dims: [g.dims[0], g.dims[1], g.dims[2], config.pool_voxels() as u32],
             scene_from_camera: scene_from_camera.rows_f32(),
             camera_from_scene: camera_from_scene.rows_f32(),
             intrinsics: [k.fx, k.fy, k.cx, k.cy],
@@ -128,6 +129,8 @@ impl PassParams {
         self.flags[2] != 0
     }
 
+    /// N: voxel ids of the brick pool (`brick_slots`), the plane length of every
+    /// semantic buffer; the grid's own count is `grid().voxel_count()`.
     pub fn voxel_count(&self) -> usize {
         self.grid_dims[3] as usize
     }

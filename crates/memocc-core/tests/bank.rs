@@ -154,14 +154,19 @@ fn decoding_an_encoded_constant_grid_gives_the_constant() {
     for (dims, factor) in [([8u32, 8, 4], [4u32, 4, 4]), ([20, 20, 12], [4, 4, 4]), ([10, 7, 5], [4, 4, 4]), ([9, 3, 6], [2, 3, 4])] {
         let grid = GridSpec { min: [0.0; 3], voxel: 0.2, dims };
         let layout = BankLayout::new(grid, 3, &BankConfig { token_factor: factor, key_cells: [1, 1, 1], ..Default::default() }).unwrap();
-        let n = grid.voxel_count();
+        // The mappers' planes: brick-major over a pool with every brick (brick_slots).
+        let up = layout.upsample_params(None);
+        let n = up.voxels();
+        let inside: Vec<usize> = (0..n).filter(|&v| up.fine_coords(v).is_some()).collect();
+        assert_eq!(inside.len(), grid.voxel_count());
         let values = [0.5f32, 0.3, -1.75];
-        let memory: Vec<f32> = values.iter().flat_map(|&v| vec![v; n]).collect();
+        let memory: Vec<f32> = values.iter().flat_map(|&v| (0..n).map(move |i| if up.fine_coords(i).is_some() { v } else { f32::NAN })).collect();
         let token = pool::pool(&layout.token_pool_params(), &memory);
         assert_eq!(token.len(), layout.token_len());
-        let decoded = upsample::upsample(&layout.upsample_params(None), &token, None);
+        let decoded = upsample::upsample(&up, &token, None);
         for (k, &v) in values.iter().enumerate() {
-            for &d in &decoded[k * n..(k + 1) * n] {
+            assert!(decoded[k * n..(k + 1) * n].iter().enumerate().all(|(i, &d)| inside.contains(&i) || d == 0.0), "ids past the grid are 0");
+            for &d in inside.iter().map(|&i| &decoded[k * n + i]) {
                 // 0.5 and -1.75 sum exactly, so they come back exactly; 0.3 to rounding.
                 let tol = if v == 0.3 { 1e-6 } else { 0.0 };
                 assert!((d - v).abs() <= tol, "{dims:?} by {factor:?}: channel {k} decodes {d}, expected {v}");

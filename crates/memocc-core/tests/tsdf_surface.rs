@@ -2,6 +2,8 @@
 //! crossings lie on edges that reach into the next brick through the hash.
 
 use memocc_core::bricks::{local_coords, pack_key, BrickIndex, TsdfLayers, BRICK_VOXELS, EMPTY_KEY};
+use memocc_core::brick_slots::SlotTable;
+use memocc_core::cpu::active_bricks::brick_count;
 use memocc_core::cpu::tsdf_surface::{crossings, is_surface, tsdf_surface, CENTRE_INSIDE, CROSSING_BITS};
 use memocc_core::params::PassParams;
 use memocc_core::tsdf::{TsdfConfig, TsdfParams};
@@ -45,16 +47,32 @@ fn entries(index: &BrickIndex, bricks: &[[i32; 3]]) -> Vec<u32> {
     (0..index.capacity()).filter(|&e| index.table[2 * e as usize] != EMPTY_KEY && keys.contains(&index.table[2 * e as usize])).collect()
 }
 
+/// A brick pool with a slot for every brick of `grid`.
+fn every_slot(grid: GridSpec) -> SlotTable {
+    let mut slots = SlotTable::new(grid, brick_count(&grid) as u32);
+    assert!(slots.allocate_all());
+    slots
+}
+
+/// The surface words in grid order.
 fn surface(bricks: &[[i32; 3]], active: &[[i32; 3]], observed: impl Fn([i32; 3]) -> bool) -> Vec<u32> {
     let p = pass_params();
     let (config, index, layers) = plane_tsdf(bricks, observed);
     let tp = TsdfParams::for_mesh(&config, &index);
-    tsdf_surface(&tp, &p, &index.table, &index.coords, &layers.tsdf, &layers.weight, &entries(&index, active))
+    let slots = every_slot(p.grid());
+    let words = tsdf_surface(&tp, &p, &slots, &index.table, &index.coords, &layers.tsdf, &layers.weight, &entries(&index, active));
+    slots.gather(&words, 0, 0)
 }
 
 /// Word of semantic voxel (x, y, z) of the 4 x 2 x 2 grid.
 fn at(words: &[u32], x: usize, y: usize, z: usize) -> u32 {
     words[(x * 2 + y) * 2 + z]
+}
+
+/// `is_surface` over words in grid order.
+fn is_surface_dense(words: &[u32], grid: GridSpec, at: [u32; 3], min: u32) -> bool {
+    let slots = every_slot(grid);
+    is_surface(&slots.scatter_planes(words, 1), &slots, slots.voxel(at).unwrap(), at, min)
 }
 
 #[test]
@@ -73,8 +91,8 @@ fn tsdf_surface_counts_crossings_across_a_brick_border_and_flags_centres_behind(
             assert_eq!(at(&words, 0, y, z), 0);
             assert_eq!(at(&words, 1, y, z), 0);
             let grid = pass_params().grid();
-            assert!(is_surface(&words, &grid, [2, y as u32, z as u32], min) && is_surface(&words, &grid, [3, y as u32, z as u32], min));
-            assert!(!is_surface(&words, &grid, [1, y as u32, z as u32], min));
+            assert!(is_surface_dense(&words, grid, [2, y as u32, z as u32], min) && is_surface_dense(&words, grid, [3, y as u32, z as u32], min));
+            assert!(!is_surface_dense(&words, grid, [1, y as u32, z as u32], min));
         }
     }
 }
@@ -97,11 +115,11 @@ fn tsdf_surface_sees_no_crossing_into_a_missing_or_unobserved_brick() {
 fn tsdf_surface_ignores_crossings_outside_the_grid() {
     // A grid that ends at x = 0.32 holds no crossing (they are at x = 0.33).
     let mut p = pass_params();
-    p.grid_dims = [2, 2, 2, 8];
+    p.grid_dims = [2, 2, 2, BRICK_VOXELS as u32];
     let both = [[0, 0, 0], [1, 0, 0]];
     let (config, index, layers) = plane_tsdf(&both, |_| true);
     let tp = TsdfParams::for_mesh(&config, &index);
-    let words = tsdf_surface(&tp, &p, &index.table, &index.coords, &layers.tsdf, &layers.weight, &entries(&index, &both));
+    let words = tsdf_surface(&tp, &p, &every_slot(p.grid()), &index.table, &index.coords, &layers.tsdf, &layers.weight, &entries(&index, &both));
     assert!(words.iter().all(|&w| w == 0), "{words:?}");
 }
 
@@ -114,7 +132,7 @@ fn word(axis: u32, n: u32) -> u32 {
 fn is_surface_gives_a_partly_seen_surface_to_the_voxel_with_more_of_its_crossings() {
     // A row of 5 voxels along x in a 5 x 1 x 1 grid; min crossings 8.
     let grid = GridSpec { min: [0.0; 3], voxel: 0.16, dims: [5, 1, 1] };
-    let surface = |words: [u32; 5], x: u32| is_surface(&words, &grid, [x, 0, 0], 8);
+    let surface = |words: [u32; 5], x: u32| is_surface_dense(&words, grid, [x, 0, 0], 8);
     // A wall seen above a couch: 6 of its 16 crossings in voxel 1, 2 across the face in
     // voxel 2 (depth noise). Voxel 1 holds it, voxel 2 does not.
     let wall = [0, word(0, 6), word(0, 2), 0, 0];

@@ -157,7 +157,7 @@ impl BankLayout {
     /// Pool pass of a frame's key: the observation planes (x, then v at plane C)
     /// weighted by v, into floats `slot * pooled_len ..` of the output.
     pub fn key_pool_params(&self, slot: usize) -> ResampleParams {
-        let mut p = ResampleParams::new(self.grid.dims, self.key_cells, self.channels);
+        let mut p = ResampleParams::new(self.grid.dims, self.key_cells, self.channels).brick_major();
         p.planes[1] = self.channels;
         p.planes[2] = (slot * self.pooled_len()) as u32;
         p
@@ -165,14 +165,14 @@ impl BankLayout {
 
     /// Pool pass of `F_E`: the memory, unweighted, by the token factor.
     pub fn token_pool_params(&self) -> ResampleParams {
-        let mut p = ResampleParams::new(self.grid.dims, self.token_dims(), self.channels);
+        let mut p = ResampleParams::new(self.grid.dims, self.token_dims(), self.channels).brick_major();
         p.planes[1] = NO_WEIGHT;
         p
     }
 
     /// Upsample pass of `F_D`; with `tau_ret`, blended with the observation into h_init.
     pub fn upsample_params(&self, tau_ret: Option<f32>) -> ResampleParams {
-        let mut p = ResampleParams::new(self.grid.dims, self.token_dims(), self.channels);
+        let mut p = ResampleParams::new(self.grid.dims, self.token_dims(), self.channels).brick_major();
         if let Some(tau) = tau_ret {
             p.planes[3] = 1;
             p.scale[3] = tau;

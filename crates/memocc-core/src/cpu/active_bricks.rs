@@ -29,22 +29,33 @@
 //! frame's active bricks, the only ones where it can be non-zero.
 
 use crate::bricks::BRICK_SIDE;
+use crate::brick_slots::SlotTable;
 use crate::params::PassParams;
 use crate::{GridSpec, Pose};
 
 /// Words of the GPU's lists buffer (`LISTS_*` in prelude.wgsl): the indirect dispatch
-/// arguments of the active and the dilated list (x, y, z, pad), their counts, then the
-/// lists, the active one from [`lists::HEADER`], the dilated one a grid's bricks later.
+/// arguments of the active and the dilated list (x, y, z, pad), their counts, the slot
+/// counts, then the lists, the active one from [`lists::HEADER`], the dilated one a
+/// grid's bricks later, then the brick pool's slot table (`brick_slots`).
 pub mod lists {
     pub const ACTIVE_ARGS: u32 = 0;
     pub const DILATED_ARGS: u32 = 4;
     pub const ACTIVE_COUNT: u32 = 8;
     pub const DILATED_COUNT: u32 = 9;
+    /// Slots handed out (`SlotTable::count`) and allocations refused (`SlotTable::refused`).
+    pub const SLOT_COUNT: u32 = 10;
+    pub const REFUSED: u32 = 11;
     pub const HEADER: u32 = 16;
 
-    /// Words of the buffer for a grid of `bricks` bricks.
-    pub fn words(bricks: usize) -> usize {
+    /// Where the slot table starts (`SlotTable::words`: a slot per brick of the grid,
+    /// then a brick per slot), after both lists.
+    pub fn slot_table(bricks: usize) -> usize {
         HEADER as usize + 2 * bricks
+    }
+
+    /// Words of the buffer for a grid of `bricks` bricks and a pool of `slots`.
+    pub fn words(bricks: usize, slots: usize) -> usize {
+        slot_table(bricks) + bricks + slots
     }
 }
 
@@ -71,30 +82,12 @@ pub fn unpack_brick(entry: u32) -> [u32; 3] {
 /// The largest grid edge, in voxels, that a packed brick entry can address.
 pub const MAX_GRID_EDGE: u32 = 1024 * BRICK_SIDE;
 
-/// The dense indices of the voxels of a brick (a packed entry), in brick order, without
-/// those beyond the grid. Mirrors `brick_voxel` in prelude.wgsl.
-pub fn brick_voxels(grid: &GridSpec, entry: u32) -> impl Iterator<Item = usize> + '_ {
-    let b = unpack_brick(entry);
-    (0..crate::bricks::BRICK_VOXELS).filter_map(move |l| {
-        let l = crate::bricks::local_coords(l);
-        let c = [8 * b[0] + l[0], 8 * b[1] + l[1], 8 * b[2] + l[2]];
-        (c[0] < grid.dims[0] && c[1] < grid.dims[1] && c[2] < grid.dims[2]).then(|| grid.voxel_index(c[0], c[1], c[2]))
-    })
-}
-
 /// The bricks of one frame, as packed entries in brick order (the GPU's lists come in
 /// any order; compare them as sets).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ActiveBricks {
     pub active: Vec<u32>,
     pub dilated: Vec<u32>,
-}
-
-impl ActiveBricks {
-    /// Every voxel of the lists: the active bricks' or the dilated ones'.
-    pub fn voxels<'a>(grid: &'a GridSpec, list: &'a [u32]) -> impl Iterator<Item = usize> + 'a {
-        list.iter().flat_map(move |&entry| brick_voxels(grid, entry))
-    }
 }
 
 /// Pixels per side of a depth tile.
@@ -184,8 +177,9 @@ pub fn maybe_seen(p: &PassParams, tiles: &[f32], b: [u32; 3]) -> bool {
     deepest > 0.0 && z_min <= deepest + p.depth[2] + s
 }
 
-/// The frame's active and dilated bricks (the `tiles`, `mark` and `list` entry points).
-pub fn active_bricks(p: &PassParams, depth: &[f32]) -> ActiveBricks {
+/// The frame's active and dilated bricks (the `tiles`, `mark` and `list` entry points),
+/// and slots for the dilated ones that have none (`allocate`, [`SlotTable::allocate`]).
+pub fn active_bricks(p: &PassParams, slots: &mut SlotTable, depth: &[f32]) -> ActiveBricks {
     let tiles = depth_tiles(p, depth);
     let grid = p.grid();
     let [bx, by, bz] = brick_dims(&grid);
@@ -215,16 +209,16 @@ pub fn active_bricks(p: &PassParams, depth: &[f32]) -> ActiveBricks {
             }
         }
     }
+    slots.allocate(&out.dilated);
     out
 }
 
 /// The `reset` entry point, before this frame's lists are made: over the previous
 /// frame's active bricks, zero the splat counters of the voxels that had points and v
 /// (plane C of `obs`), the only per-frame values a later frame reads before it writes them.
-pub fn reset(p: &PassParams, previous: &[u32], hits: &mut [u32], obs: &mut [f32]) {
+pub fn reset(p: &PassParams, slots: &SlotTable, previous: &[u32], hits: &mut [u32], obs: &mut [f32]) {
     let (n, c) = (p.voxel_count(), p.channels());
-    let grid = p.grid();
-    for voxel in ActiveBricks::voxels(&grid, previous) {
+    for (voxel, _) in previous.iter().flat_map(|&entry| slots.brick_voxels(entry)) {
         if hits.len() > c * n && hits[c * n + voxel] != 0 {
             for ch in 0..=c {
                 hits[ch * n + voxel] = 0;

@@ -2,8 +2,8 @@
 
 use rayon::prelude::*;
 
-use super::active_bricks::brick_voxels;
 use super::fuse::{skips_unseen, support_channels};
+use crate::brick_slots::SlotTable;
 use crate::params::{mode, PassParams, LABELS_PER_WORD, UNOBSERVED};
 use crate::weights::Head;
 
@@ -27,14 +27,14 @@ use crate::weights::Head;
 /// a voxel not seen keeps its label, since in the modes that leave it alone nothing it is
 /// decoded from changed.
 #[allow(clippy::too_many_arguments)]
-pub fn decode(p: &PassParams, active: &[u32], head: Option<&Head>, readout: &[f32], memory: &[f32], support: &[u32], obs: &[f32], confidence: &[f32], aux: &[f32], labels: &mut [u32]) {
+pub fn decode(p: &PassParams, slots: &SlotTable, active: &[u32], head: Option<&Head>, readout: &[f32], memory: &[f32], support: &[u32], obs: &[f32], confidence: &[f32], aux: &[f32], labels: &mut [u32]) {
     let (n, c) = (p.voxel_count(), p.channels());
-    let grid = p.grid();
     let decoded: Vec<(usize, u32)> = active
         .par_iter()
         .flat_map_iter(|&brick| {
-            brick_voxels(&grid, brick)
-                .filter_map(|voxel| {
+            slots
+                .brick_voxels(brick)
+                .filter_map(|(voxel, _)| {
                     let seen = obs[c * n + voxel] != 0.0;
                     let from_memory = skips_unseen(p.mode()) && !seen;
                     (p.every_brick() || seen).then(|| (voxel, decode_voxel(p, head, if from_memory { memory } else { readout }, support, confidence, aux, voxel)))
@@ -50,13 +50,12 @@ pub fn decode(p: &PassParams, active: &[u32], head: Option<&Head>, readout: &[f3
 /// they have unless this frame sees them again (a voxel's readout is its memory where
 /// the frame does not see it). Nothing to do when every voxel is decoded anyway.
 #[allow(clippy::too_many_arguments)]
-pub fn settle(p: &PassParams, previous: &[u32], head: Option<&Head>, memory: &[f32], support: &[u32], obs: &[f32], confidence: &[f32], aux: &[f32], labels: &mut [u32]) {
+pub fn settle(p: &PassParams, slots: &SlotTable, previous: &[u32], head: Option<&Head>, memory: &[f32], support: &[u32], obs: &[f32], confidence: &[f32], aux: &[f32], labels: &mut [u32]) {
     if p.every_brick() || !skips_unseen(p.mode()) {
         return;
     }
     let (n, c) = (p.voxel_count(), p.channels());
-    let grid = p.grid();
-    let seen: Vec<usize> = previous.iter().flat_map(|&b| brick_voxels(&grid, b)).filter(|&voxel| obs[c * n + voxel] != 0.0).collect();
+    let seen: Vec<usize> = previous.iter().flat_map(|&b| slots.brick_voxels(b)).map(|(voxel, _)| voxel).filter(|&voxel| obs[c * n + voxel] != 0.0).collect();
     let decoded: Vec<(usize, u32)> = seen.into_par_iter().map(|voxel| (voxel, decode_voxel(p, head, memory, support, confidence, aux, voxel))).collect();
     write_labels(&decoded, labels);
 }

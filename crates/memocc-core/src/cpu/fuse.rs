@@ -2,8 +2,8 @@
 
 use rayon::prelude::*;
 
-use super::active_bricks::brick_voxels;
 use super::BrickWrites;
+use crate::brick_slots::SlotTable;
 use crate::params::{mode, PassParams};
 
 /// Bayes (Kimera-Semantics) log-likelihoods of the observed class and of the others.
@@ -122,11 +122,10 @@ pub fn skips_unseen(fusion_mode: u32) -> bool {
 /// zero and stay so, and the readout is not written (decode walks the support). The new
 /// support is their union. Other modes walk every channel.
 #[allow(clippy::too_many_arguments)]
-pub fn fuse(p: &PassParams, active: &[u32], obs: &[f32], xsupport: &[u32], gates: &[f32], state: &mut MemoryState, readout: &mut [f32]) {
+pub fn fuse(p: &PassParams, slots: &SlotTable, active: &[u32], obs: &[f32], xsupport: &[u32], gates: &[f32], state: &mut MemoryState, readout: &mut [f32]) {
     let (n, c) = (p.voxel_count(), p.channels());
     let c_max = p.memory[1];
     let m = p.mode();
-    let grid = p.grid();
     let words = support_words(c);
     let (memory, confidence) = (BrickWrites::new(&mut state.memory), BrickWrites::new(&mut state.confidence));
     let (aux, ring, readout) = (BrickWrites::new(&mut state.aux), BrickWrites::new(&mut state.ring), BrickWrites::new(readout));
@@ -134,7 +133,7 @@ pub fn fuse(p: &PassParams, active: &[u32], obs: &[f32], xsupport: &[u32], gates
     active.par_iter().for_each(|&brick| {
         let mut union = vec![0u32; words];
         let mut channels: Vec<usize> = Vec::with_capacity(c);
-        for voxel in brick_voxels(&grid, brick) {
+        for (voxel, _) in slots.brick_voxels(brick) {
             let v = obs[c * n + voxel];
             if v == 0.0 && skips_unseen(m) {
                 continue;

@@ -5,9 +5,9 @@
 
 use rayon::prelude::*;
 
-use super::active_bricks::brick_voxels;
 use super::fuse::support_channels;
 use super::{sigmoid, BrickWrites};
+use crate::brick_slots::SlotTable;
 use crate::params::{mode, PassParams};
 use crate::weights::{GateWeights, MAX_HIDDEN};
 use crate::Weights;
@@ -30,13 +30,12 @@ fn gate_inputs(p: &PassParams, obs: &[f32], xsupport: &[u32], memory: &[f32], su
 
 /// Whether the frame sees the voxel or one of its 26 neighbours (`near_seen` in the
 /// shader): only those hidden units are ever read, by the 3x3x3 layer of a seen voxel.
-fn near_seen(p: &PassParams, obs: &[f32], voxel: usize) -> bool {
+fn near_seen(p: &PassParams, slots: &SlotTable, obs: &[f32], [ix, iy, iz]: [u32; 3]) -> bool {
     let (n, c) = (p.voxel_count(), p.channels());
     let grid = p.grid();
-    let [ix, iy, iz] = grid.voxel_coords(voxel);
     (0..27u32).any(|t| {
         let (x, y, z) = ((ix + t / 9).wrapping_sub(1), (iy + (t / 3) % 3).wrapping_sub(1), (iz + t % 3).wrapping_sub(1));
-        x < grid.dims[0] && y < grid.dims[1] && z < grid.dims[2] && obs[c * n + grid.voxel_index(x, y, z)] != 0.0
+        x < grid.dims[0] && y < grid.dims[1] && z < grid.dims[2] && slots.voxel([x, y, z]).is_some_and(|v| obs[c * n + v] != 0.0)
     })
 }
 
@@ -53,15 +52,14 @@ pub fn hidden_at(n: usize, groups: usize, g: usize, unit: usize, voxel: usize) -
 /// voxel reads; the others keep what an earlier frame left). Bricks run in parallel
 /// (rayon).
 #[allow(clippy::too_many_arguments)]
-pub fn hidden(p: &PassParams, dilated: &[u32], weights: &Weights, obs: &[f32], xsupport: &[u32], memory: &[f32], support: &[u32], confidence: &[f32], hidden: &mut [f32]) {
+pub fn hidden(p: &PassParams, slots: &SlotTable, dilated: &[u32], weights: &Weights, obs: &[f32], xsupport: &[u32], memory: &[f32], support: &[u32], confidence: &[f32], hidden: &mut [f32]) {
     let (n, c, h) = (p.voxel_count(), p.channels(), p.hidden());
     let (inputs, groups) = (2 * c + 2, h.div_ceil(4));
-    let grid = p.grid();
     let out = BrickWrites::new(hidden);
     dilated.par_iter().for_each(|&brick| {
         let mut z = Vec::with_capacity(inputs);
-        for voxel in brick_voxels(&grid, brick) {
-            if !near_seen(p, obs, voxel) {
+        for (voxel, at) in slots.brick_voxels(brick) {
+            if !near_seen(p, slots, obs, at) {
                 continue;
             }
             gate_inputs(p, obs, xsupport, memory, support, confidence, voxel, &mut z);
@@ -88,12 +86,12 @@ pub fn hidden(p: &PassParams, dilated: &[u32], weights: &Weights, obs: &[f32], x
 }
 
 /// The 3x3x3 layer of one gate at one voxel: PyTorch cross-correlation with zero
-/// padding, kernel axes (kd, kh, kw) = grid (x, y, z).
-fn conv_at(p: &PassParams, gate: &GateWeights, hidden: &[f32], g: usize, voxel: usize) -> f32 {
+/// padding (also where a neighbour's brick has no slot), kernel axes (kd, kh, kw) =
+/// grid (x, y, z).
+fn conv_at(p: &PassParams, slots: &SlotTable, gate: &GateWeights, hidden: &[f32], g: usize, [ix, iy, iz]: [u32; 3]) -> f32 {
     let (n, h) = (p.voxel_count(), p.hidden());
     let groups = h.div_ceil(4);
     let grid = p.grid();
-    let [ix, iy, iz] = grid.voxel_coords(voxel);
     let mut acc = gate.b2;
     for unit in 0..h {
         for kd in 0..3u32 {
@@ -101,8 +99,10 @@ fn conv_at(p: &PassParams, gate: &GateWeights, hidden: &[f32], g: usize, voxel: 
                 for kw in 0..3u32 {
                     let (x, y, z) = ((ix + kd).wrapping_sub(1), (iy + kh).wrapping_sub(1), (iz + kw).wrapping_sub(1));
                     if x < grid.dims[0] && y < grid.dims[1] && z < grid.dims[2] {
-                        let tap = ((kd * 3 + kh) * 3 + kw) as usize;
-                        acc += gate.w2[unit * 27 + tap] * hidden[hidden_at(n, groups, g, unit, grid.voxel_index(x, y, z))];
+                        if let Some(v) = slots.voxel([x, y, z]) {
+                            let tap = ((kd * 3 + kh) * 3 + kw) as usize;
+                            acc += gate.w2[unit * 27 + tap] * hidden[hidden_at(n, groups, g, unit, v)];
+                        }
                     }
                 }
             }
@@ -114,18 +114,17 @@ fn conv_at(p: &PassParams, gate: &GateWeights, hidden: &[f32], g: usize, voxel: 
 /// `alpha = sigmoid(G_W) * v` and `beta = sigmoid(G_R) * v` (beta = fixed_beta * v in
 /// `smec-fixed-beta`) into `gates`, 2 x N, alpha first, at the seen voxels of the active
 /// bricks (fuse reads no others). Bricks run in parallel (rayon).
-pub fn conv(p: &PassParams, active: &[u32], weights: &Weights, obs: &[f32], hidden: &[f32], gates: &mut [f32]) {
+pub fn conv(p: &PassParams, slots: &SlotTable, active: &[u32], weights: &Weights, obs: &[f32], hidden: &[f32], gates: &mut [f32]) {
     let (n, c) = (p.voxel_count(), p.channels());
-    let grid = p.grid();
     let out = BrickWrites::new(gates);
     active.par_iter().for_each(|&brick| {
-        for voxel in brick_voxels(&grid, brick) {
+        for (voxel, at) in slots.brick_voxels(brick) {
             let v = obs[c * n + voxel];
             if v == 0.0 {
                 continue;
             }
-            let alpha = sigmoid(conv_at(p, &weights.write_gate, hidden, 0, voxel)) * v;
-            let beta = if p.mode() == mode::FIXED_BETA { p.depth[3] * v } else { sigmoid(conv_at(p, &weights.read_gate, hidden, 1, voxel)) * v };
+            let alpha = sigmoid(conv_at(p, slots, &weights.write_gate, hidden, 0, at)) * v;
+            let beta = if p.mode() == mode::FIXED_BETA { p.depth[3] * v } else { sigmoid(conv_at(p, slots, &weights.read_gate, hidden, 1, at)) * v };
             out.set(voxel, alpha);
             out.set(n + voxel, beta);
         }

@@ -2,10 +2,10 @@
 
 use rayon::prelude::*;
 
-use super::active_bricks::brick_voxels;
 use super::fuse::support_words;
 use super::tsdf_surface::is_surface;
 use super::{label_channel, project_voxel, BrickWrites, GEOMETRY_TSDF, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
+use crate::brick_slots::SlotTable;
 use crate::params::{PassParams, HIT_UNIT};
 
 /// Per voxel: the observation `x_t` (C channels), visibility `v_t` and the weight of the
@@ -43,13 +43,12 @@ use crate::params::{PassParams, HIT_UNIT};
 ///
 /// `xsupport` (support planes, `fuse::support_words`) gets the channels of each seen
 /// voxel's x that are not zero, which gates and fuse walk instead of all C.
-pub fn lift(p: &PassParams, active: &[u32], depth: &[f32], labels: &[u32], values: &[f32], hits: &[u32], surface: &[u32], obs: &mut [f32], xsupport: &mut [u32]) {
+pub fn lift(p: &PassParams, slots: &SlotTable, active: &[u32], depth: &[f32], labels: &[u32], values: &[f32], hits: &[u32], surface: &[u32], obs: &mut [f32], xsupport: &mut [u32]) {
     let n = p.voxel_count();
     let (c, k) = (p.channels(), p.classes());
     let kind = p.image[2];
     let ray_mode = p.image[3] != 0;
     let tsdf = p.geometry[0] == GEOMETRY_TSDF;
-    let grid = p.grid();
     let obs = BrickWrites::new(obs);
     let xsupport = BrickWrites::new(xsupport);
     // A seen voxel's x (every channel, or those not zero with `x_on_support`), its
@@ -84,15 +83,15 @@ pub fn lift(p: &PassParams, active: &[u32], depth: &[f32], labels: &[u32], value
     };
     active.par_iter().for_each(|&brick| {
         let mut x = vec![0.0f32; c];
-        for voxel in brick_voxels(&grid, brick) {
+        for (voxel, at) in slots.brick_voxels(brick) {
             if ray_mode {
-                if let (Some(pixel), _) = project_voxel(p, voxel, true) {
+                if let (Some(pixel), _) = project_voxel(p, at, true) {
                     pixel_evidence(&mut x, pixel);
                     seen(voxel, &x, 1.0);
                 }
                 continue;
             }
-            let marked = tsdf && is_surface(surface, &grid, grid.voxel_coords(voxel), p.geometry[1]);
+            let marked = tsdf && is_surface(surface, slots, voxel, at, p.geometry[1]);
             let points = hits[c * n + voxel];
             if points > 0 && (marked || !tsdf) {
                 if kind == SEM_FEATURES {
@@ -108,7 +107,7 @@ pub fn lift(p: &PassParams, active: &[u32], depth: &[f32], labels: &[u32], value
                 seen(voxel, &x, points as f32 / HIT_UNIT as f32);
                 continue;
             }
-            if let (Some(pixel), z) = project_voxel(p, voxel, false) {
+            if let (Some(pixel), z) = project_voxel(p, at, false) {
                 let d = depth[pixel];
                 if marked {
                     if d > 0.0 && (d - z).abs() <= p.depth[2] {

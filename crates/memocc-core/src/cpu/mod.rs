@@ -59,13 +59,13 @@ pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }
 
-/// Where a voxel centre lands in the image: the pixel index, or None when it is
-/// closer than `depth_min`, beyond `depth_max` (`limit_far`), or outside the image.
-/// Returns the camera-frame depth z too. Mirrors `project_voxel` in prelude.wgsl.
+/// Where the centre of the voxel at grid coordinates `at` lands in the image: the pixel
+/// index, or None when it is closer than `depth_min`, beyond `depth_max` (`limit_far`),
+/// or outside the image. Returns the camera-frame depth z too. Mirrors `project_cell`
+/// in prelude.wgsl.
 #[inline]
-pub fn project_voxel(p: &crate::params::PassParams, voxel: usize, limit_far: bool) -> (Option<usize>, f32) {
-    let grid = p.grid();
-    let centre = grid.voxel_centre(grid.voxel_coords(voxel));
+pub fn project_voxel(p: &crate::params::PassParams, at: [u32; 3], limit_far: bool) -> (Option<usize>, f32) {
+    let centre = p.grid().voxel_centre(at);
     let c = crate::Pose::apply_rows(&p.camera_from_scene, centre);
     let z = c[2];
     if !(z >= p.depth[0]) || (limit_far && z > p.depth[1]) {

@@ -12,6 +12,8 @@
 
 use bytemuck::{Pod, Zeroable};
 
+use crate::bricks::{BRICK_SIDE, BRICK_VOXELS};
+
 /// No weight plane: every voxel counts with weight 1 (`NO_WEIGHT` in pool.wgsl).
 pub const NO_WEIGHT: u32 = u32::MAX;
 
@@ -32,6 +34,9 @@ pub struct ResampleParams {
     pub planes: [u32; 4],
     /// Upsample: source scale ox/nx, oy/ny, oz/nz per axis, and w = tau_ret.
     pub scale: [f32; 4],
+    /// x: 1 when the voxel planes are brick-major ([`Self::brick_major`]), 0 for C-order;
+    /// unused x 3.
+    pub layout: [u32; 4],
 }
 
 impl ResampleParams {
@@ -48,7 +53,47 @@ impl ResampleParams {
                 coarse[2] as f32 / fine[2] as f32,
                 1.0,
             ],
+            layout: [0; 4],
         }
+    }
+
+    /// The same over planes in the brick pool's layout when every brick of the grid has
+    /// a slot (`brick_slots`: slot = brick index, so voxel (x, y, z) is at
+    /// `brick * 512 + local`), N the pool's voxels; ids past the grid on cut bricks are
+    /// skipped by pool and written 0 by upsample.
+    pub fn brick_major(mut self) -> ResampleParams {
+        let bricks: u32 = [0, 1, 2].map(|a| self.fine[a].div_ceil(BRICK_SIDE)).iter().product();
+        self.fine[3] = bricks * BRICK_VOXELS as u32;
+        self.layout[0] = 1;
+        self
+    }
+
+    /// Where fine voxel (x, y, z) is in a plane. Mirrors `fine_index` in pool.wgsl.
+    #[inline]
+    pub fn fine_index(&self, [x, y, z]: [u32; 3]) -> usize {
+        let [_, ny, nz, _] = self.fine;
+        if self.layout[0] == 0 {
+            return ((x * ny + y) * nz + z) as usize;
+        }
+        let (nby, nbz) = (ny.div_ceil(BRICK_SIDE), nz.div_ceil(BRICK_SIDE));
+        let brick = ((x / BRICK_SIDE) * nby + y / BRICK_SIDE) * nbz + z / BRICK_SIDE;
+        brick as usize * BRICK_VOXELS + crate::brick_slots::local_index([x, y, z])
+    }
+
+    /// The fine voxel at a plane index, None for an id past the grid. Mirrors
+    /// `fine_coords` in upsample.wgsl.
+    #[inline]
+    pub fn fine_coords(&self, voxel: usize) -> Option<[u32; 3]> {
+        let [nx, ny, nz, _] = self.fine;
+        let v = voxel as u32;
+        if self.layout[0] == 0 {
+            return Some([v / (ny * nz), (v / nz) % ny, v % nz]);
+        }
+        let (nby, nbz) = (ny.div_ceil(BRICK_SIDE), nz.div_ceil(BRICK_SIDE));
+        let brick = v / BRICK_VOXELS as u32;
+        let l = crate::bricks::local_coords(voxel % BRICK_VOXELS);
+        let c = [BRICK_SIDE * (brick / (nby * nbz)) + l[0], BRICK_SIDE * ((brick / nbz) % nby) + l[1], BRICK_SIDE * (brick % nbz) + l[2]];
+        (c[0] < nx && c[1] < ny && c[2] < nz).then_some(c)
     }
 
     pub fn voxels(&self) -> usize {
@@ -98,7 +143,7 @@ fn pool_cell(p: &ResampleParams, src: &[f32], k: usize, cell: usize, n: usize) -
     for ix in cell_start(cx, nx, ox)..cell_start(cx + 1, nx, ox) {
         for iy in cell_start(cy, ny, oy)..cell_start(cy + 1, ny, oy) {
             for iz in cell_start(cz, nz, oz)..cell_start(cz + 1, nz, oz) {
-                let voxel = ((ix * ny + iy) * nz + iz) as usize;
+                let voxel = p.fine_index([ix, iy, iz]);
                 let w = if p.planes[1] == NO_WEIGHT { 1.0 } else { src[p.planes[1] as usize * n + voxel] };
                 sum += w * src[k * n + voxel];
                 weight += w;

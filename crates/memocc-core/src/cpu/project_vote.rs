@@ -1,6 +1,7 @@
 //! CPU twin of shaders/project_vote.wgsl.
 
 use super::{label_channel, project_voxel, SEM_LABELS, SEM_PROBS};
+use crate::brick_slots::SlotTable;
 use crate::params::PassParams;
 
 /// Fusion mode `project-vote` (the seed pipeline's labelling), per voxel in place of
@@ -9,15 +10,16 @@ use crate::params::PassParams;
 /// the centre's depth, for free where the centre lies more than `mu` in front of it, and
 /// abstains elsewhere (off-image, invalid depth, behind the surface). Returns the
 /// observation as `lift` lays it out, x (C planes), v, w = 1, so that vote's fuse
-/// (a histogram over frames) and decode (majority, ties to the lower id) follow.
-pub fn project_vote(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32]) -> Vec<f32> {
+/// (a histogram over frames) and decode (majority, ties to the lower id) follow. Runs
+/// over the voxels of every allocated brick (the frame's active bricks have slots).
+pub fn project_vote(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], values: &[f32]) -> Vec<f32> {
     let n = p.voxel_count();
     let (c, k) = (p.channels(), p.classes());
     let kind = p.image[2];
     let mu = p.depth[2];
     let mut obs = vec![0.0f32; (c + 2) * n];
-    for voxel in 0..n {
-        let (Some(pixel), z) = project_voxel(p, voxel, true) else { continue };
+    for (voxel, at) in slots.allocated_voxels() {
+        let (Some(pixel), z) = project_voxel(p, at, true) else { continue };
         let d = depth[pixel];
         if !(d > 0.0) {
             continue;

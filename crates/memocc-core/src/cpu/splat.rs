@@ -1,6 +1,7 @@
 //! CPU twin of shaders/splat.wgsl.
 
 use super::{label_channel, quantise_feature, quantise_prob, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
+use crate::brick_slots::SlotTable;
 use crate::camera::back_project;
 use crate::params::{PassParams, HIT_UNIT};
 use crate::Pose;
@@ -10,8 +11,9 @@ use crate::Pose;
 /// a label adds a whole point to its channel, probabilities add their share to each
 /// class (a pixel with none adds to "class unknown"), features add their signed values.
 /// Plane C counts the points. Adds to `hits`, (C + 1) x N counters, channel-major,
-/// which `active_bricks::reset` zeroed where the previous frame left points.
-pub fn splat(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32], hits: &mut [u32]) {
+/// which `active_bricks::reset` zeroed where the previous frame left points. A point
+/// whose brick has no slot (the pool was full) is dropped.
+pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], values: &[f32], hits: &mut [u32]) {
     let n = p.voxel_count();
     let (c, k) = (p.channels(), p.classes());
     let grid = p.grid();
@@ -24,8 +26,7 @@ pub fn splat(p: &PassParams, depth: &[f32], labels: &[u32], values: &[f32], hits
         let px = (pixel % width) as f32;
         let py = (pixel / width) as f32;
         let scene = Pose::apply_rows(&p.scene_from_camera, back_project(p.intrinsics, px, py, d));
-        let Some(coords) = grid.voxel_of_point(scene) else { continue };
-        let voxel = grid.voxel_index(coords[0], coords[1], coords[2]);
+        let Some(voxel) = grid.voxel_of_point(scene).and_then(|c| slots.voxel(c)) else { continue };
         let mut add = |channel: usize, units: u32| hits[channel * n + voxel] = hits[channel * n + voxel].wrapping_add(units);
         match kind {
             SEM_PROBS => {

@@ -25,7 +25,7 @@
 //! bricks the frame's truncation band touched.
 
 use crate::bricks::{find_slot, local_coords, pack_key, BRICK_VOXELS, NO_SLOT};
-use crate::grid::GridSpec;
+use crate::brick_slots::SlotTable;
 use crate::params::PassParams;
 use crate::tsdf::TsdfParams;
 
@@ -45,11 +45,13 @@ pub fn crossings(word: u32) -> [u32; 3] {
     [0, 1, 2].map(|axis| (word >> (CROSSING_BITS * axis)) & ((1 << CROSSING_BITS) - 1))
 }
 
-/// Whether the voxel at `at` is a surface (module docs): centre inside, at least
-/// `min_crossings` crossings, or more crossings along its main axis than both
-/// neighbours on that axis (none beyond the grid's border).
-pub fn is_surface(surface: &[u32], grid: &GridSpec, at: [u32; 3], min_crossings: u32) -> bool {
-    let word = surface[grid.voxel_index(at[0], at[1], at[2])];
+/// Whether voxel `voxel` (an id, at grid coordinates `at`) is a surface (module docs):
+/// centre inside, at least `min_crossings` crossings, or more crossings along its main
+/// axis than both neighbours on that axis (none beyond the grid's border or in a brick
+/// without a slot).
+pub fn is_surface(surface: &[u32], slots: &SlotTable, voxel: usize, at: [u32; 3], min_crossings: u32) -> bool {
+    let grid = slots.grid();
+    let word = surface[voxel];
     let counts = crossings(word);
     if word & CENTRE_INSIDE != 0 || counts.iter().sum::<u32>() >= min_crossings {
         return true;
@@ -63,7 +65,7 @@ pub fn is_surface(surface: &[u32], grid: &GridSpec, at: [u32; 3], min_crossings:
             if n[axis] < 0 || n[axis] >= grid.dims[axis] as i64 {
                 return true;
             }
-            crossings(surface[grid.voxel_index(n[0] as u32, n[1] as u32, n[2] as u32)])[axis] < most
+            slots.voxel(n.map(|x| x as u32)).is_none_or(|v| crossings(surface[v])[axis] < most)
         })
 }
 
@@ -79,8 +81,10 @@ fn next_brick_slot(tp: &TsdfParams, table: &[u32], b: [i32; 4], axis: usize) -> 
 }
 
 /// The surface word of every semantic voxel of `p`'s grid from the TSDF (`tsdf`,
-/// `weight` slot-major) in the bricks of the `active` table entries.
-pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, table: &[u32], coords: &[[i32; 4]], tsdf: &[f32], weight: &[f32], active: &[u32]) -> Vec<u32> {
+/// `weight` slot-major) in the bricks of the `active` table entries, by voxel id
+/// (`slots`; a voxel whose brick has no slot gets none).
+#[allow(clippy::too_many_arguments)]
+pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, slots: &SlotTable, table: &[u32], coords: &[[i32; 4]], tsdf: &[f32], weight: &[f32], active: &[u32]) -> Vec<u32> {
     let grid = p.grid();
     let mut surface = vec![0u32; p.voxel_count()];
     let (voxel, brick) = (tp.voxel[0], tp.voxel[2]);
@@ -103,7 +107,9 @@ pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, table: &[u32], coords: &[[i
                     let semantic_centre = grid.voxel_centre(c);
                     let own = [0, 1, 2].map(|a| 8 * b[a] + l[a] as i32);
                     if (0..3).all(|a| (semantic_centre[a] * tp.voxel[1]).floor() as i32 == own[a]) {
-                        surface[grid.voxel_index(c[0], c[1], c[2])] |= CENTRE_INSIDE;
+                        if let Some(id) = slots.voxel(c) {
+                            surface[id] |= CENTRE_INSIDE;
+                        }
                     }
                 }
             }
@@ -127,8 +133,8 @@ pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, table: &[u32], coords: &[[i
                 let s = fa / (fa - fb);
                 let mut point = centre;
                 point[axis] += s * voxel;
-                if let Some(c) = grid.voxel_of_point(point) {
-                    surface[grid.voxel_index(c[0], c[1], c[2])] += 1 << (CROSSING_BITS * axis as u32);
+                if let Some(id) = grid.voxel_of_point(point).and_then(|c| slots.voxel(c)) {
+                    surface[id] += 1 << (CROSSING_BITS * axis as u32);
                 }
             }
         }

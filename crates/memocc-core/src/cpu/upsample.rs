@@ -37,7 +37,8 @@ pub fn upsample(p: &ResampleParams, token: &[f32], blend: Option<&[f32]>) -> Vec
     let mut out = vec![0.0f32; c * n];
     for (t, slot) in out.iter_mut().enumerate() {
         let (k, voxel) = (t / n, t % n);
-        let up = sample(p, token, k, voxel);
+        let Some(at) = p.fine_coords(voxel) else { continue };
+        let up = sample(p, token, k, at);
         *slot = match blend {
             Some(x) if p.planes[3] == 1 => {
                 let tau = p.scale[3];
@@ -51,11 +52,8 @@ pub fn upsample(p: &ResampleParams, token: &[f32], blend: Option<&[f32]>) -> Vec
 
 /// The trilinear sample of channel k at one voxel: lerp along z, then y, then x.
 /// Mirrors `main` in upsample.wgsl.
-fn sample(p: &ResampleParams, token: &[f32], k: usize, voxel: usize) -> f32 {
-    let [_, ny, nz, _] = p.fine;
+fn sample(p: &ResampleParams, token: &[f32], k: usize, [ix, iy, iz]: [u32; 3]) -> f32 {
     let [ox, oy, oz, m] = p.coarse;
-    let v = voxel as u32;
-    let (ix, iy, iz) = (v / (ny * nz), (v / nz) % ny, v % nz);
     let (x0, x1, wx) = axis_sample(ix, p.scale[0], ox);
     let (y0, y1, wy) = axis_sample(iy, p.scale[1], oy);
     let (z0, z1, wz) = axis_sample(iz, p.scale[2], oz);
