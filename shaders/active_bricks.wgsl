@@ -9,7 +9,10 @@
 //   mark   per brick of the grid: may the frame see a voxel of it? (thread 0 also
 //          zeroes the counts for `list`);
 //   list   per brick: append the marked ones to the active list, the ones with a marked
-//          brick among their 27 to the dilated list (the gates' 1x1x1 layer);
+//          brick among their 27 to the dilated list (the gates' 1x1x1 layer), and
+//          mark those dilated (marks, second half);
+//   allocate one workgroup: slots for the dilated bricks that have none, in brick order
+//          (memocc_core::brick_slots::SlotTable::allocate);
 //   finish one invocation: the indirect dispatch arguments of both lists.
 // `lists` layout (memocc_core::cpu::active_bricks::lists): LISTS_* in prelude.wgsl.
 
@@ -28,11 +31,6 @@ fn tile_dims() -> vec2<u32> {
     return (params.image.xy + vec2<u32>(TILE - 1u)) / TILE;
 }
 
-fn brick_id(b: vec3<u32>) -> u32 {
-    let nb = brick_dims();
-    return (b.x * nb.y + b.y) * nb.z + b.z;
-}
-
 @compute @workgroup_size(WG)
 fn reset(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
          @builtin(local_invocation_index) local: u32) {
@@ -41,7 +39,8 @@ fn reset(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: 
     if (a >= previous[LISTS_ACTIVE_COUNT]) {
         return;
     }
-    let voxel = brick_voxel(previous[LISTS_HEADER + a], t % BRICK_VOXELS);
+    let entry = previous[LISTS_HEADER + a];
+    let voxel = brick_voxel(entry, previous[entry_slot_entry(entry)], t % BRICK_VOXELS);
     if (voxel == NO_VOXEL) {
         return;
     }
@@ -172,12 +171,57 @@ fn list(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     for (var n = 0u; n < 27u; n++) {
         let nbr = b + vec3<u32>(n / 9u, (n / 3u) % 3u, n % 3u) - vec3<u32>(1u);
         if (all(nbr < nb)) {
-            near_active = near_active || marks[brick_id(nbr)] != 0u;
+            near_active = near_active || marks[brick_index(nbr)] != 0u;
         }
     }
     if (near_active) {
         let a = atomicAdd(&lists[LISTS_DILATED_COUNT], 1u);
         atomicStore(&lists[dilated_list_start() + a], entry);
+    }
+    marks[count + t] = u32(near_active);
+}
+
+var<workgroup> new_bricks: array<u32, WG>;
+
+// One workgroup: each invocation takes a run of bricks in brick order, counts those
+// dilated without a slot, and hands them the slots after the runs before its own.
+@compute @workgroup_size(WG)
+fn allocate(@builtin(local_invocation_index) local: u32) {
+    let count = brick_count();
+    let run = (count + WG - 1u) / WG;
+    let first = min(local * run, count);
+    let last = min(first + run, count);
+    let table = slot_table_start();
+    var wanted = 0u;
+    for (var b = first; b < last; b++) {
+        wanted += u32(marks[count + b] != 0u && atomicLoad(&lists[table + b]) == NO_SLOT);
+    }
+    new_bricks[local] = wanted;
+    let base = atomicLoad(&lists[LISTS_SLOT_COUNT]);
+    workgroupBarrier();
+    var slot = base;
+    for (var i = 0u; i < local; i++) {
+        slot += new_bricks[i];
+    }
+    let capacity = pool_slots();
+    var refused = 0u;
+    for (var b = first; b < last; b++) {
+        if (marks[count + b] == 0u || atomicLoad(&lists[table + b]) != NO_SLOT) {
+            continue;
+        }
+        if (slot < capacity) {
+            atomicStore(&lists[table + b], slot);
+            atomicStore(&lists[slot_bricks_start() + slot], pack_brick(brick_of_thread(b)));
+        } else {
+            refused++;
+        }
+        slot++;
+    }
+    if (refused > 0u) {
+        atomicAdd(&lists[LISTS_REFUSED], refused);
+    }
+    if (local == WG - 1u) {
+        atomicStore(&lists[LISTS_SLOT_COUNT], min(slot, capacity));
     }
 }
 

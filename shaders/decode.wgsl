@@ -122,7 +122,8 @@ fn listed_voxel(t: u32) -> u32 {
     if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
         return NO_VOXEL;
     }
-    return brick_voxel(lists[LISTS_HEADER + t / BRICK_VOXELS], t % BRICK_VOXELS);
+    let entry = lists[LISTS_HEADER + t / BRICK_VOXELS];
+    return brick_voxel(entry, lists[entry_slot_entry(entry)], t % BRICK_VOXELS);
 }
 
 @compute @workgroup_size(WG)

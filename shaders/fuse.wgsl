@@ -149,7 +149,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
         return;
     }
-    let voxel = brick_voxel(lists[LISTS_HEADER + t / BRICK_VOXELS], t % BRICK_VOXELS);
+    let entry = lists[LISTS_HEADER + t / BRICK_VOXELS];
+    let voxel = brick_voxel(entry, lists[entry_slot_entry(entry)], t % BRICK_VOXELS);
     if (voxel == NO_VOXEL) {
         return;
     }

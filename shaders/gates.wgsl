@@ -38,7 +38,8 @@ fn near_seen(at: vec3<u32>) -> bool {
             for (var kw = 0u; kw < 3u; kw++) {
                 let nb = at + vec3<u32>(kd, kh, kw) - vec3<u32>(1u);
                 if (all(nb < dims)) {
-                    seen = seen || obs[v + voxel_index(nb)] != 0.0;
+                    let id = voxel_id(nb, lists[slot_entry(nb)]);
+                    seen = seen || (id != NO_VOXEL && obs[v + id] != 0.0);
                 }
             }
         }
@@ -100,11 +101,11 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     if (t / BRICK_VOXELS >= lists[LISTS_DILATED_COUNT]) {
         return;
     }
-    let at = brick_cell(lists[dilated_list_start() + t / BRICK_VOXELS], t % BRICK_VOXELS);
-    if (any(at >= params.grid_dims.xyz) || !near_seen(at)) {
+    let entry = lists[dilated_list_start() + t / BRICK_VOXELS];
+    let voxel = brick_voxel(entry, lists[entry_slot_entry(entry)], t % BRICK_VOXELS);
+    if (voxel == NO_VOXEL || !near_seen(brick_cell(entry, t % BRICK_VOXELS))) {
         return;
     }
-    let voxel = voxel_index(at);
     let n = voxel_count();
     let v = obs[channel_count() * n + voxel];
     // The biases b1 (the block after w1) start the sums.
@@ -147,7 +148,8 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     }
 }
 
-// The 3x3x3 layer of gate g: PyTorch cross-correlation, zero padding, (kd, kh, kw) = (x, y, z).
+// The 3x3x3 layer of gate g: PyTorch cross-correlation, zero padding (also where a
+// neighbour's brick has no slot), (kd, kh, kw) = (x, y, z).
 fn conv_at(g: u32, at: vec3<u32>) -> f32 {
     let n = voxel_count();
     let groups = hidden_groups();
@@ -160,9 +162,10 @@ fn conv_at(g: u32, at: vec3<u32>) -> f32 {
             for (var kw = 0u; kw < 3u; kw++) {
                 // u32 wrap-around turns "-1" into a huge index that fails the bound.
                 let nb = at + vec3<u32>(kd, kh, kw) - vec3<u32>(1u);
-                if (all(nb < dims)) {
+                let id = select(NO_VOXEL, voxel_id(nb, lists[slot_entry(nb)]), all(nb < dims));
+                if (id != NO_VOXEL) {
                     let tap = (kd * 3u + kh) * 3u + kw;
-                    let units = g * groups * n + voxel_index(nb);
+                    let units = g * groups * n + id;
                     for (var q = 0u; q < groups; q++) {
                         acc += dot(weights[base + tap * groups + q], hidden_units[units + q * n]);
                     }
@@ -181,11 +184,12 @@ fn conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
         return;
     }
-    let at = brick_cell(lists[LISTS_HEADER + t / BRICK_VOXELS], t % BRICK_VOXELS);
-    if (any(at >= params.grid_dims.xyz)) {
+    let entry = lists[LISTS_HEADER + t / BRICK_VOXELS];
+    let voxel = brick_voxel(entry, lists[entry_slot_entry(entry)], t % BRICK_VOXELS);
+    if (voxel == NO_VOXEL) {
         return;
     }
-    let voxel = voxel_index(at);
+    let at = brick_cell(entry, t % BRICK_VOXELS);
     let n = voxel_count();
     let v = obs[channel_count() * n + voxel];
     if (v == 0.0) {

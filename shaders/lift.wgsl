@@ -83,8 +83,8 @@ fn crossings(word: u32) -> vec3<u32> {
 
 // memocc_core::cpu::tsdf_surface::is_surface: centre inside, params.geometry.y
 // crossings, or more crossings along its main axis than both neighbours on that axis.
-fn is_surface(at: vec3<u32>) -> bool {
-    let word = surface[voxel_index(at)];
+fn is_surface(voxel: u32, at: vec3<u32>) -> bool {
+    let word = surface[voxel];
     let counts = crossings(word);
     if ((word & CENTRE_INSIDE) != 0u || counts.x + counts.y + counts.z >= params.geometry.y) {
         return true;
@@ -101,10 +101,17 @@ fn is_surface(at: vec3<u32>) -> bool {
     var above = at;
     below[axis] -= 1u; // wraps past 0: then beyond the border like `above`
     above[axis] += 1u;
-    let dims = params.grid_dims.xyz;
-    let below_fewer = below[axis] >= dims[axis] || crossings(surface[voxel_index(below)])[axis] < most;
-    let above_fewer = above[axis] >= dims[axis] || crossings(surface[voxel_index(above)])[axis] < most;
-    return most > 0u && below_fewer && above_fewer;
+    return most > 0u && fewer_crossings(below, axis, most) && fewer_crossings(above, axis, most);
+}
+
+// Whether the voxel at `at` (beyond the grid or without a slot: none) has fewer than
+// `most` crossings on `axis`.
+fn fewer_crossings(at: vec3<u32>, axis: u32, most: u32) -> bool {
+    if (at[axis] >= params.grid_dims[axis]) {
+        return true;
+    }
+    let voxel = voxel_id(at, lists[slot_entry(at)]);
+    return voxel == NO_VOXEL || crossings(surface[voxel])[axis] < most;
 }
 
 fn seen(voxel: u32, w: f32) {
@@ -120,11 +127,12 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
         return;
     }
-    let at = brick_cell(lists[LISTS_HEADER + t / BRICK_VOXELS], t % BRICK_VOXELS);
-    if (any(at >= params.grid_dims.xyz)) {
+    let entry = lists[LISTS_HEADER + t / BRICK_VOXELS];
+    let voxel = brick_voxel(entry, lists[entry_slot_entry(entry)], t % BRICK_VOXELS);
+    if (voxel == NO_VOXEL) {
         return;
     }
-    let voxel = voxel_index(at);
+    let at = brick_cell(entry, t % BRICK_VOXELS);
     let n = voxel_count();
     let c = channel_count();
     let kind = params.image.z;
@@ -137,7 +145,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     let tsdf = params.geometry.x == GEOMETRY_TSDF;
-    let marked = tsdf && is_surface(at);
+    let marked = tsdf && is_surface(voxel, at);
     let points = hits[c * n + voxel];
     if (points > 0u && (marked || !tsdf)) {
         seen_x(voxel);

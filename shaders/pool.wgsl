@@ -35,7 +35,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     for (var ix = cell_start(c.x, fine.x, o.x); ix < cell_start(c.x + 1u, fine.x, o.x); ix++) {
         for (var iy = cell_start(c.y, fine.y, o.y); iy < cell_start(c.y + 1u, fine.y, o.y); iy++) {
             for (var iz = cell_start(c.z, fine.z, o.z); iz < cell_start(c.z + 1u, fine.z, o.z); iz++) {
-                let voxel = (ix * fine.y + iy) * fine.z + iz;
+                let voxel = fine_index(rp, vec3<u32>(ix, iy, iz));
                 var w = 1.0;
                 if (rp.planes.y != NO_WEIGHT) {
                     w = src[rp.planes.y * n + voxel];

@@ -28,6 +28,36 @@ struct ResampleParams {
     coarse: vec4<u32>,  // ox, oy, oz, M
     planes: vec4<u32>,  // C, weight plane (NO_WEIGHT: none), first output float, blend flag
     scale: vec4<f32>,   // o/n per axis, tau_ret
+    order: vec4<u32>,   // 1: planes brick-major (ResampleParams::brick_major), 0: C-order; -
+}
+
+// Where fine voxel c is in a plane (ResampleParams::fine_index): C-order, or
+// brick-major (brick index * 512 + local) over a pool with every brick.
+fn fine_index(r: ResampleParams, c: vec3<u32>) -> u32 {
+    if (r.order.x == 0u) {
+        return (c.x * r.fine.y + c.y) * r.fine.z + c.z;
+    }
+    let nb = (r.fine.xyz + vec3<u32>(7u)) / 8u;
+    let b = c / 8u;
+    let l = c & vec3<u32>(7u);
+    return ((b.x * nb.y + b.y) * nb.z + b.z) * 512u + (l.x * 8u + l.y) * 8u + l.z;
+}
+
+// The fine voxel at plane index i, x = 0xFFFFFFFF past the grid (ResampleParams::fine_coords).
+fn fine_coords(r: ResampleParams, i: u32) -> vec3<u32> {
+    var c: vec3<u32>;
+    if (r.order.x == 0u) {
+        c = vec3<u32>(i / (r.fine.y * r.fine.z), (i / r.fine.z) % r.fine.y, i % r.fine.z);
+    } else {
+        let nb = (r.fine.xyz + vec3<u32>(7u)) / 8u;
+        let b = i / 512u;
+        let l = i % 512u;
+        c = 8u * vec3<u32>(b / (nb.y * nb.z), (b / nb.z) % nb.y, b % nb.z) + vec3<u32>(l >> 6u, (l >> 3u) & 7u, l & 7u);
+    }
+    if (any(c >= r.fine.xyz)) {
+        return vec3<u32>(0xFFFFFFFFu);
+    }
+    return c;
 }
 
 // Fusion mode codes: memocc_core::params::mode.
@@ -115,17 +145,6 @@ fn gate_stride() -> u32 {
     return gate_inputs() * p + p + 27u * p + 4u;
 }
 
-// The one place that knows the dense layout (GridSpec::voxel_index): C-order (nx, ny, nz).
-fn voxel_index(c: vec3<u32>) -> u32 {
-    return (c.x * params.grid_dims.y + c.y) * params.grid_dims.z + c.z;
-}
-
-fn voxel_coords(i: u32) -> vec3<u32> {
-    let ny = params.grid_dims.y;
-    let nz = params.grid_dims.z;
-    return vec3<u32>(i / (ny * nz), (i / nz) % ny, i % nz);
-}
-
 fn voxel_centre(c: vec3<u32>) -> vec3<f32> {
     return params.grid_min.xyz + (vec3<f32>(c) + 0.5) * params.grid_min.w;
 }
@@ -139,15 +158,6 @@ fn voxel_cell_of_point(p: vec3<f32>) -> vec3<i32> {
         return vec3<i32>(-1);
     }
     return vec3<i32>(f);
-}
-
-// Voxel containing a scene point, or -1 outside the grid.
-fn voxel_of_point(p: vec3<f32>) -> i32 {
-    let c = voxel_cell_of_point(p);
-    if (c.x < 0) {
-        return -1;
-    }
-    return i32(voxel_index(vec3<u32>(c)));
 }
 
 // Pixel (px, py) at depth d to the camera frame; k = fx, fy, cx, cy. The one
@@ -183,13 +193,8 @@ struct Projection {
     z: f32,
 }
 
-// memocc_core::cpu::project_voxel.
-fn project_voxel(voxel: u32, limit_far: bool) -> Projection {
-    return project_cell(voxel_coords(voxel), limit_far);
-}
-
-// project_voxel from the voxel's coordinates (per-brick passes know them: u32 division
-// is a loop of scalar divides on lavapipe).
+// memocc_core::cpu::project_voxel: where the centre of the voxel at grid coordinates
+// `at` lands in the image.
 fn project_cell(at: vec3<u32>, limit_far: bool) -> Projection {
     let c = apply_rows(params.camera_from_scene, voxel_centre(at));
     let z = c.z;
@@ -280,18 +285,62 @@ const LISTS_ACTIVE_ARGS: u32 = 0u;
 const LISTS_DILATED_ARGS: u32 = 4u;
 const LISTS_ACTIVE_COUNT: u32 = 8u;
 const LISTS_DILATED_COUNT: u32 = 9u;
+const LISTS_SLOT_COUNT: u32 = 10u;
+const LISTS_REFUSED: u32 = 11u;
 const LISTS_HEADER: u32 = 16u;
 const NO_VOXEL: u32 = 0xFFFFFFFFu;
 
-// Voxel `local` (brick order) of a packed brick entry as a dense index, NO_VOXEL beyond
-// the grid (memocc_core::cpu::active_bricks::brick_voxels). A per-voxel pass over a list
-// runs BRICK_VOXELS invocations per entry: entry t / BRICK_VOXELS, voxel t % BRICK_VOXELS.
-fn brick_voxel(entry: u32, local: u32) -> u32 {
-    let c = brick_cell(entry, local);
-    if (any(c >= params.grid_dims.xyz)) {
+// ---- The brick pool of the semantic layers (memocc_core::brick_slots) ----
+// Every semantic buffer is slot-major: voxel `local` of slot s is id s * 512 + local,
+// N = params.grid_dims.w ids. The lists buffer holds, after both lists, the slot of each
+// brick of the grid (NO_SLOT: none) and then the packed brick of each slot. Shaders
+// read it as `lists[slot_entry(c)]`, so the prelude names no buffer.
+
+fn brick_count() -> u32 {
+    let nb = brick_dims();
+    return nb.x * nb.y * nb.z;
+}
+
+// The twin's brick index: (bx * nby + by) * nbz + bz.
+fn brick_index(b: vec3<u32>) -> u32 {
+    let nb = brick_dims();
+    return (b.x * nb.y + b.y) * nb.z + b.z;
+}
+
+fn slot_table_start() -> u32 { return dilated_list_start() + brick_count(); }
+fn slot_bricks_start() -> u32 { return slot_table_start() + brick_count(); }
+// The pool's capacity in slots.
+fn pool_slots() -> u32 { return voxel_count() / BRICK_VOXELS; }
+
+// Where the lists buffer holds the slot of the brick of grid cell c, or of a packed entry.
+fn slot_entry(c: vec3<u32>) -> u32 { return slot_table_start() + brick_index(c / 8u); }
+fn entry_slot_entry(entry: u32) -> u32 { return slot_table_start() + brick_index(unpack_brick(entry)); }
+
+// memocc_core::brick_slots::local_index: a voxel's place in its brick.
+fn local_index(c: vec3<u32>) -> u32 {
+    let l = c & vec3<u32>(7u);
+    return (l.x * 8u + l.y) * 8u + l.z;
+}
+
+// The id of the voxel at grid cell c in `slot` (its brick's, as read from the table),
+// NO_VOXEL when the brick has none (SlotTable::voxel).
+fn voxel_id(c: vec3<u32>, slot: u32) -> u32 {
+    if (slot == NO_SLOT) {
         return NO_VOXEL;
     }
-    return voxel_index(c);
+    return slot * BRICK_VOXELS + local_index(c);
+}
+
+// Voxel `local` (brick order) of a packed brick entry whose slot is `slot`, as an id;
+// NO_VOXEL beyond the grid or without a slot (SlotTable::brick_voxels). A per-voxel pass
+// over a list runs BRICK_VOXELS invocations per entry: entry t / BRICK_VOXELS, voxel
+// t % BRICK_VOXELS.
+fn brick_voxel(entry: u32, slot: u32, local: u32) -> u32 {
+    let c = brick_cell(entry, local);
+    if (slot == NO_SLOT || any(c >= params.grid_dims.xyz)) {
+        return NO_VOXEL;
+    }
+    return slot * BRICK_VOXELS + local;
 }
 
 // Bricks per axis of the semantic grid (memocc_core::cpu::active_bricks::brick_dims).
@@ -311,10 +360,14 @@ fn pack_brick(b: vec3<u32>) -> u32 {
     return (b.x << 20u) | (b.y << 10u) | b.z;
 }
 
+// memocc_core::cpu::active_bricks::unpack_brick.
+fn unpack_brick(entry: u32) -> vec3<u32> {
+    return vec3<u32>(entry >> 20u, (entry >> 10u) & 0x3FFu, entry & 0x3FFu);
+}
+
 // The grid coordinates of that voxel (beyond the grid on a cut brick's far side).
 fn brick_cell(entry: u32, local: u32) -> vec3<u32> {
-    let b = vec3<u32>(entry >> 20u, (entry >> 10u) & 0x3FFu, entry & 0x3FFu);
-    return 8u * b + vec3<u32>(local >> 6u, (local >> 3u) & 7u, local & 7u);
+    return 8u * unpack_brick(entry) + vec3<u32>(local >> 6u, (local >> 3u) & 7u, local & 7u);
 }
 
 // A workgroup per brick over a 1-D list split in 2-D past 65535 workgroups.

@@ -10,6 +10,7 @@
 @group(0) @binding(2) var<storage, read> labels: array<u32>;
 @group(0) @binding(3) var<storage, read> values: array<f32>;
 @group(0) @binding(5) var<storage, read_write> obs: array<f32>;
+@group(0) @binding(6) var<storage, read> lists: array<u32>; // the brick pool's slot table
 
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
@@ -23,7 +24,16 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     for (var ch = 0u; ch <= c + 1u; ch++) {
         obs[ch * n + voxel] = 0.0;
     }
-    let proj = project_voxel(voxel, true);
+    // Over the allocated bricks (the frame's active bricks have slots).
+    let slot = voxel / BRICK_VOXELS;
+    if (slot >= lists[LISTS_SLOT_COUNT]) {
+        return;
+    }
+    let at = brick_cell(lists[slot_bricks_start() + slot], voxel % BRICK_VOXELS);
+    if (any(at >= params.grid_dims.xyz)) {
+        return;
+    }
+    let proj = project_cell(at, true);
     if (proj.pixel < 0) {
         return;
     }

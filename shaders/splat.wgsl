@@ -2,12 +2,14 @@
 // pixel to the scene frame and add its evidence to its voxel's counters, in 1/256 of a
 // point: a label adds a point to its channel, probabilities their share to each class
 // (none: to "class unknown"), features their signed values; plane C counts points.
-// Counters are cleared by the host before every frame.
+// A point whose brick has no slot (the pool was full) is dropped. Counters are zeroed
+// by active_bricks.wgsl's reset where the previous frame left points.
 
 @group(0) @binding(1) var<storage, read> depth: array<f32>;
 @group(0) @binding(2) var<storage, read> labels: array<u32>;
 @group(0) @binding(3) var<storage, read> values: array<f32>;
 @group(0) @binding(4) var<storage, read_write> hits: array<atomic<u32>>;
+@group(0) @binding(5) var<storage, read> lists: array<u32>; // the brick pool's slot table
 
 fn add(channel: u32, voxel: u32, units: u32) {
     atomicAdd(&hits[channel * voxel_count() + voxel], units);
@@ -26,11 +28,15 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     let camera = back_project(params.intrinsics, f32(pixel % width), f32(pixel / width), d);
-    let found = voxel_of_point(apply_rows(params.scene_from_camera, camera));
-    if (found < 0) {
+    let cell = voxel_cell_of_point(apply_rows(params.scene_from_camera, camera));
+    if (cell.x < 0) {
         return;
     }
-    let voxel = u32(found);
+    let at = vec3<u32>(cell);
+    let voxel = voxel_id(at, lists[slot_entry(at)]);
+    if (voxel == NO_VOXEL) {
+        return;
+    }
     let c = channel_count();
     let classes = params.channels.y;
     let kind = params.image.z;

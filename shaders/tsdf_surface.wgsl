@@ -17,6 +17,7 @@
 @group(0) @binding(6) var<storage, read> tsdf: array<f32>;
 @group(0) @binding(7) var<storage, read> weight: array<f32>;
 @group(0) @binding(8) var<storage, read_write> surface: array<atomic<u32>>;
+@group(0) @binding(9) var<storage, read> lists: array<u32>; // the semantic brick pool's slot table
 
 const INTEGRATE_BRICKS: u32 = 8u; // tsdf_integrate.wgsl's, whose indirect counts this pass reuses
 
@@ -65,10 +66,20 @@ fn edge(fa: f32, centre: vec3<f32>, slot: u32, l: vec3<u32>, axis: vec3<u32>, ax
         return;
     }
     let s = fa / (fa - fb);
-    let found = voxel_of_point(centre + vec3<f32>(axis) * (s * tp.voxel.x));
-    if (found >= 0) {
-        atomicAdd(&surface[u32(found)], 1u << (CROSSING_BITS * axis_index));
+    let found = semantic_voxel(centre + vec3<f32>(axis) * (s * tp.voxel.x));
+    if (found != NO_VOXEL) {
+        atomicAdd(&surface[found], 1u << (CROSSING_BITS * axis_index));
     }
+}
+
+// The id of the semantic voxel holding scene point p, NO_VOXEL outside the grid or
+// where its brick has no slot.
+fn semantic_voxel(p: vec3<f32>) -> u32 {
+    let cell = voxel_cell_of_point(p);
+    if (cell.x < 0) {
+        return NO_VOXEL;
+    }
+    return voxel_id(vec3<u32>(cell), lists[slot_entry(vec3<u32>(cell))]);
 }
 
 @compute @workgroup_size(64)
@@ -95,8 +106,9 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
             let cell = voxel_cell_of_point(centre);
             if (cell.x >= 0) {
                 let semantic_centre = voxel_centre(vec3<u32>(cell));
-                if (all(vec3<i32>(floor(semantic_centre * tp.voxel.y)) == 8 * b + vec3<i32>(l))) {
-                    atomicOr(&surface[voxel_index(vec3<u32>(cell))], CENTRE_INSIDE);
+                let id = voxel_id(vec3<u32>(cell), lists[slot_entry(vec3<u32>(cell))]);
+                if (id != NO_VOXEL && all(vec3<i32>(floor(semantic_centre * tp.voxel.y)) == 8 * b + vec3<i32>(l))) {
+                    atomicOr(&surface[id], CENTRE_INSIDE);
                 }
             }
         }

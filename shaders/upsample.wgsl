@@ -44,11 +44,14 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     }
     let k = t / n;
     let voxel = t % n;
-    let ny = rp.fine.y;
-    let nz = rp.fine.z;
-    let sx = axis_sample(voxel / (ny * nz), rp.scale.x, rp.coarse.x);
-    let sy = axis_sample((voxel / nz) % ny, rp.scale.y, rp.coarse.y);
-    let sz = axis_sample(voxel % nz, rp.scale.z, rp.coarse.z);
+    let at = fine_coords(rp, voxel);
+    if (at.x == 0xFFFFFFFFu) {
+        dst[t] = 0.0; // an id past the grid on a cut brick
+        return;
+    }
+    let sx = axis_sample(at.x, rp.scale.x, rp.coarse.x);
+    let sy = axis_sample(at.y, rp.scale.y, rp.coarse.y);
+    let sz = axis_sample(at.z, rp.scale.z, rp.coarse.z);
     // Along z, then y, then x: the order of the CPU twin.
     let y0 = lerp(lerp(token_at(k, sx.lo, sy.lo, sz.lo), token_at(k, sx.lo, sy.lo, sz.hi), sz.w),
                   lerp(token_at(k, sx.lo, sy.hi, sz.lo), token_at(k, sx.lo, sy.hi, sz.hi), sz.w), sy.w);

@@ -5,6 +5,7 @@
 
 mod support;
 
+use memocc_core::brick_slots::SlotTable;
 use memocc_core::cpu;
 use memocc_core::params::PassParams;
 use memocc_core::{CpuMapper, Frame, FusionMode, GateWeights, Head, LiftMode, MapperConfig, Semantics, Weights};
@@ -72,12 +73,12 @@ fn pack_labels(bytes: &[u8]) -> Vec<u32> {
     bytes.chunks(4).map(|c| c.iter().enumerate().fold(0u32, |w, (i, &b)| w | (b as u32) << (8 * i))).collect()
 }
 
-fn cover(p: &PassParams, depth: &[f32], obs: &[f32], cov: &mut Coverage) {
+fn cover(p: &PassParams, slots: &SlotTable, depth: &[f32], obs: &[f32], cov: &mut Coverage) {
     let grid = p.grid();
-    let n = grid.voxel_count();
-    let c = p.channels();
-    for voxel in 0..n {
-        let (pixel, z) = cpu::project_voxel(p, voxel, false);
+    let (n, c) = (p.voxel_count(), p.channels());
+    for voxel in 0..grid.voxel_count() {
+        let at = grid.voxel_coords(voxel);
+        let (pixel, z) = cpu::project_voxel(p, at, false);
         if z < 0.0 {
             cov.behind_camera += 1;
         } else if pixel.is_none() {
@@ -90,9 +91,9 @@ fn cover(p: &PassParams, depth: &[f32], obs: &[f32], cov: &mut Coverage) {
             let (x, y) = (px % w, px / w);
             cov.image_border += (x == 0 || y == 0 || x + 1 == w || y + 1 == h) as usize;
         }
-        let [x, y, zz] = grid.voxel_coords(voxel);
+        let [x, y, zz] = at;
         let border = x == 0 || y == 0 || zz == 0 || x + 1 == grid.dims[0] || y + 1 == grid.dims[1] || zz + 1 == grid.dims[2];
-        if border && obs[c * n + voxel] > 0.0 {
+        if border && slots.voxel(at).is_some_and(|id| obs[c * n + id] > 0.0) {
             cov.border_visible += 1;
         }
     }
@@ -180,37 +181,47 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
         if config.lift == LiftMode::Ray {
             frame.depth = None;
         }
-        let before = gpu.read_state().unwrap();
+        // By voxel id, as the twins hold them.
+        let before = gpu.read_pooled_state().unwrap();
         // Per-frame buffers keep what earlier frames left where a pass does not write:
         // the twins start from the GPU's own buffers, as the GPU does.
         let prev = gpu.read_intermediates().unwrap();
-        let labels_before = pack_labels(&gpu.read_labels().unwrap());
+        let labels_before = gpu.read_labels().unwrap();
         gpu.integrate(&frame).unwrap();
         reference.integrate(&frame).unwrap();
         let got = gpu.read_intermediates().unwrap();
-        let after = gpu.read_state().unwrap();
+        let after = gpu.read_pooled_state().unwrap();
         let p = PassParams::new(&config, &frame, t as u32);
         let depth = frame.sanitized_depth(config.depth_max);
         let labels = frame.label_ids();
         let values = frame.pixel_values();
         let pass = |what: &str| format!("{name}, frame {t}, {what}");
-        let n = config.grid.voxel_count();
+        let n = config.pool_voxels();
         // The twin's brick lists: the GPU's must be the same sets (a brick at the margin
         // may differ where the box test rounds the other way; no voxel depends on it).
-        let bricks = cpu::active_bricks::active_bricks(&p, &depth);
+        // Its slots from the GPU's table before the frame are the GPU's after it where
+        // the lists agree (lavapipe rounds as the twin does); the twins below run on the
+        // GPU's table, so that a margin brick a real GPU rounds otherwise shifts no slot.
+        let mut twin_slots = prev.slots.clone();
+        let bricks = cpu::active_bricks::active_bricks(&p, &mut twin_slots, &depth);
+        if ctx.is_software() {
+            assert_eq!(twin_slots, got.slots, "{}", pass("slot table"));
+        }
+        assert!(got.slots.count >= prev.slots.count && got.slots.refused == 0, "{}", pass("slot table grows"));
+        let slots = &got.slots;
         for (what, gpu_list, cpu_list) in [("active", &got.bricks.active, &bricks.active), ("dilated", &got.bricks.dilated, &bricks.dilated)] {
             let differ = gpu_list.iter().filter(|b| !cpu_list.contains(b)).count() + cpu_list.iter().filter(|b| !gpu_list.contains(b)).count();
             assert!(differ * 100 <= cpu_list.len(), "{}: {differ} of {} bricks differ", pass(what), cpu_list.len());
         }
         cov.sparse_frames += (bricks.active.len() < cpu::active_bricks::brick_count(&config.grid)) as usize;
         let mut reset_obs = prev.obs.clone();
-        cpu::active_bricks::reset(&p, &prev.bricks.active, &mut vec![0; (config.channels() as usize + 1) * n], &mut reset_obs);
+        cpu::active_bricks::reset(&p, slots, &prev.bricks.active, &mut vec![0; (config.channels() as usize + 1) * n], &mut reset_obs);
 
         if checks.contains(&Check::Splat) {
             assert_eq!(config.lift, LiftMode::Depth, "splat runs in depth mode only");
             // The reset left every counter zero: the splat's counts alone.
             let mut want = vec![0; got.hits.len()];
-            cpu::splat::splat(&p, &depth, &labels, values, &mut want);
+            cpu::splat::splat(&p, slots, &depth, &labels, values, &mut want);
             if ctx.is_software() {
                 assert_equal(&pass("splat hits"), &got.hits, &want);
             } else {
@@ -222,46 +233,51 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             }
         }
         if checks.contains(&Check::Surface) {
-            // Each mapper fuses its own TSDF (slots may differ; the words are per voxel).
-            let want = &reference.intermediates().surface;
+            // Each mapper fuses its own TSDF (slots may differ; the words are per voxel):
+            // compared in grid order.
+            let cpu_inter = reference.intermediates();
+            let want = cpu_inter.slots.gather(&cpu_inter.surface, 0, 0);
             assert_eq!(got.surface.len(), n, "{}", pass("surface words"));
-            let differ = got.surface.iter().zip(want).filter(|(a, b)| a != b).count();
+            let got_words = slots.gather(&got.surface, 0, 0);
+            let differ = got_words.iter().zip(&want).filter(|(a, b)| a != b).count();
             let marked = want.iter().filter(|&&w| w != 0).count();
             assert!(marked > 20, "{}: only {marked} voxels hold a crossing", pass("surface words"));
             // A crossing on a voxel face can land next door where a*b+c is fused.
             assert!(differ * 200 <= marked, "{}: {differ} of {marked} words differ", pass("surface words"));
-            let grid = config.grid;
-            cov.neighbour_surfaces += (0..n)
-                .filter(|&v| {
+            let want = &cpu_inter.surface;
+            cov.neighbour_surfaces += cpu_inter
+                .slots
+                .allocated_voxels()
+                .filter(|&(v, at)| {
                     let word = want[v];
                     let few = word & cpu::tsdf_surface::CENTRE_INSIDE == 0 && cpu::tsdf_surface::crossings(word).iter().sum::<u32>() < p.geometry[1];
-                    few && cpu::tsdf_surface::is_surface(want, &grid, grid.voxel_coords(v), p.geometry[1])
+                    few && cpu::tsdf_surface::is_surface(want, &cpu_inter.slots, v, at, p.geometry[1])
                 })
                 .count();
         }
         if checks.contains(&Check::Lift) {
             let (mut obs, mut xsupport) = (reset_obs.clone(), prev.xsupport.clone());
-            cpu::lift::lift(&p, &bricks.active, &depth, &labels, values, &got.hits, &got.surface, &mut obs, &mut xsupport);
+            cpu::lift::lift(&p, slots, &bricks.active, &depth, &labels, values, &got.hits, &got.surface, &mut obs, &mut xsupport);
             assert_close(&pass("lift"), &got.obs, &obs, n, TOL, TOL);
             assert_equal(&pass("lift, support of x"), &got.xsupport, &xsupport);
         }
         if checks.contains(&Check::ProjectVote) {
-            assert_close(&pass("project_vote"), &got.obs, &cpu::project_vote::project_vote(&p, &depth, &labels, values), n, TOL, TOL);
+            assert_close(&pass("project_vote"), &got.obs, &cpu::project_vote::project_vote(&p, slots, &depth, &labels, values), n, TOL, TOL);
         }
         if checks.contains(&Check::Gates) {
             assert!(config.fusion.uses_gates(), "{name} has no gates to compare");
             let w = &config.weights;
             let mut hidden = prev.hidden.clone();
-            cpu::gates::hidden(&p, &bricks.dilated, w, &got.obs, &got.xsupport, &before.memory, &before.support, &before.confidence, &mut hidden);
+            cpu::gates::hidden(&p, slots, &bricks.dilated, w, &got.obs, &got.xsupport, &before.memory, &before.support, &before.confidence, &mut hidden);
             assert_close(&pass("gates.hidden"), &got.hidden, &hidden, n, TOL, TOL);
             let mut gates = prev.gates.clone();
-            cpu::gates::conv(&p, &bricks.active, w, &got.obs, &got.hidden, &mut gates);
+            cpu::gates::conv(&p, slots, &bricks.active, w, &got.obs, &got.hidden, &mut gates);
             assert_close(&pass("gates.conv (alpha, beta)"), &got.gates, &gates, n, TOL, 0.0);
         }
         if checks.contains(&Check::Fuse) {
             let mut state = before.clone();
             let mut readout = prev.readout.clone();
-            cpu::fuse::fuse(&p, &bricks.active, &got.obs, &got.xsupport, &got.gates, &mut state, &mut readout);
+            cpu::fuse::fuse(&p, slots, &bricks.active, &got.obs, &got.xsupport, &got.gates, &mut state, &mut readout);
             assert_close(&pass("fuse readout"), &got.readout, &readout, n, TOL, TOL);
             assert_close(&pass("fuse memory"), &after.memory, &state.memory, n, TOL, TOL);
             assert_close(&pass("fuse confidence"), &after.confidence, &state.confidence, n, TOL, TOL);
@@ -270,13 +286,15 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             assert_equal(&pass("fuse support"), &after.support, &state.support);
         }
         if checks.contains(&Check::Decode) {
-            let mut words = labels_before.clone();
+            // The labels before, by id over this frame's table (a brick new to it reads
+            // unobserved, as the GPU holds it).
+            let mut words = pack_labels(&slots.scatter_planes(&labels_before, 1));
             let head = config.weights.head.as_ref();
-            cpu::decode::settle(&p, &prev.bricks.active, head, &before.memory, &before.support, &prev.obs, &before.confidence, &before.aux, &mut words);
-            cpu::decode::decode(&p, &bricks.active, head, &got.readout, &after.memory, &after.support, &got.obs, &after.confidence, &after.aux, &mut words);
-            assert_equal(&pass("decode"), &gpu.read_labels().unwrap(), &cpu::decode::unpack_labels(&words, n));
+            cpu::decode::settle(&p, slots, &prev.bricks.active, head, &before.memory, &before.support, &prev.obs, &before.confidence, &before.aux, &mut words);
+            cpu::decode::decode(&p, slots, &bricks.active, head, &got.readout, &after.memory, &after.support, &got.obs, &after.confidence, &after.aux, &mut words);
+            assert_equal(&pass("decode"), &gpu.read_labels().unwrap(), &slots.gather(&cpu::decode::unpack_labels(&words, n), 0, 255));
         }
-        cover(&p, &depth, &got.obs, &mut cov);
+        cover(&p, slots, &depth, &got.obs, &mut cov);
     }
     assert!(
         cov.behind_camera > 0
@@ -409,7 +427,7 @@ fn pipelines_are_built_once_per_context() {
         mapper.integrate(&frame).unwrap();
     }
     let built = ctx.pipelines_built();
-    assert_eq!(built, 12, "active_bricks (5 entry points), splat, lift, gates.hidden, gates.conv, fuse, decode (2): each once");
+    assert_eq!(built, 13, "active_bricks (6 entry points), splat, lift, gates.hidden, gates.conv, fuse, decode (2): each once");
     let mut again = GpuMapper::new(&ctx, config(FusionMode::Smec, LiftMode::Depth, Weights::prior(C))).unwrap();
     again.integrate(&frame).unwrap();
     memocc_gpu::bank_passes::pool(&ctx, &memocc_core::cpu::pool::ResampleParams::new([4, 4, 4], [2, 2, 2], 1), &[1.0; 64]).unwrap();

@@ -32,7 +32,7 @@ pub use depth_metrics::{depth_errors, DepthAccumulator, DepthErrors};
 pub use error::{Error, Result};
 pub use frame::{ColorImage, Frame, Semantics};
 pub use grid::GridSpec;
-pub use mapper::{check_bank, CpuMapper, Intermediates};
+pub use mapper::{check_bank, check_state, dense_state, pool_too_small, pooled_state, CpuMapper, Intermediates};
 pub use schedule::{schedule, Stage, StageTimes, Timing};
 pub use trajectory::{align_rigid, trajectory_errors, TrajectoryErrors};
 pub use weights::{GateWeights, Head, Weights, WeightsKind, WeightsMeta};

@@ -15,12 +15,13 @@ use crate::{FusionMode, Geometry, LiftMode, MapperConfig};
 pub enum Stage {
     /// The geometry layer fuses the frame (`Geometry::Tsdf` only).
     Tsdf,
-    /// `tsdf_surface.wgsl` / `cpu::tsdf_surface::tsdf_surface`: the semantic voxels the
-    /// TSDF's zero level set passes through.
-    Surface,
     /// `active_bricks.wgsl` / `cpu::active_bricks`: reset what the previous frame left,
-    /// then the bricks this frame can see, which lift, gates, fuse and decode run over.
+    /// then the bricks this frame can see, which lift, gates, fuse and decode run over,
+    /// and their slots in the brick pool (`brick_slots`).
     Bricks,
+    /// `tsdf_surface.wgsl` / `cpu::tsdf_surface::tsdf_surface`: the semantic voxels the
+    /// TSDF's zero level set passes through (after Bricks: it writes by voxel id).
+    Surface,
     /// `splat.wgsl` / `cpu::splat::splat`: depth points into per-voxel counters.
     Splat,
     /// `lift.wgsl` / `cpu::lift::lift`: the observation x and visibility v.
@@ -42,7 +43,7 @@ pub enum Stage {
 
 impl Stage {
     pub const ALL: [Stage; 11] =
-        [Stage::Tsdf, Stage::Surface, Stage::Bricks, Stage::Splat, Stage::Lift, Stage::ProjectVote, Stage::Bank, Stage::GatesHidden, Stage::GatesConv, Stage::Fuse, Stage::Decode];
+        [Stage::Tsdf, Stage::Bricks, Stage::Surface, Stage::Splat, Stage::Lift, Stage::ProjectVote, Stage::Bank, Stage::GatesHidden, Stage::GatesConv, Stage::Fuse, Stage::Decode];
 
     pub fn name(self) -> &'static str {
         match self {

@@ -122,8 +122,8 @@ impl GpuBank {
     /// `(1 - tau_ret) x_0 + tau_ret F_D(m)`.
     pub fn record_warm_start(&self, ctx: &Context, token: &[f32], encoder: &mut wgpu::CommandEncoder) {
         ctx.queue.write_buffer(&self.token_in, 0, bytemuck::cast_slice(token));
-        let layout = self.session.layout();
-        self.upsample.dispatch(encoder, &self.upsample_group, layout.channels as usize * layout.grid.voxel_count(), None);
+        let up = self.session.layout().upsample_params(None);
+        self.upsample.dispatch(encoder, &self.upsample_group, up.channels() * up.voxels(), None);
     }
 
     /// `F_E(h)` into `token_out`.

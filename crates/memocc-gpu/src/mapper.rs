@@ -8,7 +8,8 @@ use std::time::Instant;
 use memocc_core::bank::{BankSession, Recall, SceneMemory};
 use memocc_core::cpu::active_bricks::{self, ActiveBricks};
 use memocc_core::cpu::fuse::{derive_support, full_support, support_words, MemoryState};
-use memocc_core::params::{label_words, PassParams, UNOBSERVED};
+use memocc_core::brick_slots::SlotTable;
+use memocc_core::params::{self, label_words, PassParams, UNOBSERVED};
 use memocc_core::{schedule, Frame, Geometry, GridSpec, Intermediates, LiftMode, MapperConfig, Stage, StageTimes, Timing};
 
 use crate::bank_passes::GpuBank;
@@ -22,8 +23,12 @@ use crate::{Context, GpuTsdf, Result};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GridLayout {
     pub grid: GridSpec,
-    /// Planes of N voxels, channel-major; voxel i = (ix * ny + iy) * nz + iz.
+    /// Planes of `voxels` ids, channel-major. Ids are slot-major over the brick pool
+    /// (`memocc_core::brick_slots`): voxel (ix, iy, iz) is id `slot * 512 + local` with
+    /// `slot` from the table in [`GpuMapper::slot_table_buffer`], NO_SLOT (0xFFFFFFFF)
+    /// where no frame has seen its brick.
     pub channels: u32,
+    pub voxels: usize,
     pub element: Element,
 }
 
@@ -92,7 +97,7 @@ pub struct GpuMapper {
     inputs: Option<FrameInputs>,
     frames: u32,
     in_flight: VecDeque<wgpu::SubmissionIndex>,
-    label_reads: VecDeque<PendingRead>,
+    label_reads: VecDeque<LabelRead>,
     bank: Option<Box<GpuBank>>,
 }
 
@@ -105,7 +110,7 @@ impl GpuMapper {
     pub fn new(ctx: &Context, config: MapperConfig) -> Result<GpuMapper> {
         config.validate()?;
         let ctx = ctx.clone();
-        let n = config.grid.voxel_count();
+        let n = config.pool_voxels();
         let c = config.channels() as usize;
         let h = config.weights.padded_hidden();
         let window = config.fusion.window_len() as usize;
@@ -133,8 +138,12 @@ impl GpuMapper {
         };
         let surface = storage(&ctx, "surface marks", if geometry.is_some() { n } else { 1 })?;
         let bricks = active_bricks::brick_count(&config.grid);
-        let lists = buffers::indirect_storage(&ctx, "brick lists", active_bricks::lists::words(bricks))?;
-        let marks = storage(&ctx, "brick marks", bricks)?;
+        let slots = config.pool_bricks() as usize;
+        let lists = buffers::indirect_storage(&ctx, "brick lists", active_bricks::lists::words(bricks, slots))?;
+        let empty = SlotTable::new(config.grid, slots as u32);
+        ctx.queue.write_buffer(&lists, 4 * active_bricks::lists::slot_table(bricks) as u64, bytemuck::cast_slice(&empty.words()));
+        // Marks: seen, then dilated, per brick.
+        let marks = storage(&ctx, "brick marks", 2 * bricks)?;
         Ok(GpuMapper {
             ctx,
             config,
@@ -278,9 +287,9 @@ impl GpuMapper {
         let pooled: Vec<f32> = read(&self.ctx, "bank key rows", &bank.rows, bank.pooled_len())?;
         if let Some(token) = bank.session.frame(&pooled)? {
             bank.record_warm_start(&self.ctx, &token, encoder);
-            encoder.clear_buffer(&self.confidence, 0, Some(4 * self.config.grid.voxel_count() as u64));
+            encoder.clear_buffer(&self.confidence, 0, Some(4 * self.config.pool_voxels() as u64));
             // The warm start fills every channel.
-            let (n, c) = (self.config.grid.voxel_count(), self.config.channels() as usize);
+            let (n, c) = (self.config.pool_voxels(), self.config.channels() as usize);
             self.ctx.queue.write_buffer(&self.supports, 0, bytemuck::cast_slice(&full_support(n, c, true)));
         }
         Ok(())
@@ -290,6 +299,12 @@ impl GpuMapper {
     /// memory"; what happens is in `memocc_core::bank::session`). Before the first frame.
     pub fn attach_bank(&mut self, session: BankSession) -> Result<()> {
         memocc_core::check_bank(&self.config, self.frames, &session)?;
+        // The bank pools and upsamples the whole grid: every brick takes a slot.
+        let mut slots = self.read_slots()?;
+        if !slots.allocate_all() {
+            return Err(memocc_core::pool_too_small(&self.config, "a memory bank").into());
+        }
+        self.write_slots(&slots);
         self.bank = Some(Box::new(GpuBank::new(&self.ctx, session, &self.obs, &self.memory)?));
         Ok(())
     }
@@ -351,9 +366,9 @@ impl GpuMapper {
         let (depth, labels, values, lists) = (&i.depth, &i.labels, &i.values, &self.lists);
         let supports = &self.supports;
         let (pass, buffers) = match stage {
-            Stage::Splat => (PassId::Splat, splat::main::Bindings { params, depth, labels, values, hits }.in_order().to_vec()),
+            Stage::Splat => (PassId::Splat, splat::main::Bindings { params, depth, labels, values, hits, lists }.in_order().to_vec()),
             Stage::Lift => (PassId::Lift, lift::main::Bindings { params, depth, labels, values, hits, obs, surface: &self.surface, lists, supports }.in_order().to_vec()),
-            Stage::ProjectVote => (PassId::ProjectVote, project_vote::main::Bindings { params, depth, labels, values, obs }.in_order().to_vec()),
+            Stage::ProjectVote => (PassId::ProjectVote, project_vote::main::Bindings { params, depth, labels, values, obs, lists }.in_order().to_vec()),
             Stage::GatesHidden => {
                 let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden, lists, supports };
                 (PassId::GatesHidden, bindings.in_order().to_vec())
@@ -382,7 +397,7 @@ impl GpuMapper {
         match stage {
             Stage::Surface => {
                 let geometry = self.geometry.as_ref().expect("scheduled with a TSDF");
-                return geometry.record_surface(encoder, &self.params, &self.surface, timestamps);
+                return geometry.record_surface(encoder, &self.params, &self.lists, &self.surface, timestamps);
             }
             Stage::Bricks => return self.record_bricks(encoder, timestamps),
             _ => {}
@@ -393,7 +408,7 @@ impl GpuMapper {
         let bytes = |word: u32| 4 * word as u64;
         match pipeline.def.threads {
             Threads::Pixels => pipeline.dispatch(encoder, group, inputs.pixels, timestamps),
-            Threads::Voxels => pipeline.dispatch(encoder, group, self.config.grid.voxel_count(), timestamps),
+            Threads::Voxels => pipeline.dispatch(encoder, group, self.config.pool_voxels(), timestamps),
             Threads::ActiveVoxels => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::ACTIVE_ARGS), timestamps),
             Threads::DilatedVoxels => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::DILATED_ARGS), timestamps),
             _ => unreachable!("per-frame passes run over pixels, voxels or brick lists"),
@@ -402,8 +417,8 @@ impl GpuMapper {
 
     /// The Bricks stage's dispatches in recording order, each with its bind group and
     /// workgroups (made with the frame inputs): settle the labels and reset what the
-    /// previous frame's bricks left, then this frame's depth tiles, marks, lists and
-    /// counts (`decode.wgsl::settle`, `active_bricks.wgsl`).
+    /// previous frame's bricks left, then this frame's depth tiles, marks, lists, slots
+    /// and counts (`decode.wgsl::settle`, `active_bricks.wgsl`).
     fn bind_bricks(&self, inputs: &FrameInputs) -> Vec<(PassId, wgpu::BindGroup, BrickWork)> {
         use shaders::active_bricks::*;
         let (ctx, params, lists, marks, obs) = (&self.ctx, &self.params, &self.lists, &self.marks, &self.obs);
@@ -411,12 +426,14 @@ impl GpuMapper {
         let (depth, tiles) = (&inputs.depth, &inputs.tiles);
         let bricks = active_bricks::brick_count(&self.config.grid);
         let settle = shaders::decode::settle::Bindings { params, weights, readout, confidence, labels, memory, obs, lists, supports: &self.supports };
-        let passes: [(PassId, Vec<&wgpu::Buffer>, BrickWork); 6] = [
+        let wg = params::WORKGROUP_SIZE as usize;
+        let passes: [(PassId, Vec<&wgpu::Buffer>, BrickWork); 7] = [
             (PassId::DecodeSettle, settle.in_order().to_vec(), BrickWork::PreviousList),
             (PassId::ActiveBricksReset, reset::Bindings { params, hits: &self.hits, obs, previous: lists }.in_order().to_vec(), BrickWork::PreviousList),
             (PassId::ActiveBricksTiles, tiles_of_depth::Bindings { params, depth, tiles }.in_order().to_vec(), BrickWork::Threads(tiles.size() as usize / 4)),
             (PassId::ActiveBricksMark, mark::Bindings { params, lists, marks, tiles }.in_order().to_vec(), BrickWork::Threads(bricks)),
             (PassId::ActiveBricksList, list::Bindings { params, lists, marks }.in_order().to_vec(), BrickWork::Threads(bricks)),
+            (PassId::ActiveBricksAllocate, allocate::Bindings { params, lists, marks }.in_order().to_vec(), BrickWork::Threads(wg)),
             (PassId::ActiveBricksFinish, finish::Bindings { lists }.in_order().to_vec(), BrickWork::Threads(1)),
         ];
         passes.into_iter().map(|(id, buffers, work)| (id, ctx.pipeline(id).bind(&ctx.device, &buffers), work)).collect()
@@ -436,7 +453,7 @@ impl GpuMapper {
     }
 
     fn layout(&self, channels: u32, element: Element) -> GridLayout {
-        GridLayout { grid: self.config.grid, channels, element }
+        GridLayout { grid: self.config.grid, channels, voxels: self.config.pool_voxels(), element }
     }
 
     /// The label grid on the GPU (bytes packed four to a u32), for a renderer to draw
@@ -445,7 +462,7 @@ impl GpuMapper {
         (&self.labels, self.layout(1, Element::LabelU8Packed))
     }
 
-    /// Confidence c on the GPU (f32 per voxel; the buffer holds the log-odds of
+    /// Confidence c on the GPU (f32 per voxel id; the buffer holds the log-odds of
     /// `logodds` after its N values).
     pub fn confidence_buffer(&self) -> (&wgpu::Buffer, GridLayout) {
         (&self.confidence, self.layout(1, Element::F32))
@@ -456,79 +473,127 @@ impl GpuMapper {
         (&self.memory, self.layout(self.config.channels(), Element::F32))
     }
 
+    /// The brick pool's slot table on the GPU (`SlotTable::words`: the slot of each
+    /// brick of the grid, then the brick of each slot), as (buffer, first byte): a
+    /// renderer finds voxel ids through it.
+    pub fn slot_table_buffer(&self) -> (&wgpu::Buffer, u64) {
+        (&self.lists, 4 * active_bricks::lists::slot_table(active_bricks::brick_count(&self.config.grid)) as u64)
+    }
+
+    /// The brick pool's table, read back (waits).
+    pub fn read_slots(&self) -> Result<SlotTable> {
+        use active_bricks::lists::*;
+        let (grid, capacity) = (self.config.grid, self.config.pool_bricks());
+        let words: Vec<u32> = read(&self.ctx, "brick lists", &self.lists, words(active_bricks::brick_count(&grid), capacity as usize))?;
+        Ok(slots_from_lists(grid, capacity, &words))
+    }
+
+    /// Upload a table (every brick given a slot on the host: a warm start, a loaded state).
+    fn write_slots(&self, slots: &SlotTable) {
+        use active_bricks::lists::*;
+        let q = &self.ctx.queue;
+        let bricks = active_bricks::brick_count(&self.config.grid);
+        q.write_buffer(&self.lists, 4 * SLOT_COUNT as u64, bytemuck::cast_slice(&[slots.count, slots.refused]));
+        q.write_buffer(&self.lists, 4 * slot_table(bricks) as u64, bytemuck::cast_slice(&slots.words()));
+    }
+
+    /// Labels and the slot table as they are after the last submitted frame, without
+    /// waiting: the table is copied with the labels, as the ids they are stored by.
+    fn start_label_read(&self) -> LabelRead {
+        let bricks = active_bricks::brick_count(&self.config.grid);
+        let size = 4 * label_words(self.config.pool_voxels()) as u64;
+        let table = 4 * active_bricks::lists::words(bricks, self.config.pool_bricks() as usize) as u64;
+        (PendingRead::start(&self.ctx, "labels", &self.labels, size), PendingRead::start(&self.ctx, "brick lists", &self.lists, table))
+    }
+
+    /// Labels in grid order from a finished `start_label_read`.
+    fn finish_label_read(&self, (labels, lists): LabelRead) -> Result<Vec<u8>> {
+        let bytes = labels.wait(&self.ctx)?;
+        let words = lists.wait(&self.ctx)?;
+        let slots = slots_from_lists(self.config.grid, self.config.pool_bricks(), bytemuck::cast_slice(&words));
+        Ok(slots.gather(&bytes, 0, UNOBSERVED))
+    }
+
     /// Labels, one byte per voxel in grid order (see [`Element::LabelU8Packed`]); waits.
     pub fn read_labels(&self) -> Result<Vec<u8>> {
-        let n = self.config.grid.voxel_count();
-        let mut bytes = PendingRead::start(&self.ctx, "labels", &self.labels, 4 * label_words(n) as u64).wait(&self.ctx)?;
-        bytes.truncate(n);
-        Ok(bytes)
+        self.finish_label_read(self.start_label_read())
     }
 
     /// Start reading back the labels after the last submitted frame, without waiting;
     /// [`Self::next_labels`] hands them over in request order. Per-frame evaluation
     /// uses this so the frames in flight keep the GPU busy.
     pub fn request_labels(&mut self) {
-        let size = 4 * label_words(self.config.grid.voxel_count()) as u64;
-        self.label_reads.push_back(PendingRead::start(&self.ctx, "labels", &self.labels, size));
+        let read = self.start_label_read();
+        self.label_reads.push_back(read);
     }
 
     /// The oldest requested labels: None when none are pending, or (with `wait` false)
     /// when the oldest is not on the host yet.
     pub fn next_labels(&mut self, wait: bool) -> Result<Option<Vec<u8>>> {
         let Some(front) = self.label_reads.front_mut() else { return Ok(None) };
-        if !wait && !front.is_ready(&self.ctx)? {
+        if !wait && !(front.0.is_ready(&self.ctx)? && front.1.is_ready(&self.ctx)?) {
             return Ok(None);
         }
-        let mut bytes = self.label_reads.pop_front().expect("non-empty").wait(&self.ctx)?;
-        bytes.truncate(self.config.grid.voxel_count());
-        Ok(Some(bytes))
+        let read = self.label_reads.pop_front().expect("non-empty");
+        self.finish_label_read(read).map(Some)
     }
 
+    /// Confidence c per voxel in grid order.
     pub fn read_confidence(&self) -> Result<Vec<f32>> {
-        read(&self.ctx, "confidence", &self.confidence, self.config.grid.voxel_count())
+        let by_id: Vec<f32> = read(&self.ctx, "confidence", &self.confidence, self.config.pool_voxels())?;
+        Ok(self.read_slots()?.gather(&by_id, 0, 0.0))
     }
 
-    /// Memory h, C x N channel-major.
+    /// Memory h, C x N channel-major, in grid order.
     pub fn read_memory(&self) -> Result<Vec<f32>> {
-        read(&self.ctx, "memory", &self.memory, self.config.grid.voxel_count() * self.config.channels() as usize)
+        Ok(memocc_core::dense_state(&self.config, &self.read_slots()?, &self.read_pooled_state()?).memory)
     }
 
-    /// The whole persistent state, laid out as `memocc_core::CpuMapper::state`.
+    /// The whole persistent state in grid order, as `memocc_core::CpuMapper::state`
+    /// gives it (support left empty).
     pub fn read_state(&self) -> Result<MemoryState> {
-        let n = self.config.grid.voxel_count();
+        Ok(memocc_core::dense_state(&self.config, &self.read_slots()?, &self.read_pooled_state()?))
+    }
+
+    /// The persistent state by voxel id (`memocc_core::brick_slots`), as the twins hold it.
+    pub fn read_pooled_state(&self) -> Result<MemoryState> {
+        let n = self.config.pool_voxels();
+        let c = self.config.channels() as usize;
         let window = self.config.fusion.window_len() as usize;
         // One readback for both: the log-odds follow the confidence in its buffer.
         let mut confidence: Vec<f32> = read(&self.ctx, "confidence and log-odds", &self.confidence, 2 * n)?;
         let aux = confidence.split_off(n);
         Ok(MemoryState {
-            memory: self.read_memory()?,
+            memory: read(&self.ctx, "memory", &self.memory, c * n)?,
             confidence,
             aux,
-            ring: read(&self.ctx, "window ring", &self.ring, window * (self.config.channels() as usize + 1) * n)?,
-            support: read(&self.ctx, "channel supports", &self.supports, support_words(self.config.channels() as usize) * n)?,
+            ring: read(&self.ctx, "window ring", &self.ring, window * (c + 1) * n)?,
+            support: read(&self.ctx, "channel supports", &self.supports, support_words(c) * n)?,
         })
     }
 
-    /// Replace the persistent state (a warm start, or a test's chosen state); labels are
-    /// decoded again at the next frame, the support is derived from the memory. Sizes
-    /// must match `read_state`'s.
+    /// Replace the persistent state (a warm start, or a test's chosen state), given in
+    /// grid order as `read_state` gives it; labels are decoded again at the next frame,
+    /// the support is derived from the memory. Every brick takes a slot (refused when
+    /// the pool cannot hold them all).
     pub fn load_state(&mut self, state: &MemoryState) -> Result<()> {
-        let n = self.config.grid.voxel_count();
-        let c = self.config.channels() as usize;
-        let window = self.config.fusion.window_len() as usize;
-        let sizes = [(state.memory.len(), c * n), (state.confidence.len(), n), (state.aux.len(), n), (state.ring.len(), window * (c + 1) * n)];
-        if sizes.iter().any(|(got, want)| got != want) {
-            return Err(memocc_core::Error::Config(format!("state sizes {sizes:?} (got, expected) do not fit the grid")).into());
+        memocc_core::check_state(&self.config, state)?;
+        let mut slots = self.read_slots()?;
+        if !slots.allocate_all() {
+            return Err(memocc_core::pool_too_small(&self.config, "a state to load").into());
         }
+        let pooled = memocc_core::pooled_state(&self.config, &slots, state);
+        let (n, c) = (self.config.pool_voxels(), self.config.channels() as usize);
         let q = &self.ctx.queue;
-        q.write_buffer(&self.memory, 0, bytemuck::cast_slice(&state.memory));
-        q.write_buffer(&self.confidence, 0, bytemuck::cast_slice(&state.confidence));
-        q.write_buffer(&self.confidence, 4 * n as u64, bytemuck::cast_slice(&state.aux));
-        if window > 0 {
-            q.write_buffer(&self.ring, 0, bytemuck::cast_slice(&state.ring));
+        q.write_buffer(&self.memory, 0, bytemuck::cast_slice(&pooled.memory));
+        q.write_buffer(&self.confidence, 0, bytemuck::cast_slice(&pooled.confidence));
+        q.write_buffer(&self.confidence, 4 * n as u64, bytemuck::cast_slice(&pooled.aux));
+        if !pooled.ring.is_empty() {
+            q.write_buffer(&self.ring, 0, bytemuck::cast_slice(&pooled.ring));
         }
-        let support = derive_support(&state.memory, n, c, self.config.sparse_support());
+        let support = derive_support(&pooled.memory, n, c, self.config.sparse_support());
         q.write_buffer(&self.supports, 0, bytemuck::cast_slice(&support));
+        self.write_slots(&slots);
         self.state_replaced = true;
         Ok(())
     }
@@ -536,12 +601,14 @@ impl GpuMapper {
     /// The per-frame buffers of the last frame, laid out as `CpuMapper::intermediates`
     /// (for parity tests and debugging).
     pub fn read_intermediates(&self) -> Result<Intermediates> {
-        let n = self.config.grid.voxel_count();
+        let n = self.config.pool_voxels();
         let c = self.config.channels() as usize;
         let h = self.config.weights.padded_hidden();
         let gated = self.config.fusion.uses_gates();
         let ray = self.config.lift == LiftMode::Ray;
+        let (bricks, slots) = self.read_lists()?;
         Ok(Intermediates {
+            slots,
             surface: if self.geometry.is_some() { read(&self.ctx, "surface marks", &self.surface, n)? } else { Vec::new() },
             hits: read(&self.ctx, "hits", &self.hits, if ray { 0 } else { (c + 1) * n })?,
             obs: read(&self.ctx, "observation", &self.obs, (c + 2) * n)?,
@@ -549,23 +616,36 @@ impl GpuMapper {
             hidden: read(&self.ctx, "gate hidden units", &self.hidden, if gated { 2 * h * n } else { 0 })?,
             gates: read(&self.ctx, "gates", &self.gates, if gated { 2 * n } else { 0 })?,
             readout: read(&self.ctx, "readout", &self.readout, c * n)?,
-            bricks: self.read_bricks()?,
+            bricks,
         })
     }
 
-    /// The last frame's brick lists, each sorted (the GPU appends in any order).
-    fn read_bricks(&self) -> Result<ActiveBricks> {
+    /// The last frame's brick lists, each sorted (the GPU appends in any order), and the
+    /// slot table.
+    fn read_lists(&self) -> Result<(ActiveBricks, SlotTable)> {
         use active_bricks::lists::*;
-        let bricks = active_bricks::brick_count(&self.config.grid);
-        let words: Vec<u32> = read(&self.ctx, "brick lists", &self.lists, words(bricks))?;
+        let (grid, capacity) = (self.config.grid, self.config.pool_bricks());
+        let bricks = active_bricks::brick_count(&grid);
+        let words: Vec<u32> = read(&self.ctx, "brick lists", &self.lists, words(bricks, capacity as usize))?;
         let list = |from: usize, count: u32| {
             let mut list = words[from..from + count as usize].to_vec();
             list.sort_unstable();
             list
         };
         let header = HEADER as usize;
-        Ok(ActiveBricks { active: list(header, words[ACTIVE_COUNT as usize]), dilated: list(header + bricks, words[DILATED_COUNT as usize]) })
+        let lists = ActiveBricks { active: list(header, words[ACTIVE_COUNT as usize]), dilated: list(header + bricks, words[DILATED_COUNT as usize]) };
+        Ok((lists, slots_from_lists(grid, capacity, &words)))
     }
+}
+
+/// A pending readback of the labels and of the lists buffer (for its slot table).
+type LabelRead = (PendingRead, PendingRead);
+
+/// The slot table in the words of a lists buffer.
+fn slots_from_lists(grid: GridSpec, capacity: u32, lists: &[u32]) -> SlotTable {
+    use active_bricks::lists::*;
+    let from = slot_table(active_bricks::brick_count(&grid));
+    SlotTable::from_words(grid, capacity, &lists[from..], lists[SLOT_COUNT as usize], lists[REFUSED as usize])
 }
 
 impl std::fmt::Debug for GpuMapper {

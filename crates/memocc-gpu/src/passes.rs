@@ -28,6 +28,7 @@ pub enum PassId {
     ActiveBricksTiles,
     ActiveBricksMark,
     ActiveBricksList,
+    ActiveBricksAllocate,
     ActiveBricksFinish,
     Splat,
     Lift,
@@ -76,6 +77,8 @@ pub enum Threads {
     TableEntries,
     /// A single invocation.
     Single,
+    /// A single workgroup.
+    Workgroup,
 }
 
 /// One compute pass.
@@ -118,6 +121,7 @@ pub const PASSES: &[PassDef] = &[
     pass!(ActiveBricksTiles, "active_bricks.tiles_of_depth", active_bricks::tiles_of_depth, Given, memocc_core::cpu::active_bricks::depth_tiles),
     pass!(ActiveBricksMark, "active_bricks.mark", active_bricks::mark, GridBricks, memocc_core::cpu::active_bricks::maybe_seen),
     pass!(ActiveBricksList, "active_bricks.list", active_bricks::list, GridBricks, memocc_core::cpu::active_bricks::active_bricks),
+    pass!(ActiveBricksAllocate, "active_bricks.allocate", active_bricks::allocate, Workgroup, memocc_core::brick_slots::SlotTable),
     pass!(ActiveBricksFinish, "active_bricks.finish", active_bricks::finish, Single, memocc_core::cpu::active_bricks::lists),
     pass!(Splat, "splat", splat::main, Pixels, memocc_core::cpu::splat::splat),
     pass!(Lift, "lift", lift::main, ActiveVoxels, memocc_core::cpu::lift::lift),

@@ -455,10 +455,11 @@ impl GpuTsdf {
     }
 
     /// Record `tsdf_surface` over the last frame's active bricks: marks in `surface` (one
-    /// u32 per voxel of the grid in `pass_params`, cleared here first) where the zero
-    /// level set crosses a semantic voxel. Dispatched from the integration's indirect
-    /// counts, so it follows the last `integrate` with no readback.
-    pub fn record_surface(&self, encoder: &mut wgpu::CommandEncoder, pass_params: &wgpu::Buffer, surface: &wgpu::Buffer, timestamps: Option<wgpu::ComputePassTimestampWrites>) {
+    /// u32 per semantic voxel id of `pass_params`' pool, cleared here first; `lists`
+    /// holds the pool's slot table) where the zero level set crosses a semantic voxel.
+    /// Dispatched from the integration's indirect counts, so it follows the last
+    /// `integrate` with no readback.
+    pub fn record_surface(&self, encoder: &mut wgpu::CommandEncoder, pass_params: &wgpu::Buffer, lists: &wgpu::Buffer, surface: &wgpu::Buffer, timestamps: Option<wgpu::ComputePassTimestampWrites>) {
         let ctx = &self.ctx;
         let pipeline = ctx.pipeline(PassId::TsdfSurface);
         let bindings = shaders::tsdf_surface::main::Bindings {
@@ -471,6 +472,7 @@ impl GpuTsdf {
             tsdf: &self.layers.tsdf,
             weight: &self.layers.weight,
             surface,
+            lists,
         };
         let group = pipeline.bind(&ctx.device, &bindings.in_order());
         encoder.clear_buffer(surface, 0, None);

@@ -36,7 +36,7 @@ pub struct ResampleParams {
     pub scale: [f32; 4],
     /// x: 1 when the voxel planes are brick-major ([`Self::brick_major`]), 0 for C-order;
     /// unused x 3.
-    pub layout: [u32; 4],
+    pub order: [u32; 4],
 }
 
 impl ResampleParams {
@@ -53,7 +53,7 @@ impl ResampleParams {
                 coarse[2] as f32 / fine[2] as f32,
                 1.0,
             ],
-            layout: [0; 4],
+            order: [0; 4],
         }
     }
 
@@ -64,7 +64,7 @@ impl ResampleParams {
     pub fn brick_major(mut self) -> ResampleParams {
         let bricks: u32 = [0, 1, 2].map(|a| self.fine[a].div_ceil(BRICK_SIDE)).iter().product();
         self.fine[3] = bricks * BRICK_VOXELS as u32;
-        self.layout[0] = 1;
+        self.order[0] = 1;
         self
     }
 
@@ -72,7 +72,7 @@ impl ResampleParams {
     #[inline]
     pub fn fine_index(&self, [x, y, z]: [u32; 3]) -> usize {
         let [_, ny, nz, _] = self.fine;
-        if self.layout[0] == 0 {
+        if self.order[0] == 0 {
             return ((x * ny + y) * nz + z) as usize;
         }
         let (nby, nbz) = (ny.div_ceil(BRICK_SIDE), nz.div_ceil(BRICK_SIDE));
@@ -86,7 +86,7 @@ impl ResampleParams {
     pub fn fine_coords(&self, voxel: usize) -> Option<[u32; 3]> {
         let [nx, ny, nz, _] = self.fine;
         let v = voxel as u32;
-        if self.layout[0] == 0 {
+        if self.order[0] == 0 {
             return Some([v / (ny * nz), (v / nz) % ny, v % nz]);
         }
         let (nby, nbz) = (ny.div_ceil(BRICK_SIDE), nz.div_ceil(BRICK_SIDE));
