@@ -164,9 +164,9 @@ fn compare_builds_each_gpu_pipeline_once_over_modes_and_scenes() {
     ok(&["compare", dir.join("scenes.txt").to_str().unwrap(), "--backend", "gpu", "--out", out.to_str().unwrap()]);
     let tables = json(&out.with_extension("json"));
     assert_eq!(tables["tables"][0]["rows"].as_array().unwrap().len(), 10, "the default compares ten modes");
-    // active_bricks' reset, tiles_of_depth, mark, list and finish, decode.settle, splat, lift,
+    // active_bricks' reset, tiles_of_depth, mark, list, allocate and finish, decode.settle, splat, lift,
     // gates.hidden, gates.conv, fuse, decode; with the TSDF geometry tsdf_allocate, its
     // finish and rebuild_coords (the pool grows), tsdf_integrate and tsdf_surface.
-    assert_eq!(tables["pipelines_built"], 17, "each per-frame pass built once: {tables}");
+    assert_eq!(tables["pipelines_built"], 18, "each per-frame pass built once: {tables}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

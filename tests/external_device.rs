@@ -35,12 +35,43 @@ fn mapper_runs_on_a_device_the_host_created() {
         reference.integrate(&frame).unwrap();
     }
 
-    // The host copies the accessor's buffer with its own encoder and maps it.
+    // The host copies the accessor's buffers with its own encoder and maps them: the
+    // labels by voxel id, and the brick pool's slot table that gives the ids.
     let (labels, layout) = mapper.labels_buffer();
     assert_eq!((layout.grid, layout.channels, layout.element), (Room::grid(), 1, Element::LabelU8Packed));
-    // One byte per voxel, four to a u32 word.
-    let size = layout.grid.voxel_count().div_ceil(4) as u64 * 4;
+    // One byte per voxel id, four to a u32 word.
+    let size = layout.voxels.div_ceil(4) as u64 * 4;
     assert_eq!(labels.size(), size);
+    let host_view = host_read(&device, &queue, labels, 0, size);
+    let (lists, table_start) = mapper.slot_table_buffer();
+    let g = layout.grid;
+    let nb = g.dims.map(|d| d.div_ceil(8));
+    let table = host_read(&device, &queue, lists, table_start, 4 * (nb[0] * nb[1] * nb[2]) as u64);
+
+    // Voxel (x, y, z): slot of its brick, id slot * 512 + (lx * 8 + ly) * 8 + lz; id i is
+    // byte i % 4 of word i / 4, least significant first; no slot: never observed.
+    let mut host_labels = vec![0u8; g.voxel_count()];
+    for x in 0..g.dims[0] {
+        for y in 0..g.dims[1] {
+            for z in 0..g.dims[2] {
+                let slot = table[(((x / 8) * nb[1] + y / 8) * nb[2] + z / 8) as usize];
+                let id = (slot as usize) * 512 + (((x % 8) * 8 + y % 8) * 8 + z % 8) as usize;
+                host_labels[g.voxel_index(x, y, z)] = if slot == u32::MAX { 255 } else { (host_view[id / 4] >> (8 * (id % 4))) as u8 };
+            }
+        }
+    }
+    assert!(table.contains(&u32::MAX) || table.iter().all(|&s| (s as usize) < layout.voxels / 512), "slots index the pool");
+    assert_eq!(host_labels, mapper.read_labels().unwrap(), "accessor buffer and read_labels disagree");
+    let same = host_labels.iter().zip(reference.read_labels()).filter(|(a, b)| **a == *b).count();
+    assert!(same as f64 >= 0.999 * host_labels.len() as f64, "GPU on the host's device vs CPU: {same} of {} agree", host_labels.len());
+    assert!(host_labels.iter().any(|&l| (1..=ROOM_CLASSES as u8).contains(&l)), "the map must hold some classes");
+    let (confidence, layout) = mapper.confidence_buffer();
+    // N f32 from the start of the buffer (the log-odds of `logodds` follow them).
+    assert!(confidence.size() >= layout.voxels as u64 * 4 && layout.element == Element::F32);
+}
+
+/// `size` bytes of `buffer` from `offset`, copied and mapped by the host's own calls.
+fn host_read(device: &wgpu::Device, queue: &wgpu::Queue, buffer: &wgpu::Buffer, offset: u64, size: u64) -> Vec<u32> {
     let staging = device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("host staging"),
         size,
@@ -48,19 +79,10 @@ fn mapper_runs_on_a_device_the_host_created() {
         mapped_at_creation: false,
     });
     let mut encoder = device.create_command_encoder(&Default::default());
-    encoder.copy_buffer_to_buffer(labels, 0, &staging, 0, size);
+    encoder.copy_buffer_to_buffer(buffer, offset, &staging, 0, size);
     queue.submit([encoder.finish()]);
     staging.slice(..).map_async(wgpu::MapMode::Read, |r| r.unwrap());
     device.poll(wgpu::PollType::wait_indefinitely()).unwrap();
-    let host_view: Vec<u32> = bytemuck::cast_slice(&staging.slice(..).get_mapped_range().unwrap()).to_vec();
-
-    // Voxel i is byte i % 4 of word i / 4, least significant first.
-    let host_labels: Vec<u8> = (0..layout.grid.voxel_count()).map(|i| (host_view[i / 4] >> (8 * (i % 4))) as u8).collect();
-    assert_eq!(host_labels, mapper.read_labels().unwrap(), "accessor buffer and read_labels disagree");
-    let same = host_labels.iter().zip(reference.read_labels()).filter(|(a, b)| **a == *b).count();
-    assert!(same as f64 >= 0.999 * host_labels.len() as f64, "GPU on the host's device vs CPU: {same} of {} agree", host_labels.len());
-    assert!(host_labels.iter().any(|&l| (1..=ROOM_CLASSES as u8).contains(&l)), "the map must hold some classes");
-    let (confidence, layout) = mapper.confidence_buffer();
-    // N f32 from the start of the buffer (the log-odds of `logodds` follow them).
-    assert!(confidence.size() >= layout.grid.voxel_count() as u64 * 4 && layout.element == Element::F32);
+    let words = bytemuck::cast_slice(&staging.slice(..).get_mapped_range().unwrap()).to_vec();
+    words
 }

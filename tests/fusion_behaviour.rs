@@ -90,7 +90,7 @@ fn unseen_voxels_keep_memory_and_confidence() {
             let mut seen = vec![false; n];
             for _ in 0..10 {
                 mapper.integrate(&render(&room, corner, &noisy(), &mut rng)).unwrap();
-                let obs = mapper.read_intermediates().unwrap().obs;
+                let obs = mapper.read_intermediates().unwrap().in_grid_order().obs;
                 for (i, s) in seen.iter_mut().enumerate() {
                     *s |= obs[C * n + i] > 0.0;
                 }
@@ -120,7 +120,7 @@ fn each_frame(fusion: FusionMode, frames: usize, mut check: impl FnMut(&str, usi
             let before = Snapshot { state: mapper.read_state().unwrap(), labels: mapper.read_labels().unwrap() };
             mapper.integrate(&render(&room, pose, &noisy(), &mut rng)).unwrap();
             let after = Snapshot { state: mapper.read_state().unwrap(), labels: mapper.read_labels().unwrap() };
-            let inter = mapper.read_intermediates().unwrap();
+            let inter = mapper.read_intermediates().unwrap().in_grid_order();
             check(mapper.backend(), t, &inter.dense_obs(C), &before, &after, &inter);
         }
     }
@@ -232,7 +232,7 @@ fn mean_caps_its_weight_at_c_max() {
         for (t, pose) in orbit(8).into_iter().enumerate() {
             let before = mapper.read_state().unwrap();
             mapper.integrate(&render(&room, pose, &noisy(), &mut rng)).unwrap();
-            let (after, obs) = (mapper.read_state().unwrap(), mapper.read_intermediates().unwrap().dense_obs(C));
+            let (after, obs) = (mapper.read_state().unwrap(), mapper.read_intermediates().unwrap().in_grid_order().dense_obs(C));
             for i in 0..N {
                 let v = obs[C * N + i];
                 let alpha = 1.0 / (before.confidence[i] + 1.0);

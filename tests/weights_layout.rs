@@ -57,7 +57,7 @@ fn first_layer_reads_x_v_h_rho_in_that_order() {
     for mut mapper in both_mappers(&mapper_config(gate.clone())) {
         mapper.load_state(state.clone()).unwrap();
         mapper.integrate(&frame).unwrap();
-        let inter = mapper.read_intermediates().unwrap();
+        let inter = mapper.read_intermediates().unwrap().in_grid_order();
         let obs = inter.dense_obs(C); // x where lift wrote it, zero elsewhere
         let (mut surfaces, mut computed) = (0, 0);
         for voxel in 0..n {
@@ -107,7 +107,7 @@ fn kernel_axes_are_grid_x_y_z() {
     for mut mapper in both_mappers(&mapper_config(gate)) {
         mapper.load_state(state.clone()).unwrap();
         mapper.integrate(&frame).unwrap();
-        let inter = mapper.read_intermediates().unwrap();
+        let inter = mapper.read_intermediates().unwrap().in_grid_order();
         let obs = inter.dense_obs(C); // x where lift wrote it, zero elsewhere
         let mut checked = 0;
         for i in 0..n {

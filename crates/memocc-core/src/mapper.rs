@@ -45,6 +45,28 @@ pub struct Intermediates {
 }
 
 impl Intermediates {
+    /// The same buffers in grid order (`GridSpec::voxel_index`, N = the grid's voxels),
+    /// zero where no brick slot holds a voxel; `slots` and `bricks` as they are.
+    pub fn in_grid_order(&self) -> Intermediates {
+        let slots = &self.slots;
+        let n = slots.voxels();
+        let planes = |buffer: &[f32]| slots.gather_planes(buffer, buffer.len() / n, 0.0);
+        let words = |buffer: &[u32]| slots.gather_planes(buffer, buffer.len() / n, 0);
+        // Hidden units are vec4 groups per voxel.
+        let groups: Vec<[f32; 4]> = self.hidden.chunks_exact(4).map(|g| [g[0], g[1], g[2], g[3]]).collect();
+        Intermediates {
+            slots: self.slots.clone(),
+            bricks: self.bricks.clone(),
+            surface: words(&self.surface),
+            hits: words(&self.hits),
+            obs: planes(&self.obs),
+            xsupport: words(&self.xsupport),
+            hidden: slots.gather_planes(&groups, groups.len() / n, [0.0; 4]).into_iter().flatten().collect(),
+            gates: planes(&self.gates),
+            readout: planes(&self.readout),
+        }
+    }
+
     /// `obs` as the full loops would read it, (C + 2) x N for C `channels`: x on its
     /// support where the frame sees the voxel and zero elsewhere, v, and w where seen
     /// (lift leaves the rest as an earlier frame wrote it).

@@ -474,7 +474,7 @@ fn packed_layout() {
     assert_eq!(p.iter().filter(|v| **v != 0.0).count(), 6);
 
     let w = random_weights(5, 3, 4, 20);
-    let (c, h) = (5, 3);
+    let c = 5;
     let stride = w.gate_stride();
     assert_eq!((w.padded_hidden(), stride), (4, 12 * 4 + 4 + 27 * 4 + 4));
     let p = w.packed();
