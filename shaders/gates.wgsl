@@ -25,10 +25,36 @@ fn rho(voxel: u32) -> f32 {
     return clamp(confidence[voxel] / params.memory.x, 0.0, 1.0);
 }
 
+// The slots of the 3x3x3 bricks around this workgroup's brick, loaded once by the first
+// 27 invocations (a workgroup lies in one brick: BRICK_VOXELS is a multiple of WG), so
+// a neighbour's id costs no table lookup (the twin: memocc_core::brick_slots::Halo).
+var<workgroup> near_slots: array<u32, 27>;
+
+// Before any invocation returns: the barrier needs them all.
+fn load_near_slots(list_start: u32, count: u32, t: u32, local: u32) {
+    let a = t / BRICK_VOXELS;
+    if (local < 27u && a < count) {
+        let n = unpack_brick(lists[list_start + a]) + vec3<u32>(local / 9u, (local / 3u) % 3u, local % 3u) - vec3<u32>(1u);
+        var slot = NO_SLOT;
+        if (all(n < brick_dims())) {
+            slot = lists[slot_table_start() + brick_index(n)];
+        }
+        near_slots[local] = slot;
+    }
+    workgroupBarrier();
+}
+
+// The id of the voxel at `at` (in the grid, at most one voxel beyond the brick whose
+// first voxel is `origin`), NO_VOXEL where its brick has no slot.
+fn near_voxel(at: vec3<u32>, origin: vec3<u32>) -> u32 {
+    let side = (at + vec3<u32>(8u) - origin) / 8u;
+    return voxel_id(at, near_slots[side.x * 9u + side.y * 3u + side.z]);
+}
+
 // Whether the frame sees the voxel or one of its 26 neighbours: only those hidden units
 // are read (conv skips unseen voxels, and a seen voxel reads its 3x3x3 neighbourhood),
 // and only those are written; the others keep what an earlier frame left, as in the twin.
-fn near_seen(at: vec3<u32>) -> bool {
+fn near_seen(at: vec3<u32>, origin: vec3<u32>) -> bool {
     let n = voxel_count();
     let v = channel_count() * n;
     let dims = params.grid_dims.xyz;
@@ -38,7 +64,7 @@ fn near_seen(at: vec3<u32>) -> bool {
             for (var kw = 0u; kw < 3u; kw++) {
                 let nb = at + vec3<u32>(kd, kh, kw) - vec3<u32>(1u);
                 if (all(nb < dims)) {
-                    let id = voxel_id(nb, lists[slot_entry(nb)]);
+                    let id = near_voxel(nb, origin);
                     seen = seen || (id != NO_VOXEL && obs[v + id] != 0.0);
                 }
             }
@@ -98,12 +124,13 @@ fn store_group(g: u32, q: u32, voxel: u32, units: vec4<f32>) {
 fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
           @builtin(local_invocation_index) local: u32) {
     let t = thread_index(wg, num_wg, local);
+    load_near_slots(dilated_list_start(), lists[LISTS_DILATED_COUNT], t, local);
     if (t / BRICK_VOXELS >= lists[LISTS_DILATED_COUNT]) {
         return;
     }
     let entry = lists[dilated_list_start() + t / BRICK_VOXELS];
-    let voxel = brick_voxel(entry, lists[entry_slot_entry(entry)], t % BRICK_VOXELS);
-    if (voxel == NO_VOXEL || !near_seen(brick_cell(entry, t % BRICK_VOXELS))) {
+    let voxel = brick_voxel(entry, near_slots[13], t % BRICK_VOXELS);
+    if (voxel == NO_VOXEL || !near_seen(brick_cell(entry, t % BRICK_VOXELS), brick_cell(entry, 0u))) {
         return;
     }
     let n = voxel_count();
@@ -150,7 +177,7 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
 
 // The 3x3x3 layer of gate g: PyTorch cross-correlation, zero padding (also where a
 // neighbour's brick has no slot), (kd, kh, kw) = (x, y, z).
-fn conv_at(g: u32, at: vec3<u32>) -> f32 {
+fn conv_at(g: u32, at: vec3<u32>, origin: vec3<u32>) -> f32 {
     let n = voxel_count();
     let groups = hidden_groups();
     // w2 is the block after w1 and b1; b2 the vec4 after it.
@@ -162,7 +189,7 @@ fn conv_at(g: u32, at: vec3<u32>) -> f32 {
             for (var kw = 0u; kw < 3u; kw++) {
                 // u32 wrap-around turns "-1" into a huge index that fails the bound.
                 let nb = at + vec3<u32>(kd, kh, kw) - vec3<u32>(1u);
-                let id = select(NO_VOXEL, voxel_id(nb, lists[slot_entry(nb)]), all(nb < dims));
+                let id = select(NO_VOXEL, near_voxel(nb, origin), all(nb < dims));
                 if (id != NO_VOXEL) {
                     let tap = (kd * 3u + kh) * 3u + kw;
                     let units = g * groups * n + id;
@@ -181,24 +208,26 @@ fn conv_at(g: u32, at: vec3<u32>) -> f32 {
 fn conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
     let t = thread_index(wg, num_wg, local);
+    load_near_slots(LISTS_HEADER, lists[LISTS_ACTIVE_COUNT], t, local);
     if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
         return;
     }
     let entry = lists[LISTS_HEADER + t / BRICK_VOXELS];
-    let voxel = brick_voxel(entry, lists[entry_slot_entry(entry)], t % BRICK_VOXELS);
+    let voxel = brick_voxel(entry, near_slots[13], t % BRICK_VOXELS);
     if (voxel == NO_VOXEL) {
         return;
     }
     let at = brick_cell(entry, t % BRICK_VOXELS);
+    let origin = brick_cell(entry, 0u);
     let n = voxel_count();
     let v = obs[channel_count() * n + voxel];
     if (v == 0.0) {
         return;
     }
-    let alpha = sigmoid(conv_at(0u, at)) * v;
+    let alpha = sigmoid(conv_at(0u, at, origin)) * v;
     var beta = params.depth.w * v;
     if (params.channels.w != MODE_FIXED_BETA) {
-        beta = sigmoid(conv_at(1u, at)) * v;
+        beta = sigmoid(conv_at(1u, at, origin)) * v;
     }
     gates[voxel] = alpha;
     gates[n + voxel] = beta;

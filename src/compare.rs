@@ -93,7 +93,7 @@ pub fn run(args: Args) -> Result<()> {
             let masked = truth.masked(None);
             for row in rows.iter_mut() {
                 config.fusion = row.fusion;
-                let rule = crate::engine::GeometryArgs { geometry: row.geometry.clone(), tsdf_voxel: None };
+                let rule = crate::engine::GeometryArgs { geometry: row.geometry.clone(), tsdf_voxel: None, pool_bricks: None };
                 rule.apply(&mut config)?;
                 let mut mapper = backend.mapper(&config)?;
                 let mut continuous = ContinuousEval::new(classes.classes(), truth.dense.clone());

@@ -47,6 +47,11 @@ pub struct GeometryArgs {
     /// four TSDF voxels).
     #[arg(long)]
     pub tsdf_voxel: Option<f32>,
+    /// Brick slots (8^3 voxels each) of the semantic layers; bricks no frame sees take
+    /// none. Default: every brick of the grid when each per-voxel buffer then fits 128 MiB
+    /// (WebGPU's default binding limit), else as many as fit.
+    #[arg(long)]
+    pub pool_bricks: Option<u32>,
 }
 
 impl GeometryArgs {
@@ -54,6 +59,7 @@ impl GeometryArgs {
     /// ray lift and project-vote take no surfaces, so they keep `hits` whatever is asked.
     pub fn apply(&self, config: &mut MapperConfig) -> Result<()> {
         config.geometry = geometry(&self.geometry, self.tsdf_voxel, config.grid.voxel)?;
+        config.pool_bricks = self.pool_bricks;
         if config.lift == memocc_core::LiftMode::Ray || config.fusion == memocc_core::FusionMode::ProjectVote {
             config.geometry = Geometry::Hits;
         }
@@ -80,6 +86,17 @@ pub struct MapResult {
     pub elapsed: std::time::Duration,
 }
 
+/// Say on stderr when the brick pool was full: the map then lacks what those bricks saw.
+pub fn warn_if_pool_full(pool: &memocc_core::brick_slots::SlotTable, what: &str) {
+    if pool.refused > 0 {
+        eprintln!(
+            "warning: {what}: the semantic brick pool ({} slots) was full; {} brick observations were dropped (raise --pool-bricks)",
+            pool.capacity(),
+            pool.refused
+        );
+    }
+}
+
 /// Fuse already decoded frames in order (decode once, fuse many: the demo and compare).
 pub fn map_frames(backend: &Backend, config: &MapperConfig, frames: &[Frame], mut tick: impl FnMut()) -> Result<MapResult> {
     let start = std::time::Instant::now();
@@ -92,6 +109,7 @@ pub fn map_frames(backend: &Backend, config: &MapperConfig, frames: &[Frame], mu
         tick();
     }
     let (labels, confidence) = (mapper.read_labels()?, mapper.read_confidence()?);
+    warn_if_pool_full(&mapper.brick_pool()?, "map");
     Ok(MapResult { labels, confidence, fused: frames.len() - skipped.len(), skipped, elapsed: start.elapsed() })
 }
 

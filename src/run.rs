@@ -236,6 +236,8 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     let fused = frames.fused();
     let finish_start = Instant::now();
     let (labels, confidence) = (mapper.read_labels()?, mapper.read_confidence()?);
+    let pool = mapper.brick_pool()?;
+    crate::engine::warn_if_pool_full(&pool, &scene.display().to_string());
     let finishing = finish_start.elapsed();
     let map_seconds = start.elapsed();
 
@@ -272,6 +274,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         geometry: config.geometry.name().to_string(),
         labels: labelling.description,
         grid: config.grid.into(),
+        brick_pool: (&pool).into(),
         seconds: Seconds {
             waiting_for_frames: waited.as_secs_f64(),
             fusing: fusing.as_secs_f64(),

@@ -21,6 +21,8 @@ pub struct RunSummary {
     pub geometry: String,
     pub labels: String,
     pub grid: GridBounds,
+    /// The semantic layers' brick pool after the run.
+    pub brick_pool: BrickPool,
     pub seconds: Seconds,
     pub frames_per_second: f64,
     /// None: the scene has no ground truth on the grid mapped.
@@ -28,6 +30,24 @@ pub struct RunSummary {
     /// None: run without --bank.
     pub bank: Option<BankSummary>,
     pub outputs: Vec<PathBuf>,
+}
+
+#[derive(Serialize)]
+pub struct BrickPool {
+    /// Slots of 8^3 voxels (`--pool-bricks`).
+    pub slots: u32,
+    /// Slots taken by bricks some frame saw.
+    pub used: u32,
+    /// Bricks the grid has.
+    pub grid_bricks: usize,
+    /// Brick observations dropped because the pool was full (summed over frames).
+    pub refused: u32,
+}
+
+impl From<&memocc_core::brick_slots::SlotTable> for BrickPool {
+    fn from(t: &memocc_core::brick_slots::SlotTable) -> Self {
+        BrickPool { slots: t.capacity(), used: t.count, grid_bricks: t.slot_of.len(), refused: t.refused }
+    }
 }
 
 #[derive(Serialize)]

@@ -175,6 +175,28 @@ fn bad_frames_are_skipped_and_counted_or_stop_a_strict_run() {
 }
 
 #[test]
+fn a_full_brick_pool_is_counted_in_the_summary_and_said_on_stderr() {
+    let (scene, _) = scannet_fixture("scene0030_00", 4);
+    let grid = "--grid=-2,-2,-0.2,0.2,20,20,12"; // 3 x 3 x 2 bricks
+    let out = scene.join("out");
+    let summary = run_ok(&scene, &out, &[grid, "--no-labels"]);
+    let pool = &summary["brick_pool"];
+    assert_eq!((pool["slots"].as_u64(), pool["grid_bricks"].as_u64(), pool["refused"].as_u64()), (Some(18), Some(18), Some(0)), "{pool}");
+    assert!(pool["used"].as_u64().unwrap() > 0);
+    let args = ["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--backend", "cpu", grid, "--no-labels", "--pool-bricks", "3"];
+    let o = memocc(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("brick pool (3 slots) was full") && stderr.contains("--pool-bricks"), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["brick_pool"]["used"], 3);
+    assert!(summary["brick_pool"]["refused"].as_u64().unwrap() > 0);
+    let err = run_err(&scene, &out, &[grid, "--no-labels", "--pool-bricks", "19"]);
+    assert!(err.contains("a pool of 19 brick slots: expected 1..=18"), "{err}");
+    std::fs::remove_dir_all(&scene).unwrap();
+}
+
+#[test]
 fn bad_folders_and_labels_are_refused_with_the_file_named() {
     let empty = temp("empty");
     let err = run_err(&empty, &empty.join("out"), &[]);

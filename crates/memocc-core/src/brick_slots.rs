@@ -30,9 +30,14 @@ use crate::bricks::{local_coords, BRICK_SIDE, BRICK_VOXELS, NO_SLOT};
 use crate::cpu::active_bricks::{brick_count, brick_dims, pack_brick, unpack_brick};
 use crate::GridSpec;
 
+/// An id that names no voxel (`NO_VOXEL` in prelude.wgsl).
+pub const NO_VOXEL: u32 = u32::MAX;
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct SlotTable {
     grid: GridSpec,
+    /// Bricks per axis of the grid.
+    bricks: [u32; 3],
     /// Per brick of the grid: its slot, or NO_SLOT.
     pub slot_of: Vec<u32>,
     /// Per slot: its brick as a packed entry (only the first `count` are set).
@@ -45,7 +50,7 @@ pub struct SlotTable {
 
 impl SlotTable {
     pub fn new(grid: GridSpec, capacity: u32) -> Self {
-        SlotTable { grid, slot_of: vec![NO_SLOT; brick_count(&grid)], brick_of: vec![0; capacity as usize], count: 0, refused: 0 }
+        SlotTable { grid, bricks: brick_dims(&grid), slot_of: vec![NO_SLOT; brick_count(&grid)], brick_of: vec![0; capacity as usize], count: 0, refused: 0 }
     }
 
     pub fn grid(&self) -> &GridSpec {
@@ -61,8 +66,9 @@ impl SlotTable {
         self.brick_of.len() * BRICK_VOXELS
     }
 
+    #[inline]
     fn brick_index(&self, b: [u32; 3]) -> usize {
-        let nb = brick_dims(&self.grid);
+        let nb = self.bricks;
         ((b[0] * nb[1] + b[1]) * nb[2] + b[2]) as usize
     }
 
@@ -94,6 +100,23 @@ impl SlotTable {
             let c = [BRICK_SIDE * b[0] + lc[0], BRICK_SIDE * b[1] + lc[1], BRICK_SIDE * b[2] + lc[2]];
             (c[0] < self.grid.dims[0] && c[1] < self.grid.dims[1] && c[2] < self.grid.dims[2]).then_some((slot as usize * BRICK_VOXELS + l, c))
         })
+    }
+
+    /// The ids of brick `entry`'s voxels and of the voxels one step around it (a
+    /// 10^3 block), for the 3x3x3 walks of the gates: one table lookup per voxel of the
+    /// block instead of 27 per voxel of the brick. gates.wgsl keeps the 27 slots around
+    /// the brick in workgroup memory instead (`near_slots`); both give the same ids.
+    pub fn halo(&self, entry: u32) -> Halo {
+        let first = unpack_brick(entry).map(|x| BRICK_SIDE * x);
+        let mut ids = [NO_VOXEL; HALO * HALO * HALO];
+        for (i, id) in ids.iter_mut().enumerate() {
+            let h = [i / (HALO * HALO), (i / HALO) % HALO, i % HALO];
+            let c = [0, 1, 2].map(|a| (first[a] + h[a] as u32).wrapping_sub(1));
+            if (0..3).all(|a| c[a] < self.grid.dims[a]) {
+                *id = self.voxel(c).map_or(NO_VOXEL, |v| v as u32);
+            }
+        }
+        Halo { first, ids }
     }
 
     /// The voxels of every allocated brick inside the grid, slot after slot.
@@ -176,7 +199,32 @@ impl SlotTable {
     /// The table from those words and the header's counts (a GPU readback).
     pub fn from_words(grid: GridSpec, capacity: u32, words: &[u32], count: u32, refused: u32) -> Self {
         let bricks = brick_count(&grid);
-        SlotTable { grid, slot_of: words[..bricks].to_vec(), brick_of: words[bricks..bricks + capacity as usize].to_vec(), count, refused }
+        SlotTable { grid, bricks: brick_dims(&grid), slot_of: words[..bricks].to_vec(), brick_of: words[bricks..bricks + capacity as usize].to_vec(), count, refused }
+    }
+}
+
+/// Voxels per axis of a [`Halo`]: a brick and one voxel on each side.
+const HALO: usize = BRICK_SIDE as usize + 2;
+
+/// The voxel ids of one brick and its one-voxel border ([`SlotTable::halo`]).
+pub struct Halo {
+    /// The brick's first voxel.
+    first: [u32; 3],
+    /// NO_VOXEL past the grid or where a brick has no slot.
+    ids: [u32; HALO * HALO * HALO],
+}
+
+impl Halo {
+    /// The id of the voxel at `c` (at most one voxel beyond the brick, wrapped below 0:
+    /// then past the grid), None past the grid or where its brick has no slot.
+    #[inline]
+    pub fn voxel(&self, c: [u32; 3]) -> Option<usize> {
+        let h = [0, 1, 2].map(|a| (c[a] + 1).wrapping_sub(self.first[a]) as usize);
+        if h.iter().any(|&x| x >= HALO) {
+            return None;
+        }
+        let id = self.ids[(h[0] * HALO + h[1]) * HALO + h[2]];
+        (id != NO_VOXEL).then_some(id as usize)
     }
 }
 
@@ -219,6 +267,31 @@ mod tests {
         }
         assert_eq!(dense[grid.voxel_index(8, 8, 0)], u32::MAX);
         assert_eq!(SlotTable::from_words(grid, 3, &t.words(), t.count, t.refused), t);
+    }
+
+    #[test]
+    fn a_halo_gives_the_ids_the_table_gives_around_its_brick() {
+        let grid = GridSpec { min: [0.0; 3], voxel: 0.1, dims: [20, 9, 8] };
+        let mut t = SlotTable::new(grid, 4);
+        t.allocate(&[pack_brick([1, 1, 0]), pack_brick([0, 0, 0]), pack_brick([2, 0, 0]), pack_brick([1, 0, 0])]);
+        for entry in [pack_brick([1, 0, 0]), pack_brick([0, 1, 0]), pack_brick([2, 1, 0])] {
+            let b = unpack_brick(entry);
+            let halo = t.halo(entry);
+            let mut some = 0;
+            for x in (8 * b[0]).saturating_sub(1)..8 * b[0] + 9 {
+                for y in (8 * b[1]).saturating_sub(1)..8 * b[1] + 9 {
+                    for z in 0..9 {
+                        let inside = x < grid.dims[0] && y < grid.dims[1] && z < grid.dims[2];
+                        let want = if inside { t.voxel([x, y, z]) } else { None };
+                        assert_eq!(halo.voxel([x, y, z]), want, "brick {b:?}, voxel ({x}, {y}, {z})");
+                        some += want.is_some() as usize;
+                    }
+                }
+            }
+            assert!(some > 0);
+            // Below 0 wraps to past the grid.
+            assert_eq!(halo.voxel([8 * b[0], 8 * b[1], u32::MAX]), None);
+        }
     }
 
     #[test]

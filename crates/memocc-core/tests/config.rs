@@ -66,6 +66,31 @@ fn tsdf_geometries_that_cannot_work_are_refused() {
 }
 
 #[test]
+fn the_brick_pool_holds_the_grid_when_it_fits_and_is_refused_where_every_brick_is_needed() {
+    // 4^3 voxels: one brick, whatever the size of its buffers.
+    assert_eq!(config().pool_bricks(), 1);
+    // 1024 x 1024 x 256 voxels at K = 80 (C = 82, observations of 84 floats a voxel):
+    // 524288 bricks would be 22 GiB a buffer; the default is what fits 128 MiB.
+    let big = MapperConfig::new(GridSpec { min: [0.0; 3], voxel: 0.01, dims: [1024, 1024, 256] }, 80, Weights::prior(82));
+    let fit = (128 << 20) / (4 * 84 * 512);
+    assert_eq!(big.pool_bricks(), fit);
+    assert_eq!(big.largest_bytes_per_voxel(), 4 * 84);
+    big.validate().unwrap();
+    // Modes that change voxels a frame does not see work on every brick every frame.
+    let window = MapperConfig { fusion: FusionMode::Window(3), ..big.clone() };
+    let e = window.validate().unwrap_err().to_string();
+    assert!(e.contains("needs a slot for each of the grid's 524288 bricks"), "{e}");
+    let dense = MapperConfig { dense_passes: true, ..big };
+    assert!(dense.validate().unwrap_err().to_string().contains("with dense passes"));
+    let mut c = config();
+    c.pool_bricks = Some(2);
+    refused(c, "a pool of 2 brick slots: expected 1..=1");
+    let mut c = config();
+    c.pool_bricks = Some(0);
+    refused(c, "a pool of 0 brick slots");
+}
+
+#[test]
 fn frames_the_lift_cannot_use_are_refused() {
     let frame = Frame {
         width: 2,

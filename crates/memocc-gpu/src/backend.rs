@@ -3,6 +3,7 @@
 //! [`Backend`], which makes one or the other.
 
 use memocc_core::bank::{BankSession, Recall, SceneMemory};
+use memocc_core::brick_slots::SlotTable;
 use memocc_core::cpu::fuse::MemoryState;
 use memocc_core::tsdf::Mesh;
 use memocc_core::{CpuMapper, Frame, Intermediates, MapperConfig};
@@ -36,6 +37,8 @@ pub trait Mapper {
     fn finish_scene(&mut self) -> Result<Option<SceneMemory>>;
     /// Marching cubes over the geometry layer (None with `Geometry::Hits`).
     fn geometry_mesh(&self) -> Result<Option<Mesh>>;
+    /// The brick pool of the semantic layers: slots used, and bricks refused when full.
+    fn brick_pool(&self) -> Result<SlotTable>;
 }
 
 impl Mapper for GpuMapper {
@@ -84,6 +87,9 @@ impl Mapper for GpuMapper {
     fn geometry_mesh(&self) -> Result<Option<Mesh>> {
         self.geometry().map(|g| g.mesh()).transpose()
     }
+    fn brick_pool(&self) -> Result<SlotTable> {
+        self.read_slots()
+    }
 }
 
 impl Mapper for CpuMapper {
@@ -131,6 +137,9 @@ impl Mapper for CpuMapper {
     }
     fn geometry_mesh(&self) -> Result<Option<Mesh>> {
         Ok(self.geometry().map(|v| v.mesh()))
+    }
+    fn brick_pool(&self) -> Result<SlotTable> {
+        Ok(self.intermediates().slots.clone())
     }
 }
 

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use super::fuse::support_channels;
 use super::{sigmoid, BrickWrites};
-use crate::brick_slots::SlotTable;
+use crate::brick_slots::{Halo, SlotTable};
 use crate::params::{mode, PassParams};
 use crate::weights::{GateWeights, MAX_HIDDEN};
 use crate::Weights;
@@ -30,12 +30,11 @@ fn gate_inputs(p: &PassParams, obs: &[f32], xsupport: &[u32], memory: &[f32], su
 
 /// Whether the frame sees the voxel or one of its 26 neighbours (`near_seen` in the
 /// shader): only those hidden units are ever read, by the 3x3x3 layer of a seen voxel.
-fn near_seen(p: &PassParams, slots: &SlotTable, obs: &[f32], [ix, iy, iz]: [u32; 3]) -> bool {
+fn near_seen(p: &PassParams, halo: &Halo, obs: &[f32], [ix, iy, iz]: [u32; 3]) -> bool {
     let (n, c) = (p.voxel_count(), p.channels());
-    let grid = p.grid();
     (0..27u32).any(|t| {
-        let (x, y, z) = ((ix + t / 9).wrapping_sub(1), (iy + (t / 3) % 3).wrapping_sub(1), (iz + t % 3).wrapping_sub(1));
-        x < grid.dims[0] && y < grid.dims[1] && z < grid.dims[2] && slots.voxel([x, y, z]).is_some_and(|v| obs[c * n + v] != 0.0)
+        let at = [(ix + t / 9).wrapping_sub(1), (iy + (t / 3) % 3).wrapping_sub(1), (iz + t % 3).wrapping_sub(1)];
+        halo.voxel(at).is_some_and(|v| obs[c * n + v] != 0.0)
     })
 }
 
@@ -58,8 +57,9 @@ pub fn hidden(p: &PassParams, slots: &SlotTable, dilated: &[u32], weights: &Weig
     let out = BrickWrites::new(hidden);
     dilated.par_iter().for_each(|&brick| {
         let mut z = Vec::with_capacity(inputs);
+        let halo = slots.halo(brick);
         for (voxel, at) in slots.brick_voxels(brick) {
-            if !near_seen(p, slots, obs, at) {
+            if !near_seen(p, &halo, obs, at) {
                 continue;
             }
             gate_inputs(p, obs, xsupport, memory, support, confidence, voxel, &mut z);
@@ -85,30 +85,30 @@ pub fn hidden(p: &PassParams, slots: &SlotTable, dilated: &[u32], weights: &Weig
     });
 }
 
-/// The 3x3x3 layer of one gate at one voxel: PyTorch cross-correlation with zero
-/// padding (also where a neighbour's brick has no slot), kernel axes (kd, kh, kw) =
-/// grid (x, y, z).
-fn conv_at(p: &PassParams, slots: &SlotTable, gate: &GateWeights, hidden: &[f32], g: usize, [ix, iy, iz]: [u32; 3]) -> f32 {
+/// The 3x3x3 layer of one gate at one voxel over its `taps`: PyTorch cross-correlation
+/// with zero padding.
+fn conv_at(p: &PassParams, taps: &[Option<usize>; 27], gate: &GateWeights, hidden: &[f32], g: usize) -> f32 {
     let (n, h) = (p.voxel_count(), p.hidden());
     let groups = h.div_ceil(4);
-    let grid = p.grid();
     let mut acc = gate.b2;
     for unit in 0..h {
-        for kd in 0..3u32 {
-            for kh in 0..3u32 {
-                for kw in 0..3u32 {
-                    let (x, y, z) = ((ix + kd).wrapping_sub(1), (iy + kh).wrapping_sub(1), (iz + kw).wrapping_sub(1));
-                    if x < grid.dims[0] && y < grid.dims[1] && z < grid.dims[2] {
-                        if let Some(v) = slots.voxel([x, y, z]) {
-                            let tap = ((kd * 3 + kh) * 3 + kw) as usize;
-                            acc += gate.w2[unit * 27 + tap] * hidden[hidden_at(n, groups, g, unit, v)];
-                        }
-                    }
-                }
+        for (tap, v) in taps.iter().enumerate() {
+            if let Some(v) = *v {
+                acc += gate.w2[unit * 27 + tap] * hidden[hidden_at(n, groups, g, unit, v)];
             }
         }
     }
     acc
+}
+
+/// The ids of the 3x3x3 neighbourhood of the voxel at `at`, tap order
+/// `(kd * 3 + kh) * 3 + kw` (kernel axes = grid x, y, z); None past the grid's border
+/// or where a brick has no slot (zero padding).
+fn taps(halo: &Halo, [ix, iy, iz]: [u32; 3]) -> [Option<usize>; 27] {
+    std::array::from_fn(|t| {
+        let t = t as u32;
+        halo.voxel([(ix + t / 9).wrapping_sub(1), (iy + (t / 3) % 3).wrapping_sub(1), (iz + t % 3).wrapping_sub(1)])
+    })
 }
 
 /// `alpha = sigmoid(G_W) * v` and `beta = sigmoid(G_R) * v` (beta = fixed_beta * v in
@@ -118,13 +118,15 @@ pub fn conv(p: &PassParams, slots: &SlotTable, active: &[u32], weights: &Weights
     let (n, c) = (p.voxel_count(), p.channels());
     let out = BrickWrites::new(gates);
     active.par_iter().for_each(|&brick| {
+        let halo = slots.halo(brick);
         for (voxel, at) in slots.brick_voxels(brick) {
             let v = obs[c * n + voxel];
             if v == 0.0 {
                 continue;
             }
-            let alpha = sigmoid(conv_at(p, slots, &weights.write_gate, hidden, 0, at)) * v;
-            let beta = if p.mode() == mode::FIXED_BETA { p.depth[3] * v } else { sigmoid(conv_at(p, slots, &weights.read_gate, hidden, 1, at)) * v };
+            let taps = taps(&halo, at);
+            let alpha = sigmoid(conv_at(p, &taps, &weights.write_gate, hidden, 0)) * v;
+            let beta = if p.mode() == mode::FIXED_BETA { p.depth[3] * v } else { sigmoid(conv_at(p, &taps, &weights.read_gate, hidden, 1)) * v };
             out.set(voxel, alpha);
             out.set(n + voxel, beta);
         }
