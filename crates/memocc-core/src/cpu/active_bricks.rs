@@ -18,6 +18,10 @@
 //! The **dilated** bricks are the active ones and their 26 neighbours: the gates' 3x3x3
 //! layer of a seen voxel reads the hidden units of voxels next to it, across brick borders.
 //!
+//! The dilated bricks that have no slot in the brick pool take one, in brick order
+//! ([`crate::brick_slots::SlotTable::allocate`], the `allocate` entry point), before any
+//! pass writes to their voxels.
+//!
 //! In the modes that change voxels the frame does not see (`fuse::skips_unseen` false),
 //! and on the first frame after the state was replaced, every brick is active
 //! (`PassParams::every_brick`): then the passes are the dense ones.
