@@ -48,8 +48,9 @@ pub struct GeometryArgs {
     #[arg(long)]
     pub tsdf_voxel: Option<f32>,
     /// Brick slots (8^3 voxels each) of the semantic layers; bricks no frame sees take
-    /// none. Default: every brick of the grid when each per-voxel buffer then fits 128 MiB
-    /// (WebGPU's default binding limit), else as many as fit.
+    /// none. Default: every brick of the grid when each per-voxel buffer then fits the
+    /// device's largest storage binding (128 MiB on lavapipe; 2 GiB for --backend cpu),
+    /// else as many as fit.
     #[arg(long)]
     pub pool_bricks: Option<u32>,
 }

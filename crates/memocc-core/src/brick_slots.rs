@@ -20,8 +20,9 @@
 //!   and counted in [`SlotTable::refused`] (the mappers report it); its neighbours read
 //!   it as the gates read the grid's border, zero.
 //! - **Capacity** ([`crate::MapperConfig::pool_bricks`]): by default every brick of the
-//!   grid when every per-voxel buffer then fits WebGPU's default binding limit (128 MiB),
-//!   else as many as fit. Modes that touch voxels a frame does not see, a warm start and
+//!   grid when every per-voxel buffer then fits the mapper's limit (the device's largest
+//!   storage binding: 128 MiB on lavapipe and in WebGPU's defaults; 2 GiB for the CPU
+//!   twins), else as many as fit. Modes that touch voxels a frame does not see, a warm start and
 //!   `load_state` need every brick and are refused when the pool cannot hold them.
 //!   Allocated from empty in one frame, every brick's slot is its brick index, so a full
 //!   pool is the dense grid in brick order (the bank's pool and upsample rely on it).

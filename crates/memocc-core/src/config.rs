@@ -177,8 +177,12 @@ impl fmt::Display for FusionMode {
 }
 
 /// The largest per-voxel buffer the default pool allows: WebGPU's default
-/// `maxStorageBufferBindingSize`, which lavapipe also has.
+/// `maxStorageBufferBindingSize`, which lavapipe also has (a GPU mapper uses its
+/// device's own limit).
 pub const BINDING_BUDGET: usize = 128 << 20;
+
+/// The CPU twins' default per buffer: no binding limit, but host memory.
+pub const CPU_BUFFER_BUDGET: usize = 2 << 30;
 
 #[derive(Clone, Debug)]
 pub struct MapperConfig {
@@ -210,7 +214,8 @@ pub struct MapperConfig {
     /// (`cpu::active_bricks`) and the channels a voxel holds (`MemoryState::support`).
     /// The map comes out the same (a test holds the two equal); for checks only.
     pub dense_passes: bool,
-    /// Brick slots of the semantic layers (`brick_slots`); None: [`Self::default_pool_bricks`].
+    /// Brick slots of the semantic layers (`brick_slots`); None: as many as the mapper's
+    /// buffers hold, up to every brick of the grid ([`Self::with_pool_for`]).
     pub pool_bricks: Option<u32>,
 }
 
@@ -246,16 +251,26 @@ impl MapperConfig {
         4 * [c + 2, ring, hidden, 2 * crate::cpu::fuse::support_words(c)].into_iter().max().unwrap_or(0)
     }
 
-    /// Every brick of the grid when each per-voxel buffer then fits WebGPU's default
-    /// binding limit (128 MiB, `BINDING_BUDGET`), else as many bricks as fit it.
-    pub fn default_pool_bricks(&self) -> u32 {
-        let fit = BINDING_BUDGET / (self.largest_bytes_per_voxel() * crate::bricks::BRICK_VOXELS);
+    /// Every brick of the grid when each per-voxel buffer then fits `budget` bytes, else
+    /// as many bricks as fit.
+    pub fn pool_bricks_within(&self, budget: usize) -> u32 {
+        let fit = budget / (self.largest_bytes_per_voxel() * crate::bricks::BRICK_VOXELS);
         fit.min(crate::cpu::active_bricks::brick_count(&self.grid)) as u32
     }
 
-    /// The brick slots of the semantic layers.
+    /// The brick slots of the semantic layers: `pool_bricks`, else what fits WebGPU's
+    /// default binding limit ([`BINDING_BUDGET`]); the mappers set it from their own
+    /// limit first ([`Self::with_pool_for`]).
     pub fn pool_bricks(&self) -> u32 {
-        self.pool_bricks.unwrap_or_else(|| self.default_pool_bricks())
+        self.pool_bricks.unwrap_or_else(|| self.pool_bricks_within(BINDING_BUDGET))
+    }
+
+    /// This configuration with `pool_bricks` set, when it is not, to what fits `budget`
+    /// bytes a buffer (the GPU mapper: the device's largest storage binding; the CPU
+    /// mapper: [`CPU_BUFFER_BUDGET`]).
+    pub fn with_pool_for(mut self, budget: usize) -> Self {
+        self.pool_bricks = Some(self.pool_bricks.unwrap_or_else(|| self.pool_bricks_within(budget)));
+        self
     }
 
     /// N, the length of every semantic buffer's plane: the pool's voxels.

@@ -105,7 +105,10 @@ pub struct CpuMapper {
 }
 
 impl CpuMapper {
+    /// A mapper for `config`; without `pool_bricks`, the pool holds every brick whose
+    /// buffers fit `config::CPU_BUFFER_BUDGET` a buffer (`MapperConfig::with_pool_for`).
     pub fn new(config: MapperConfig) -> Result<Self> {
+        let config = config.with_pool_for(crate::config::CPU_BUFFER_BUDGET);
         config.validate()?;
         let n = config.pool_voxels();
         let state = MemoryState::empty(n, config.channels() as usize, config.fusion.window_len() as usize, config.sparse_support());

@@ -18,10 +18,15 @@ pub(crate) fn indirect_storage(ctx: &Context, label: &'static str, len: usize) -
     checked_buffer(ctx, label, len, STORAGE.union(wgpu::BufferUsages::INDIRECT))
 }
 
+/// The largest storage buffer this device binds, bytes.
+pub(crate) fn largest_binding(ctx: &Context) -> u64 {
+    let limits = ctx.device.limits();
+    (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size)
+}
+
 fn checked_buffer(ctx: &Context, label: &'static str, len: usize, usage: wgpu::BufferUsages) -> Result<wgpu::Buffer> {
     let size = (len.max(1) * 4) as u64;
-    let limits = ctx.device.limits();
-    let limit = limits.max_storage_buffer_binding_size.min(limits.max_buffer_size);
+    let limit = largest_binding(ctx);
     if size > limit {
         return Err(Error::TooLarge { what: label, needed: size, limit });
     }

@@ -107,7 +107,10 @@ pub struct GpuMapper {
 pub const MAX_FRAMES_IN_FLIGHT: usize = 2;
 
 impl GpuMapper {
+    /// A mapper for `config`; without `pool_bricks`, the pool holds what the device's
+    /// largest storage binding allows (`MapperConfig::with_pool_for`).
     pub fn new(ctx: &Context, config: MapperConfig) -> Result<GpuMapper> {
+        let config = config.with_pool_for(buffers::largest_binding(ctx) as usize);
         config.validate()?;
         let ctx = ctx.clone();
         let n = config.pool_voxels();

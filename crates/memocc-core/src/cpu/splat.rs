@@ -1,5 +1,9 @@
 //! CPU twin of shaders/splat.wgsl.
 
+use std::sync::atomic::{AtomicU32, Ordering};
+
+use rayon::prelude::*;
+
 use super::{label_channel, quantise_feature, quantise_prob, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
 use crate::brick_slots::SlotTable;
 use crate::camera::back_project;
@@ -12,22 +16,28 @@ use crate::Pose;
 /// class (a pixel with none adds to "class unknown"), features add their signed values.
 /// Plane C counts the points. Adds to `hits`, (C + 1) x N counters, channel-major,
 /// which `active_bricks::reset` zeroed where the previous frame left points. A point
-/// whose brick has no slot (the pool was full) is dropped.
+/// whose brick has no slot (the pool was full) is dropped. Pixels run in parallel
+/// (rayon) with atomic adds, as on the GPU; integer adds commute, so the counts are
+/// exact whatever the order.
 pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], values: &[f32], hits: &mut [u32]) {
     let n = p.voxel_count();
     let (c, k) = (p.channels(), p.classes());
     let grid = p.grid();
     let width = p.image[0] as usize;
     let kind = p.image[2];
-    for (pixel, &d) in depth.iter().enumerate() {
+    // Safety: AtomicU32 has u32's size and alignment, and `hits` is borrowed exclusively.
+    let hits: &[AtomicU32] = unsafe { std::slice::from_raw_parts(hits.as_mut_ptr() as *const AtomicU32, hits.len()) };
+    depth.par_iter().enumerate().for_each(|(pixel, &d)| {
         if !(d > 0.0) {
-            continue;
+            return;
         }
         let px = (pixel % width) as f32;
         let py = (pixel / width) as f32;
         let scene = Pose::apply_rows(&p.scene_from_camera, back_project(p.intrinsics, px, py, d));
-        let Some(voxel) = grid.voxel_of_point(scene).and_then(|c| slots.voxel(c)) else { continue };
-        let mut add = |channel: usize, units: u32| hits[channel * n + voxel] = hits[channel * n + voxel].wrapping_add(units);
+        let Some(voxel) = grid.voxel_of_point(scene).and_then(|c| slots.voxel(c)) else { return };
+        let add = |channel: usize, units: u32| {
+            hits[channel * n + voxel].fetch_add(units, Ordering::Relaxed);
+        };
         match kind {
             SEM_PROBS => {
                 let mut any = false;
@@ -50,5 +60,5 @@ pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], v
             _ => add(label_channel(labels[pixel], kind == SEM_LABELS, k as u32) as usize, HIT_UNIT),
         }
         add(c, HIT_UNIT);
-    }
+    });
 }
