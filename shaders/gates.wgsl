@@ -27,7 +27,7 @@ fn rho(voxel: u32) -> f32 {
 
 // The slots of the 3x3x3 bricks around this workgroup's brick, loaded once by the first
 // 27 invocations (a workgroup lies in one brick: BRICK_VOXELS is a multiple of WG), so
-// a neighbour's id costs no table lookup (the twin: memocc_core::brick_slots::Halo).
+// a neighbour's id in conv costs no table lookup (the twin: brick_slots::Halo).
 var<workgroup> near_slots: array<u32, 27>;
 
 // Before any invocation returns: the barrier needs them all.
@@ -49,28 +49,6 @@ fn load_near_slots(list_start: u32, count: u32, t: u32, local: u32) {
 fn near_voxel(at: vec3<u32>, origin: vec3<u32>) -> u32 {
     let side = (at + vec3<u32>(8u) - origin) / 8u;
     return voxel_id(at, near_slots[side.x * 9u + side.y * 3u + side.z]);
-}
-
-// Whether the frame sees the voxel or one of its 26 neighbours: only those hidden units
-// are read (conv skips unseen voxels, and a seen voxel reads its 3x3x3 neighbourhood),
-// and only those are written; the others keep what an earlier frame left, as in the twin.
-fn near_seen(at: vec3<u32>, origin: vec3<u32>) -> bool {
-    let n = voxel_count();
-    let v = channel_count() * n;
-    let dims = params.grid_dims.xyz;
-    var seen = false;
-    for (var kd = 0u; kd < 3u; kd++) {
-        for (var kh = 0u; kh < 3u; kh++) {
-            for (var kw = 0u; kw < 3u; kw++) {
-                let nb = at + vec3<u32>(kd, kh, kw) - vec3<u32>(1u);
-                if (all(nb < dims)) {
-                    let id = near_voxel(nb, origin);
-                    seen = seen || (id != NO_VOXEL && obs[v + id] != 0.0);
-                }
-            }
-        }
-    }
-    return seen;
 }
 
 // The accumulators of both gates' hidden units, four per register (groups past
@@ -119,18 +97,19 @@ fn store_group(g: u32, q: u32, voxel: u32, units: vec4<f32>) {
     hidden_units[(g * hidden_groups() + q) * voxel_count() + voxel] = max(units, vec4<f32>(0.0));
 }
 
-// Over the dilated bricks (the active ones and their neighbours).
+// Every voxel of the dilated bricks (the active ones and their neighbours): a seen
+// voxel's 3x3x3 layer reads its neighbours' units, and testing each voxel for a seen one
+// among its 27 cost more than computing them (cpu::gates::hidden).
 @compute @workgroup_size(WG)
 fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
           @builtin(local_invocation_index) local: u32) {
     let t = thread_index(wg, num_wg, local);
-    load_near_slots(dilated_list_start(), lists[LISTS_DILATED_COUNT], t, local);
     if (t / BRICK_VOXELS >= lists[LISTS_DILATED_COUNT]) {
         return;
     }
     let entry = lists[dilated_list_start() + t / BRICK_VOXELS];
-    let voxel = brick_voxel(entry, near_slots[13], t % BRICK_VOXELS);
-    if (voxel == NO_VOXEL || !near_seen(brick_cell(entry, t % BRICK_VOXELS), brick_cell(entry, 0u))) {
+    let voxel = brick_voxel(entry, lists[entry_slot_entry(entry)], t % BRICK_VOXELS);
+    if (voxel == NO_VOXEL) {
         return;
     }
     let n = voxel_count();

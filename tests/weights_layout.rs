@@ -68,24 +68,20 @@ fn first_layer_reads_x_v_h_rho_in_that_order() {
             z.push(obs[C * n + voxel]); // v
             z.extend((0..C).map(|k| state.memory[k * n + voxel])); // h
             z.push(0.5); // rho = c / tau
-            // Only voxels with a seen voxel in their 3x3x3 neighbourhood are computed (the
-            // 3x3x3 layer reads nothing else); the rest stay zero.
-            let g = Room::grid();
-            let [ix, iy, iz] = g.voxel_coords(voxel);
-            let near_seen = (0..27u32).any(|t| {
-                let (x, y, z) = ((ix + t / 9).wrapping_sub(1), (iy + (t / 3) % 3).wrapping_sub(1), (iz + t % 3).wrapping_sub(1));
-                x < g.dims[0] && y < g.dims[1] && z < g.dims[2] && obs[C * n + g.voxel_index(x, y, z)] != 0.0
-            });
-            computed += near_seen as usize;
+            // Only the voxels of the frame's dilated bricks are computed (the 3x3x3 layer
+            // of a seen voxel reads nothing else); the rest stay zero.
+            let [ix, iy, iz] = Room::grid().voxel_coords(voxel);
+            let dilated = inter.bricks.dilated.contains(&memocc_core::cpu::active_bricks::pack_brick([ix / 8, iy / 8, iz / 8]));
+            computed += dilated as usize;
             for unit in 0..H {
                 let full = (b1[unit] + (0..INPUTS).map(|j| w1[unit * INPUTS + j] * z[j]).sum::<f32>()).max(0.0);
-                let want = if near_seen { full } else { 0.0 };
+                let want = if dilated { full } else { 0.0 };
                 let got = inter.hidden[memocc_core::cpu::gates::hidden_at(n, H.div_ceil(4), 0, unit, voxel)];
                 assert!((got - want).abs() < 1e-5, "{}: hidden unit {unit} at voxel {voxel} is {got}, the [x, v, h, rho] layout gives {want}", mapper.backend());
             }
         }
         assert!(surfaces >= 10, "{}: the frame must see voxels holding several classes, saw {surfaces}", mapper.backend());
-        assert!(computed > 100 && computed < n, "{}: {computed} of {n} voxels near the seen ones", mapper.backend());
+        assert!(computed > 100, "{}: {computed} of {n} voxels in dilated bricks", mapper.backend());
     }
 }
 

@@ -27,7 +27,7 @@
 //! (`PassParams::every_brick`): then the passes are the dense ones.
 //!
 //! Per-frame buffers are not cleared: every pass writes only the voxels it is defined on
-//! (lift the seen voxels, with every channel; gates.hidden the voxels next to a seen one;
+//! (lift the seen voxels, with every channel; gates.hidden the voxels of the dilated bricks;
 //! gates.conv and fuse the seen ones) and reads only what this frame wrote. What must be
 //! zero again, the splat counters and v, is zeroed by [`reset`] over the previous
 //! frame's active bricks, the only ones where it can be non-zero.

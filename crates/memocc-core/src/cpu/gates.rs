@@ -28,16 +28,6 @@ fn gate_inputs(p: &PassParams, obs: &[f32], xsupport: &[u32], memory: &[f32], su
     z.push((2 * c + 1, rho));
 }
 
-/// Whether the frame sees the voxel or one of its 26 neighbours (`near_seen` in the
-/// shader): only those hidden units are ever read, by the 3x3x3 layer of a seen voxel.
-fn near_seen(p: &PassParams, halo: &Halo, obs: &[f32], [ix, iy, iz]: [u32; 3]) -> bool {
-    let (n, c) = (p.voxel_count(), p.channels());
-    (0..27u32).any(|t| {
-        let at = [(ix + t / 9).wrapping_sub(1), (iy + (t / 3) % 3).wrapping_sub(1), (iz + t % 3).wrapping_sub(1)];
-        halo.voxel(at).is_some_and(|v| obs[c * n + v] != 0.0)
-    })
-}
-
 /// Where hidden unit `unit` of gate `g` (0 write, 1 read) of `voxel` lives in the
 /// hidden buffer: in vec4 groups of units, group q of gate g at (g * groups + q) * N +
 /// voxel, as gates.wgsl reads them (`Weights::padded_hidden` units per gate).
@@ -46,9 +36,9 @@ pub fn hidden_at(n: usize, groups: usize, g: usize, unit: usize, voxel: usize) -
 }
 
 /// The 1x1x1 layer and ReLU of both gates into `hidden`, 2 x `padded_hidden` x N
-/// (`hidden_at`; units past H zero), at the voxels of the dilated bricks with a seen
-/// voxel in their 3x3x3 neighbourhood (the only hidden units the 3x3x3 layer of a seen
-/// voxel reads; the others keep what an earlier frame left). Bricks run in parallel
+/// (`hidden_at`; units past H zero), at every voxel of the dilated bricks (the 3x3x3
+/// layer of a seen voxel reads its neighbours' units; testing each voxel for a seen one
+/// among its 27 cost more than the units, on lavapipe and here). Bricks run in parallel
 /// (rayon).
 #[allow(clippy::too_many_arguments)]
 pub fn hidden(p: &PassParams, slots: &SlotTable, dilated: &[u32], weights: &Weights, obs: &[f32], xsupport: &[u32], memory: &[f32], support: &[u32], confidence: &[f32], hidden: &mut [f32]) {
@@ -57,11 +47,7 @@ pub fn hidden(p: &PassParams, slots: &SlotTable, dilated: &[u32], weights: &Weig
     let out = BrickWrites::new(hidden);
     dilated.par_iter().for_each(|&brick| {
         let mut z = Vec::with_capacity(inputs);
-        let halo = slots.halo(brick);
-        for (voxel, at) in slots.brick_voxels(brick) {
-            if !near_seen(p, &halo, obs, at) {
-                continue;
-            }
+        for (voxel, _) in slots.brick_voxels(brick) {
             gate_inputs(p, obs, xsupport, memory, support, confidence, voxel, &mut z);
             let mut units = [0.0f32; 2 * MAX_HIDDEN];
             for (g, gate) in [&weights.write_gate, &weights.read_gate].into_iter().enumerate() {
