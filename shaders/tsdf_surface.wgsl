@@ -50,7 +50,7 @@ fn next_brick_slot(b: vec3<i32>, axis: vec3<i32>) -> u32 {
 
 // The edge from the voxel at local l of `slot` (TSDF fa) along `axis` (number
 // `axis_index`): count a crossing for the semantic voxel of its zero crossing.
-fn edge(fa: f32, centre: vec3<f32>, slot: u32, l: vec3<u32>, axis: vec3<u32>, axis_index: u32, next_slot: u32) {
+fn edge(fa: f32, centre: vec3<f32>, slot: u32, l: vec3<u32>, axis: vec3<u32>, axis_index: u32, next_slot: u32, cache: ptr<function, vec2<u32>>) {
     var m = l + axis;
     var far_slot = slot;
     if (any(m == vec3<u32>(8u))) {
@@ -66,20 +66,25 @@ fn edge(fa: f32, centre: vec3<f32>, slot: u32, l: vec3<u32>, axis: vec3<u32>, ax
         return;
     }
     let s = fa / (fa - fb);
-    let found = semantic_voxel(centre + vec3<f32>(axis) * (s * tp.voxel.x));
+    let found = semantic_voxel(voxel_cell_of_point(centre + vec3<f32>(axis) * (s * tp.voxel.x)), cache);
     if (found != NO_VOXEL) {
         atomicAdd(&surface[found], 1u << (CROSSING_BITS * axis_index));
     }
 }
 
-// The id of the semantic voxel holding scene point p, NO_VOXEL outside the grid or
-// where its brick has no slot.
-fn semantic_voxel(p: vec3<f32>) -> u32 {
-    let cell = voxel_cell_of_point(p);
+// The id of the semantic voxel at `cell` (x < 0: outside the grid), NO_VOXEL outside the
+// grid or where its brick has no slot. `cache` holds the last (brick index, slot) this
+// invocation looked up: a TSDF brick's crossings mostly fall in one semantic brick.
+fn semantic_voxel(cell: vec3<i32>, cache: ptr<function, vec2<u32>>) -> u32 {
     if (cell.x < 0) {
         return NO_VOXEL;
     }
-    return voxel_id(vec3<u32>(cell), lists[slot_entry(vec3<u32>(cell))]);
+    let c = vec3<u32>(cell);
+    let brick = brick_index(c / 8u);
+    if ((*cache).x != brick) {
+        *cache = vec2<u32>(brick, lists[slot_table_start() + brick]);
+    }
+    return voxel_id(c, (*cache).y);
 }
 
 @compute @workgroup_size(64)
@@ -94,6 +99,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let b = coords[slot].xyz;
     let next = vec3<u32>(next_brick_slot(b, vec3<i32>(1, 0, 0)), next_brick_slot(b, vec3<i32>(0, 1, 0)), next_brick_slot(b, vec3<i32>(0, 0, 1)));
     let base = vec3<f32>(b) * tp.voxel.z;
+    var cache = vec2<u32>(0xFFFFFFFFu, NO_SLOT);
     for (var xy = 0u; xy < 64u; xy++) {
         let l = vec3<u32>(xy >> 3u, xy & 7u, lz);
         let v = slot * BRICK_VOXELS + (l.x * 8u + l.y) * 8u + l.z;
@@ -104,16 +110,13 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         let centre = base + (vec3<f32>(l) + 0.5) * tp.voxel.x;
         if (fa < 0.0) {
             let cell = voxel_cell_of_point(centre);
-            if (cell.x >= 0) {
-                let semantic_centre = voxel_centre(vec3<u32>(cell));
-                let id = voxel_id(vec3<u32>(cell), lists[slot_entry(vec3<u32>(cell))]);
-                if (id != NO_VOXEL && all(vec3<i32>(floor(semantic_centre * tp.voxel.y)) == 8 * b + vec3<i32>(l))) {
-                    atomicOr(&surface[id], CENTRE_INSIDE);
-                }
+            let id = semantic_voxel(cell, &cache);
+            if (id != NO_VOXEL && all(vec3<i32>(floor(voxel_centre(vec3<u32>(cell)) * tp.voxel.y)) == 8 * b + vec3<i32>(l))) {
+                atomicOr(&surface[id], CENTRE_INSIDE);
             }
         }
-        edge(fa, centre, slot, l, vec3<u32>(1u, 0u, 0u), 0u, next.x);
-        edge(fa, centre, slot, l, vec3<u32>(0u, 1u, 0u), 1u, next.y);
-        edge(fa, centre, slot, l, vec3<u32>(0u, 0u, 1u), 2u, next.z);
+        edge(fa, centre, slot, l, vec3<u32>(1u, 0u, 0u), 0u, next.x, &cache);
+        edge(fa, centre, slot, l, vec3<u32>(0u, 1u, 0u), 1u, next.y, &cache);
+        edge(fa, centre, slot, l, vec3<u32>(0u, 0u, 1u), 2u, next.z, &cache);
     }
 }

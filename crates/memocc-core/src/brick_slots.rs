@@ -31,6 +31,9 @@ use crate::bricks::{local_coords, BRICK_SIDE, BRICK_VOXELS, NO_SLOT};
 use crate::cpu::active_bricks::{brick_count, brick_dims, pack_brick, unpack_brick};
 use crate::GridSpec;
 
+/// An empty [`SlotTable::voxel_cached`] cache.
+pub const NO_CACHE: (usize, u32) = (usize::MAX, NO_SLOT);
+
 /// An id that names no voxel (`NO_VOXEL` in prelude.wgsl).
 pub const NO_VOXEL: u32 = u32::MAX;
 
@@ -79,6 +82,18 @@ impl SlotTable {
     pub fn voxel(&self, c: [u32; 3]) -> Option<usize> {
         let slot = self.slot_of[self.brick_index(c.map(|x| x / BRICK_SIDE))];
         (slot != NO_SLOT).then(|| slot as usize * BRICK_VOXELS + local_index(c))
+    }
+
+    /// [`voxel`](Self::voxel) through `cache`, the last (brick index, slot) looked up
+    /// (start from [`NO_CACHE`]): a pass whose lookups mostly fall in one brick saves the
+    /// table read. Mirrors `semantic_voxel` in tsdf_surface.wgsl.
+    #[inline]
+    pub fn voxel_cached(&self, c: [u32; 3], cache: &mut (usize, u32)) -> Option<usize> {
+        let brick = self.brick_index(c.map(|x| x / BRICK_SIDE));
+        if cache.0 != brick {
+            *cache = (brick, self.slot_of[brick]);
+        }
+        (cache.1 != NO_SLOT).then(|| cache.1 as usize * BRICK_VOXELS + local_index(c))
     }
 
     /// The grid coordinates of voxel `id` (of an allocated slot; beyond the grid on a

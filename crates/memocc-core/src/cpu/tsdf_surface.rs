@@ -24,8 +24,12 @@
 //! asks only about voxels this frame sees near its depth, and those surfaces lie in
 //! bricks the frame's truncation band touched.
 
+use std::sync::atomic::{AtomicU32, Ordering};
+
+use rayon::prelude::*;
+
+use crate::brick_slots::{SlotTable, NO_CACHE};
 use crate::bricks::{find_slot, local_coords, pack_key, BRICK_VOXELS, NO_SLOT};
-use crate::brick_slots::SlotTable;
 use crate::params::PassParams;
 use crate::tsdf::TsdfParams;
 
@@ -82,17 +86,20 @@ fn next_brick_slot(tp: &TsdfParams, table: &[u32], b: [i32; 4], axis: usize) -> 
 
 /// The surface word of every semantic voxel of `p`'s grid from the TSDF (`tsdf`,
 /// `weight` slot-major) in the bricks of the `active` table entries, by voxel id
-/// (`slots`; a voxel whose brick has no slot gets none).
+/// (`slots`; a voxel whose brick has no slot gets none). TSDF bricks run in parallel
+/// (rayon) with atomic adds and ors, as on the GPU: the words come out the same in any
+/// order.
 #[allow(clippy::too_many_arguments)]
 pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, slots: &SlotTable, table: &[u32], coords: &[[i32; 4]], tsdf: &[f32], weight: &[f32], active: &[u32]) -> Vec<u32> {
     let grid = p.grid();
-    let mut surface = vec![0u32; p.voxel_count()];
+    let surface: Vec<AtomicU32> = (0..p.voxel_count()).map(|_| AtomicU32::new(0)).collect();
     let (voxel, brick) = (tp.voxel[0], tp.voxel[2]);
-    for &entry in active {
+    active.par_iter().for_each(|&entry| {
         let slot = table[2 * entry as usize + 1] as usize;
         let b = coords[slot];
         let next = [0, 1, 2].map(|axis| next_brick_slot(tp, table, b, axis));
         let base = [b[0] as f32 * brick, b[1] as f32 * brick, b[2] as f32 * brick];
+        let mut cache = NO_CACHE;
         for local in 0..BRICK_VOXELS {
             let v = slot * BRICK_VOXELS + local;
             if !(weight[v] > 0.0) {
@@ -107,8 +114,8 @@ pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, slots: &SlotTable, table: &
                     let semantic_centre = grid.voxel_centre(c);
                     let own = [0, 1, 2].map(|a| 8 * b[a] + l[a] as i32);
                     if (0..3).all(|a| (semantic_centre[a] * tp.voxel[1]).floor() as i32 == own[a]) {
-                        if let Some(id) = slots.voxel(c) {
-                            surface[id] |= CENTRE_INSIDE;
+                        if let Some(id) = slots.voxel_cached(c, &mut cache) {
+                            surface[id].fetch_or(CENTRE_INSIDE, Ordering::Relaxed);
                         }
                     }
                 }
@@ -133,11 +140,11 @@ pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, slots: &SlotTable, table: &
                 let s = fa / (fa - fb);
                 let mut point = centre;
                 point[axis] += s * voxel;
-                if let Some(id) = grid.voxel_of_point(point).and_then(|c| slots.voxel(c)) {
-                    surface[id] += 1 << (CROSSING_BITS * axis as u32);
+                if let Some(id) = grid.voxel_of_point(point).and_then(|c| slots.voxel_cached(c, &mut cache)) {
+                    surface[id].fetch_add(1 << (CROSSING_BITS * axis as u32), Ordering::Relaxed);
                 }
             }
         }
-    }
-    surface
+    });
+    surface.into_iter().map(AtomicU32::into_inner).collect()
 }
