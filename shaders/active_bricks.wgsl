@@ -93,12 +93,21 @@ fn maybe_seen(b: vec3<u32>) -> bool {
     var uv_min = vec2<f32>(3.4028235e38);
     var uv_max = vec2<f32>(-3.4028235e38);
     var in_front = true;
+    let size = vec2<f32>(f32(params.image.x), f32(params.image.y));
+    // The twin's `inside`: some corner on the image's side of each side plane.
+    var inside = vec4<bool>(false);
     for (var corner = 0u; corner < 8u; corner++) {
         let side = vec3<f32>(vec3<u32>(corner >> 2u, corner >> 1u, corner) & vec3<u32>(1u));
         let q = params.grid_min.xyz + vec3<f32>(b) * edge - 0.5 * s + side * (edge + s);
         let c = apply_rows(params.camera_from_scene, q);
         z_min = min(z_min, c.z);
         z_max = max(z_max, c.z);
+        inside = inside | vec4<bool>(
+            k.x * c.x + (k.z + 1.5) * c.z >= 0.0,
+            k.x * c.x + (k.z - size.x - 0.5) * c.z <= 0.0,
+            k.y * c.y + (k.w + 1.5) * c.z >= 0.0,
+            k.y * c.y + (k.w - size.y - 0.5) * c.z <= 0.0,
+        );
         if (c.z > 0.0) {
             let uv = vec2<f32>(k.x * c.x / c.z + k.z, k.y * c.y / c.z + k.w);
             uv_min = min(uv_min, uv);
@@ -111,9 +120,8 @@ fn maybe_seen(b: vec3<u32>) -> bool {
         return false;
     }
     if (!in_front) {
-        return true;
+        return all(inside); // cut by the camera plane: only the side planes bound it
     }
-    let size = vec2<f32>(f32(params.image.x), f32(params.image.y));
     if (!(all(uv_max >= vec2<f32>(-1.5)) && all(uv_min <= size + 0.5))) {
         return false;
     }

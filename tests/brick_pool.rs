@@ -22,9 +22,10 @@ fn frames(count: usize) -> Vec<memocc_core::Frame> {
 
 #[test]
 fn bricks_no_frame_sees_take_no_slot() {
-    // 5 cm voxels over the room: 80 x 80 x 48 voxels, 600 bricks. Frames close to a wall
-    // (the slab of bricks the camera plane cuts counts as seen, and the gates' neighbours
-    // of the seen ones take slots too: 180 bricks).
+    // 5 cm voxels over the room: 80 x 80 x 48 voxels, 600 bricks. Frames close to a wall:
+    // the bricks the frustum holds and their neighbours (for the gates) take slots, 64;
+    // without the side-plane test for bricks the camera plane cuts, the whole slab of
+    // them counted as seen (180).
     let grid = GridSpec { min: [-2.0, -2.0, -0.2], voxel: 0.05, dims: [80, 80, 48] };
     let corner = look_at([-1.4, 0.0, 1.0], [-1.9, 0.0, 1.0]);
     let mut rng = Rng(9);
@@ -34,7 +35,7 @@ fn bricks_no_frame_sees_take_no_slot() {
         }
         let pool = mapper.brick_pool().unwrap();
         assert_eq!(pool.capacity() as usize, brick_count(&grid), "the default pool holds the whole grid when it fits");
-        assert!(pool.count > 0 && (pool.count as usize) < brick_count(&grid) / 3, "{}: {} of {} bricks took a slot", mapper.backend(), pool.count, brick_count(&grid));
+        assert!(pool.count > 0 && (pool.count as usize) < brick_count(&grid) / 8, "{}: {} of {} bricks took a slot", mapper.backend(), pool.count, brick_count(&grid));
         assert_eq!(pool.refused, 0);
         // A voxel of a brick without a slot reads as never observed.
         let labels = mapper.read_labels().unwrap();

@@ -6,8 +6,10 @@
 //! 3 orders them; bricks on the far faces are cut by the grid). A frame's **active**
 //! bricks are those whose box (grown by half a voxel, for rounding) can hold a voxel the
 //! frame sees: some corner nearer than `depth_max + mu + voxel` and some in front of the
-//! camera (depth points nearer than `depth_min` still count as hits), and, when the
-//! whole box lies in front of the camera, its projected corners overlapping the image
+//! camera (depth points nearer than `depth_min` still count as hits), not wholly beyond
+//! one side plane of the frustum (a box the camera plane cuts has no bounded
+//! projection, but the four planes through the camera centre still bound the image),
+//! and, when the whole box lies in front of the camera, its projected corners overlapping the image
 //! (one pixel of margin), and not wholly behind the surface: the nearest corner at most
 //! `mu + voxel` behind the farthest valid depth of the 16 x 16-pixel tiles the box
 //! covers ([`depth_tiles`]; a box over invalid depth only is not seen; the ray lift,
@@ -135,6 +137,11 @@ pub fn maybe_seen(p: &PassParams, tiles: &[f32], b: [u32; 3]) -> bool {
     let (mut z_min, mut z_max) = (f32::MAX, f32::MIN);
     let (mut u_min, mut u_max, mut v_min, mut v_max) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
     let mut in_front = true;
+    let (w, h) = (p.image[0] as f32, p.image[1] as f32);
+    // Per side plane of the frustum (through the camera centre, one pixel of margin),
+    // whether some corner is on the image's side of it: `fx x + (cx + 1.5) z >= 0` is
+    // u >= -1.5 where z > 0, and so on.
+    let mut inside = [false; 4];
     for corner in 0..8u32 {
         let mut q = [0.0f32; 3];
         for a in 0..3 {
@@ -144,6 +151,10 @@ pub fn maybe_seen(p: &PassParams, tiles: &[f32], b: [u32; 3]) -> bool {
         let c = Pose::apply_rows(&p.camera_from_scene, q);
         z_min = z_min.min(c[2]);
         z_max = z_max.max(c[2]);
+        inside[0] |= fx * c[0] + (cx + 1.5) * c[2] >= 0.0;
+        inside[1] |= fx * c[0] + (cx - w - 0.5) * c[2] <= 0.0;
+        inside[2] |= fy * c[1] + (cy + 1.5) * c[2] >= 0.0;
+        inside[3] |= fy * c[1] + (cy - h - 0.5) * c[2] <= 0.0;
         if c[2] > 0.0 {
             let (u, v) = (fx * c[0] / c[2] + cx, fy * c[1] / c[2] + cy);
             u_min = u_min.min(u);
@@ -158,9 +169,10 @@ pub fn maybe_seen(p: &PassParams, tiles: &[f32], b: [u32; 3]) -> bool {
         return false;
     }
     if !in_front {
-        return true; // the box reaches the camera plane: its projection is unbounded
+        // The box reaches the camera plane, so its projection is unbounded; it is still
+        // outside the frustum when all of it lies beyond one side plane.
+        return inside.iter().all(|&i| i);
     }
-    let (w, h) = (p.image[0] as f32, p.image[1] as f32);
     if !(u_max >= -1.5 && u_min <= w + 0.5 && v_max >= -1.5 && v_min <= h + 0.5) {
         return false;
     }
