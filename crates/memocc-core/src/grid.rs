@@ -41,15 +41,15 @@ impl GridSpec {
         Ok(())
     }
 
-    /// Linear index of voxel (ix, iy, iz). With [`voxel_coords`](Self::voxel_coords),
-    /// the place that knows the dense layout (and the 3x3x3 neighbour walk of the gate
-    /// conv): a sparse brick grid replaces these. Mirrors `voxel_index` in prelude.wgsl.
+    /// Linear index of voxel (ix, iy, iz) in the dense outputs (numpy C-order). The
+    /// semantic layers themselves are stored by voxel id on a brick pool
+    /// (`brick_slots::SlotTable::voxel`).
     #[inline]
     pub fn voxel_index(&self, ix: u32, iy: u32, iz: u32) -> usize {
         ((ix * self.dims[1] + iy) * self.dims[2] + iz) as usize
     }
 
-    /// Inverse of [`voxel_index`](Self::voxel_index). Mirrors `voxel_coords` in prelude.wgsl.
+    /// Inverse of [`voxel_index`](Self::voxel_index).
     #[inline]
     pub fn voxel_coords(&self, index: usize) -> [u32; 3] {
         let i = index as u32;
@@ -69,7 +69,7 @@ impl GridSpec {
     }
 
     /// The voxel that contains a scene-frame point, or None outside the grid.
-    /// Mirrors `voxel_of_point` in prelude.wgsl (same operations, same order): it
+    /// Mirrors `voxel_cell_of_point` in prelude.wgsl (same operations, same order): it
     /// multiplies by `1 / voxel`, which rounds the same on every device.
     #[inline]
     pub fn voxel_of_point(&self, p: [f32; 3]) -> Option<[u32; 3]> {
