@@ -180,16 +180,25 @@ impl SlotTable {
     /// `fill` where no slot holds the voxel.
     pub fn gather<T: Copy>(&self, buffer: &[T], plane: usize, fill: T) -> Vec<T> {
         let n = self.voxels();
-        let mut dense = vec![fill; self.grid.voxel_count()];
-        for (id, c) in self.allocated_voxels() {
-            dense[self.grid.voxel_index(c[0], c[1], c[2])] = buffer[plane * n + id];
-        }
-        dense
+        self.gather_from(&buffer[plane * n..(plane + 1) * n], 1, fill)
     }
 
     /// `planes` planes of a slot-major buffer in dense order, plane after plane.
     pub fn gather_planes<T: Copy>(&self, buffer: &[T], planes: usize, fill: T) -> Vec<T> {
-        (0..planes).flat_map(|k| self.gather(buffer, k, fill)).collect()
+        self.gather_from(buffer, planes, fill)
+    }
+
+    /// The (id, dense index) pairs are walked once for all planes.
+    fn gather_from<T: Copy>(&self, buffer: &[T], planes: usize, fill: T) -> Vec<T> {
+        let (n, nd) = (self.voxels(), self.grid.voxel_count());
+        let mut dense = vec![fill; planes * nd];
+        for (id, c) in self.allocated_voxels() {
+            let at = self.grid.voxel_index(c[0], c[1], c[2]);
+            for k in 0..planes {
+                dense[k * nd + at] = buffer[k * n + id];
+            }
+        }
+        dense
     }
 
     /// The inverse of [`gather_planes`](Self::gather_planes) over the allocated bricks:
