@@ -15,8 +15,8 @@
 // never a surface, and free wherever its centre is in front of the depth.
 // Ray mode: the frustum sees its pixel's labels, probs or features.
 
-@group(0) @binding(1) var<storage, read> depth: array<f32>;
-@group(0) @binding(2) var<storage, read> labels: array<u32>;
+@group(0) @binding(1) var depth_image: texture_2d<f32>; // r32float, sanitised depth
+@group(0) @binding(2) var label_image: texture_2d<u32>; // r32uint, label ids
 @group(0) @binding(3) var<storage, read> values: array<f32>;
 @group(0) @binding(4) var<storage, read> hits: array<u32>;
 @group(0) @binding(5) var<storage, read_write> obs: array<f32>;
@@ -24,6 +24,14 @@
 @group(0) @binding(7) var<storage, read> lists: array<u32>;
 // The channels of each seen voxel's x that are not zero (support planes).
 @group(0) @binding(8) var<storage, read_write> supports: array<u32>; // writes lift's half
+
+fn depth_at(pixel: u32) -> f32 {
+    return textureLoad(depth_image, pixel_texel(pixel), 0).x;
+}
+
+fn label_at(pixel: u32) -> u32 {
+    return textureLoad(label_image, pixel_texel(pixel), 0).x;
+}
 
 // x[ch] of a seen voxel, and its bit in the support (cleared by `seen_x` first); a zero
 // is not written when x goes on its support only (params.flags.z: every reader walks it).
@@ -72,7 +80,7 @@ fn pixel_evidence(voxel: u32, pixel: u32) {
         }
     } else {
         zero_x(voxel);
-        put_x(voxel, label_channel(labels[pixel]), 1.0);
+        put_x(voxel, label_channel(label_at(pixel)), 1.0);
     }
 }
 
@@ -167,7 +175,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     }
     let proj = project_cell(at, false);
     if (proj.pixel >= 0) {
-        let d = depth[u32(proj.pixel)];
+        let d = depth_at(u32(proj.pixel));
         if (marked) {
             if (d > 0.0 && abs(d - proj.z) <= params.depth.z) {
                 pixel_evidence(voxel, u32(proj.pixel));

@@ -175,6 +175,11 @@ fn apply_rows(r: array<vec4<f32>, 3>, p: vec3<f32>) -> vec3<f32> {
     );
 }
 
+// The texel (x, y) of row-major pixel index `pixel`.
+fn pixel_texel(pixel: u32) -> vec2<u32> {
+    return vec2<u32>(pixel % params.image.x, pixel / params.image.x);
+}
+
 // memocc_core::cpu::label_channel: 1..K are classes, anything else "class unknown" (K+1).
 fn label_channel(label: u32) -> u32 {
     let classes = params.channels.y;

@@ -6,11 +6,19 @@
 // unseen. Written as lift writes: x (C planes), v, w = 1, so fuse and decode run vote's
 // histogram and argmax (ties to the lower id) on it.
 
-@group(0) @binding(1) var<storage, read> depth: array<f32>;
-@group(0) @binding(2) var<storage, read> labels: array<u32>;
+@group(0) @binding(1) var depth_image: texture_2d<f32>; // r32float, sanitised depth
+@group(0) @binding(2) var label_image: texture_2d<u32>; // r32uint, label ids
 @group(0) @binding(3) var<storage, read> values: array<f32>;
 @group(0) @binding(5) var<storage, read_write> obs: array<f32>;
 @group(0) @binding(6) var<storage, read> lists: array<u32>; // the brick pool's slot table
+
+fn depth_at(pixel: u32) -> f32 {
+    return textureLoad(depth_image, pixel_texel(pixel), 0).x;
+}
+
+fn label_at(pixel: u32) -> u32 {
+    return textureLoad(label_image, pixel_texel(pixel), 0).x;
+}
 
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
@@ -38,7 +46,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     let pixel = u32(proj.pixel);
-    let d = depth[pixel];
+    let d = depth_at(pixel);
     if (!(d > 0.0)) {
         return;
     }
@@ -51,7 +59,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
                 obs[(1u + class_index) * n + voxel] = values[pixel * classes + class_index];
             }
         } else {
-            obs[label_channel(labels[pixel]) * n + voxel] = 1.0;
+            obs[label_channel(label_at(pixel)) * n + voxel] = 1.0;
         }
     } else if (s > mu) {
         obs[voxel] = 1.0;

@@ -5,11 +5,20 @@
 // A point whose brick has no slot (the pool was full) is dropped. Counters are zeroed
 // by active_bricks.wgsl's reset where the previous frame left points.
 
-@group(0) @binding(1) var<storage, read> depth: array<f32>;
-@group(0) @binding(2) var<storage, read> labels: array<u32>;
+@group(0) @binding(1) var depth_image: texture_2d<f32>; // r32float, sanitised depth
+@group(0) @binding(2) var label_image: texture_2d<u32>; // r32uint, label ids
+
 @group(0) @binding(3) var<storage, read> values: array<f32>;
 @group(0) @binding(4) var<storage, read_write> hits: array<atomic<u32>>;
 @group(0) @binding(5) var<storage, read> lists: array<u32>; // the brick pool's slot table
+
+fn depth_at(pixel: u32) -> f32 {
+    return textureLoad(depth_image, pixel_texel(pixel), 0).x;
+}
+
+fn label_at(pixel: u32) -> u32 {
+    return textureLoad(label_image, pixel_texel(pixel), 0).x;
+}
 
 fn add(channel: u32, voxel: u32, units: u32) {
     atomicAdd(&hits[channel * voxel_count() + voxel], units);
@@ -23,7 +32,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     if (pixel >= width * params.image.y) {
         return;
     }
-    let d = depth[pixel];
+    let d = depth_at(pixel);
     if (!(d > 0.0)) {
         return;
     }
@@ -57,7 +66,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
             add(ch, voxel, quantise_feature(values[pixel * c + ch]));
         }
     } else {
-        add(label_channel(labels[pixel]), voxel, HIT_UNIT);
+        add(label_channel(label_at(pixel)), voxel, HIT_UNIT);
     }
     add(c, voxel, HIT_UNIT);
 }

@@ -32,7 +32,7 @@ use memocc_core::bricks::{unpack_key, BrickIndex, TsdfLayers, BRICK_VOXELS, EMPT
 use memocc_core::tsdf::{FrameStats, Mesh, TsdfConfig, TsdfParams};
 use memocc_core::{Frame, Pose};
 
-use crate::buffers::{storage, storage_init, uniform, STORAGE};
+use crate::buffers::{storage, storage_init, uniform, FrameImage, STORAGE};
 use crate::passes::{shaders, PassId};
 use crate::readback::{read, wait_mapped};
 use crate::timer::PassTimer;
@@ -100,42 +100,6 @@ pub struct GpuTsdf {
     upload_pitch: (u32, u32),
 }
 
-/// A 2-D texture and its view, of one frame's image.
-struct FrameImage {
-    texture: wgpu::Texture,
-    view: wgpu::TextureView,
-}
-
-impl FrameImage {
-    fn new(ctx: &Context, label: &'static str, format: wgpu::TextureFormat, (width, height): (u32, u32)) -> FrameImage {
-        let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
-            label: Some(label),
-            size: wgpu::Extent3d { width: width.max(1), height: height.max(1), depth_or_array_layers: 1 },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        });
-        let view = texture.create_view(&Default::default());
-        FrameImage { texture, view }
-    }
-
-    fn size(&self) -> (u32, u32) {
-        (self.texture.width(), self.texture.height())
-    }
-
-    /// Copy `pitch`-byte rows at `offset` of `upload` into the whole image.
-    fn copy_from(&self, encoder: &mut wgpu::CommandEncoder, upload: &wgpu::Buffer, offset: u64, pitch: u32) {
-        let (width, height) = self.size();
-        encoder.copy_buffer_to_texture(
-            wgpu::TexelCopyBufferInfo { buffer: upload, layout: wgpu::TexelCopyBufferLayout { offset, bytes_per_row: Some(pitch), rows_per_image: Some(height) } },
-            self.texture.as_image_copy(),
-            wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
-        );
-    }
-}
 
 /// Bytes per staging row of a `width`-texel image of 4-byte texels (copies into a
 /// texture need rows aligned to 256 bytes).
@@ -335,7 +299,7 @@ impl GpuTsdf {
         let ctx = &self.ctx;
         let (tp, table, stamps, coords, state, active) = (&self.params, &self.table, &self.stamps, &self.coords, &self.state, &self.active);
         let buffer = wgpu::Buffer::as_entire_binding;
-        let depth_image = wgpu::BindingResource::TextureView(&self.depth_image.view);
+        let depth_image = self.depth_image.binding();
         let allocate = ctx.pipeline(PassId::TsdfAllocate).bind_resources(
             &ctx.device,
             shaders::tsdf_allocate::main::Bindings {
@@ -356,7 +320,7 @@ impl GpuTsdf {
             shaders::tsdf_integrate::main::Bindings {
                 tp: buffer(tp),
                 depth_image,
-                color_image: wgpu::BindingResource::TextureView(&self.color_image.view),
+                color_image: self.color_image.binding(),
                 table: buffer(table),
                 coords: buffer(coords),
                 state: buffer(state),

@@ -13,7 +13,7 @@ use memocc_core::params::{self, label_words, PassParams, UNOBSERVED};
 use memocc_core::{schedule, Frame, Geometry, MapperConfig, Stage, StageTimes, Timing};
 
 use crate::bank_passes::GpuBank;
-use crate::buffers::{self, storage};
+use crate::buffers::{self, storage, FrameImage};
 use crate::passes::{shaders, PassId, Threads, Workgroups};
 use crate::readback::read;
 use crate::timer::PassTimer;
@@ -29,8 +29,9 @@ struct FrameInputs {
     pixels: usize,
     /// Floats in `values` (probabilities or features per pixel; 1 when there are none).
     values_len: usize,
-    depth: wgpu::Buffer,
-    labels: wgpu::Buffer,
+    /// Depth (r32float, sanitised) and label ids (r32uint) as textures.
+    depth: FrameImage,
+    labels: FrameImage,
     values: wgpu::Buffer,
     /// The farthest depth of each 16 x 16-pixel tile (`cpu::active_bricks::depth_tiles`).
     tiles: wgpu::Buffer,
@@ -322,9 +323,10 @@ impl GpuMapper {
         let values_len = frame.pixel_values().len();
         let [tw, th] = active_bricks::tile_dims(&params);
         let tile_bytes = 4 * (tw * th).max(1) as u64;
-        if self.inputs.as_ref().is_none_or(|i| i.pixels != pixels || i.values_len != values_len || i.tiles.size() != tile_bytes) {
-            let depth = storage(&self.ctx, "depth", pixels)?;
-            let labels = storage(&self.ctx, "pixel labels", pixels)?;
+        let size = (frame.width, frame.height);
+        if self.inputs.as_ref().is_none_or(|i| i.depth.size() != size || i.values_len != values_len || i.tiles.size() != tile_bytes) {
+            let depth = FrameImage::new(&self.ctx, "depth", wgpu::TextureFormat::R32Float, size);
+            let labels = FrameImage::new(&self.ctx, "pixel labels", wgpu::TextureFormat::R32Uint, size);
             let values = storage(&self.ctx, "pixel probabilities or features", values_len)?;
             let tiles = storage(&self.ctx, "depth tiles", (tw * th) as usize)?;
             let mut inputs = FrameInputs { pixels, values_len, depth, labels, values, tiles, groups: Vec::new(), bricks: Vec::new() };
@@ -338,8 +340,8 @@ impl GpuMapper {
         let inputs = self.inputs.as_ref().expect("allocated above");
         let q = &self.ctx.queue;
         q.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
-        q.write_buffer(&inputs.depth, 0, bytemuck::cast_slice(&frame.sanitized_depth(self.config.depth_max)));
-        q.write_buffer(&inputs.labels, 0, bytemuck::cast_slice(&frame.label_ids()));
+        inputs.depth.write(q, bytemuck::cast_slice(&frame.sanitized_depth(self.config.depth_max)));
+        inputs.labels.write(q, bytemuck::cast_slice(&frame.label_ids()));
         q.write_buffer(&inputs.values, 0, bytemuck::cast_slice(frame.pixel_values()));
         Ok(())
     }
@@ -349,12 +351,26 @@ impl GpuMapper {
     fn bind(&self, stage: Stage, i: &FrameInputs) -> (PassId, wgpu::BindGroup) {
         use shaders::*;
         let (params, weights, obs, hits, memory, confidence) = (&self.params, &self.weights, &self.obs, &self.hits, &self.memory, &self.confidence);
-        let (depth, labels, values, lists) = (&i.depth, &i.labels, &i.values, &self.lists);
+        let (values, lists) = (&i.values, &self.lists);
         let supports = &self.supports;
+        // The per-pixel passes read depth and labels as textures.
+        let buffer = wgpu::Buffer::as_entire_binding;
+        let with_images = |pass: PassId, resources: Vec<wgpu::BindingResource<'_>>| (pass, self.ctx.pipeline(pass).bind_resources(&self.ctx.device, resources));
+        let (depth_image, label_image) = (i.depth.binding(), i.labels.binding());
         let (pass, buffers) = match stage {
-            Stage::Splat => (PassId::Splat, splat::main::Bindings { params, depth, labels, values, hits, lists }.in_order().to_vec()),
-            Stage::Lift => (PassId::Lift, lift::main::Bindings { params, depth, labels, values, hits, obs, surface: &self.surface, lists, supports }.in_order().to_vec()),
-            Stage::ProjectVote => (PassId::ProjectVote, project_vote::main::Bindings { params, depth, labels, values, obs, lists }.in_order().to_vec()),
+            Stage::Splat => {
+                let bindings = splat::main::Bindings { params: buffer(params), depth_image, label_image, values: buffer(values), hits: buffer(hits), lists: buffer(lists) };
+                return with_images(PassId::Splat, bindings.in_order().into());
+            }
+            Stage::Lift => {
+                let (obs, surface, supports) = (buffer(obs), buffer(&self.surface), buffer(supports));
+                let bindings = lift::main::Bindings { params: buffer(params), depth_image, label_image, values: buffer(values), hits: buffer(hits), obs, surface, lists: buffer(lists), supports };
+                return with_images(PassId::Lift, bindings.in_order().into());
+            }
+            Stage::ProjectVote => {
+                let bindings = project_vote::main::Bindings { params: buffer(params), depth_image, label_image, values: buffer(values), obs: buffer(obs), lists: buffer(lists) };
+                return with_images(PassId::ProjectVote, bindings.in_order().into());
+            }
             Stage::GatesHidden => {
                 let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden, lists, supports };
                 (PassId::GatesHidden, bindings.in_order().to_vec())
@@ -409,20 +425,24 @@ impl GpuMapper {
         use shaders::active_bricks::*;
         let (ctx, params, lists, marks, obs) = (&self.ctx, &self.params, &self.lists, &self.marks, &self.obs);
         let (weights, readout, confidence, labels, memory) = (&self.weights, &self.readout, &self.confidence, &self.labels, &self.memory);
-        let (depth, tiles) = (&inputs.depth, &inputs.tiles);
+        let tiles = &inputs.tiles;
         let bricks = active_bricks::brick_count(&self.config.grid);
         let settle = shaders::decode::settle::Bindings { params, weights, readout, confidence, labels, memory, obs, lists, supports: &self.supports };
         let wg = params::WORKGROUP_SIZE as usize;
-        let passes: [(PassId, Vec<&wgpu::Buffer>, BrickWork); 7] = [
-            (PassId::DecodeSettle, settle.in_order().to_vec(), BrickWork::PreviousList),
-            (PassId::ActiveBricksReset, reset::Bindings { params, hits: &self.hits, obs, previous: lists }.in_order().to_vec(), BrickWork::PreviousList),
-            (PassId::ActiveBricksTiles, tiles_of_depth::Bindings { params, depth, tiles }.in_order().to_vec(), BrickWork::Threads(tiles.size() as usize / 4)),
-            (PassId::ActiveBricksMark, mark::Bindings { params, lists, marks, tiles }.in_order().to_vec(), BrickWork::Threads(bricks)),
-            (PassId::ActiveBricksList, list::Bindings { params, lists, marks }.in_order().to_vec(), BrickWork::Threads(bricks)),
-            (PassId::ActiveBricksAllocate, allocate::Bindings { params, lists, marks }.in_order().to_vec(), BrickWork::Threads(wg)),
-            (PassId::ActiveBricksFinish, finish::Bindings { lists }.in_order().to_vec(), BrickWork::Threads(1)),
-        ];
-        passes.into_iter().map(|(id, buffers, work)| (id, ctx.pipeline(id).bind(&ctx.device, &buffers), work)).collect()
+        let bind = |id: PassId, buffers: Vec<&wgpu::Buffer>| ctx.pipeline(id).bind(&ctx.device, &buffers);
+        let tiles_group = ctx.pipeline(PassId::ActiveBricksTiles).bind_resources(
+            &ctx.device,
+            tiles_of_depth::Bindings { params: params.as_entire_binding(), depth_image: inputs.depth.binding(), tiles: tiles.as_entire_binding() }.in_order().into(),
+        );
+        vec![
+            (PassId::DecodeSettle, bind(PassId::DecodeSettle, settle.in_order().to_vec()), BrickWork::PreviousList),
+            (PassId::ActiveBricksReset, bind(PassId::ActiveBricksReset, reset::Bindings { params, hits: &self.hits, obs, previous: lists }.in_order().to_vec()), BrickWork::PreviousList),
+            (PassId::ActiveBricksTiles, tiles_group, BrickWork::Threads(tiles.size() as usize / 4)),
+            (PassId::ActiveBricksMark, bind(PassId::ActiveBricksMark, mark::Bindings { params, lists, marks, tiles }.in_order().to_vec()), BrickWork::Threads(bricks)),
+            (PassId::ActiveBricksList, bind(PassId::ActiveBricksList, list::Bindings { params, lists, marks }.in_order().to_vec()), BrickWork::Threads(bricks)),
+            (PassId::ActiveBricksAllocate, bind(PassId::ActiveBricksAllocate, allocate::Bindings { params, lists, marks }.in_order().to_vec()), BrickWork::Threads(wg)),
+            (PassId::ActiveBricksFinish, bind(PassId::ActiveBricksFinish, finish::Bindings { lists }.in_order().to_vec()), BrickWork::Threads(1)),
+        ]
     }
 
     /// The Bricks stage, in one compute pass (each dispatch sees the one before).
