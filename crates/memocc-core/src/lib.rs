@@ -21,6 +21,7 @@ mod mapper;
 pub mod metrics;
 pub mod params;
 pub mod schedule;
+pub mod train;
 pub mod trajectory;
 pub mod tsdf;
 pub mod weights;

@@ -1,0 +1,144 @@
+//! The backward pass against central differences (f64), on a small random grid with
+//! voxels at the border, unseen voxels, memory from before the first step and a
+//! confidence that moves rho; every variant, with and without a head.
+
+use super::*;
+use crate::weights::Head;
+use crate::Weights;
+
+/// A small deterministic generator (xorshift64*), uniform in [0, 1).
+struct Rand(u64);
+
+impl Rand {
+    fn next(&mut self) -> f32 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        ((self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f32) / (1u64 << 24) as f32
+    }
+    fn sym(&mut self, scale: f32) -> f32 {
+        (2.0 * self.next() - 1.0) * scale
+    }
+}
+
+const DIMS: [usize; 3] = [4, 3, 3];
+const C: usize = 5;
+const H: usize = 3;
+
+fn sequence(rng: &mut Rand, steps: usize, classes: usize) -> Sequence {
+    let n: usize = DIMS.iter().product();
+    let steps = (0..steps)
+        .map(|_| {
+            let v: Vec<f32> = (0..n).map(|_| if rng.next() < 0.7 { 1.0 } else { 0.0 }).collect();
+            let mut x = vec![0.0; n * C];
+            for i in 0..n {
+                if v[i] != 0.0 {
+                    // Shares of one or two channels (a distribution, as lift writes).
+                    let (a, b) = ((rng.next() * C as f32) as usize % C, (rng.next() * C as f32) as usize % C);
+                    let share = rng.next();
+                    x[i * C + a] += share;
+                    x[i * C + b] += 1.0 - share;
+                }
+            }
+            Step { x, v }
+        })
+        .collect();
+    let target = (0..n).map(|i| if i % 7 == 3 { IGNORE } else { (rng.next() * (classes + 1) as f32) as u16 % (classes as u16 + 1) }).collect();
+    let h0 = (0..n * C).map(|i| if i % 3 == 0 { rng.next() * 0.5 } else { 0.0 }).collect();
+    let c0 = (0..n).map(|_| (rng.next() * 12.0).floor()).collect();
+    Sequence { dims: DIMS, channels: C, steps, target, h0, c0 }
+}
+
+fn random_weights(rng: &mut Rand, head: bool) -> Weights {
+    let mut w = Weights::prior(C);
+    w.hidden = H;
+    for g in [&mut w.write_gate, &mut w.read_gate] {
+        g.w1 = (0..H * (2 * C + 2)).map(|_| rng.sym(1.0)).collect();
+        g.b1 = (0..H).map(|_| rng.sym(0.5)).collect();
+        g.w2 = (0..H * 27).map(|_| rng.sym(0.4)).collect();
+        g.b2 = rng.sym(0.5);
+    }
+    let outputs = C - 1; // free + K classes, K = C - 2
+    w.head = head.then(|| Head { w: (0..outputs * C).map(|_| rng.sym(1.0)).collect(), b: (0..outputs).map(|_| rng.sym(0.5)).collect() });
+    w
+}
+
+fn check(variant: Variant, head: bool, seed: u64) {
+    let mut rng = Rand(seed);
+    let weights = random_weights(&mut rng, head);
+    let seq = sequence(&mut rng, 3, C - 2);
+    let setup = Setup { variant, tau: 8.0, c_max: 64.0 };
+    let net: Net<f64> = Net::from_weights(&weights);
+    let unrolled = forward(&net, &setup, &seq);
+    assert!(unrolled.loss().is_finite() && unrolled.loss() > 0.0);
+    let analytic = backward(&net, &setup, &seq, &unrolled).flat();
+    let flat = net.flat();
+    let eps = 1e-6;
+    let mut worst = (0.0f64, 0usize, 0.0, 0.0);
+    let mut nonzero = 0;
+    for p in 0..flat.len() {
+        let loss_at = |delta: f64| {
+            let mut moved = net.clone();
+            let mut f = flat.clone();
+            f[p] += delta;
+            moved.set_flat(&f);
+            forward(&moved, &setup, &seq).loss()
+        };
+        let numeric = (loss_at(eps) - loss_at(-eps)) / (2.0 * eps);
+        // Relative, with a floor: central differences carry ~1e-9 of rounding.
+        let err = (numeric - analytic[p]).abs() / (1e-3 + analytic[p].abs().max(numeric.abs()));
+        nonzero += (analytic[p] != 0.0) as usize;
+        if err > worst.0 {
+            worst = (err, p, analytic[p], numeric);
+        }
+    }
+    assert!(worst.0 < 1e-4, "{variant:?}, head {head}: parameter {} analytic {} numeric {} (relative error {})", worst.1, worst.2, worst.3, worst.0);
+    // Unused parameters have no gradient (the read gate with a fixed beta, or where the
+    // readout is the memory); the rest do.
+    let used = if matches!(variant, Variant::FixedBeta(_) | Variant::WriteOnly) { flat.len() - (H * (2 * C + 2) + H + 27 * H + 1) } else { flat.len() };
+    // (A unit dead at every voxel has none either.)
+    assert!(nonzero * 2 >= used, "{variant:?}: only {nonzero} of {used} parameters have a gradient");
+}
+
+#[test]
+fn every_gradient_matches_central_differences() {
+    for (i, variant) in [Variant::Smec, Variant::NoConfidence, Variant::WriteOnly, Variant::FixedBeta(0.3)].into_iter().enumerate() {
+        check(variant, false, 11 + i as u64);
+    }
+    check(Variant::Smec, true, 21);
+    check(Variant::WriteOnly, true, 22);
+}
+
+#[test]
+fn forward_and_backward_are_deterministic() {
+    let mut rng = Rand(5);
+    let weights = random_weights(&mut rng, true);
+    let seq = sequence(&mut rng, 4, C - 2);
+    let setup = Setup { variant: Variant::Smec, tau: 8.0, c_max: 64.0 };
+    let net: Net<f32> = Net::from_weights(&weights);
+    let run = || {
+        let u = forward(&net, &setup, &seq);
+        (u.loss(), backward(&net, &setup, &seq, &u).flat())
+    };
+    let (a, b) = (run(), run());
+    assert_eq!(a.0.to_bits(), b.0.to_bits());
+    assert!(a.1.iter().zip(&b.1).all(|(x, y)| x.to_bits() == y.to_bits()));
+}
+
+#[test]
+fn adam_steps_lower_the_loss() {
+    let mut rng = Rand(9);
+    let weights = random_weights(&mut rng, false);
+    let seq = sequence(&mut rng, 3, C - 2);
+    let setup = Setup { variant: Variant::Smec, tau: 8.0, c_max: 64.0 };
+    let mut net: Net<f32> = Net::from_weights(&weights);
+    let first = forward(&net, &setup, &seq).loss();
+    let mut adam = Adam::new(net.flat().len(), 0.02);
+    for _ in 0..40 {
+        let u = forward(&net, &setup, &seq);
+        let g = backward(&net, &setup, &seq, &u);
+        adam.step(&mut net, &g);
+    }
+    let last = forward(&net, &setup, &seq).loss();
+    assert!(last < 0.9 * first, "loss {first} -> {last}");
+}
