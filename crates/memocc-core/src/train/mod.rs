@@ -10,14 +10,20 @@
 //! match the twins' numbers.
 
 mod adam;
+mod checkpoint;
+mod epoch;
 mod net;
 mod real;
+mod record;
 pub mod unroll;
 
 pub use adam::Adam;
+pub use checkpoint::Checkpoint;
+pub use epoch::{epoch_order, epoch_record, train_epoch, validate};
+pub use record::record_steps;
 pub use net::{GateParams, HeadParams, Net};
 pub use real::Real;
-pub use unroll::{backward, forward, Sequence, Setup, Step, Unrolled, Variant, IGNORE};
+pub use unroll::{backward, decode_labels, forward, Sequence, Setup, Step, Unrolled, Variant, IGNORE};
 
 #[cfg(test)]
 mod tests;

@@ -40,7 +40,8 @@ fn sequence(rng: &mut Rand, steps: usize, classes: usize) -> Sequence {
                     x[i * C + b] += 1.0 - share;
                 }
             }
-            Step { x, v }
+            let planes: Vec<f32> = (0..C).flat_map(|k| (0..n).map(move |i| (k, i))).map(|(k, i)| x[i * C + k]).chain(v.iter().copied()).collect();
+            Step::from_planes(&planes, C, n)
         })
         .collect();
     let target = (0..n).map(|i| if i % 7 == 3 { IGNORE } else { (rng.next() * (classes + 1) as f32) as u16 % (classes as u16 + 1) }).collect();
@@ -141,4 +142,50 @@ fn adam_steps_lower_the_loss() {
     }
     let last = forward(&net, &setup, &seq).loss();
     assert!(last < 0.9 * first, "loss {first} -> {last}");
+}
+
+fn two_epochs_setup() -> (Net<f32>, Setup, Vec<Sequence>) {
+    let mut rng = Rand(31);
+    let weights = random_weights(&mut rng, true);
+    let sequences = (0..3).map(|_| sequence(&mut rng, 3, C - 2)).collect();
+    (Net::from_weights(&weights), Setup { variant: Variant::Smec, tau: 8.0, c_max: 64.0 }, sequences)
+}
+
+#[test]
+fn a_resumed_run_equals_an_uninterrupted_one() {
+    let (net0, setup, seqs) = two_epochs_setup();
+    let base = Weights::prior(C);
+    let settings = serde_json::json!({ "seed": 4, "variant": "smec" });
+    let mut straight = (net0.clone(), Adam::new(net0.flat().len(), 0.01));
+    for epoch in 0..2 {
+        train_epoch(&mut straight.0, &mut straight.1, &setup, &seqs, 4, epoch, |_, _| {});
+    }
+    let (mut net, mut adam) = (net0.clone(), Adam::new(net0.flat().len(), 0.01));
+    let loss = train_epoch(&mut net, &mut adam, &setup, &seqs, 4, 0, |_, _| {});
+    let saved = Checkpoint { weights: net.to_weights(&base), adam, epoch: 1, settings: settings.clone(), history: vec![epoch_record(0, loss, None)] };
+    let resumed = Checkpoint::from_bytes(&saved.to_bytes(), "test").unwrap();
+    assert_eq!(resumed, saved, "a checkpoint reads back as written");
+    resumed.check_settings(&settings, "test").unwrap();
+    let (mut net, mut adam) = (Net::from_weights(&resumed.weights), resumed.adam);
+    train_epoch(&mut net, &mut adam, &setup, &seqs, 4, resumed.epoch, |_, _| {});
+    assert_eq!(net.flat(), straight.0.flat(), "resumed weights equal the uninterrupted run's");
+    assert_eq!(adam, straight.1);
+}
+
+#[test]
+fn bad_checkpoints_are_refused_with_the_problem_named() {
+    let (net, _, _) = two_epochs_setup();
+    let settings = serde_json::json!({ "seed": 4, "seq": 10 });
+    let good = Checkpoint { weights: net.to_weights(&Weights::prior(C)), adam: Adam::new(net.flat().len(), 0.01), epoch: 3, settings: settings.clone(), history: Vec::new() };
+    let bytes = good.to_bytes();
+    let err = Checkpoint::from_bytes(&bytes[..bytes.len() / 2], "half.ckpt").unwrap_err().to_string();
+    assert!(err.contains("half.ckpt") && err.contains("truncated or corrupt"), "{err}");
+    let err = Checkpoint::from_bytes(&good.weights.to_bytes(), "w.safetensors").unwrap_err().to_string();
+    assert!(err.contains("not a checkpoint"), "{err}");
+    let mut other = good.clone();
+    other.adam.m.pop();
+    let err = Checkpoint::from_bytes(&other.to_bytes(), "short.ckpt").unwrap_err().to_string();
+    assert!(err.contains("moments"), "{err}");
+    let err = good.check_settings(&serde_json::json!({ "seed": 4, "seq": 20 }), "old.ckpt").unwrap_err().to_string();
+    assert!(err.contains("seq = 10") && err.contains("seq = 20"), "{err}");
 }

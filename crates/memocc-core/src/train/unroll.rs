@@ -45,25 +45,41 @@ pub struct Setup {
     pub c_max: f32,
 }
 
-/// One frame's observation on the dense grid, voxel-major: x at `i * C + k` (zero where
-/// the frame does not see the voxel), v at `i`.
-#[derive(Clone, Debug)]
+/// One frame's observation on the dense grid: v per voxel, and x where it is not zero
+/// (most of it is: a voxel the frame does not see has none, a seen one a few classes),
+/// voxel by voxel with channels ascending.
+#[derive(Clone, Debug, PartialEq)]
 pub struct Step {
-    pub x: Vec<f32>,
     pub v: Vec<f32>,
+    /// Voxel i's entries are `x[x_start[i]..x_start[i + 1]]`.
+    pub x_start: Vec<u32>,
+    pub x: Vec<(u16, f32)>,
 }
 
 impl Step {
     /// From a lift's dense planes (`Intermediates::dense_obs` in grid order: x, C
     /// planes of N, then v).
     pub fn from_planes(obs: &[f32], channels: usize, voxels: usize) -> Step {
-        let mut x = vec![0.0; channels * voxels];
-        for k in 0..channels {
-            for i in 0..voxels {
-                x[i * channels + k] = obs[k * voxels + i];
-            }
+        let (mut x_start, mut x) = (Vec::with_capacity(voxels + 1), Vec::new());
+        for i in 0..voxels {
+            x_start.push(x.len() as u32);
+            x.extend((0..channels).filter(|&k| obs[k * voxels + i] != 0.0).map(|k| (k as u16, obs[k * voxels + i])));
         }
-        Step { x, v: obs[channels * voxels..(channels + 1) * voxels].to_vec() }
+        x_start.push(x.len() as u32);
+        Step { v: obs[channels * voxels..(channels + 1) * voxels].to_vec(), x_start, x }
+    }
+
+    /// Voxel i's non-zero x, channels ascending.
+    pub fn x_of(&self, i: usize) -> &[(u16, f32)] {
+        &self.x[self.x_start[i] as usize..self.x_start[i + 1] as usize]
+    }
+
+    /// Voxel i's x in full (C values) into `out`.
+    fn dense_x<R: Real>(&self, i: usize, out: &mut [R]) {
+        out.fill(R::ZERO);
+        for &(k, a) in self.x_of(i) {
+            out[k as usize] = R::of(a);
+        }
     }
 }
 
@@ -138,10 +154,10 @@ fn taps(dims: [usize; 3], i: usize) -> [Option<usize>; 27] {
 
 /// The non-zero inputs of z at voxel i, ascending (the twin's `gate_inputs`: a zero adds
 /// nothing, and the twin skips it).
-fn inputs<R: Real>(c: usize, x: &[f32], v: R, h_prev: &[R], rho: R, z: &mut Vec<(usize, R)>) {
+fn inputs<R: Real>(c: usize, x: &[(u16, f32)], v: R, h_prev: &[R], rho: R, z: &mut Vec<(usize, R)>) {
     z.clear();
     if v != R::ZERO {
-        z.extend(x.iter().enumerate().filter(|(_, &a)| a != 0.0).map(|(k, &a)| (k, R::of(a))));
+        z.extend(x.iter().map(|&(k, a)| (k as usize, R::of(a))));
     }
     z.push((c, v));
     z.extend(h_prev.iter().enumerate().filter(|(_, &a)| a != R::ZERO).map(|(k, &a)| (c + 1 + k, a)));
@@ -250,7 +266,7 @@ pub fn forward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence) -> Unrolled
         // The 1x1x1 layer of both gates at every voxel.
         let mut pre = vec![R::ZERO; n * 2 * hidden];
         pre.par_chunks_mut(2 * hidden).enumerate().for_each_init(Vec::new, |z, (i, out)| {
-            inputs(c, &step.x[i * c..(i + 1) * c], R::of(step.v[i]), &h[i * c..(i + 1) * c], rho[i], z);
+            inputs(c, step.x_of(i), R::of(step.v[i]), &h[i * c..(i + 1) * c], rho[i], z);
             for (g, gate) in net.gates.iter().enumerate() {
                 for u in 0..hidden {
                     let mut acc = gate.b1[u];
@@ -265,7 +281,7 @@ pub fn forward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence) -> Unrolled
         let mut sig = vec![R::ZERO; 2 * n];
         let mut h_next = h.clone();
         let mut readout = h.clone();
-        sig.par_chunks_mut(2).zip(h_next.par_chunks_mut(c)).zip(readout.par_chunks_mut(c)).enumerate().for_each(|(i, ((s, h_out), r_out))| {
+        sig.par_chunks_mut(2).zip(h_next.par_chunks_mut(c)).zip(readout.par_chunks_mut(c)).enumerate().for_each_init(|| vec![R::ZERO; c], |x, (i, ((s, h_out), r_out))| {
             let v = R::of(step.v[i]);
             if v == R::ZERO {
                 return;
@@ -279,8 +295,9 @@ pub fn forward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence) -> Unrolled
                     (s[0] * v, s[1] * v)
                 }
             };
+            step.dense_x(i, x);
             for k in 0..c {
-                let (hk, _, rk) = fuse(write_only, v, alpha, beta, R::of(step.x[i * c + k]), h[i * c + k]);
+                let (hk, _, rk) = fuse(write_only, v, alpha, beta, x[k], h[i * c + k]);
                 h_out[k] = hk;
                 r_out[k] = rk;
             }
@@ -323,6 +340,7 @@ pub fn backward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence, unrolled: 
                 let mut head_grad = net.head.as_ref().map(|h| HeadParams { w: vec![R::ZERO; h.w.len()], b: vec![R::ZERO; h.b.len()] });
                 let mut r = vec![R::ZERO; c];
                 let mut grad_r = vec![R::ZERO; c];
+                let mut x = vec![R::ZERO; c];
                 for (local, (gp, gs)) in gp.chunks_mut(c).zip(gs.chunks_mut(2)).enumerate() {
                     let i = chunk * CHUNK + local;
                     let v = R::of(step.v[i]);
@@ -332,9 +350,9 @@ pub fn backward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence, unrolled: 
                     let sig = [tape.sig[2 * i], tape.sig[2 * i + 1]];
                     let alpha = sig[0] * v;
                     let beta = if let Variant::FixedBeta(b) = setup.variant { R::of(b) * v } else { sig[1] * v };
-                    let x = |k: usize| R::of(step.x[i * c + k]);
+                    step.dense_x(i, &mut x);
                     for (k, rk) in r.iter_mut().enumerate() {
-                        *rk = fuse(write_only, v, alpha, beta, x(k), h_prev[i * c + k]).2;
+                        *rk = fuse(write_only, v, alpha, beta, x[k], h_prev[i * c + k]).2;
                     }
                     match target_of(seq, outputs, i) {
                         Some(target) => {
@@ -347,8 +365,8 @@ pub fn backward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence, unrolled: 
                         let gh = gp[k];
                         let (g_y, g_h) = if write_only { (R::ZERO, gh + grad_r[k]) } else { (v * grad_r[k], gh + (R::ONE - v) * grad_r[k]) };
                         let hp = h_prev[i * c + k];
-                        g_alpha += g_h * v * (x(k) - hp);
-                        g_beta += g_y * (hp - x(k));
+                        g_alpha += g_h * v * (x[k] - hp);
+                        g_beta += g_y * (hp - x[k]);
                         gp[k] = g_h * (v * (R::ONE - alpha) + (R::ONE - v)) + g_y * beta;
                     }
                     gs[0] = g_alpha * v * sig[0] * (R::ONE - sig[0]);
@@ -412,7 +430,7 @@ pub fn backward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence, unrolled: 
                                 continue;
                             }
                             if z.is_empty() {
-                                inputs(c, &step.x[j * c..(j + 1) * c], R::of(step.v[j]), &h_prev[j * c..(j + 1) * c], tape.rho[j], &mut z);
+                                inputs(c, step.x_of(j), R::of(step.v[j]), &h_prev[j * c..(j + 1) * c], tape.rho[j], &mut z);
                             }
                             part[g].b1[u] += g_a;
                             for &(input, zj) in &z {
@@ -439,4 +457,48 @@ pub fn backward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence, unrolled: 
         grad_h = grad_prev;
     }
     grad
+}
+
+/// Labels of the memory after a sequence, as `cpu::decode` gives them for the modes with
+/// gates: 255 where the confidence is 0; with a head the argmax of its logits over
+/// 0..=K; else occupied when the class evidence (channels 1..C) exceeds the free
+/// evidence, labelled with the strongest class (K + 1 when none has evidence).
+pub fn decode_labels(net: &Net<f32>, memory: &[f32], confidence: &[f32], classes: usize) -> Vec<u8> {
+    let c = net.channels;
+    confidence
+        .iter()
+        .enumerate()
+        .map(|(i, &conf)| {
+            if !(conf > 0.0) {
+                return crate::params::UNOBSERVED as u8;
+            }
+            let r = &memory[i * c..(i + 1) * c];
+            if let Some(head) = &net.head {
+                let mut best = (0usize, f32::MIN);
+                for class in 0..=classes {
+                    let mut logit = head.b[class];
+                    for (k, &a) in r.iter().enumerate() {
+                        if a != 0.0 {
+                            logit += head.w[class * c + k] * a;
+                        }
+                    }
+                    if logit > best.1 {
+                        best = (class, logit);
+                    }
+                }
+                return best.0 as u8;
+            }
+            let occupied: f32 = r[1..].iter().sum();
+            if !(occupied > r[0]) {
+                return 0;
+            }
+            let mut best = (classes + 1, 0.0f32);
+            for (k, &a) in r.iter().enumerate().take(classes + 1).skip(1) {
+                if a > best.1 {
+                    best = (k, a);
+                }
+            }
+            best.0 as u8
+        })
+        .collect()
 }
