@@ -33,6 +33,11 @@ pub struct Args {
     labels: String,
     #[arg(long)]
     backend: Option<String>,
+    /// Weights of the modes with learned gates, comma-separated: `prior` (the shipped
+    /// hand-set prior) or safetensors files; with more than one, each such mode gets a
+    /// row per weights, named `MODE [NAME]` (NAME: prior, or the file's stem).
+    #[arg(long, default_value = "prior")]
+    weights: String,
     /// Write the tables as JSON and Markdown (FILE.json, FILE.md).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -49,6 +54,8 @@ fn scenes_of(input: &Path) -> Result<Vec<PathBuf>> {
 struct Row {
     geometry: String,
     fusion: FusionMode,
+    /// Index into the weights list (0 for modes without learned gates).
+    weights: usize,
     counts: OccupancyCounts,
     epr: (u64, u64),
     flicker: (u64, u64),
@@ -64,6 +71,20 @@ pub fn run(args: Args) -> Result<()> {
     }
     let backend = Backend::pick(args.backend.as_deref())?;
     let classes = ClassList::embodiedscan();
+    let weights: Vec<(String, memocc_core::Weights)> = args
+        .weights
+        .split(',')
+        .map(|w| match w.trim() {
+            "prior" => Ok(("prior".to_string(), crate::weights::prior(classes.classes()))),
+            path => {
+                let path = Path::new(path);
+                let name = path.file_stem().map_or(path.display().to_string(), |s| s.to_string_lossy().into_owned());
+                Ok((name, memocc_core::Weights::load(path)?))
+            }
+        })
+        .collect::<Result<_>>()?;
+    let weight_sets = weights.len();
+    let name_of = |r: &Row| if r.fusion.uses_gates() && weights.len() > 1 { format!("{} [{}]", r.fusion, weights[r.weights].0) } else { r.fusion.to_string() };
     let mut tables = Vec::new();
     let mut markdown = String::new();
     for input in &args.inputs {
@@ -73,10 +94,11 @@ pub fn run(args: Args) -> Result<()> {
         }
         let mut rows: Vec<Row> = geometries
             .iter()
-            .flat_map(|g| modes.iter().map(move |&fusion| (g, fusion)))
-            .map(|(g, fusion)| Row {
+            .flat_map(|g| modes.iter().flat_map(move |&fusion| (0..if fusion.uses_gates() { weight_sets } else { 1 }).map(move |w| (g, fusion, w))))
+            .map(|(g, fusion, w)| Row {
                 geometry: g.clone(),
                 fusion,
+                weights: w,
                 counts: OccupancyCounts::new(classes.classes()),
                 epr: (0, 0),
                 flicker: (0, 0),
@@ -93,11 +115,12 @@ pub fn run(args: Args) -> Result<()> {
             let masked = truth.masked(None);
             for row in rows.iter_mut() {
                 config.fusion = row.fusion;
+                config.weights = weights[row.weights].1.clone();
                 let rule = crate::engine::GeometryArgs { geometry: row.geometry.clone(), tsdf_voxel: None, pool_bricks: None };
                 rule.apply(&mut config)?;
                 let mut mapper = backend.mapper(&config)?;
                 let mut continuous = ContinuousEval::new(classes.classes(), truth.dense.clone());
-                let progress = bar(frames.len(), &format!("{} {}", row.geometry, row.fusion));
+                let progress = bar(frames.len(), &format!("{} {}", row.geometry, name_of(row)));
                 // Each frame's labels come back asynchronously while later frames run;
                 // steps are scored in frame order as they arrive.
                 let start = Instant::now();
@@ -124,15 +147,15 @@ pub fn run(args: Args) -> Result<()> {
         let title = format!("{} ({} scene{}, labels {}, {})", input.display(), scenes.len(), if scenes.len() == 1 { "" } else { "s" }, args.labels, backend.describe());
         let ratio = |(a, b): (u64, u64)| a as f64 / b.max(1) as f64;
         println!("\n{title}");
-        println!("{:<8} {:<20} {:>7} {:>9} {:>7} {:>8} {:>9}", "geometry", "fusion", "mIoU", "geom IoU", "EPR", "flicker", "ms/frame");
+        println!("{:<8} {:<28} {:>7} {:>9} {:>7} {:>8} {:>9}", "geometry", "fusion", "mIoU", "geom IoU", "EPR", "flicker", "ms/frame");
         markdown += &format!("\n### {title}\n\n| geometry | fusion | mIoU | geometric IoU | error propagation rate | flicker | ms / frame |\n|---|---|---|---|---|---|---|\n");
         let mut json_rows = Vec::new();
         for r in &rows {
             let (miou, geom, epr, flicker) = (r.counts.mean_iou(), r.counts.iou()[0].unwrap_or(f64::NAN), ratio(r.epr), ratio(r.flicker));
             let ms = r.fusing.as_secs_f64() * 1e3 / r.frames.max(1) as f64;
-            println!("{:<8} {:<20} {miou:>7.4} {geom:>9.4} {epr:>7.4} {flicker:>8.4} {ms:>9.1}", r.geometry, r.fusion.to_string());
-            markdown += &format!("| {} | {} | {miou:.4} | {geom:.4} | {epr:.4} | {flicker:.4} | {ms:.1} |\n", r.geometry, r.fusion);
-            json_rows.push(json!({ "geometry": r.geometry, "fusion": r.fusion.to_string(), "miou": miou, "geometric_iou": geom, "error_propagation_rate": epr, "flicker": flicker, "ms_per_frame": ms }));
+            println!("{:<8} {:<28} {miou:>7.4} {geom:>9.4} {epr:>7.4} {flicker:>8.4} {ms:>9.1}", r.geometry, name_of(r));
+            markdown += &format!("| {} | {} | {miou:.4} | {geom:.4} | {epr:.4} | {flicker:.4} | {ms:.1} |\n", r.geometry, name_of(r));
+            json_rows.push(json!({ "geometry": r.geometry, "fusion": r.fusion.to_string(), "weights": weights[r.weights].0, "miou": miou, "geometric_iou": geom, "error_propagation_rate": epr, "flicker": flicker, "ms_per_frame": ms }));
         }
         tables.push(json!({ "input": input, "scenes": scenes, "labels": args.labels, "backend": backend.describe(), "rows": json_rows }));
     }

@@ -17,6 +17,7 @@ mod run;
 mod summary;
 mod synth;
 mod table7;
+mod train;
 mod tsdf;
 mod volume;
 mod weights;
@@ -76,6 +77,10 @@ enum Command {
     /// Depth-map errors (RMSE, MAE, REL) of a folder of 16-bit depth PNGs against
     /// ground truth with the same file names, over pixels valid in both.
     EvalDepth(eval_motion::DepthArgs),
+    /// Train the gates (and optionally a head) by backpropagation through time on
+    /// scenes with ground truth, or on synthetic rooms it renders from seeds; writes the
+    /// weights, a checkpoint per epoch, a loss curve and training.json.
+    Train(train::Args),
     /// Weights files: write the hand-set prior.
     #[command(subcommand)]
     Weights(WeightsCommand),
@@ -112,6 +117,7 @@ fn main() -> Result<()> {
         Command::Compare(args) => compare::run(args),
         Command::EvalTraj(args) => eval_motion::run_traj(args),
         Command::EvalDepth(args) => eval_motion::run_depth(args),
+        Command::Train(args) => train::run(args),
         Command::Info => info::run(),
         Command::Bench(args) => bench::run_cli(args),
         Command::Bank(command) => bank::run(command),

@@ -57,8 +57,8 @@ pub fn validate(net: &Net<f32>, setup: &Setup, sequences: &[Sequence], classes: 
     Ok((total / sequences.len().max(1) as f64, counts.mean_iou()))
 }
 
-/// The history entry of an epoch.
-pub fn epoch_record(epoch: u32, train_loss: f64, validation: Option<(f64, f64)>) -> Value {
+/// The history entry after `epoch` epochs (0: the starting weights, no training loss).
+pub fn epoch_record(epoch: u32, train_loss: Option<f64>, validation: Option<(f64, f64)>) -> Value {
     json!({
         "epoch": epoch,
         "train_loss": train_loss,

@@ -162,7 +162,7 @@ fn a_resumed_run_equals_an_uninterrupted_one() {
     }
     let (mut net, mut adam) = (net0.clone(), Adam::new(net0.flat().len(), 0.01));
     let loss = train_epoch(&mut net, &mut adam, &setup, &seqs, 4, 0, |_, _| {});
-    let saved = Checkpoint { weights: net.to_weights(&base), adam, epoch: 1, settings: settings.clone(), history: vec![epoch_record(0, loss, None)] };
+    let saved = Checkpoint { weights: net.to_weights(&base), adam, epoch: 1, settings: settings.clone(), history: vec![epoch_record(1, Some(loss), None)] };
     let resumed = Checkpoint::from_bytes(&saved.to_bytes(), "test").unwrap();
     assert_eq!(resumed, saved, "a checkpoint reads back as written");
     resumed.check_settings(&settings, "test").unwrap();

@@ -1,0 +1,246 @@
+//! `memocc train`: learn the gates (and optionally a head) by backpropagation through
+//! time over sequences of frames (DESIGN.md section 8b; `memocc_core::train`).
+//!
+//! Data: scene folders with EmbodiedScan ground truth (`--scenes`, `--val`), or synthetic
+//! rooms the command renders itself from seeds (`--synth-train`, `--synth-val`; each room's
+//! label noise drawn from `--seg-noise` by its seed), cached under the work folder. Each
+//! room is mapped once on the CPU twins to record every frame's lift output (no trained
+//! parameter changes it); its frames are cut into sequences of `--seq` consecutive frames,
+//! each starting from an empty memory, as MemOcc trains. Targets: the ground truth on the
+//! voxels some frame of the room sees (free or the class); the loss counts the voxels a
+//! step sees.
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, ensure, Context as _, Result};
+use memocc_core::train::{self, Adam, Checkpoint, Net, Sequence, Setup, Step, Variant};
+use memocc_core::{ClassList, FusionMode, Head, WeightsKind};
+use memocc_io::grid_file::GridFile;
+use memocc_io::ground_truth::scene_ground_truth;
+use memocc_io::scene_list::read_scene_list;
+use memocc_io::{pictures, write_png, FrameFolder, SourceOptions};
+use serde_json::json;
+
+use crate::engine::decode_frames;
+use crate::progress::bar;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Where the trained weights go (safetensors).
+    #[arg(long)]
+    out: PathBuf,
+    /// Training scenes: a file listing scene folders, one per line.
+    #[arg(long, conflicts_with = "synth_train")]
+    scenes: Option<PathBuf>,
+    /// Validation scenes, as --scenes.
+    #[arg(long, conflicts_with = "synth_val")]
+    val: Option<PathBuf>,
+    /// Synthetic training rooms by seed, `FIRST..END` (END excluded).
+    #[arg(long, default_value = "1000..1008")]
+    synth_train: String,
+    /// Synthetic validation rooms by seed.
+    #[arg(long, default_value = "2000..2002")]
+    synth_val: String,
+    /// Frames per synthetic room.
+    #[arg(long, default_value_t = 60)]
+    frames: usize,
+    /// Range of the synthetic rooms' label noise, `LOW,HIGH` (drawn per room).
+    #[arg(long, default_value = "0.1,0.4")]
+    seg_noise: String,
+    #[arg(long, default_value_t = 4)]
+    epochs: u32,
+    /// Frames per training sequence.
+    #[arg(long, default_value_t = 10)]
+    seq: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, default_value_t = 0.01)]
+    lr: f32,
+    /// The mode whose gates are trained: smec, smec-no-confidence, smec-write-only,
+    /// smec-fixed-beta.
+    #[arg(long, default_value = "smec")]
+    fusion: String,
+    /// Also train a classification head (Conv3d(C -> K+1, 1x1x1)), started as a scaled
+    /// identity on the free and class channels.
+    #[arg(long)]
+    head: bool,
+    /// Continue from a checkpoint of this run (same settings).
+    #[arg(long)]
+    resume: Option<PathBuf>,
+    /// Data cache, checkpoints, loss curve: default OUT's folder / OUT-training.
+    #[arg(long)]
+    work: Option<PathBuf>,
+    #[command(flatten)]
+    geometry: crate::engine::GeometryArgs,
+}
+
+fn seeds(text: &str, flag: &str) -> Result<Range<u64>> {
+    let parsed = text.split_once("..").and_then(|(a, b)| Some(a.trim().parse().ok()?..b.trim().parse().ok()?));
+    match parsed {
+        Some(r) if !r.is_empty() => Ok(r),
+        _ => bail!("{flag} '{text}': expected FIRST..END with FIRST < END"),
+    }
+}
+
+/// The room of `seed` under `data`, rendered unless an earlier run left it there.
+fn synth_room(data: &Path, seed: u64, frames: usize, noise: (f32, f32)) -> Result<PathBuf> {
+    let folder = data.join(format!("room-{seed}"));
+    // Deterministic per seed: a SplitMix64 step of it, as a share of the range.
+    let u = (train::epoch_order(1000, seed, 0)[0] as f32) / 1000.0;
+    let seg_noise = noise.0 + (noise.1 - noise.0) * u;
+    if let Ok(g) = GridFile::read(&folder.join("gt/grid.json")) {
+        let generator = g.generator.unwrap_or_default();
+        if generator["seed"] == json!(seed) && generator["frames"] == json!(frames) && generator["seg_noise"].as_f64().is_some_and(|s| (s - seg_noise as f64).abs() < 1e-6) {
+            return Ok(folder);
+        }
+    }
+    let opts = memocc_synth::SynthOptions { seed, frames, seg_noise, ..Default::default() };
+    memocc_synth::generate(&opts, &folder, &|_, _| {}).with_context(|| format!("rendering synthetic room {seed}"))?;
+    Ok(folder)
+}
+
+/// One scene's training sequences.
+fn scene_sequences(scene: &Path, args: &Args, classes: u32) -> Result<Vec<Sequence>> {
+    let grid_file = GridFile::read(&scene.join("gt/grid.json")).with_context(|| format!("{}: a training scene needs gt/grid.json", scene.display()))?;
+    let folder = FrameFolder::open(scene, &SourceOptions { labels: Some("label-pred".into()), ..Default::default() })?;
+    let frames = decode_frames(&folder)?;
+    let truth = scene_ground_truth(scene, &grid_file)?;
+    let mut config = grid_file.mapper_config(classes, crate::weights::prior(classes));
+    args.geometry.apply(&mut config)?;
+    let (c, n) = (config.channels() as usize, config.grid.voxel_count());
+    let steps: Vec<Step> = train::record_steps(&config, &frames)?.into_iter().filter_map(|s| s.ok()).collect();
+    let target: Vec<u16> = truth.iter().map(|&t| if t == memocc_core::metrics::IGNORED { train::IGNORE } else { t as u16 }).collect();
+    Ok(steps
+        .chunks(args.seq)
+        .filter(|chunk| chunk.len() * 2 >= args.seq)
+        .map(|chunk| Sequence { dims: config.grid.dims.map(|d| d as usize), channels: c, steps: chunk.to_vec(), target: target.clone(), h0: vec![0.0; c * n], c0: vec![0.0; n] })
+        .collect())
+}
+
+fn sequences(scenes: &[PathBuf], args: &Args, classes: u32, what: &str) -> Result<Vec<Sequence>> {
+    let progress = bar(scenes.len(), what);
+    let mut out = Vec::new();
+    for scene in scenes {
+        out.extend(scene_sequences(scene, args, classes)?);
+        progress.inc(1);
+    }
+    progress.finish_and_clear();
+    Ok(out)
+}
+
+fn variant(fusion: FusionMode, fixed_beta: f32) -> Result<Variant> {
+    Ok(match fusion {
+        FusionMode::Smec => Variant::Smec,
+        FusionMode::SmecNoConfidence => Variant::NoConfidence,
+        FusionMode::SmecWriteOnly => Variant::WriteOnly,
+        FusionMode::SmecFixedBeta => Variant::FixedBeta(fixed_beta),
+        other => bail!("--fusion {other}: only the modes with learned gates train (smec, smec-no-confidence, smec-write-only, smec-fixed-beta)"),
+    })
+}
+
+/// A head that starts as the evidence read as logits: 4 x identity on free and classes.
+fn identity_head(channels: usize, classes: usize) -> Head {
+    let mut w = vec![0.0; (classes + 1) * channels];
+    for o in 0..=classes {
+        w[o * channels + o] = 4.0;
+    }
+    Head { w, b: vec![0.0; classes + 1] }
+}
+
+pub fn run(args: Args) -> Result<()> {
+    ensure!(args.seq >= 1, "--seq must be at least 1");
+    ensure!(args.lr.is_finite() && args.lr > 0.0, "--lr must be positive");
+    let noise: Vec<f32> = args.seg_noise.split(',').map(|t| t.trim().parse()).collect::<Result<_, _>>().map_err(|_| anyhow::anyhow!("--seg-noise '{}': expected LOW,HIGH", args.seg_noise))?;
+    ensure!(noise.len() == 2 && (0.0..=1.0).contains(&noise[0]) && noise[0] <= noise[1] && noise[1] <= 1.0, "--seg-noise '{}': expected 0 <= LOW <= HIGH <= 1", args.seg_noise);
+    let work = args.work.clone().unwrap_or_else(|| {
+        let stem = args.out.file_stem().map_or("weights".into(), |s| s.to_string_lossy().into_owned());
+        args.out.parent().unwrap_or(Path::new(".")).join(format!("{stem}-training"))
+    });
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let classes = ClassList::embodiedscan().classes();
+    let fusion: FusionMode = args.fusion.parse()?;
+    let setup_variant = variant(fusion, 0.3)?;
+
+    let (train_seeds, val_seeds) = (seeds(&args.synth_train, "--synth-train")?, seeds(&args.synth_val, "--synth-val")?);
+    let rooms = |list: &Option<PathBuf>, seeds: &Range<u64>| -> Result<Vec<PathBuf>> {
+        match list {
+            Some(path) => Ok(read_scene_list(path)?),
+            None => seeds.clone().map(|s| synth_room(&work.join("data"), s, args.frames, (noise[0], noise[1]))).collect(),
+        }
+    };
+    let settings = json!({
+        "train": args.scenes.as_ref().map_or(json!({ "synth_seeds": [train_seeds.start, train_seeds.end] }), |p| json!(p)),
+        "val": args.val.as_ref().map_or(json!({ "synth_seeds": [val_seeds.start, val_seeds.end] }), |p| json!(p)),
+        "frames": args.frames, "seg_noise": noise, "seq": args.seq, "seed": args.seed, "lr": args.lr,
+        "fusion": fusion.to_string(), "head": args.head, "geometry": args.geometry.geometry, "tsdf_voxel": args.geometry.tsdf_voxel,
+        "synth_version": env!("CARGO_PKG_VERSION"),
+    });
+    eprintln!("preparing data in {}", work.display());
+    let (train_rooms, val_rooms) = (rooms(&args.scenes, &train_seeds)?, rooms(&args.val, &val_seeds)?);
+    let train_set = sequences(&train_rooms, &args, classes, "recording train")?;
+    let val_set = sequences(&val_rooms, &args, classes, "recording val")?;
+    ensure!(!train_set.is_empty(), "no training sequence of at least {} frames in {} rooms", args.seq.div_ceil(2), train_rooms.len());
+
+    let base = crate::weights::prior(classes);
+    let (mut weights, mut adam, first_epoch, mut history) = match &args.resume {
+        Some(path) => {
+            let ck = Checkpoint::load(path)?;
+            ck.check_settings(&settings, &path.display().to_string())?;
+            (ck.weights, ck.adam, ck.epoch, ck.history)
+        }
+        None => {
+            let mut w = base.clone();
+            if args.head {
+                w.head = Some(identity_head(w.channels, classes as usize));
+            }
+            let parameters = Net::<f32>::from_weights(&w).flat().len();
+            (w, Adam::new(parameters, args.lr), 0, Vec::new())
+        }
+    };
+    let setup = Setup { variant: setup_variant, tau: weights.meta.tau, c_max: weights.meta.c_max };
+    let mut net = Net::<f32>::from_weights(&weights);
+    println!("training {fusion} on {} sequences of {} rooms ({} validation sequences of {} rooms), {} parameters", train_set.len(), train_rooms.len(), val_set.len(), val_rooms.len(), net.flat().len());
+    if first_epoch == 0 {
+        // Epoch 0 of the history: the starting weights.
+        let validation = if val_set.is_empty() { None } else { Some(train::validate(&net, &setup, &val_set, classes)?) };
+        if let Some((loss, miou)) = validation {
+            println!("  before training: val loss {loss:.4}, val mIoU {miou:.4}");
+        }
+        history.push(train::epoch_record(0, None, validation));
+    }
+    for epoch in first_epoch..args.epochs {
+        let progress = bar(train_set.len(), &format!("epoch {}/{}", epoch + 1, args.epochs));
+        let train_loss = train::train_epoch(&mut net, &mut adam, &setup, &train_set, args.seed, epoch, |done, loss| {
+            progress.set_position(done as u64);
+            progress.set_message(format!("epoch {}/{} loss {loss:.3}", epoch + 1, args.epochs));
+        });
+        progress.finish_and_clear();
+        let validation = if val_set.is_empty() { None } else { Some(train::validate(&net, &setup, &val_set, classes)?) };
+        history.push(train::epoch_record(epoch + 1, Some(train_loss), validation));
+        println!("  epoch {}: train loss {train_loss:.4}{}", epoch + 1, validation.map_or(String::new(), |(l, m)| format!(", val loss {l:.4}, val mIoU {m:.4}")));
+        weights = net.to_weights(&base);
+        let checkpoint = Checkpoint { weights: weights.clone(), adam: adam.clone(), epoch: epoch + 1, settings: settings.clone(), history: history.clone() };
+        checkpoint.save(&work.join(format!("checkpoint-{:03}.safetensors", epoch + 1)))?;
+        write_loss_curve(&work.join("loss.png"), &history)?;
+    }
+    weights.meta.kind = WeightsKind::Trained;
+    weights.meta.description = format!("trained by `memocc {}`; settings {settings}", std::env::args().skip(1).collect::<Vec<_>>().join(" "));
+    weights.save(&args.out)?;
+    memocc_io::write_bytes(&work.join("training.json"), serde_json::to_string_pretty(&json!({ "settings": settings, "history": history }))?.as_bytes())?;
+    println!("wrote {} (and checkpoints, loss.png, training.json in {})", args.out.display(), work.display());
+    Ok(())
+}
+
+/// Losses relative to the largest one (the plot's axis is 0..1), and the validation mIoU.
+fn write_loss_curve(path: &Path, history: &[serde_json::Value]) -> Result<()> {
+    let series = |key: &str| -> Vec<f64> { history.iter().filter_map(|h| h[key].as_f64()).collect() };
+    let largest = series("train_loss").into_iter().chain(series("val_loss")).fold(1e-12, f64::max);
+    let relative = |key: &str| series(key).into_iter().map(|v| v / largest).collect::<Vec<_>>();
+    let lines: Vec<(String, Vec<f64>)> = [("train loss".to_string(), relative("train_loss")), ("validation loss".to_string(), relative("val_loss")), ("validation mIoU".to_string(), series("val_miou"))]
+        .into_iter()
+        .filter(|(_, v)| !v.is_empty())
+        .collect();
+    write_png(path, &pictures::line_plot("memocc train, per epoch", "loss / largest loss; mIoU", &lines))?;
+    Ok(())
+}

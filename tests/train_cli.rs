@@ -1,0 +1,84 @@
+//! `memocc train` on tiny synthetic rooms it renders itself: the validation loss falls,
+//! a run is deterministic for a seed, a resumed run ends where an uninterrupted one
+//! does, and a corrupt or mismatched checkpoint is refused with the file named.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use memocc_core::Weights;
+
+fn memocc(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_memocc")).args(args).env("XDG_RUNTIME_DIR", std::env::temp_dir()).output().unwrap()
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("memocc-train-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Train on rooms 7 and 8, validate on room 9 (20 frames each, sequences of 10), with the
+/// rendered rooms in `data` shared between runs.
+fn train(dir: &Path, data: &Path, epochs: u32, extra: &[&str]) -> std::process::Output {
+    let out = dir.join("w.safetensors");
+    let work = dir.join("work");
+    std::fs::create_dir_all(&work).unwrap();
+    let link = work.join("data");
+    if !link.exists() {
+        std::os::unix::fs::symlink(data, &link).unwrap();
+    }
+    let epochs = epochs.to_string();
+    let mut args = vec!["train", "--out", out.to_str().unwrap(), "--work", work.to_str().unwrap(), "--synth-train", "7..9", "--synth-val", "9..10", "--frames", "20", "--seq", "10", "--epochs", &epochs, "--lr", "0.02", "--seed", "3"];
+    args.extend_from_slice(extra);
+    memocc(&args)
+}
+
+fn tensors(path: &Path) -> Vec<f32> {
+    let w = Weights::load(path).unwrap();
+    [&w.write_gate, &w.read_gate].iter().flat_map(|g| g.w1.iter().chain(&g.b1).chain(&g.w2).chain(std::iter::once(&g.b2))).copied().collect()
+}
+
+fn ok(o: &std::process::Output) -> String {
+    assert!(o.status.success(), "memocc train failed:\n{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+#[test]
+fn training_lowers_the_validation_loss_deterministically_and_resumes_exactly() {
+    let data = temp("data");
+    let a = temp("a");
+    ok(&train(&a, &data, 2, &[]));
+    let record: serde_json::Value = serde_json::from_slice(&std::fs::read(a.join("work/training.json")).unwrap()).unwrap();
+    let history = record["history"].as_array().unwrap();
+    assert_eq!(history.len(), 3, "the starting weights and two epochs: {history:?}");
+    let (before, after) = (history[0]["val_loss"].as_f64().unwrap(), history[2]["val_loss"].as_f64().unwrap());
+    assert!(after < before, "validation loss {before} -> {after}");
+    let w = Weights::load(&a.join("w.safetensors")).unwrap();
+    assert_eq!(w.meta.kind, memocc_core::WeightsKind::Trained);
+    assert!(w.meta.description.contains("--synth-train 7..9"), "the weights say how they were made: {}", w.meta.description);
+    assert!(a.join("work/loss.png").exists() && a.join("work/checkpoint-002.safetensors").exists());
+
+    // The same seed again: the same weights.
+    let b = temp("b");
+    ok(&train(&b, &data, 2, &[]));
+    assert_eq!(tensors(&a.join("w.safetensors")), tensors(&b.join("w.safetensors")));
+
+    // One epoch, then resumed to two: the same weights as two straight.
+    let c = temp("c");
+    ok(&train(&c, &data, 1, &[]));
+    let checkpoint = c.join("work/checkpoint-001.safetensors");
+    ok(&train(&c, &data, 2, &["--resume", checkpoint.to_str().unwrap()]));
+    assert_eq!(tensors(&a.join("w.safetensors")), tensors(&c.join("w.safetensors")));
+
+    // A resume with other settings, and a truncated checkpoint, are refused by name.
+    let o = train(&c, &data, 2, &["--resume", checkpoint.to_str().unwrap(), "--head"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("checkpoint-001") && err.contains("head = false"), "{err}");
+    let bytes = std::fs::read(&checkpoint).unwrap();
+    let cut = c.join("cut.safetensors");
+    std::fs::write(&cut, &bytes[..bytes.len() - 100]).unwrap();
+    let o = train(&c, &data, 2, &["--resume", cut.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("cut.safetensors") && err.contains("corrupt"), "{err}");
+}
