@@ -102,7 +102,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     bar.finish_and_clear();
 
-    let mut config = MapperConfig::new(args.grid.parse::<GridSpec>()?, args.classes, crate::weights::prior(args.classes));
+    let mut config = MapperConfig::new(args.grid.parse::<GridSpec>()?, args.classes, crate::weights::default_weights(args.fusion.parse()?, args.classes));
     config.fusion = args.fusion.parse::<FusionMode>()?;
     config.scene_from_world = scene_alignment(&source, &frames[0].camera_to_world);
     args.geometry.apply(&mut config)?;

@@ -33,10 +33,11 @@ pub struct Args {
     labels: String,
     #[arg(long)]
     backend: Option<String>,
-    /// Weights of the modes with learned gates, comma-separated: `prior` (the shipped
-    /// hand-set prior) or safetensors files; with more than one, each such mode gets a
-    /// row per weights, named `MODE [NAME]` (NAME: prior, or the file's stem).
-    #[arg(long, default_value = "prior")]
+    /// Weights of the modes with learned gates, comma-separated: `trained` (the shipped
+    /// default), `prior` (the hand-set prior) or safetensors files; with more than one,
+    /// each such mode gets a row per weights, named `MODE [NAME]` (NAME: trained,
+    /// prior, or the file's stem).
+    #[arg(long, default_value = "trained")]
     weights: String,
     /// Write the tables as JSON and Markdown (FILE.json, FILE.md).
     #[arg(long)]
@@ -76,6 +77,7 @@ pub fn run(args: Args) -> Result<()> {
         .split(',')
         .map(|w| match w.trim() {
             "prior" => Ok(("prior".to_string(), crate::weights::prior(classes.classes()))),
+            "trained" => Ok(("trained".to_string(), crate::weights::default_weights(FusionMode::Smec, classes.classes()))),
             path => {
                 let path = Path::new(path);
                 let name = path.file_stem().map_or(path.display().to_string(), |s| s.to_string_lossy().into_owned());
@@ -84,6 +86,7 @@ pub fn run(args: Args) -> Result<()> {
         })
         .collect::<Result<_>>()?;
     let weight_sets = weights.len();
+    let prior = crate::weights::prior(classes.classes());
     let name_of = |r: &Row| if r.fusion.uses_gates() && weights.len() > 1 { format!("{} [{}]", r.fusion, weights[r.weights].0) } else { r.fusion.to_string() };
     let mut tables = Vec::new();
     let mut markdown = String::new();
@@ -115,7 +118,8 @@ pub fn run(args: Args) -> Result<()> {
             let masked = truth.masked(None);
             for row in rows.iter_mut() {
                 config.fusion = row.fusion;
-                config.weights = weights[row.weights].1.clone();
+                // Weights are the learned modes' alone: the others decode as they are defined.
+                config.weights = if row.fusion.uses_gates() { weights[row.weights].1.clone() } else { prior.clone() };
                 let rule = crate::engine::GeometryArgs { geometry: row.geometry.clone(), tsdf_voxel: None, pool_bricks: None };
                 rule.apply(&mut config)?;
                 let mut mapper = backend.mapper(&config)?;

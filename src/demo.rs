@@ -75,6 +75,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut results = Vec::new();
     for fusion in [FusionMode::Smec, FusionMode::Mean] {
         config.fusion = fusion;
+        config.weights = crate::weights::default_weights(fusion, classes.classes());
         let progress = bar(frames.len(), &format!("mapping {fusion}"));
         let result = map_frames(&backend, &config, &frames, || progress.inc(1))?;
         progress.finish_and_clear();
@@ -104,7 +105,7 @@ pub fn run(args: Args) -> Result<()> {
         "label_pixel_disagreement": info.label_pixel_disagreement,
         "backend": backend.describe(),
         "grid": { "min": grid.min, "voxel": grid.voxel, "dims": grid.dims },
-        "weights": "assets/weights/prior-embodiedscan80.safetensors (hand-set prior, not trained)",
+        "weights": "assets/weights/trained-embodiedscan80.safetensors (trained by `memocc train`, README \"Training\")",
         "metric": "EmbodiedScan OccupancyMetric: IoU per class over voxels visible in any frame; mean includes geometry (entry 0)",
         "geometry": config.geometry.name(),
         "fusion": fusion_json,

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _, Result};
-use memocc_core::{ClassList, Frame, FusionMode, GridSpec, MapperConfig, Semantics, Weights};
+use memocc_core::{ClassList, Frame, FusionMode, GridSpec, MapperConfig, Semantics};
 use memocc_io::npy::write_npy;
 use memocc_io::grid_file::GridFile;
 use memocc_io::{write_map_outputs, FrameFolder, FrameSource, LabelMap, LabelSpace, Layout, PixelValues, SourceOptions};
@@ -36,9 +36,11 @@ pub struct Args {
     voxel: f32,
     #[arg(long, default_value = "smec")]
     fusion: String,
-    /// A weights file (safetensors); default: the shipped hand-set prior.
+    /// A weights file (safetensors), or `prior` for the hand-set prior; default: the
+    /// shipped trained weights for the modes with learned gates on the EmbodiedScan
+    /// classes, else the prior (the baselines decode by the evidence argmax).
     #[arg(long)]
-    weights: Option<PathBuf>,
+    weights: Option<String>,
     /// gpu or cpu; default: the GPU, else the CPU with a notice.
     #[arg(long)]
     backend: Option<String>,
@@ -177,15 +179,13 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         bail!("{}: --frames selects no frame of {}", scene.display(), source.len());
     }
     let classes = labelling.classes.classes();
-    let weights = match &args.weights {
-        Some(path) => Weights::load(path)?,
-        None => crate::weights::prior(classes),
-    };
+    let fusion = args.fusion.parse::<FusionMode>()?;
+    let weights = crate::weights::choose(args.weights.as_deref(), fusion, classes)?;
     let mut config = match &grid_file {
         Some(g) => g.mapper_config(classes, weights),
         None => MapperConfig { scene_from_world: source.scene_from_world(), ..MapperConfig::new(GridSpec::EMBODIEDSCAN, classes, weights) },
     };
-    config.fusion = args.fusion.parse::<FusionMode>()?;
+    config.fusion = fusion;
     match args.grid.as_deref() {
         Some("auto") => config.grid = auto_grid(&source, &order, args.voxel, &config)?,
         Some(text) => config.grid = text.parse::<GridSpec>()?,

@@ -85,8 +85,9 @@ fn make_room(args: &Args, r: usize, dir: &std::path::Path, classes: &ClassList) 
     memocc_synth::generate(&opts, dir, &|_, _| {})?;
     let grid_file = GridFile::read(&dir.join("gt/grid.json"))?;
     let folder = FrameFolder::open(dir, &SourceOptions { labels: Some("label-pred".into()), ..Default::default() })?;
-    let mut config = grid_file.mapper_config(classes.classes(), crate::weights::prior(classes.classes()));
-    config.fusion = args.fusion.parse::<FusionMode>()?;
+    let fusion = args.fusion.parse::<FusionMode>()?;
+    let mut config = grid_file.mapper_config(classes.classes(), crate::weights::default_weights(fusion, classes.classes()));
+    config.fusion = fusion;
     Ok(Scene { frames: decode_frames(&folder)?, truth: GroundTruth::read(dir)?, config })
 }
 

@@ -86,7 +86,8 @@ fn seeds(text: &str, flag: &str) -> Result<Range<u64>> {
 /// The room of `seed` under `data`, rendered unless an earlier run left it there.
 fn synth_room(data: &Path, seed: u64, frames: usize, noise: (f32, f32)) -> Result<PathBuf> {
     let folder = data.join(format!("room-{seed}"));
-    // Deterministic per seed: a SplitMix64 step of it, as a share of the range.
+    // Drawn from the seed alone (the first of `epoch_order`'s seeded shuffle of 0..1000,
+    // as a share of the range), so a room's noise does not depend on the other rooms.
     let u = (train::epoch_order(1000, seed, 0)[0] as f32) / 1000.0;
     let seg_noise = noise.0 + (noise.1 - noise.0) * u;
     if let Ok(g) = GridFile::read(&folder.join("gt/grid.json")) {

@@ -1,10 +1,18 @@
-//! The default weights: the shipped prior file for the EmbodiedScan classes, the same
-//! prior generated for any other class count.
+//! The default weights: for the modes with learned gates and the EmbodiedScan classes the
+//! shipped trained weights (`memocc train`, README "Training": gates and a head), else the
+//! hand-set prior (no head: the baselines decode as they are defined, by the evidence
+//! argmax); `--weights prior` asks for the prior, a path for a file (used as given, by
+//! any mode).
 
-use memocc_core::Weights;
+use std::path::Path;
+
+use anyhow::Result;
+use memocc_core::{FusionMode, Weights};
 
 /// assets/weights/prior-embodiedscan80.safetensors, written by `memocc weights prior`.
 const SHIPPED_PRIOR: &[u8] = include_bytes!("../assets/weights/prior-embodiedscan80.safetensors");
+/// assets/weights/trained-embodiedscan80.safetensors, written by README "Training"'s command.
+const SHIPPED_TRAINED: &[u8] = include_bytes!("../assets/weights/trained-embodiedscan80.safetensors");
 const SHIPPED_CLASSES: u32 = 80;
 
 /// The hand-set prior for `classes` classes.
@@ -14,4 +22,23 @@ pub fn prior(classes: u32) -> Weights {
     } else {
         Weights::prior(classes as usize + 2)
     }
+}
+
+/// The shipped trained weights for a mode with learned gates and the EmbodiedScan
+/// classes, else the prior.
+pub fn default_weights(fusion: FusionMode, classes: u32) -> Weights {
+    if fusion.uses_gates() && classes == SHIPPED_CLASSES {
+        Weights::from_bytes(SHIPPED_TRAINED, "assets/weights/trained-embodiedscan80.safetensors").expect("the shipped trained weights are valid")
+    } else {
+        prior(classes)
+    }
+}
+
+/// `--weights`: None for the default of `fusion`, `prior`, or a safetensors file.
+pub fn choose(choice: Option<&str>, fusion: FusionMode, classes: u32) -> Result<Weights> {
+    Ok(match choice {
+        None => default_weights(fusion, classes),
+        Some("prior") => prior(classes),
+        Some(path) => Weights::load(Path::new(path))?,
+    })
 }

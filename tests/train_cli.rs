@@ -82,3 +82,24 @@ fn training_lowers_the_validation_loss_deterministically_and_resumes_exactly() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("cut.safetensors") && err.contains("corrupt"), "{err}");
 }
+
+/// The shipped default: trained, saying how, with a head; on a room no training used
+/// (seed 31, noisy labels) it maps better than the hand-set prior.
+#[test]
+fn the_shipped_trained_weights_beat_the_prior_on_a_held_out_room() {
+    let shipped = Weights::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/weights/trained-embodiedscan80.safetensors"))).unwrap();
+    assert_eq!(shipped.meta.kind, memocc_core::WeightsKind::Trained);
+    assert!(shipped.meta.description.contains("memocc train") && shipped.meta.description.contains("synth_seeds"), "{}", shipped.meta.description);
+    assert!(shipped.head.is_some());
+    let dir = temp("held-out");
+    let room = dir.join("room");
+    let o = memocc(&["synth", "--seed", "31", "--frames", "30", "--seg-noise", "0.3", "--out", room.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = dir.join("table");
+    let o = memocc(&["compare", room.to_str().unwrap(), "--fusion", "smec", "--weights", "prior,trained", "--backend", "cpu", "--out", table.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(table.with_extension("json")).unwrap()).unwrap();
+    let rows = json["tables"][0]["rows"].as_array().unwrap();
+    let miou = |w: &str| rows.iter().find(|r| r["weights"] == w).unwrap()["miou"].as_f64().unwrap();
+    assert!(miou("trained") > miou("prior") + 0.02, "trained {} vs prior {}", miou("trained"), miou("prior"));
+}

@@ -303,7 +303,12 @@ pub fn forward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence) -> Unrolled
             }
         });
         let counted: Vec<usize> = (0..n).filter(|&i| step.v[i] != 0.0 && target_of(seq, outputs, i).is_some()).collect();
-        let loss: f64 = counted.par_iter().map(|&i| voxel_loss(net.head.as_ref(), &readout[i * c..(i + 1) * c], target_of(seq, outputs, i).unwrap_or(0), R::ONE, None, None).f64()).sum::<f64>();
+        // Summed per chunk, then in chunk order: the same loss whatever the threads do.
+        let partial: Vec<f64> = counted
+            .par_chunks(CHUNK)
+            .map(|chunk| chunk.iter().map(|&i| voxel_loss(net.head.as_ref(), &readout[i * c..(i + 1) * c], target_of(seq, outputs, i).unwrap_or(0), R::ONE, None, None).f64()).sum())
+            .collect();
+        let loss: f64 = partial.iter().sum();
         step_losses.push(if counted.is_empty() { 0.0 } else { loss / counted.len() as f64 });
         for (i, cv) in conf.iter_mut().enumerate() {
             if step.v[i] != 0.0 {
