@@ -180,7 +180,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     }
     let classes = labelling.classes.classes();
     let fusion = args.fusion.parse::<FusionMode>()?;
-    let weights = crate::weights::choose(args.weights.as_deref(), fusion, classes)?;
+    let weights = crate::weights::choose(args.weights.as_deref(), fusion, classes, args.labels.features.is_some())?;
     let mut config = match &grid_file {
         Some(g) => g.mapper_config(classes, weights),
         None => MapperConfig { scene_from_world: source.scene_from_world(), ..MapperConfig::new(GridSpec::EMBODIEDSCAN, classes, weights) },

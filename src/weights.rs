@@ -34,9 +34,11 @@ pub fn default_weights(fusion: FusionMode, classes: u32) -> Weights {
     }
 }
 
-/// `--weights`: None for the default of `fusion`, `prior`, or a safetensors file.
-pub fn choose(choice: Option<&str>, fusion: FusionMode, classes: u32) -> Result<Weights> {
+/// `--weights`: None for the default of `fusion` (the prior for feature inputs, whose
+/// channels the trained weights do not read), `prior`, or a safetensors file.
+pub fn choose(choice: Option<&str>, fusion: FusionMode, classes: u32, features: bool) -> Result<Weights> {
     Ok(match choice {
+        None if features => prior(classes),
         None => default_weights(fusion, classes),
         Some("prior") => prior(classes),
         Some(path) => Weights::load(Path::new(path))?,
