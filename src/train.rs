@@ -161,7 +161,7 @@ pub fn run(args: Args) -> Result<()> {
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
     let classes = ClassList::embodiedscan().classes();
     let fusion: FusionMode = args.fusion.parse()?;
-    let setup_variant = variant(fusion, 0.3)?;
+    let setup_variant = variant(fusion, memocc_core::MapperConfig::DEFAULT_FIXED_BETA)?;
 
     let (train_seeds, val_seeds) = (seeds(&args.synth_train, "--synth-train")?, seeds(&args.synth_val, "--synth-val")?);
     let rooms = |list: &Option<PathBuf>, seeds: &Range<u64>| -> Result<Vec<PathBuf>> {
@@ -233,9 +233,10 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-/// Losses relative to the largest one (the plot's axis is 0..1), and the validation mIoU.
+/// Losses relative to the largest one (the plot's axis is 0..1), and the validation mIoU,
+/// per trained epoch (x = 0 is the first).
 fn write_loss_curve(path: &Path, history: &[serde_json::Value]) -> Result<()> {
-    let series = |key: &str| -> Vec<f64> { history.iter().filter_map(|h| h[key].as_f64()).collect() };
+    let series = |key: &str| -> Vec<f64> { history.iter().filter(|h| h["epoch"].as_u64() > Some(0)).filter_map(|h| h[key].as_f64()).collect() };
     let largest = series("train_loss").into_iter().chain(series("val_loss")).fold(1e-12, f64::max);
     let relative = |key: &str| series(key).into_iter().map(|v| v / largest).collect::<Vec<_>>();
     let lines: Vec<(String, Vec<f64>)> = [("train loss".to_string(), relative("train_loss")), ("validation loss".to_string(), relative("val_loss")), ("validation mIoU".to_string(), series("val_miou"))]

@@ -220,6 +220,9 @@ pub struct MapperConfig {
 }
 
 impl MapperConfig {
+    /// beta of `smec-fixed-beta` (MemOcc's ablation).
+    pub const DEFAULT_FIXED_BETA: f32 = 0.3;
+
     /// Defaults (docs/ARCHITECTURE.md): depth lift, smec, depth in [0.1, 5] m, mu = half a voxel
     /// diagonal, tau and c_max from the weights' metadata.
     pub fn new(grid: GridSpec, classes: u32, weights: Weights) -> Self {
@@ -233,7 +236,7 @@ impl MapperConfig {
             depth_max: 5.0,
             depth_min: 0.1,
             truncation: grid.half_diagonal(),
-            fixed_beta: 0.3,
+            fixed_beta: Self::DEFAULT_FIXED_BETA,
             features: None,
             geometry: Geometry::Hits,
             dense_passes: false,
