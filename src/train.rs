@@ -211,10 +211,12 @@ pub fn run(args: Args) -> Result<()> {
         history.push(train::epoch_record(0, None, validation));
     }
     for epoch in first_epoch..args.epochs {
+        // The bar shows the last sequence's loss and the last validation's mIoU.
+        let last_miou = history.last().and_then(|h| h["val_miou"].as_f64()).map_or(String::new(), |m| format!(", val mIoU {m:.3}"));
         let progress = bar(train_set.len(), &format!("epoch {}/{}", epoch + 1, args.epochs));
         let train_loss = train::train_epoch(&mut net, &mut adam, &setup, &train_set, args.seed, epoch, |done, loss| {
             progress.set_position(done as u64);
-            progress.set_message(format!("epoch {}/{} loss {loss:.3}", epoch + 1, args.epochs));
+            progress.set_message(format!("epoch {}/{} loss {loss:.3}{last_miou}", epoch + 1, args.epochs));
         });
         progress.finish_and_clear();
         let validation = if val_set.is_empty() { None } else { Some(train::validate(&net, &setup, &val_set, classes)?) };
