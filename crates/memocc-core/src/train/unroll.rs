@@ -337,12 +337,14 @@ pub fn backward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence, unrolled: 
         // Through the fuse step and the loss, per voxel: dL/dh' and dL/ds_g.
         let mut grad_s = vec![R::ZERO; 2 * n];
         let mut grad_prev = grad_h.clone();
-        let head_parts: Vec<Option<HeadParams<R>>> = grad_prev
+        // Each chunk of voxels returns its share of the gradient (`Net::zeros_like`); the
+        // shares are added in chunk order.
+        let head_parts: Vec<Net<R>> = grad_prev
             .par_chunks_mut(c * CHUNK)
             .zip(grad_s.par_chunks_mut(2 * CHUNK))
             .enumerate()
             .map(|(chunk, (gp, gs))| {
-                let mut head_grad = net.head.as_ref().map(|h| HeadParams { w: vec![R::ZERO; h.w.len()], b: vec![R::ZERO; h.b.len()] });
+                let mut part = net.zeros_like();
                 let mut r = vec![R::ZERO; c];
                 let mut grad_r = vec![R::ZERO; c];
                 let mut x = vec![R::ZERO; c];
@@ -361,7 +363,7 @@ pub fn backward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence, unrolled: 
                     }
                     match target_of(seq, outputs, i) {
                         Some(target) => {
-                            voxel_loss(net.head.as_ref(), &r, target, scale, Some(&mut grad_r), head_grad.as_mut());
+                            voxel_loss(net.head.as_ref(), &r, target, scale, Some(&mut grad_r), part.head.as_mut());
                         }
                         None => grad_r.iter_mut().for_each(|g| *g = R::ZERO),
                     }
@@ -379,28 +381,17 @@ pub fn backward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence, unrolled: 
                         gs[1] = g_beta * v * sig[1] * (R::ONE - sig[1]);
                     }
                 }
-                head_grad
+                part
             })
             .collect();
-        if let Some(h) = grad.head.as_mut() {
-            for part in head_parts.into_iter().flatten() {
-                h.w.iter_mut().zip(&part.w).for_each(|(a, &b)| *a += b);
-                h.b.iter_mut().zip(&part.b).for_each(|(a, &b)| *a += b);
-            }
-        }
         // Through both layers of the gates: the 3x3x3 layer's transpose gathers dL/ds
         // of the 27 voxels that read voxel j.
-        let gate_parts: Vec<[GateParams<R>; 2]> = grad_prev
+        let gate_parts: Vec<Net<R>> = grad_prev
             .par_chunks_mut(c * CHUNK)
             .enumerate()
             .map(|(chunk, gp)| {
-                let mut part = [net.gates[0].clone(), net.gates[1].clone()];
-                for g in &mut part {
-                    g.w1.fill(R::ZERO);
-                    g.b1.fill(R::ZERO);
-                    g.w2.fill(R::ZERO);
-                    g.b2 = R::ZERO;
-                }
+                let mut grads = net.zeros_like();
+                let part = &mut grads.gates;
                 let mut z = Vec::new();
                 for (local, gp) in gp.chunks_mut(c).enumerate() {
                     let j = chunk * CHUNK + local;
@@ -448,16 +439,11 @@ pub fn backward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence, unrolled: 
                         }
                     }
                 }
-                part
+                grads
             })
             .collect();
-        for part in &gate_parts {
-            for (acc, p) in grad.gates.iter_mut().zip(part) {
-                acc.w1.iter_mut().zip(&p.w1).for_each(|(a, &b)| *a += b);
-                acc.b1.iter_mut().zip(&p.b1).for_each(|(a, &b)| *a += b);
-                acc.w2.iter_mut().zip(&p.w2).for_each(|(a, &b)| *a += b);
-                acc.b2 += p.b2;
-            }
+        for part in head_parts.iter().chain(&gate_parts) {
+            grad.add(part);
         }
         grad_h = grad_prev;
     }
