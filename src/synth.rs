@@ -22,6 +22,12 @@ pub struct Args {
     /// Noise on the written poses: `METRES,DEGREES` (sigma); rendering uses the true poses.
     #[arg(long)]
     pose_noise: Option<String>,
+    /// Furniture groups carried to another free spot during the walk (0 = a static room).
+    #[arg(long, default_value_t = 0)]
+    moves: usize,
+    /// The first frame that sees the moved room (default: half the walk).
+    #[arg(long)]
+    move_frame: Option<usize>,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -35,17 +41,31 @@ pub fn run(args: Args) -> Result<()> {
         }
     };
     anyhow::ensure!((0.0..=1.0).contains(&args.seg_noise), "--seg-noise must be in [0, 1]");
+    if let Some(f) = args.move_frame {
+        anyhow::ensure!(args.moves > 0, "--move-frame needs --moves N with N > 0");
+        anyhow::ensure!(
+            (1..args.frames).contains(&f),
+            "--move-frame {f} is outside 1..{}: at least one frame must see the room before the move, and the move frame is one of the {} frames",
+            args.frames,
+            args.frames
+        );
+    }
     let opts = memocc_synth::SynthOptions {
         seed: args.seed,
         frames: args.frames,
         grid: args.grid.parse()?,
         seg_noise: args.seg_noise,
         pose_noise,
+        moves: args.moves,
+        move_frame: args.move_frame,
         ..Default::default()
     };
     let progress = bar(args.frames, "rendering");
     let info = memocc_synth::generate(&opts, &args.out, &|done, _| progress.set_position(done as u64))?;
     progress.finish_and_clear();
+    if args.moves > 0 {
+        println!("moved {} of {} requested furniture groups at frame {} (gt/moves.json)", info.moved, args.moves, opts.move_frame());
+    }
     println!(
         "wrote {} frames to {}: {} occupied voxels, {} classes, label-pred wrong on {:.1} % of labelled pixels",
         info.frames,

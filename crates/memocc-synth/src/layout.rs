@@ -26,12 +26,12 @@ use crate::room::{Object, Role, Room};
 /// Gap kept between separately placed pieces, metres.
 const GAP: f32 = 0.03;
 /// Planned clearance of the camera loop from footprints / walls (floor plane).
-const LOOP_OBSTACLE: f32 = 0.45;
+pub(crate) const LOOP_OBSTACLE: f32 = 0.45;
 const LOOP_WALL: f32 = 0.5;
 /// The table group keeps farther from the loop when it can, so the camera sees it whole
 /// rather than from straight above.
 const LOOP_CENTRE: f32 = 0.6;
-const PER_SEGMENT: usize = 40;
+pub(crate) const PER_SEGMENT: usize = 40;
 
 fn to_objects(parts: &[Part], turns: u32, offset: [f32; 3]) -> Vec<Object> {
     parts.iter().map(|p| Object::new(p.name, p.class, Role::Furniture, p.shapes.iter().map(|s| s.placed(turns, offset)).collect())).collect()
@@ -42,7 +42,7 @@ fn footprints_overlap(a: &Aabb, b: &Aabb) -> bool {
 }
 
 /// Can these new objects stand in the room as it is?
-fn fits(room: &Room, new: &[Object], reserved: &[Aabb]) -> bool {
+pub(crate) fn fits(room: &Room, new: &[Object], reserved: &[Aabb]) -> bool {
     new.iter().all(|o| {
         let b = &o.bounds;
         let inside = b.min[0] >= room.inner_min[0] + 0.005
@@ -164,7 +164,7 @@ fn plan_loop(room: &Room) -> Option<Vec<[f32; 2]>> {
 }
 
 /// Minimum floor-plane distance from the loop to a set of objects' footprints.
-fn loop_clearance(path: &LoopPath, objects: &[Object]) -> f32 {
+pub(crate) fn loop_clearance(path: &LoopPath, objects: &[Object]) -> f32 {
     path.points.iter().flat_map(|&p| objects.iter().map(move |o| o.bounds.footprint_distance(p))).fold(f32::INFINITY, f32::min)
 }
 

@@ -16,6 +16,14 @@
 //! Folder ([`generate`]): `color/N.jpg depth/N.png pose/N.txt label-filt/N.png
 //! label-pred/N.png intrinsic/{intrinsic,extrinsic}_{depth,color}.txt
 //! gt/{occupancy.npy,visible_occupancy.npy,grid.json}`, N = 0, 1, 2, ...
+//!
+//! Moving objects ([`moves`], `SynthOptions::moves` > 0): at frame `move_frame` (default
+//! half the walk) that many furniture groups, ones the walk sees before and after, are
+//! carried to free spots on the floor. Each frame (images, label-pred noise, visibility
+//! mask) shows the room as it is at that frame; `gt/occupancy.npy` is the final state,
+//! `gt/occupancy_before.npy` the state before the move, and `gt/moves.json` says what
+//! moved where and which voxels changed. With no moves the folder is exactly the static
+//! one (no extra files, no extra grid.json keys).
 
 // `!(a >= b)` is deliberate, as in memocc-core: it reads NaN as "no".
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -24,6 +32,7 @@ mod error;
 pub mod furniture;
 pub mod geometry;
 pub mod layout;
+pub mod moves;
 pub mod noise;
 pub mod path;
 pub mod render;

@@ -18,6 +18,7 @@ pub mod stream {
     pub const TEXTURE: u64 = 0x5445_5854;
     pub const SEGMENT: u64 = 0x5345_474d;
     pub const POSE_NOISE: u64 = 0x504f_5345;
+    pub const MOVES: u64 = 0x4d4f_5645;
 }
 
 const GOLDEN: u64 = 0x9E37_79B9_7F4A_7C15;

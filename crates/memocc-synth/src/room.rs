@@ -190,7 +190,7 @@ impl Room {
         let panel_along = if hinge_low { [along[0], along[0] + 0.04] } else { [along[1] - 0.04, along[1]] };
         let panel = self.wall_box(door_wall, panel_along, [0.01, 0.01 + width - 0.04], [fz + 0.01, fz + 2.03]);
         self.objects.push(Object::new("door", class_id("door"), Role::Fixture, vec![panel]));
-        let zone = self.wall_box(door_wall, [along[0] - 0.1, along[1] + 0.1], [0.0, 1.05], [fz, fz + 2.0]).bounds();
+        let zone = self.door_zone();
 
         // Windows on the other walls: one, sometimes two.
         let mut walls: Vec<usize> = (0..4).filter(|&w| w != door_wall).collect();
@@ -246,6 +246,14 @@ impl Room {
             self.objects.push(Object::new("wall", class_id("wall"), Role::Shell, shapes));
         }
         vec![zone]
+    }
+
+    /// The floor in front of the door, which furniture keeps out of (its swing and the
+    /// way in), as a footprint box.
+    pub fn door_zone(&self) -> Aabb {
+        let door = self.openings.iter().find(|o| o.kind == OpeningKind::Door).expect("every room has a door");
+        let fz = self.floor_z;
+        self.wall_box(door.wall, [door.along[0] - 0.1, door.along[1] + 0.1], [0.0, 1.05], [fz, fz + 2.0]).bounds()
     }
 
     /// Signed distance from a point to the nearest shell surface (walls' inner faces,

@@ -15,6 +15,7 @@ use memocc_io::write_bytes;
 use rayon::prelude::*;
 use serde_json::json;
 
+use crate::moves::{self, VoxelChanges};
 use crate::noise::{depth_to_millimetres, kinect_depth, segmentation};
 use crate::render::{colour, render, scannet_intrinsics};
 use crate::rng::{stream, Rng};
@@ -28,6 +29,8 @@ use crate::{Error, Result};
 pub const GENERATOR_NAME: &str = "memocc-synth";
 /// JPEG quality of the colour images.
 const JPEG_QUALITY: u8 = 90;
+/// Ground truth that only a scene with moves has.
+const MOVE_FILES: [&str; 2] = ["occupancy_before.npy", "moves.json"];
 const FRAME_DIRS: [(&str, &str); 5] = [("color", "jpg"), ("depth", "png"), ("pose", "txt"), ("label-filt", "png"), ("label-pred", "png")];
 
 #[derive(Clone, Debug, PartialEq)]
@@ -43,11 +46,16 @@ pub struct SynthOptions {
     pub pose_noise: Option<(f32, f32)>,
     pub width: u32,
     pub height: u32,
+    /// Furniture groups relocated during the walk (0 = a static room); see [`crate::moves`].
+    pub moves: usize,
+    /// First frame that sees the moved room; None = half the walk, so that the first
+    /// visit sees the old places and the return the new ones.
+    pub move_frame: Option<usize>,
 }
 
 impl Default for SynthOptions {
     fn default() -> Self {
-        SynthOptions { seed: 0, frames: 60, grid: GridSpec::EMBODIEDSCAN, seg_noise: 0.25, pose_noise: None, width: 640, height: 480 }
+        SynthOptions { seed: 0, frames: 60, grid: GridSpec::EMBODIEDSCAN, seg_noise: 0.25, pose_noise: None, width: 640, height: 480, moves: 0, move_frame: None }
     }
 }
 
@@ -68,7 +76,23 @@ impl SynthOptions {
                 return Err(Error::Options(format!("pose_noise ({m}, {d}) must be finite and non-negative")));
             }
         }
+        if self.moves > 0 && self.frames < 2 {
+            return Err(Error::Options(format!("moves need at least 2 frames (one before the move, one after), not {}", self.frames)));
+        }
+        if let Some(f) = self.move_frame {
+            if self.moves == 0 {
+                return Err(Error::Options("move_frame without moves: nothing would move".into()));
+            }
+            if !(1..self.frames).contains(&f) {
+                return Err(Error::Options(format!("move_frame {f} must be in 1..{} (at least one frame before the move and one from it on)", self.frames)));
+            }
+        }
         Ok(())
+    }
+
+    /// The frame the moves happen at (meaningful when `moves > 0`).
+    pub fn move_frame(&self) -> usize {
+        self.move_frame.unwrap_or(self.frames / 2)
     }
 }
 
@@ -82,6 +106,9 @@ pub struct SceneInfo {
     pub classes_present: Vec<u32>,
     /// Measured share of labelled pixels (label-filt != 0) where label-pred != label-filt.
     pub label_pixel_disagreement: f64,
+    /// Furniture groups moved (at most `SynthOptions::moves`; fewer when no more
+    /// candidates could be placed).
+    pub moved: usize,
 }
 
 fn fs_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
@@ -90,7 +117,7 @@ fn fs_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
 
 /// Accept an empty or missing folder, or a previous synth scene (then remove its frame
 /// files beyond the new frame count, so the folder holds exactly this scene).
-fn prepare_folder(out: &Path, frames: usize) -> Result<()> {
+fn prepare_folder(out: &Path, frames: usize, moves: bool) -> Result<()> {
     if out.exists() {
         if !out.is_dir() {
             return Err(Error::Refused { path: out.into(), problem: "exists and is not a folder".into() });
@@ -116,6 +143,15 @@ fn prepare_folder(out: &Path, frames: usize) -> Result<()> {
                     let stale = name.strip_suffix(&format!(".{ext}")).and_then(|n| n.parse::<usize>().ok()).is_some_and(|n| n >= frames);
                     if stale {
                         std::fs::remove_file(entry.path()).map_err(fs_err(&entry.path()))?;
+                    }
+                }
+            }
+            // A static scene written over a moving one must not keep its move records.
+            if !moves {
+                for name in MOVE_FILES {
+                    let p = out.join("gt").join(name);
+                    if p.exists() {
+                        std::fs::remove_file(&p).map_err(fs_err(&p))?;
                     }
                 }
             }
@@ -183,7 +219,7 @@ fn written_pose(pose: &Pose, noise: Option<(f32, f32)>, seed: u64, frame: u64) -
 }
 
 /// An f32 as the decimal it was written as (f32 -> f64 would print 0.6299999952316284).
-fn short(x: f32) -> f64 {
+pub(crate) fn short(x: f32) -> f64 {
     x.to_string().parse().unwrap_or(x as f64)
 }
 
@@ -193,15 +229,29 @@ fn intrinsic_matrix(width: u32, height: u32) -> [[f64; 4]; 4] {
     [[577.87 * sx, 0.0, 320.0 * sx - 0.5, 0.0], [0.0, 577.87 * sy, 240.0 * sy - 0.5, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 }
 
+/// Write `occupancy.npy`-style rows of `dense`; returns the rows.
+fn write_occupancy(path: &Path, grid: &GridSpec, dense: &[u16]) -> Result<Vec<[i64; 4]>> {
+    let rows = occupancy_rows(grid, dense);
+    let flat: Vec<i64> = rows.iter().flatten().copied().collect();
+    write_npy(path, &[rows.len() as u64, 4], &flat)?;
+    Ok(rows)
+}
+
 /// Generate one scene into `out` (see the crate docs for the layout). `out` is created
 /// if missing; a non-empty folder is refused unless it holds a previous synth scene.
 /// `progress(done, total)` is called as frames finish, from worker threads.
 pub fn generate(opts: &SynthOptions, out: &Path, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<SceneInfo> {
     opts.validate()?;
-    prepare_folder(out, opts.frames)?;
+    prepare_folder(out, opts.frames, opts.moves > 0)?;
     let (w, h, grid) = (opts.width, opts.height, opts.grid);
     let room = Room::generate(opts.seed, &grid);
+    // The walk is planned in the room as it starts: the camera does not know what will move.
     let poses = trajectory(&room, opts.frames, opts.seed);
+    let moves = (opts.moves > 0).then(|| moves::plan(&room, &poses, opts.moves, opts.move_frame(), opts.seed, &grid));
+    let room_at = |frame: usize| match &moves {
+        Some(m) if frame >= m.frame => &m.after,
+        _ => &room,
+    };
     let k = scannet_intrinsics(w, h);
 
     let mut grid_file = GridFile::new(&grid, &Pose::IDENTITY, "embodiedscan-80", opts.frames);
@@ -221,6 +271,11 @@ pub fn generate(opts: &SynthOptions, out: &Path, progress: &(dyn Fn(usize, usize
             "objects": room.furniture().count(),
         },
     }));
+    if let (Some(m), Some(g)) = (&moves, grid_file.generator.as_mut()) {
+        g["moves"] = json!(opts.moves);
+        g["move_frame"] = json!(m.frame);
+        g["moved"] = json!(m.moves.len());
+    }
     // First, so that an interrupted run leaves a folder a rerun may overwrite.
     grid_file.write(&out.join("gt/grid.json"))?;
     let intrinsic = matrix_text(&intrinsic_matrix(w, h));
@@ -234,13 +289,13 @@ pub fn generate(opts: &SynthOptions, out: &Path, progress: &(dyn Fn(usize, usize
         .into_par_iter()
         .map(|i| {
             let f = i as u64;
-            let pose = &poses[i];
-            let r = render(&room, pose, &k, w, h);
+            let (pose, room) = (&poses[i], room_at(i));
+            let r = render(room, pose, &k, w, h);
             let path = |dir: &str, ext: &str| -> PathBuf { out.join(dir).join(format!("{i}.{ext}")) };
             jpeg(&path("color", "jpg"), w, h, &colour(&r, opts.seed, f))?;
             png16(&path("depth", "png"), w, h, &depth_to_millimetres(&kinect_depth(&r, opts.seed, f)))?;
             png16(&path("label-filt", "png"), w, h, &r.labels)?;
-            let pred = segmentation(&r, &room, opts.seg_noise, opts.seed, f);
+            let pred = segmentation(&r, room, opts.seg_noise, opts.seed, f);
             png16(&path("label-pred", "png"), w, h, &pred)?;
             write_bytes(&path("pose", "txt"), matrix_text(&written_pose(pose, opts.pose_noise, opts.seed, f).0).as_bytes())?;
             let labelled = r.labels.iter().filter(|&&l| l != 0).count() as u64;
@@ -251,10 +306,16 @@ pub fn generate(opts: &SynthOptions, out: &Path, progress: &(dyn Fn(usize, usize
         })
         .collect::<Result<_>>()?;
 
-    let dense = occupancy_dense(&room, &grid);
-    let rows = occupancy_rows(&grid, &dense);
-    let flat: Vec<i64> = rows.iter().flatten().copied().collect();
-    write_npy(&out.join("gt/occupancy.npy"), &[rows.len() as u64, 4], &flat)?;
+    // gt/occupancy.npy is the room at the end of the walk, what a final map should show.
+    let dense = occupancy_dense(room_at(opts.frames), &grid);
+    let rows = write_occupancy(&out.join("gt/occupancy.npy"), &grid, &dense)?;
+    if let Some(m) = &moves {
+        let before = occupancy_dense(&room, &grid);
+        write_occupancy(&out.join("gt/occupancy_before.npy"), &grid, &before)?;
+        let record = m.record(VoxelChanges::between(&before, &dense));
+        let text = serde_json::to_string_pretty(&record).expect("a JSON value serialises") + "\n";
+        write_bytes(&out.join("gt/moves.json"), text.as_bytes())?;
+    }
     let dims = grid.dims.map(|d| d as u64);
     let masks: Vec<bool> = frames.iter().flat_map(|f| f.0.iter().copied()).collect();
     write_npy(&out.join("gt/visible_occupancy.npy"), &[opts.frames as u64, dims[0], dims[1], dims[2]], &masks)?;
@@ -268,5 +329,6 @@ pub fn generate(opts: &SynthOptions, out: &Path, progress: &(dyn Fn(usize, usize
         occupied_voxels: rows.len(),
         classes_present: classes,
         label_pixel_disagreement: if labelled == 0 { 0.0 } else { wrong as f64 / labelled as f64 },
+        moved: moves.map_or(0, |m| m.moves.len()),
     })
 }
