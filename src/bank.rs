@@ -6,7 +6,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _, Result};
-use memocc_core::bank::{file, keys, Bank, BankConfig, BankLayout, BankSession, RecallOptions};
+use memocc_core::bank::keys::{self, KeySource};
+use memocc_core::bank::{file, Bank, BankConfig, BankLayout, BankSession, RecallOptions};
 use memocc_core::{GridSpec, MapperConfig};
 
 use crate::engine::Mapper;
@@ -53,6 +54,7 @@ pub struct SceneBank {
     layout: BankLayout,
     capacity: Option<usize>,
     options: RecallOptions,
+    learned_key: Option<memocc_core::weights::KeyWeights>,
     write: bool,
 }
 
@@ -61,10 +63,15 @@ impl SceneBank {
     pub fn open(args: &RunBankArgs, config: &MapperConfig) -> Result<Option<SceneBank>> {
         let Some(path) = &args.bank else { return Ok(None) };
         let existing = if path.exists() { Some(Bank::load(path)?) } else { None };
-        let mut bank_config = BankConfig { threshold: args.bank_threshold, tau_ret: args.tgi_tau, ..Default::default() };
+        // A new bank takes the weights' learned key layer when they carry one; an existing
+        // bank keeps the keys it was made with (and refuses weights without its layer).
+        let learned_key = config.weights.key.clone();
+        let key_source = KeySource::for_weights(learned_key.as_ref());
+        let key_dim = learned_key.as_ref().map_or(BankConfig::default().key_dim, |k| k.outputs());
+        let mut bank_config = BankConfig { threshold: args.bank_threshold, tau_ret: args.tgi_tau, key_source, key_dim, ..Default::default() };
         if let Some(b) = &existing {
             let l = b.layout();
-            (bank_config.key_cells, bank_config.key_dim, bank_config.projection_seed, bank_config.token_factor) = (l.key_cells, l.key_dim, l.projection_seed, l.token_factor);
+            (bank_config.key_cells, bank_config.key_dim, bank_config.key_source, bank_config.token_factor) = (l.key_cells, l.key_dim, l.key_source, l.token_factor);
         }
         if let Some(t) = &args.bank_key_cells {
             bank_config.key_cells = triple(t, "--bank-key-cells")?;
@@ -84,11 +91,11 @@ impl SceneBank {
             None => Bank::new(layout.clone(), bank_config.capacity),
         };
         let options = RecallOptions::from_config(&bank_config);
-        Ok(Some(SceneBank { path: path.clone(), snapshot: Arc::new(snapshot), layout, capacity: args.bank_capacity, options, write: !args.no_bank_write }))
+        Ok(Some(SceneBank { path: path.clone(), snapshot: Arc::new(snapshot), layout, capacity: args.bank_capacity, options, learned_key, write: !args.no_bank_write }))
     }
 
     pub fn session(&self) -> Result<BankSession> {
-        Ok(BankSession::new(self.snapshot.clone(), &self.layout, self.options)?)
+        Ok(BankSession::new(self.snapshot.clone(), &self.layout, self.options, self.learned_key.as_ref())?)
     }
 
     /// End of the scene: write it back (unless --no-bank-write) and say what happened,
@@ -271,7 +278,7 @@ fn show(path: &Path, entry: Option<usize>) -> Result<()> {
     println!("{}: memocc bank, format version {}", path.display(), file::FORMAT_VERSION);
     println!("  entries: {} of capacity {}", bank.len(), bank.capacity());
     println!("  grid: min {:?}, voxel {} m, dims {:?}; C = {} channels", g.min, g.voxel, g.dims, l.channels);
-    println!("  keys: Dk = {}, observation pooled over {:?} cells, gaussian projection seed {:#x}", l.key_dim, l.key_cells, l.projection_seed);
+    println!("  keys: Dk = {}, observation pooled over {:?} cells, {}", l.key_dim, l.key_cells, l.key_source);
     println!("  tokens: Dm = {} (memory pooled by {:?} to {:?} cells)", l.token_len(), l.token_factor, l.token_dims());
     println!("  file: {:.1} MB; keys in memory {:.1} MB", bytes as f64 / 1e6, (bank.len() * (l.key_dim * 5 + 8)) as f64 / 1e6);
     Ok(())

@@ -77,7 +77,7 @@ fn layout(config: &MapperConfig) -> BankLayout {
 }
 
 fn session(bank: &Arc<Bank>, config: &MapperConfig, mode: RecallMode) -> BankSession {
-    BankSession::new(bank.clone(), &layout(config), RecallOptions { threshold: 0.72, tau_ret: 0.5, mode }).unwrap()
+    BankSession::new(bank.clone(), &layout(config), RecallOptions { threshold: 0.72, tau_ret: 0.5, mode }, None).unwrap()
 }
 
 #[test]

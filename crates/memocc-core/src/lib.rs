@@ -36,4 +36,4 @@ pub use grid::GridSpec;
 pub use mapper::{check_bank, check_state, dense_state, pool_too_small, pooled_state, CpuMapper, Intermediates};
 pub use schedule::{schedule, Stage, StageTimes, Timing};
 pub use trajectory::{align_rigid, trajectory_errors, TrajectoryErrors};
-pub use weights::{GateWeights, Head, Weights, WeightsKind, WeightsMeta};
+pub use weights::{GateWeights, Head, KeyWeights, Weights, WeightsKind, WeightsMeta};

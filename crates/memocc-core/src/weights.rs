@@ -1,5 +1,5 @@
 //! The weights file: parameters of MemOcc's write and read gates (and an optional
-//! classification head) as a safetensors file whose tensor names are exactly those of a
+//! classification head and learned bank key layer) as a safetensors file whose tensor names are exactly those of a
 //! PyTorch `state_dict`, so weights trained in PyTorch load without conversion.
 //!
 //! Loading is strict on purpose: a weights file that is silently misread (a dropped
@@ -28,6 +28,8 @@ const GATES: [&str; 2] = ["smec.write_gate", "smec.read_gate"];
 const GATE_PARTS: [&str; 4] = ["0.weight", "0.bias", "2.weight", "2.bias"];
 const HEAD_W: &str = "head.weight";
 const HEAD_B: &str = "head.bias";
+const KEY_W: &str = "lmeb.key.weight";
+const KEY_B: &str = "lmeb.key.bias";
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum WeightsKind {
@@ -91,6 +93,25 @@ pub struct Head {
     pub b: Vec<f32>,
 }
 
+/// Optional learned key layer of the memory bank, `nn.Linear(Din, Dk)` over a frame's
+/// pooled observation (Din = C x key cells), replacing the seeded random projection.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KeyWeights {
+    /// `[Dk][Din]`; PyTorch `[Dk, Din]`.
+    pub w: Vec<f32>,
+    /// `[Dk]`.
+    pub b: Vec<f32>,
+}
+
+impl KeyWeights {
+    pub fn outputs(&self) -> usize {
+        self.b.len()
+    }
+    pub fn inputs(&self) -> usize {
+        self.w.len() / self.b.len().max(1)
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Weights {
     /// C: evidence channels per voxel.
@@ -100,6 +121,7 @@ pub struct Weights {
     pub write_gate: GateWeights,
     pub read_gate: GateWeights,
     pub head: Option<Head>,
+    pub key: Option<KeyWeights>,
     pub meta: WeightsMeta,
 }
 
@@ -130,6 +152,7 @@ impl Weights {
             write_gate: gate(-4.0, 2.0),
             read_gate: gate(5.0, -3.0),
             head: None,
+            key: None,
             meta: WeightsMeta {
                 tau: DEFAULT_TAU,
                 c_max: DEFAULT_C_MAX,
@@ -165,7 +188,7 @@ impl Weights {
         // Refuse strays: a misspelt name would otherwise drop its weights silently.
         let mut known: Vec<String> =
             GATES.iter().flat_map(|g| GATE_PARTS.iter().map(move |p| format!("{g}.{p}"))).collect();
-        known.extend([HEAD_W.to_string(), HEAD_B.to_string()]);
+        known.extend([HEAD_W, HEAD_B, KEY_W, KEY_B].map(String::from));
         let mut names = st.names();
         names.sort_unstable();
         let unknown: Vec<&str> = names.iter().copied().filter(|n| !known.iter().any(|k| k == n)).collect();
@@ -229,9 +252,17 @@ impl Weights {
         let write_gate = gate(GATES[0])?;
         let read_gate = gate(GATES[1])?;
 
-        let head = match (names.contains(&HEAD_W), names.contains(&HEAD_B)) {
-            (false, false) => None,
-            (true, true) => {
+        let pair = |w: &str, b: &str| match (names.contains(&w), names.contains(&b)) {
+            (false, false) => Ok(false),
+            (true, true) => Ok(true),
+            (has_w, _) => {
+                let (have, lack) = if has_w { (w, b) } else { (b, w) };
+                Err(bad(format!("has {have} but not {lack}: a layer needs both or neither")))
+            }
+        };
+        let head = match pair(HEAD_W, HEAD_B)? {
+            false => None,
+            true => {
                 let (shape, w) = read(HEAD_W, None)?;
                 let rows = match shape[..] {
                     [rows, cc, 1, 1, 1] if rows >= 1 && cc == c => rows,
@@ -244,9 +275,19 @@ impl Weights {
                 let (_, b) = read(HEAD_B, Some(&[rows]))?;
                 Some(Head { w, b })
             }
-            (has_w, _) => {
-                let (have, lack) = if has_w { (HEAD_W, HEAD_B) } else { (HEAD_B, HEAD_W) };
-                return Err(bad(format!("has {have} but not {lack}: a head needs both or neither")));
+        };
+        let key = match pair(KEY_W, KEY_B)? {
+            false => None,
+            true => {
+                let (shape, w) = read(KEY_W, None)?;
+                let [outputs, inputs] = shape[..] else {
+                    return Err(bad(format!("tensor {KEY_W} has shape {shape:?}, expected [Dk, Din]")));
+                };
+                if outputs == 0 || inputs == 0 {
+                    return Err(bad(format!("tensor {KEY_W} has shape {shape:?}: Dk and Din must be at least 1")));
+                }
+                let (_, b) = read(KEY_B, Some(&[outputs]))?;
+                Some(KeyWeights { w, b })
             }
         };
 
@@ -270,7 +311,7 @@ impl Weights {
             kind,
             description: get("description").unwrap_or_default().to_string(),
         };
-        let weights = Weights { channels, hidden, write_gate, read_gate, head, meta };
+        let weights = Weights { channels, hidden, write_gate, read_gate, head, key, meta };
         weights.validate(origin)?;
         Ok(weights)
     }
@@ -401,6 +442,10 @@ impl Weights {
             out.push((HEAD_W.to_string(), vec![rows, c, 1, 1, 1], &head.w[..]));
             out.push((HEAD_B.to_string(), vec![rows], &head.b[..]));
         }
+        if let Some(key) = &self.key {
+            out.push((KEY_W.to_string(), vec![key.outputs(), key.inputs()], &key.w[..]));
+            out.push((KEY_B.to_string(), vec![key.outputs()], &key.b[..]));
+        }
         out
     }
 
@@ -433,6 +478,9 @@ impl Weights {
         }
         if self.head.as_ref().is_some_and(|h| h.b.is_empty()) {
             return bad(format!("{HEAD_B} is empty: a head needs at least one output"));
+        }
+        if self.key.as_ref().is_some_and(|k| k.b.is_empty() || k.w.is_empty() || k.w.len() % k.b.len() != 0) {
+            return bad(format!("{KEY_W} / {KEY_B}: a key layer needs Dk >= 1 outputs and Din >= 1 inputs"));
         }
         for (name, shape, data) in self.tensors() {
             let n: usize = shape.iter().product();

@@ -91,14 +91,14 @@ fn at_capacity_the_least_recently_used_entry_is_overwritten_and_a_hit_refreshes(
     // The same through a scene: its first frame hits s3, the write-back refreshes s3's
     // stamp before inserting, so the LRU entry that goes is s4, not s3.
     let dk = layout.key_dim;
-    let projection = Projection::gaussian(layout.pooled_len(), dk, layout.projection_seed);
+    let projection = layout.projection(None).unwrap();
     let pooled: Vec<f32> = (0..layout.pooled_len()).map(|i| (i % 7) as f32 / 7.0).collect();
     let scene_key = projection.key(&pooled).unwrap();
     let mut bank = Bank::new(layout.clone(), 3);
     bank.insert(&scene_key, token(&layout, 1.0), "s3").unwrap();
     bank.insert(&e(1), token(&layout, 2.0), "s4").unwrap();
     bank.insert(&e(2), token(&layout, 3.0), "s5").unwrap();
-    let mut session = BankSession::new(Arc::new(bank.clone()), &layout, RecallOptions { threshold: 0.72, tau_ret: 0.5, mode: RecallMode::Nearest }).unwrap();
+    let mut session = BankSession::new(Arc::new(bank.clone()), &layout, RecallOptions { threshold: 0.72, tau_ret: 0.5, mode: RecallMode::Nearest }, None).unwrap();
     assert_eq!(session.frame(&pooled).unwrap().unwrap(), token(&layout, 1.0), "the hit's token comes back for the warm start");
     assert_eq!(session.recall().unwrap().used.as_ref().unwrap().entry, 0);
     let mut memory = session.finish(token(&layout, 9.0)).unwrap();
@@ -111,7 +111,7 @@ fn at_capacity_the_least_recently_used_entry_is_overwritten_and_a_hit_refreshes(
 fn keys_are_unit_norm_after_write_back() {
     let layout = small_layout(256);
     let mut rng = Rng(3);
-    let mut session = BankSession::new(Arc::new(Bank::new(layout.clone(), 300)), &layout, RecallOptions::from_config(&BankConfig::default())).unwrap();
+    let mut session = BankSession::new(Arc::new(Bank::new(layout.clone(), 300)), &layout, RecallOptions::from_config(&BankConfig::default()), None).unwrap();
     // A frame that sees nothing has no key and does not count (x = 0 has no direction).
     assert_eq!(session.frame(&vec![0.0; layout.pooled_len()]).unwrap(), None);
     let frames: Vec<Vec<f32>> = (0..7).map(|_| (0..layout.pooled_len()).map(|_| rng.uniform()).collect()).collect();
@@ -123,7 +123,7 @@ fn keys_are_unit_norm_after_write_back() {
     let norm = dot(&memory.key, &memory.key).sqrt();
     assert!((norm - 1.0).abs() < 1e-6, "key norm {norm}");
     // Eq. 7 by hand: the normalised mean of the normalised frame keys.
-    let p = Projection::gaussian(layout.pooled_len(), 256, layout.projection_seed);
+    let p = layout.projection(None).unwrap();
     let keys: Vec<Vec<f32>> = frames.iter().map(|f| p.key(f).unwrap()).collect();
     let mean = normalized((0..256).map(|j| keys.iter().map(|k| k[j]).sum::<f32>() / 7.0).collect()).unwrap();
     assert!(dot(&mean, &memory.key) > 1.0 - 1e-5);
@@ -387,9 +387,44 @@ fn a_bank_for_another_grid_or_channel_count_is_refused() {
     for (other, words) in [(other_grid, "grid"), (other_c, "C = 3 channels vs the mapper's 5")] {
         let e = Bank::open_or_new(&path, &other, 4).unwrap_err();
         assert!(matches!(e, Error::BankMismatch { .. }) && e.to_string().contains(words), "{e}");
-        let e = BankSession::new(Arc::new(Bank::load(&path).unwrap()), &other, RecallOptions::from_config(&BankConfig::default())).unwrap_err();
+        let e = BankSession::new(Arc::new(Bank::load(&path).unwrap()), &other, RecallOptions::from_config(&BankConfig::default()), None).unwrap_err();
         assert!(e.to_string().contains(words), "{e}");
     }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A bank whose keys come from a learned layer records its fingerprint, keeps it through
+/// the file, and refuses a mapper whose weights lack that layer or carry another.
+#[test]
+fn learned_keys_are_named_in_the_file_and_a_mapper_without_them_is_refused() {
+    use memocc_core::bank::keys::KeySource;
+    use memocc_core::KeyWeights;
+    let dir = temp("learned-keys");
+    let path = dir.join("bank.safetensors");
+    let plain = small_layout(16);
+    let din = plain.pooled_len();
+    let key = KeyWeights { w: (0..16 * din).map(|i| ((i * 7919) % 13) as f32 / 13.0 - 0.5).collect(), b: vec![0.1; 16] };
+    let layout = BankLayout::new(plain.grid, plain.channels, &BankConfig { key_dim: 16, key_source: KeySource::for_weights(Some(&key)), ..Default::default() }).unwrap();
+    assert!(matches!(layout.key_source, KeySource::Learned { .. }));
+    Bank::new(layout.clone(), 4).save(&path).unwrap();
+    let loaded = Bank::load(&path).unwrap();
+    assert_eq!(loaded.layout(), &layout, "the fingerprint survives the file");
+    let options = RecallOptions::from_config(&BankConfig::default());
+    let bank = Arc::new(loaded);
+    assert!(BankSession::new(bank.clone(), &layout, options, Some(&key)).is_ok());
+    let mut other = key.clone();
+    other.w[0] += 1.0;
+    for (learned, words) in [(None, "carry no lmeb.key layer"), (Some(&other), "learned lmeb.key projection")] {
+        let e = BankSession::new(bank.clone(), &layout, options, learned).unwrap_err();
+        assert!(matches!(e, Error::BankMismatch { .. }) && e.to_string().contains(words), "{e}");
+    }
+    // A gaussian bank and a learned mapper (or the reverse) differ in the layout itself.
+    let e = BankSession::new(bank, &plain, options, None).unwrap_err();
+    assert!(e.to_string().contains("learned lmeb.key projection") && e.to_string().contains("gaussian projection seed"), "{e}");
+    // The learned layer's keys are its own: the layer as loaded gives them.
+    let projection = layout.projection(Some(&key)).unwrap();
+    let pooled: Vec<f32> = (0..din).map(|i| (i % 5) as f32 * 0.2).collect();
+    assert_ne!(projection.key(&pooled), plain.projection(None).unwrap().key(&pooled));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

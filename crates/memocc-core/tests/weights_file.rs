@@ -33,6 +33,7 @@ fn random_weights(c: usize, h: usize, rows: usize, seed: u64) -> Weights {
         write_gate,
         read_gate,
         head,
+        key: Some(KeyWeights { w: v(3 * 7), b: v(3) }),
         meta: WeightsMeta {
             tau: 0.1,
             c_max: 1234.5678,
@@ -64,6 +65,11 @@ fn raw(w: &Weights) -> Raw {
     if let Some(head) = &w.head {
         out.push(("head.weight".into(), Dtype::F32, vec![head.b.len(), c, 1, 1, 1], le(&head.w)));
         out.push(("head.bias".into(), Dtype::F32, vec![head.b.len()], le(&head.b)));
+    }
+    if let Some(key) = &w.key {
+        // nn.Linear(Din, Dk): weight [Dk, Din], bias [Dk].
+        out.push(("lmeb.key.weight".into(), Dtype::F32, vec![key.b.len(), key.w.len() / key.b.len()], le(&key.w)));
+        out.push(("lmeb.key.bias".into(), Dtype::F32, vec![key.b.len()], le(&key.b)));
     }
     out
 }
@@ -352,6 +358,22 @@ fn half_a_head_refused() {
         let r: Raw = raw(&random_weights(3, 2, 2, 14)).into_iter().filter(|t| t.0 != drop).collect();
         assert_has(&refusal(&write_raw(&r, None)), &[drop, "both"]);
     }
+}
+
+#[test]
+fn a_learned_key_layer_needs_both_tensors_and_a_matrix_shape() {
+    for drop in ["lmeb.key.weight", "lmeb.key.bias"] {
+        let r: Raw = raw(&random_weights(3, 2, 2, 15)).into_iter().filter(|t| t.0 != drop).collect();
+        assert_has(&refusal(&write_raw(&r, None)), &[drop, "both"]);
+    }
+    let mut r = raw(&random_weights(3, 2, 2, 16));
+    find(&mut r, "lmeb.key.weight").2 = vec![3, 7, 1];
+    assert_has(&refusal(&write_raw(&r, None)), &["lmeb.key.weight", "[3, 7, 1]", "[Dk, Din]"]);
+    let mut r = raw(&random_weights(3, 2, 2, 17));
+    let t = find(&mut r, "lmeb.key.bias");
+    t.2 = vec![2];
+    t.3.truncate(8);
+    assert_has(&refusal(&write_raw(&r, None)), &["lmeb.key.bias", "[2]", "[3]"]);
 }
 
 #[test]

@@ -27,6 +27,7 @@ use memmap2::Mmap;
 use safetensors::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
 
+use super::keys::KeySource;
 use super::{search, Bank, BankLayout, Token};
 use crate::{Error, GridSpec, Result};
 
@@ -112,7 +113,10 @@ impl Bank {
             channels: parse("channels")? as u32,
             key_cells: triple("key_cells")?,
             key_dim: parse("key_dim")? as usize,
-            projection_seed: parse("projection_seed")?,
+            key_source: match md.get("learned_key") {
+                Some(text) => KeySource::Learned { fingerprint: u64::from_str_radix(text.trim().trim_start_matches("0x"), 16).map_err(|_| bad(format!("metadata learned_key = {text:?} is not a hexadecimal fingerprint")))? },
+                None => KeySource::Gaussian { seed: parse("projection_seed")? },
+            },
             token_factor: triple("token_factor")?,
         };
         if layout.grid.validate().is_err() || layout.channels == 0 || layout.key_dim == 0 || layout.key_dim > super::MAX_KEY_DIM || layout.key_cells.contains(&0) || layout.token_factor.contains(&0) {
@@ -188,21 +192,25 @@ impl Bank {
 
     fn metadata(&self) -> BTreeMap<&'static str, String> {
         let l = &self.layout;
+        let key_source = match l.key_source {
+            KeySource::Gaussian { seed } => ("projection_seed", seed.to_string()),
+            KeySource::Learned { fingerprint } => ("learned_key", format!("{fingerprint:#018x}")),
+        };
         BTreeMap::from([
+            key_source,
             ("format", FORMAT.to_string()),
             ("version", FORMAT_VERSION.to_string()),
             ("grid", text(&GridJson { min: l.grid.min, voxel: l.grid.voxel, dims: l.grid.dims })),
             ("channels", l.channels.to_string()),
             ("key_cells", text(&l.key_cells)),
             ("key_dim", l.key_dim.to_string()),
-            ("projection_seed", l.projection_seed.to_string()),
             ("token_factor", text(&l.token_factor)),
             ("token_dims", text(&l.token_dims())),
             ("capacity", self.capacity.to_string()),
             ("scene_ids", text(&self.scene_ids)),
             (
                 "description",
-                "memocc long-term memory bank (LmeB): keys = normalize(gaussian projection of the visibility-masked observation pooled over key_cells), \
+                "memocc long-term memory bank (LmeB): keys = normalize(projection (gaussian from projection_seed, or the weights' learned lmeb.key layer named by learned_key) of the visibility-masked observation pooled over key_cells), \
                  tokens = memory average-pooled by token_factor (channel-major), stamps = logical last-use clock"
                     .to_string(),
             ),

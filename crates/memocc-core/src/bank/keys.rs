@@ -1,6 +1,9 @@
-//! Key math of the long-term memory bank (docs/ARCHITECTURE.md section 5): the fixed seeded random
-//! projection that turns a pooled observation into a key, unit normalisation, the
-//! scene key of eq. 7, and the one f32 dot product every similarity is computed with.
+//! Key math of the long-term memory bank (docs/ARCHITECTURE.md section 5): the projection
+//! that turns a pooled observation into a key (fixed seeded random, or the learned
+//! `lmeb.key.*` layer of a weights file), unit normalisation, the scene key of eq. 7,
+//! and the one f32 dot product every similarity is computed with.
+
+use crate::weights::KeyWeights;
 
 /// Default seed of the key projection: the bytes of "LMeBkeys". Changing it changes
 /// every key, so the bank file records the seed and refuses a mapper with another.
@@ -24,9 +27,47 @@ impl SplitMix64 {
     }
 }
 
-/// The Gaussian random projection `P` (Dk x Din) of a pooled observation onto a key.
+/// Which projection made a bank's keys; keys of two projections are not comparable, so
+/// the bank file records it and a mapper with another is refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum KeySource {
+    /// [`Projection::gaussian`] with this seed.
+    Gaussian { seed: u64 },
+    /// [`Projection::learned`]: a weights file's `lmeb.key.*` layer, named by the
+    /// [`fingerprint`] of its values.
+    Learned { fingerprint: u64 },
+}
+
+impl KeySource {
+    /// The keys a mapper with these weights makes for a new bank: the learned layer when
+    /// the weights carry one, else the default seeded projection.
+    pub fn for_weights(key: Option<&KeyWeights>) -> KeySource {
+        match key {
+            Some(k) => KeySource::Learned { fingerprint: fingerprint(k) },
+            None => KeySource::Gaussian { seed: DEFAULT_PROJECTION_SEED },
+        }
+    }
+}
+
+impl std::fmt::Display for KeySource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            KeySource::Gaussian { seed } => write!(f, "gaussian projection seed {seed:#x}"),
+            KeySource::Learned { fingerprint } => write!(f, "learned lmeb.key projection {fingerprint:#018x}"),
+        }
+    }
+}
+
+/// FNV-1a (64 bit) over a learned key layer's shape and f32 bits: a name for its exact
+/// values, so a bank refuses keys from a retrained layer.
+pub fn fingerprint(key: &KeyWeights) -> u64 {
+    let words = [key.outputs() as u32, key.inputs() as u32].into_iter().chain(key.w.iter().chain(&key.b).map(|v| v.to_bits()));
+    words.flat_map(u32::to_le_bytes).fold(0xCBF2_9CE4_8422_2325u64, |h, byte| (h ^ byte as u64).wrapping_mul(0x0000_0100_0000_01B3))
+}
+
+/// The linear map (Dk x Din, plus a bias) of a pooled observation onto a key.
 ///
-/// Entries are i.i.d. standard normal (Johnson-Lindenstrauss: inner products, and so
+/// Gaussian entries are i.i.d. standard normal (Johnson-Lindenstrauss: inner products, and so
 /// cosine similarities, survive the reduction up to about 1/sqrt(Dk)), drawn row-major
 /// (output j, then input i) from SplitMix64(seed) by Box-Muller in f64 (`sqrt(-2 ln u1)
 /// cos(2 pi u2)` and its sine partner, in that order), then rounded to f32. No 1/sqrt(Dk)
@@ -35,9 +76,11 @@ impl SplitMix64 {
 pub struct Projection {
     pub inputs: usize,
     pub outputs: usize,
-    pub seed: u64,
+    pub source: KeySource,
     /// Row-major [outputs][inputs].
     pub matrix: Vec<f32>,
+    /// [outputs]; zero for the gaussian projection.
+    pub bias: Vec<f32>,
 }
 
 impl Projection {
@@ -52,18 +95,28 @@ impl Projection {
                 matrix.push((r * theta.sin()) as f32);
             }
         }
-        Projection { inputs, outputs, seed, matrix }
+        Projection { inputs, outputs, source: KeySource::Gaussian { seed }, matrix, bias: vec![0.0; outputs] }
     }
 
-    /// The key of one pooled observation: `normalize(P x)`, or None when the frame saw
+    /// A weights file's `lmeb.key.*` layer (PyTorch `nn.Linear(Din, Dk)`).
+    pub fn learned(key: &KeyWeights) -> Projection {
+        let source = KeySource::Learned { fingerprint: fingerprint(key) };
+        Projection { inputs: key.inputs(), outputs: key.outputs(), source, matrix: key.w.clone(), bias: key.b.clone() }
+    }
+
+    /// The key of one pooled observation: `normalize(P x + b)`, or None when the frame saw
     /// nothing (x = 0 has no direction; such a frame neither retrieves nor counts in
-    /// the scene key).
+    /// the scene key; with a learned bias, an all-zero observation has no key either).
     pub fn key(&self, pooled: &[f32]) -> Option<Vec<f32>> {
         assert_eq!(pooled.len(), self.inputs, "pooled observation has the wrong length for the key projection");
+        if pooled.iter().all(|&x| x == 0.0) {
+            return None;
+        }
         let key: Vec<f32> = self
             .matrix
             .chunks_exact(self.inputs)
-            .map(|row| row.iter().zip(pooled).map(|(&a, &b)| a as f64 * b as f64).sum::<f64>() as f32)
+            .zip(&self.bias)
+            .map(|(row, &bias)| (bias as f64 + row.iter().zip(pooled).map(|(&a, &b)| a as f64 * b as f64).sum::<f64>()) as f32)
             .collect();
         normalized(key)
     }

@@ -50,7 +50,8 @@ pub struct BankConfig {
     pub key_cells: [u32; 3],
     /// Dk.
     pub key_dim: usize,
-    pub projection_seed: u64,
+    /// The projection of the pooled observation onto a key.
+    pub key_source: keys::KeySource,
     /// Voxels per token cell along each axis (F_E pools by this).
     pub token_factor: [u32; 3],
 }
@@ -63,7 +64,7 @@ impl Default for BankConfig {
             tau_ret: DEFAULT_TAU_RET,
             key_cells: DEFAULT_KEY_CELLS,
             key_dim: DEFAULT_KEY_DIM,
-            projection_seed: keys::DEFAULT_PROJECTION_SEED,
+            key_source: keys::KeySource::Gaussian { seed: keys::DEFAULT_PROJECTION_SEED },
             token_factor: DEFAULT_TOKEN_FACTOR,
         }
     }
@@ -110,7 +111,7 @@ pub struct BankLayout {
     pub channels: u32,
     pub key_cells: [u32; 3],
     pub key_dim: usize,
-    pub projection_seed: u64,
+    pub key_source: keys::KeySource,
     pub token_factor: [u32; 3],
 }
 
@@ -130,7 +131,7 @@ impl BankLayout {
             channels,
             key_cells: config.key_cells,
             key_dim: config.key_dim,
-            projection_seed: config.projection_seed,
+            key_source: config.key_source,
             token_factor: config.token_factor,
         };
         if layout.token_len() == 0 || channels == 0 {
@@ -152,6 +153,54 @@ impl BankLayout {
     /// Floats of a pooled observation, the input of the key projection: C x key cells.
     pub fn pooled_len(&self) -> usize {
         self.channels as usize * self.key_cells.iter().map(|&d| d as usize).product::<usize>()
+    }
+
+    /// The key projection of this layout: the seeded one, or `learned` (the mapper's
+    /// weights' `lmeb.key.*` layer) when the layout names it; refused when the layout's
+    /// keys come from a layer the weights do not carry, or the layer does not fit.
+    pub fn projection(&self, learned: Option<&crate::weights::KeyWeights>) -> Result<keys::Projection> {
+        let refuse = |problem: String| Err(Error::BankMismatch { origin: "(the bank's key projection)".into(), problem });
+        let projection = match self.key_source {
+            keys::KeySource::Gaussian { seed } => keys::Projection::gaussian(self.pooled_len(), self.key_dim, seed),
+            keys::KeySource::Learned { .. } => {
+                let Some(key) = learned else {
+                    return refuse(format!("the bank's keys come from a {}, and the mapper's weights carry no lmeb.key layer", self.key_source));
+                };
+                keys::Projection::learned(key)
+            }
+        };
+        if projection.source != self.key_source {
+            return refuse(format!("the bank's keys come from a {}, the mapper's weights carry a {}", self.key_source, projection.source));
+        }
+        if (projection.inputs, projection.outputs) != (self.pooled_len(), self.key_dim) {
+            return refuse(format!(
+                "the learned key layer maps {} inputs to {}, the bank needs C x key cells = {} inputs and Dk = {}",
+                projection.inputs, projection.outputs, self.pooled_len(), self.key_dim
+            ));
+        }
+        Ok(projection)
+    }
+
+    /// A frame's pooled observation from its observation planes in grid order (x, then
+    /// v at plane C, as `Intermediates::dense_obs` gives them): the same sums, in the
+    /// same order, as the mapper's brick-major pool.
+    pub fn pool_dense_observation(&self, dense_obs: &[f32]) -> Vec<f32> {
+        let mut p = ResampleParams::new(self.grid.dims, self.key_cells, self.channels);
+        p.planes[1] = self.channels;
+        crate::cpu::pool::pool(&p, dense_obs)
+    }
+
+    /// The warm start of a memory whose token is `F_E(memory)`, in grid order as the
+    /// dense training grids hold it: `(1 - tau_ret) x_0 + tau_ret F_D(F_E(memory))`
+    /// (memory and observation channel-major, C planes of N; the observation's v plane,
+    /// if any, is not read). The same passes as the mapper's, over C-order planes.
+    pub fn warm_start_dense(&self, memory: &[f32], observation: &[f32], tau_ret: f32) -> Vec<f32> {
+        let mut pool = ResampleParams::new(self.grid.dims, self.token_dims(), self.channels);
+        pool.planes[1] = NO_WEIGHT;
+        let token = crate::cpu::pool::pool(&pool, memory);
+        let mut up = ResampleParams::new(self.grid.dims, self.token_dims(), self.channels);
+        (up.planes[3], up.scale[3]) = (1, tau_ret);
+        crate::cpu::upsample::upsample(&up, &token, Some(observation))
     }
 
     /// Pool pass of a frame's key: the observation planes (x, then v at plane C)
@@ -189,10 +238,10 @@ impl BankLayout {
         if self.channels != other.channels {
             problems.push(format!("C = {} channels vs the mapper's {}", self.channels, other.channels));
         }
-        if self.key_cells != other.key_cells || self.key_dim != other.key_dim || self.projection_seed != other.projection_seed {
+        if self.key_cells != other.key_cells || self.key_dim != other.key_dim || self.key_source != other.key_source {
             problems.push(format!(
-                "keys of {:?} cells, Dk {}, seed {:#x} vs the mapper's {:?}, {}, {:#x}",
-                self.key_cells, self.key_dim, self.projection_seed, other.key_cells, other.key_dim, other.projection_seed
+                "keys of {:?} cells, Dk {}, {} vs the mapper's {:?}, {}, {}",
+                self.key_cells, self.key_dim, self.key_source, other.key_cells, other.key_dim, other.key_source
             ));
         }
         if self.token_factor != other.token_factor {

@@ -2,7 +2,8 @@
 //! (the mappers only run the pool and upsample passes and hand the results here):
 //!
 //! 1. Every fused frame: its observation pooled over the key cells becomes a frame key
-//!    (`normalize(P pooled)`, [`keys::Projection`]).
+//!    (`normalize(P pooled + b)`, [`keys::Projection`]: seeded, or the weights' learned
+//!    `lmeb.key.*` layer, whichever the bank's layout names).
 //! 2. The first fused frame of the scene retrieves: the nearest entry by cosine
 //!    similarity, a hit when it is at least the threshold delta. On a hit the mapper
 //!    warm-starts (TGI): `h_init = (1 - tau_ret) x_0 + tau_ret F_D(m)` over every voxel
@@ -19,6 +20,7 @@
 use std::sync::Arc;
 
 use super::keys::{scene_key, Projection};
+use crate::weights::KeyWeights;
 use super::{Bank, BankConfig, BankLayout, Hit};
 use crate::Result;
 
@@ -117,13 +119,14 @@ pub struct BankSession {
 
 impl BankSession {
     /// A session retrieving from `bank` for a mapper whose grid and channels give
-    /// `layout`; refused when the bank was made for another layout.
-    pub fn new(bank: Arc<Bank>, layout: &BankLayout, options: RecallOptions) -> Result<BankSession> {
+    /// `layout`, whose weights carry the key layer `learned` (if any); refused when the
+    /// bank was made for another layout or its keys by another projection.
+    pub fn new(bank: Arc<Bank>, layout: &BankLayout, options: RecallOptions, learned: Option<&KeyWeights>) -> Result<BankSession> {
         bank.layout().check_same(layout, "(the bank given to the mapper)")?;
         if !(0.0..=1.0).contains(&options.tau_ret) || !(-1.0..=1.0).contains(&options.threshold) {
             return Err(crate::Error::Config(format!("memory bank: tau_ret {} must be in [0, 1] and the threshold {} in [-1, 1]", options.tau_ret, options.threshold)));
         }
-        let projection = Projection::gaussian(layout.pooled_len(), layout.key_dim, layout.projection_seed);
+        let projection = layout.projection(learned)?;
         Ok(BankSession { bank, options, projection, frame_keys: Vec::new(), frames: 0, recall: None })
     }
 

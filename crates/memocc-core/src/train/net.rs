@@ -104,6 +104,7 @@ impl Net<f32> {
             write_gate: gate(&self.gates[0]),
             read_gate: gate(&self.gates[1]),
             head: self.head.as_ref().map(|h| Head { w: h.w.clone(), b: h.b.clone() }),
+            key: base.key.clone(),
             meta: base.meta.clone(),
         }
     }
