@@ -14,10 +14,12 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, ensure, Context as _, Result};
+use memocc_core::bank::{BankConfig, BankLayout};
+use memocc_core::train::keys::{KeyModel, KeyRoom};
 use memocc_core::train::{self, Adam, Checkpoint, Net, Sequence, Setup, Step, Variant};
 use memocc_core::{ClassList, FusionMode, Head, WeightsKind};
 use memocc_io::grid_file::GridFile;
-use memocc_io::ground_truth::scene_ground_truth;
+use memocc_io::ground_truth::GroundTruth;
 use memocc_io::scene_list::read_scene_list;
 use memocc_io::{pictures, write_png, FrameFolder, SourceOptions};
 use serde_json::json;
@@ -48,6 +50,10 @@ pub struct Args {
     /// Range of the synthetic rooms' label noise, `LOW,HIGH` (drawn per room).
     #[arg(long, default_value = "0.1,0.4")]
     seg_noise: String,
+    /// Furniture groups each synthetic room moves halfway through its walk
+    /// (`memocc synth --moves`): the frames before the move train on the room as it was.
+    #[arg(long, default_value_t = 0)]
+    synth_moves: usize,
     #[arg(long, default_value_t = 4)]
     epochs: u32,
     /// Frames per training sequence.
@@ -57,6 +63,10 @@ pub struct Args {
     seed: u64,
     #[arg(long, default_value_t = 0.01)]
     lr: f32,
+    /// Extra loss weight of a voxel whose label the previous step got wrong (the
+    /// voxels of the error propagation rate); 0: every seen voxel weighs the same.
+    #[arg(long, default_value_t = 0.0)]
+    relapse_weight: f32,
     /// The mode whose gates are trained: smec, smec-no-confidence, smec-write-only,
     /// smec-fixed-beta.
     #[arg(long, default_value = "smec")]
@@ -65,6 +75,14 @@ pub struct Args {
     /// identity on the free and class channels.
     #[arg(long)]
     head: bool,
+    /// Train with the long-term memory bank: each room's re-entry (the walk's last fifth)
+    /// also trains warm-started from its first visit's token, as TGI starts it, and a
+    /// learned key layer (lmeb.key.*) is fitted after the gates.
+    #[arg(long)]
+    bank: bool,
+    /// Full-batch Adam steps of the key layer (with --bank).
+    #[arg(long, default_value_t = 1000)]
+    key_steps: u32,
     /// Continue from a checkpoint of this run (same settings).
     #[arg(long)]
     resume: Option<PathBuf>,
@@ -75,6 +93,9 @@ pub struct Args {
     geometry: crate::engine::GeometryArgs,
 }
 
+/// Adam's step for the key layer's gains and offsets (they start at 1 and 0).
+const KEY_LEARNING_RATE: f32 = 0.05;
+
 fn seeds(text: &str, flag: &str) -> Result<Range<u64>> {
     let parsed = text.split_once("..").and_then(|(a, b)| Some(a.trim().parse().ok()?..b.trim().parse().ok()?));
     match parsed {
@@ -84,7 +105,7 @@ fn seeds(text: &str, flag: &str) -> Result<Range<u64>> {
 }
 
 /// The room of `seed` under `data`, rendered unless an earlier run left it there.
-fn synth_room(data: &Path, seed: u64, frames: usize, noise: (f32, f32)) -> Result<PathBuf> {
+fn synth_room(data: &Path, seed: u64, frames: usize, noise: (f32, f32), moves: usize) -> Result<PathBuf> {
     let folder = data.join(format!("room-{seed}"));
     // Drawn from the seed alone (the first of `epoch_order`'s seeded shuffle of 0..1000,
     // as a share of the range), so a room's noise does not depend on the other rooms.
@@ -92,42 +113,107 @@ fn synth_room(data: &Path, seed: u64, frames: usize, noise: (f32, f32)) -> Resul
     let seg_noise = noise.0 + (noise.1 - noise.0) * u;
     if let Ok(g) = GridFile::read(&folder.join("gt/grid.json")) {
         let generator = g.generator.unwrap_or_default();
-        if generator["seed"] == json!(seed) && generator["frames"] == json!(frames) && generator["seg_noise"].as_f64().is_some_and(|s| (s - seg_noise as f64).abs() < 1e-6) {
+        let same_moves = generator["moves"].as_u64().unwrap_or(0) == moves as u64;
+        if same_moves && generator["seed"] == json!(seed) && generator["frames"] == json!(frames) && generator["seg_noise"].as_f64().is_some_and(|s| (s - seg_noise as f64).abs() < 1e-6) {
             return Ok(folder);
         }
     }
-    let opts = memocc_synth::SynthOptions { seed, frames, seg_noise, ..Default::default() };
+    let opts = memocc_synth::SynthOptions { seed, frames, seg_noise, moves, ..Default::default() };
     memocc_synth::generate(&opts, &folder, &|_, _| {}).with_context(|| format!("rendering synthetic room {seed}"))?;
     Ok(folder)
 }
 
-/// One scene's training sequences.
-fn scene_sequences(scene: &Path, args: &Args, classes: u32) -> Result<Vec<Sequence>> {
+/// One scene's frames as the gates see them: every fused frame's lift output, and the
+/// targets.
+struct RecordedRoom {
+    grid: memocc_core::GridSpec,
+    channels: usize,
+    steps: Vec<Step>,
+    target: Vec<u16>,
+    /// A scene whose objects move: the steps before the move, and the targets then.
+    before: Option<(usize, Vec<u16>)>,
+}
+
+impl RecordedRoom {
+    /// Steps `range`, from memory `h0`, against the scene as it is at their end.
+    fn sequence(&self, range: std::ops::Range<usize>, h0: Vec<f32>) -> Sequence {
+        let n = self.target.len();
+        let target = match &self.before {
+            Some((moved_at, before)) if range.end <= *moved_at => before,
+            _ => &self.target,
+        };
+        Sequence { dims: self.grid.dims.map(|d| d as usize), channels: self.channels, steps: self.steps[range].to_vec(), target: target.clone(), h0, c0: vec![0.0; n] }
+    }
+
+    /// Consecutive `seq` frames from an empty memory (a last chunk of under half is dropped).
+    fn cold_sequences(&self, seq: usize) -> Vec<Sequence> {
+        let zeros = vec![0.0; self.channels * self.target.len()];
+        (0..self.steps.len()).step_by(seq).map(|start| start..(start + seq).min(self.steps.len())).filter(|r| r.len() * 2 >= seq).map(|r| self.sequence(r, zeros.clone())).collect()
+    }
+
+    /// Where the walk comes back (as `memocc bank table7` re-enters): 4/5 of the way.
+    fn revisit(&self) -> usize {
+        self.steps.len() * 4 / 5
+    }
+
+    /// The re-entry, warm-started from the first visit's token as TGI does (None when the
+    /// walk is too short to have both).
+    fn warm_sequence(&self, seq: usize, layout: &BankLayout) -> Option<Sequence> {
+        let revisit = self.revisit();
+        if revisit == 0 || revisit == self.steps.len() {
+            return None;
+        }
+        let h0 = train::warm_start(layout, &self.steps[..revisit], &self.steps[revisit], memocc_core::bank::DEFAULT_TAU_RET);
+        Some(self.sequence(revisit..(revisit + seq).min(self.steps.len()), h0))
+    }
+
+    /// The room in the key layer's two folds: the first visit's scene key queried by the
+    /// re-entry frames, and the walk's last 4/5 queried by its first 1/5.
+    fn key_rooms(&self, layout: &BankLayout, model: &KeyModel) -> [KeyRoom; 2] {
+        let pooled: Vec<Vec<f32>> = self.steps.iter().map(|s| train::keys::pooled_step(layout, s)).collect();
+        let (cut, back) = (self.revisit(), self.steps.len() - self.revisit());
+        [model.room(&pooled[..cut], &pooled[cut..]), model.room(&pooled[back..], &pooled[..back])]
+    }
+}
+
+fn record_room(scene: &Path, args: &Args, classes: u32) -> Result<RecordedRoom> {
     let grid_file = GridFile::read(&scene.join("gt/grid.json")).with_context(|| format!("{}: a training scene needs gt/grid.json", scene.display()))?;
     let folder = FrameFolder::open(scene, &SourceOptions { labels: Some("label-pred".into()), ..Default::default() })?;
     let frames = decode_frames(&folder)?;
-    let truth = scene_ground_truth(scene, &grid_file)?;
+    let truth = GroundTruth::read(scene)?;
+    ensure!(truth.grid == grid_file.grid(), "{}: the ground truth's grid differs from the scene's grid.json", scene.display());
     let mut config = grid_file.mapper_config(classes, crate::weights::prior(classes));
     args.geometry.apply(&mut config)?;
-    let (c, n) = (config.channels() as usize, config.grid.voxel_count());
-    let steps: Vec<Step> = train::record_steps(&config, &frames)?.into_iter().filter_map(|s| s.ok()).collect();
-    let target: Vec<u16> = truth.iter().map(|&t| if t == memocc_core::metrics::IGNORED { train::IGNORE } else { t as u16 }).collect();
-    Ok(steps
-        .chunks(args.seq)
-        .filter(|chunk| chunk.len() * 2 >= args.seq)
-        .map(|chunk| Sequence { dims: config.grid.dims.map(|d| d as usize), channels: c, steps: chunk.to_vec(), target: target.clone(), h0: vec![0.0; c * n], c0: vec![0.0; n] })
-        .collect())
+    let recorded = train::record_steps(&config, &frames)?;
+    // Targets on the voxels some frame sees, free or the class.
+    let seen = truth.masked(None);
+    let target_of = |dense: &[u8]| -> Vec<u16> { dense.iter().zip(&seen).map(|(&t, &s)| if s == memocc_core::metrics::IGNORED { train::IGNORE } else { t as u16 }).collect() };
+    let before = truth.before.as_ref().map(|(frame, dense)| (recorded[..(*frame).min(recorded.len())].iter().filter(|s| s.is_ok()).count(), target_of(dense)));
+    let steps: Vec<Step> = recorded.into_iter().filter_map(|s| s.ok()).collect();
+    Ok(RecordedRoom { grid: config.grid, channels: config.channels() as usize, steps, target: target_of(&truth.dense), before })
 }
 
-fn sequences(scenes: &[PathBuf], args: &Args, classes: u32, what: &str) -> Result<Vec<Sequence>> {
+fn record_rooms(scenes: &[PathBuf], args: &Args, classes: u32, what: &str) -> Result<Vec<RecordedRoom>> {
     let progress = bar(scenes.len(), what);
-    let mut out = Vec::new();
-    for scene in scenes {
-        out.extend(scene_sequences(scene, args, classes)?);
-        progress.inc(1);
-    }
+    let rooms = scenes
+        .iter()
+        .map(|scene| {
+            let room = record_room(scene, args, classes);
+            progress.inc(1);
+            room
+        })
+        .collect();
     progress.finish_and_clear();
-    Ok(out)
+    rooms
+}
+
+/// The rooms' training sequences: cold ones, and with the bank a warm re-entry per room.
+fn sequences(rooms: &[RecordedRoom], args: &Args, layout: Option<&BankLayout>) -> Vec<Sequence> {
+    let mut out: Vec<Sequence> = rooms.iter().flat_map(|r| r.cold_sequences(args.seq)).collect();
+    if let Some(layout) = layout {
+        out.extend(rooms.iter().filter_map(|r| r.warm_sequence(args.seq, layout)));
+    }
+    out
 }
 
 fn variant(fusion: FusionMode, fixed_beta: f32) -> Result<Variant> {
@@ -152,6 +238,7 @@ fn identity_head(channels: usize, classes: usize) -> Head {
 pub fn run(args: Args) -> Result<()> {
     ensure!(args.seq >= 1, "--seq must be at least 1");
     ensure!(args.lr.is_finite() && args.lr > 0.0, "--lr must be positive");
+    ensure!(args.relapse_weight.is_finite() && args.relapse_weight >= 0.0, "--relapse-weight must be finite and not negative");
     let noise: Vec<f32> = args.seg_noise.split(',').map(|t| t.trim().parse()).collect::<Result<_, _>>().map_err(|_| anyhow::anyhow!("--seg-noise '{}': expected LOW,HIGH", args.seg_noise))?;
     ensure!(noise.len() == 2 && (0.0..=1.0).contains(&noise[0]) && noise[0] <= noise[1] && noise[1] <= 1.0, "--seg-noise '{}': expected 0 <= LOW <= HIGH <= 1", args.seg_noise);
     let work = args.work.clone().unwrap_or_else(|| {
@@ -167,20 +254,25 @@ pub fn run(args: Args) -> Result<()> {
     let rooms = |list: &Option<PathBuf>, seeds: &Range<u64>| -> Result<Vec<PathBuf>> {
         match list {
             Some(path) => Ok(read_scene_list(path)?),
-            None => seeds.clone().map(|s| synth_room(&work.join("data"), s, args.frames, (noise[0], noise[1]))).collect(),
+            None => seeds.clone().map(|s| synth_room(&work.join("data"), s, args.frames, (noise[0], noise[1]), args.synth_moves)).collect(),
         }
     };
     let settings = json!({
         "train": args.scenes.as_ref().map_or(json!({ "synth_seeds": [train_seeds.start, train_seeds.end] }), |p| json!(p)),
         "val": args.val.as_ref().map_or(json!({ "synth_seeds": [val_seeds.start, val_seeds.end] }), |p| json!(p)),
-        "frames": args.frames, "seg_noise": noise, "seq": args.seq, "seed": args.seed, "lr": args.lr,
-        "fusion": fusion.to_string(), "head": args.head, "geometry": args.geometry.geometry, "tsdf_voxel": args.geometry.tsdf_voxel,
+        "frames": args.frames, "seg_noise": noise, "synth_moves": args.synth_moves, "seq": args.seq, "seed": args.seed, "lr": args.lr, "relapse_weight": (args.relapse_weight != 0.0).then_some(args.relapse_weight),
+        "fusion": fusion.to_string(), "head": args.head, "bank": args.bank.then_some(args.key_steps), "geometry": args.geometry.geometry, "tsdf_voxel": args.geometry.tsdf_voxel,
         "synth_version": env!("CARGO_PKG_VERSION"),
     });
     eprintln!("preparing data in {}", work.display());
-    let (train_rooms, val_rooms) = (rooms(&args.scenes, &train_seeds)?, rooms(&args.val, &val_seeds)?);
-    let train_set = sequences(&train_rooms, &args, classes, "recording train")?;
-    let val_set = sequences(&val_rooms, &args, classes, "recording val")?;
+    let (train_scenes, val_scenes) = (rooms(&args.scenes, &train_seeds)?, rooms(&args.val, &val_seeds)?);
+    let (train_rooms, val_rooms) = (record_rooms(&train_scenes, &args, classes, "recording train")?, record_rooms(&val_scenes, &args, classes, "recording val")?);
+    let layout = match (args.bank, train_rooms.first()) {
+        (true, Some(room)) => Some(BankLayout::new(room.grid, room.channels as u32, &BankConfig::default())?),
+        _ => None,
+    };
+    let train_set = sequences(&train_rooms, &args, layout.as_ref());
+    let val_set = sequences(&val_rooms, &args, layout.as_ref());
     ensure!(!train_set.is_empty(), "no training sequence of at least {} frames in {} rooms", args.seq.div_ceil(2), train_rooms.len());
 
     let base = crate::weights::prior(classes);
@@ -199,7 +291,7 @@ pub fn run(args: Args) -> Result<()> {
             (w, Adam::new(parameters, args.lr), 0, Vec::new())
         }
     };
-    let setup = Setup { variant: setup_variant, tau: weights.meta.tau, c_max: weights.meta.c_max };
+    let setup = Setup { variant: setup_variant, tau: weights.meta.tau, c_max: weights.meta.c_max, relapse_weight: args.relapse_weight };
     let mut net = Net::<f32>::from_weights(&weights);
     println!("training {fusion} on {} sequences of {} rooms ({} validation sequences of {} rooms), {} parameters", train_set.len(), train_rooms.len(), val_set.len(), val_rooms.len(), net.flat().len());
     if first_epoch == 0 {
@@ -227,12 +319,56 @@ pub fn run(args: Args) -> Result<()> {
         checkpoint.save(&work.join(format!("checkpoint-{:03}.safetensors", epoch + 1)))?;
         write_loss_curve(&work.join("loss.png"), &history)?;
     }
+    if let Some(layout) = &layout {
+        weights.key = Some(train_key_layer(layout, &train_rooms, &val_rooms, args.key_steps, &mut history)?);
+    }
     weights.meta.kind = WeightsKind::Trained;
     weights.meta.description = format!("trained by `memocc {}`; settings {settings}", std::env::args().skip(1).collect::<Vec<_>>().join(" "));
     weights.save(&args.out)?;
     memocc_io::write_bytes(&work.join("training.json"), serde_json::to_string_pretty(&json!({ "settings": settings, "history": history }))?.as_bytes())?;
     println!("wrote {} (and checkpoints, loss.png, training.json in {})", args.out.display(), work.display());
     Ok(())
+}
+
+/// Fit the key layer on the training rooms' two folds, reporting retrieval (right room
+/// nearest, and a hit at the default threshold) on the training and validation re-entries
+/// before and after; recorded in the history. Returns the kept model's layer.
+fn train_key_layer(layout: &BankLayout, train_rooms: &[RecordedRoom], val_rooms: &[RecordedRoom], steps: u32, history: &mut Vec<serde_json::Value>) -> Result<memocc_core::KeyWeights> {
+    let mut model = KeyModel::new(layout.projection(None)?, layout.channels as usize);
+    let folds = |rooms: &[RecordedRoom]| -> [Vec<KeyRoom>; 2] {
+        let both: Vec<[KeyRoom; 2]> = rooms.iter().map(|r| r.key_rooms(layout, &model)).collect();
+        [0, 1].map(|f| both.iter().map(|b| b[f].clone()).collect())
+    };
+    let (train_folds, val_folds) = (folds(train_rooms), folds(val_rooms));
+    let threshold = memocc_core::bank::DEFAULT_THRESHOLD as f64;
+    let report = |model: &KeyModel, when: &str| {
+        let line = |name: &str, rooms: &[KeyRoom]| {
+            let (right, hits, queries) = train::keys::retrieval(model, rooms, threshold);
+            format!("{name}: {right}/{queries} right room nearest, {hits} hits")
+        };
+        println!("  keys {when}: {}; {}", line("train re-entries", &train_folds[0]), line("val re-entries", &val_folds[0]));
+        serde_json::json!({ "when": when, "train": train::keys::retrieval(model, &train_folds[0], threshold), "val": train::keys::retrieval(model, &val_folds[0], threshold) })
+    };
+    let before = report(&model, "before training");
+    let progress = bar(steps as usize, "key layer");
+    // The hinge loss moves in jumps; keep the model that retrieves best on the training
+    // re-entries, checked every 25 steps (the first such on a tie).
+    let mut best = (train::keys::retrieval(&model, &train_folds[0], threshold).1, 0, model.clone());
+    let loss = train::keys::train_keys(&mut model, &train_folds, &train::keys::KeyLoss::default(), steps, KEY_LEARNING_RATE, |i, loss, m| {
+        progress.set_position(i as u64);
+        progress.set_message(format!("key layer loss {loss:.3}, best {} hits", best.0));
+        if i % 25 == 0 {
+            let hits = train::keys::retrieval(m, &train_folds[0], threshold).1;
+            if hits > best.0 {
+                best = (hits, i, m.clone());
+            }
+        }
+    });
+    progress.finish_and_clear();
+    let (_, best_step, model) = best;
+    let after = report(&model, "after training");
+    history.push(json!({ "key_layer": { "steps": steps, "last_loss": loss, "kept_step": best_step, "retrieval (right, hits, queries)": [before, after] } }));
+    Ok(model.to_weights())
 }
 
 /// Losses relative to the largest one (the plot's axis is 0..1), and the validation mIoU,

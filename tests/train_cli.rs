@@ -103,3 +103,32 @@ fn the_shipped_trained_weights_beat_the_prior_on_a_held_out_room() {
     let miou = |w: &str| rows.iter().find(|r| r["weights"] == w).unwrap()["miou"].as_f64().unwrap();
     assert!(miou("trained") > miou("prior") + 0.02, "trained {} vs prior {}", miou("trained"), miou("prior"));
 }
+
+/// `--bank` adds each room's warm-started re-entry to the sequences and fits a learned
+/// key layer, which `memocc run --bank` then uses for a new bank's keys (named in the file).
+#[test]
+fn training_with_the_bank_writes_a_key_layer_that_runs_use() {
+    let data = temp("bank-data");
+    let dir = temp("bank");
+    let out = ok(&train(&dir, &data, 1, &["--bank", "--key-steps", "20"]));
+    assert!(out.contains("keys before training") && out.contains("keys after training"), "{out}");
+    let w = Weights::load(&dir.join("w.safetensors")).unwrap();
+    let key = w.key.as_ref().expect("a learned key layer");
+    assert_eq!((key.inputs(), key.outputs()), (w.channels * 32, 256), "Din = C x 4 x 4 x 2 cells, Dk = 256");
+    let record: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("work/training.json")).unwrap()).unwrap();
+    assert!(record["history"].as_array().unwrap().iter().any(|h| h.get("key_layer").is_some()), "{record}");
+    // Two sequences of 10 per 20-frame room, plus the re-entry.
+    assert!(out.contains("training smec on 6 sequences of 2 rooms"), "{out}");
+
+    let bank = dir.join("bank.safetensors");
+    let room = data.join("room-9");
+    let o = memocc(&["run", room.to_str().unwrap(), "--out", dir.join("run").to_str().unwrap(), "--weights", dir.join("w.safetensors").to_str().unwrap(), "--bank", bank.to_str().unwrap(), "--backend", "cpu"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = memocc(&["bank", "show", bank.to_str().unwrap()]);
+    let listing = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success() && listing.contains("learned lmeb.key projection"), "{listing}");
+    // The prior has no key layer: the bank refuses it.
+    let o = memocc(&["run", room.to_str().unwrap(), "--out", dir.join("run2").to_str().unwrap(), "--weights", "prior", "--bank", bank.to_str().unwrap(), "--backend", "cpu"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("lmeb.key"), "{err}");
+}

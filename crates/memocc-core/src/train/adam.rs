@@ -1,4 +1,5 @@
-//! Adam (Kingma and Ba, 2015) over a [`Net`]'s parameters, in their flat order.
+//! Adam (Kingma and Ba, 2015) over a [`Net`]'s parameters, in their flat order (or any
+//! flat parameter vector: the key layer's).
 
 use super::Net;
 
@@ -22,9 +23,14 @@ impl Adam {
 
     /// One update of `net` along `grad` (bias-corrected moments).
     pub fn step(&mut self, net: &mut Net<f32>, grad: &Net<f32>) {
-        let g = grad.flat();
         let mut p = net.flat();
-        assert_eq!(g.len(), self.m.len(), "Adam made for this net's size");
+        self.step_flat(&mut p, &grad.flat());
+        net.set_flat(&p);
+    }
+
+    /// One update of the parameters `p` along `g`.
+    pub fn step_flat(&mut self, p: &mut [f32], g: &[f32]) {
+        assert_eq!((g.len(), p.len()), (self.m.len(), self.m.len()), "Adam made for this many parameters");
         self.t += 1;
         let (c1, c2) = (1.0 - self.beta1.powi(self.t as i32), 1.0 - self.beta2.powi(self.t as i32));
         for i in 0..p.len() {
@@ -32,6 +38,5 @@ impl Adam {
             self.v[i] = self.beta2 * self.v[i] + (1.0 - self.beta2) * g[i] * g[i];
             p[i] -= self.learning_rate * (self.m[i] / c1) / ((self.v[i] / c2).sqrt() + self.eps);
         }
-        net.set_flat(&p);
     }
 }

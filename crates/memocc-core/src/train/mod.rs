@@ -12,6 +12,7 @@
 mod adam;
 mod checkpoint;
 mod epoch;
+pub mod keys;
 mod net;
 mod real;
 mod record;
@@ -20,7 +21,7 @@ pub mod unroll;
 pub use adam::Adam;
 pub use checkpoint::Checkpoint;
 pub use epoch::{epoch_order, epoch_record, train_epoch, validate};
-pub use record::record_steps;
+pub use record::{record_steps, warm_start};
 pub use net::{GateParams, HeadParams, Net};
 pub use real::Real;
 pub use unroll::{backward, decode_labels, forward, Sequence, Setup, Step, Unrolled, Variant, IGNORE};

@@ -65,10 +65,14 @@ fn random_weights(rng: &mut Rand, head: bool) -> Weights {
 }
 
 fn check(variant: Variant, head: bool, seed: u64) {
+    check_with(variant, head, seed, 0.0);
+}
+
+fn check_with(variant: Variant, head: bool, seed: u64, relapse_weight: f32) {
     let mut rng = Rand(seed);
     let weights = random_weights(&mut rng, head);
     let seq = sequence(&mut rng, 3, C - 2);
-    let setup = Setup { variant, tau: 8.0, c_max: 64.0 };
+    let setup = Setup { variant, tau: 8.0, c_max: 64.0, relapse_weight };
     let net: Net<f64> = Net::from_weights(&weights);
     let unrolled = forward(&net, &setup, &seq);
     assert!(unrolled.loss().is_finite() && unrolled.loss() > 0.0);
@@ -108,6 +112,22 @@ fn every_gradient_matches_central_differences() {
     }
     check(Variant::Smec, true, 21);
     check(Variant::WriteOnly, true, 22);
+    // The relapse weight scales some voxels' terms (weights fixed by the forward pass).
+    check_with(Variant::Smec, false, 31, 3.0);
+    check_with(Variant::Smec, true, 32, 3.0);
+}
+
+#[test]
+fn the_relapse_weight_weighs_the_voxels_the_previous_step_got_wrong() {
+    let mut rng = Rand(41);
+    let weights = random_weights(&mut rng, true);
+    let seq = sequence(&mut rng, 3, C - 2);
+    let net: Net<f64> = Net::from_weights(&weights);
+    let at = |w: f32| forward(&net, &Setup { variant: Variant::Smec, tau: 8.0, c_max: 64.0, relapse_weight: w }, &seq).step_losses;
+    let (plain, weighted) = (at(0.0), at(3.0));
+    // Step 0 has no previous step; later steps have voxels that were decoded wrongly.
+    assert_eq!(plain[0], weighted[0]);
+    assert!(weighted[1] > plain[1] && weighted[2] > plain[2], "{plain:?} vs {weighted:?}");
 }
 
 #[test]
@@ -115,7 +135,7 @@ fn forward_and_backward_are_deterministic() {
     let mut rng = Rand(5);
     let weights = random_weights(&mut rng, true);
     let seq = sequence(&mut rng, 4, C - 2);
-    let setup = Setup { variant: Variant::Smec, tau: 8.0, c_max: 64.0 };
+    let setup = Setup { variant: Variant::Smec, tau: 8.0, c_max: 64.0, relapse_weight: 0.0 };
     let net: Net<f32> = Net::from_weights(&weights);
     let run = || {
         let u = forward(&net, &setup, &seq);
@@ -131,7 +151,7 @@ fn adam_steps_lower_the_loss() {
     let mut rng = Rand(9);
     let weights = random_weights(&mut rng, false);
     let seq = sequence(&mut rng, 3, C - 2);
-    let setup = Setup { variant: Variant::Smec, tau: 8.0, c_max: 64.0 };
+    let setup = Setup { variant: Variant::Smec, tau: 8.0, c_max: 64.0, relapse_weight: 0.0 };
     let mut net: Net<f32> = Net::from_weights(&weights);
     let first = forward(&net, &setup, &seq).loss();
     let mut adam = Adam::new(net.flat().len(), 0.02);
@@ -148,7 +168,7 @@ fn two_epochs_setup() -> (Net<f32>, Setup, Vec<Sequence>) {
     let mut rng = Rand(31);
     let weights = random_weights(&mut rng, true);
     let sequences = (0..3).map(|_| sequence(&mut rng, 3, C - 2)).collect();
-    (Net::from_weights(&weights), Setup { variant: Variant::Smec, tau: 8.0, c_max: 64.0 }, sequences)
+    (Net::from_weights(&weights), Setup { variant: Variant::Smec, tau: 8.0, c_max: 64.0, relapse_weight: 0.0 }, sequences)
 }
 
 #[test]
@@ -188,4 +208,91 @@ fn bad_checkpoints_are_refused_with_the_problem_named() {
     assert!(err.contains("moments"), "{err}");
     let err = good.check_settings(&serde_json::json!({ "seed": 4, "seq": 20 }), "old.ckpt").unwrap_err().to_string();
     assert!(err.contains("seq = 10") && err.contains("seq = 20"), "{err}");
+}
+
+mod key_layer {
+    use super::Rand;
+    use crate::bank::keys::Projection;
+    use crate::train::keys::*;
+
+    /// Rooms whose pooled observations share a large channel 0 (free space every room
+    /// has) and differ in a small room-specific pattern on the other channels.
+    fn rooms(model: &KeyModel, rng: &mut Rand, count: usize, channels: usize, cells: usize) -> Vec<KeyRoom> {
+        let patterns: Vec<Vec<f32>> = (0..count).map(|_| (0..(channels - 1) * cells).map(|_| 0.08 * rng.next()).collect()).collect();
+        let mut frame = |r: usize| -> Vec<f32> {
+            let mut out: Vec<f32> = (0..cells).map(|_| 0.8 + 0.2 * rng.next()).collect();
+            out.extend(patterns[r].iter().map(|p| p * (0.5 + rng.next())));
+            out
+        };
+        (0..count)
+            .map(|r| {
+                let (scene, queries): (Vec<_>, Vec<_>) = ((0..4).map(|_| frame(r)).collect(), (0..3).map(|_| frame(r)).collect());
+                model.room(&scene, &queries)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn gradient_matches_central_differences() {
+        let mut rng = Rand(0x6b65_7973);
+        let (channels, cells) = (3, 2);
+        let mut model = KeyModel::new(Projection::gaussian(channels * cells, 5, 9), channels);
+        let mut p = vec![1.2, 0.7, 1.1, 0.1, -0.05, 0.2];
+        p.extend((0..5).map(|j| 0.1 * j as f32 - 0.2));
+        model.set_flat(&p);
+        let data = rooms(&model, &mut rng, 3, channels, cells);
+        let (_, grad) = fold_loss(&model, &data, &KeyLoss::default());
+        assert!(grad.iter().any(|g| g.abs() > 1e-3), "a gradient to check: {grad:?}");
+        for p in 0..grad.len() {
+            let h = 1e-6;
+            let at = |d: f64| {
+                let mut m = model.clone();
+                match p {
+                    _ if p < channels => m.gain[p] += d,
+                    _ if p < 2 * channels => m.offset[p - channels] += d,
+                    _ => m.bias[p - 2 * channels] += d,
+                }
+                fold_loss(&m, &data, &KeyLoss::default()).0
+            };
+            let numeric = (at(h) - at(-h)) / (2.0 * h);
+            assert!((numeric - grad[p]).abs() <= 1e-6 + 1e-5 * numeric.abs(), "parameter {p}: analytic {} vs numeric {numeric}", grad[p]);
+        }
+    }
+
+    #[test]
+    fn the_written_layer_gives_the_models_keys() {
+        let mut rng = Rand(5);
+        let mut model = KeyModel::new(Projection::gaussian(12, 8, 3), 4);
+        let mut p = vec![0.5, 2.0, 1.0, 0.25, 0.3, -0.1, 0.0, 0.05];
+        p.extend((0..8).map(|j| 0.05 * j as f32));
+        model.set_flat(&p);
+        let layer = Projection::learned(&model.to_weights());
+        let pooled: Vec<f32> = (0..12).map(|_| rng.next()).collect();
+        let key = layer.key(&pooled).unwrap();
+        let own = model.key(&model.project(&pooled)).unwrap();
+        let worst = key.iter().zip(&own).map(|(&a, b)| (a as f64 - b).abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-5, "the written layer's key differs from the model's by {worst}");
+        let one = model.room(&[pooled.clone()], &[]);
+        assert_eq!(retrieval(&model, &[one], 0.0), (0, 0, 0), "no queries, nothing counted");
+    }
+
+    #[test]
+    fn training_finds_the_rooms_the_shared_channel_hides() {
+        let mut rng = Rand(77);
+        let (channels, cells) = (4, 8);
+        let mut model = KeyModel::new(Projection::gaussian(channels * cells, 64, 1), channels);
+        let data = rooms(&model, &mut rng, 6, channels, cells);
+        let (right_before, hits_before, queries) = retrieval(&model, &data, 0.72);
+        let first = fold_loss(&model, &data, &KeyLoss::default()).0;
+        let last = train_keys(&mut model, std::slice::from_ref(&data), &KeyLoss::default(), 150, 0.05, |_, _, _| {});
+        let (right, hits, _) = retrieval(&model, &data, 0.72);
+        assert!(last < 0.5 * first, "loss {first} -> {last}");
+        assert!(right == queries && hits == queries && (right_before < queries || hits_before < queries), "right {right_before} -> {right}, hits {hits_before} -> {hits} of {queries}");
+        let again = {
+            let mut m = KeyModel::new(Projection::gaussian(channels * cells, 64, 1), channels);
+            train_keys(&mut m, std::slice::from_ref(&data), &KeyLoss::default(), 150, 0.05, |_, _, _| {});
+            m
+        };
+        assert_eq!(again, model, "deterministic");
+    }
 }

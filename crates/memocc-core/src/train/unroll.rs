@@ -12,7 +12,10 @@
 //! `c = clamp(c' + v, 0, c_max)`, `rho = clamp(c / tau, 0, 1)`. The loss of the step is the
 //! mean cross-entropy of the readout over the voxels the step sees that have a target:
 //! through the head's softmax, or (no head) of the evidence read as a distribution,
-//! `(r_t + eps) / (sum r + C eps)`. The sequence's loss is the sum over its steps.
+//! `(r_t + eps) / (sum r + C eps)`. A voxel whose label (decoded from the previous
+//! step's readout) was wrong counts `1 + relapse_weight` times: the error propagation
+//! rate's voxels, which the plain mean prices like any other. The sequence's loss is the
+//! sum over its steps.
 //! Confidence is not a function of the weights, so no gradient flows through rho.
 
 use rayon::prelude::*;
@@ -43,6 +46,8 @@ pub struct Setup {
     pub variant: Variant,
     pub tau: f32,
     pub c_max: f32,
+    /// Extra weight of a voxel the previous step decoded wrongly (0: the plain mean).
+    pub relapse_weight: f32,
 }
 
 /// One frame's observation on the dense grid: v per voxel, and x where it is not zero
@@ -116,6 +121,8 @@ struct StepTape<R> {
     confidence: Vec<R>,
     /// Voxels in this step's loss.
     counted: usize,
+    /// Voxels the previous step decoded wrongly (they weigh `1 + relapse_weight`).
+    relapsed: Vec<bool>,
 }
 
 /// A forward pass: the loss and what backward needs.
@@ -243,6 +250,48 @@ fn voxel_loss<R: Real>(head: Option<&HeadParams<R>>, r: &[R], t: usize, scale: R
     }
 }
 
+/// The label a readout decodes to, as `cpu::decode` gives it for the modes with gates:
+/// the head's argmax over 0..=K, or without a head occupied when the class evidence
+/// (channels 1..C) exceeds the free evidence, labelled with the strongest class among
+/// 1..=K (K + 1 when none has evidence).
+fn decoded<R: Real>(head: Option<&HeadParams<R>>, r: &[R], classes: usize) -> usize {
+    if let Some(head) = head {
+        let c = r.len();
+        let mut best = (0usize, R::ZERO);
+        for class in 0..=classes {
+            let mut logit = head.b[class];
+            for (k, &a) in r.iter().enumerate() {
+                if a != R::ZERO {
+                    logit += head.w[class * c + k] * a;
+                }
+            }
+            if class == 0 || logit > best.1 {
+                best = (class, logit);
+            }
+        }
+        return best.0;
+    }
+    let mut occupied = R::ZERO;
+    for &a in &r[1..] {
+        occupied += a;
+    }
+    if !(occupied > r[0]) {
+        return 0;
+    }
+    let mut best = (classes + 1, R::ZERO);
+    for (k, &a) in r.iter().enumerate().take(classes + 1).skip(1) {
+        if a > best.1 {
+            best = (k, a);
+        }
+    }
+    best.0
+}
+
+/// K of a net: the head's outputs less free, or the evidence channels less free and unknown.
+fn classes_of<R: Real>(net: &Net<R>) -> usize {
+    net.head.as_ref().map_or(net.channels.saturating_sub(2), |h| h.b.len() - 1)
+}
+
 /// Whether voxel i counts in a step's loss, and its target.
 fn target_of(seq: &Sequence, outputs: usize, i: usize) -> Option<usize> {
     let t = seq.target[i];
@@ -258,6 +307,8 @@ pub fn forward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence) -> Unrolled
     let mut h: Vec<R> = seq.h0.iter().map(|&a| R::of(a)).collect();
     let mut conf: Vec<R> = seq.c0.iter().map(|&a| R::of(a)).collect();
     let (mut tape, mut step_losses) = (Vec::new(), Vec::new());
+    let classes = classes_of(net);
+    let mut relapsed = vec![false; n];
     for step in &seq.steps {
         let rho: Vec<R> = conf
             .iter()
@@ -303,10 +354,11 @@ pub fn forward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence) -> Unrolled
             }
         });
         let counted: Vec<usize> = (0..n).filter(|&i| step.v[i] != 0.0 && target_of(seq, outputs, i).is_some()).collect();
+        let weight = |i: usize| if relapsed[i] { R::ONE + R::of(setup.relapse_weight) } else { R::ONE };
         // Summed per chunk, then in chunk order: the same loss whatever the threads do.
         let partial: Vec<f64> = counted
             .par_chunks(CHUNK)
-            .map(|chunk| chunk.iter().map(|&i| voxel_loss(net.head.as_ref(), &readout[i * c..(i + 1) * c], target_of(seq, outputs, i).unwrap_or(0), R::ONE, None, None).f64()).sum())
+            .map(|chunk| chunk.iter().map(|&i| (weight(i) * voxel_loss(net.head.as_ref(), &readout[i * c..(i + 1) * c], target_of(seq, outputs, i).unwrap_or(0), R::ONE, None, None)).f64()).sum())
             .collect();
         let loss: f64 = partial.iter().sum();
         step_losses.push(if counted.is_empty() { 0.0 } else { loss / counted.len() as f64 });
@@ -315,7 +367,14 @@ pub fn forward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence) -> Unrolled
                 *cv = (*cv + R::of(step.v[i])).clamp_to(R::ZERO, R::of(setup.c_max));
             }
         }
-        tape.push(StepTape { h_prev: std::mem::replace(&mut h, h_next), rho, pre, sig, confidence: conf.clone(), counted: counted.len() });
+        let mut wrong = vec![false; n];
+        if setup.relapse_weight != 0.0 {
+            for &i in &counted {
+                wrong[i] = Some(decoded(net.head.as_ref(), &readout[i * c..(i + 1) * c], classes)) != target_of(seq, outputs, i);
+            }
+        }
+        let relapsed_here = std::mem::replace(&mut relapsed, wrong);
+        tape.push(StepTape { h_prev: std::mem::replace(&mut h, h_next), rho, pre, sig, confidence: conf.clone(), counted: counted.len(), relapsed: relapsed_here });
     }
     Unrolled { tape, memory: h, step_losses }
 }
@@ -363,7 +422,8 @@ pub fn backward<R: Real>(net: &Net<R>, setup: &Setup, seq: &Sequence, unrolled: 
                     }
                     match target_of(seq, outputs, i) {
                         Some(target) => {
-                            voxel_loss(net.head.as_ref(), &r, target, scale, Some(&mut grad_r), part.head.as_mut());
+                            let weight = if tape.relapsed[i] { R::ONE + R::of(setup.relapse_weight) } else { R::ONE };
+                            voxel_loss(net.head.as_ref(), &r, target, scale * weight, Some(&mut grad_r), part.head.as_mut());
                         }
                         None => grad_r.iter_mut().for_each(|g| *g = R::ZERO),
                     }
@@ -459,37 +519,6 @@ pub fn decode_labels(net: &Net<f32>, memory: &[f32], confidence: &[f32], classes
     confidence
         .iter()
         .enumerate()
-        .map(|(i, &conf)| {
-            if !(conf > 0.0) {
-                return crate::params::UNOBSERVED as u8;
-            }
-            let r = &memory[i * c..(i + 1) * c];
-            if let Some(head) = &net.head {
-                let mut best = (0usize, f32::MIN);
-                for class in 0..=classes {
-                    let mut logit = head.b[class];
-                    for (k, &a) in r.iter().enumerate() {
-                        if a != 0.0 {
-                            logit += head.w[class * c + k] * a;
-                        }
-                    }
-                    if logit > best.1 {
-                        best = (class, logit);
-                    }
-                }
-                return best.0 as u8;
-            }
-            let occupied: f32 = r[1..].iter().sum();
-            if !(occupied > r[0]) {
-                return 0;
-            }
-            let mut best = (classes + 1, 0.0f32);
-            for (k, &a) in r.iter().enumerate().take(classes + 1).skip(1) {
-                if a > best.1 {
-                    best = (k, a);
-                }
-            }
-            best.0 as u8
-        })
+        .map(|(i, &conf)| if conf > 0.0 { decoded(net.head.as_ref(), &memory[i * c..(i + 1) * c], classes) as u8 } else { crate::params::UNOBSERVED as u8 })
         .collect()
 }
