@@ -60,6 +60,8 @@ struct Row {
     counts: OccupancyCounts,
     epr: (u64, u64),
     flicker: (u64, u64),
+    /// Voxels the moves changed that the final map labels right, of those seen after.
+    moved: (u64, u64),
     fusing: Duration,
     frames: usize,
 }
@@ -105,10 +107,12 @@ pub fn run(args: Args) -> Result<()> {
                 counts: OccupancyCounts::new(classes.classes()),
                 epr: (0, 0),
                 flicker: (0, 0),
+                moved: (0, 0),
                 fusing: Duration::ZERO,
                 frames: 0,
             })
             .collect();
+        let mut any_moves = false;
         for scene in &scenes {
             let grid_file = GridFile::read(&scene.join("gt/grid.json"))?;
             let truth = GroundTruth::read(scene)?;
@@ -116,6 +120,8 @@ pub fn run(args: Args) -> Result<()> {
             let frames = decode_frames(&source)?;
             let mut config = grid_file.mapper_config(classes.classes(), crate::weights::prior(classes.classes()));
             let masked = truth.masked(None);
+            let moved = truth.moved();
+            any_moves |= moved.is_some();
             for row in rows.iter_mut() {
                 config.fusion = row.fusion;
                 // Weights are the learned modes' alone: the others decode as they are defined.
@@ -123,7 +129,8 @@ pub fn run(args: Args) -> Result<()> {
                 let rule = crate::engine::GeometryArgs { geometry: row.geometry.clone(), tsdf_voxel: None, pool_bricks: None };
                 rule.apply(&mut config)?;
                 let mut mapper = backend.mapper(&config)?;
-                let mut continuous = ContinuousEval::new(classes.classes(), truth.dense.clone());
+                // A scene whose objects move is scored against its state at each frame.
+                let mut continuous = ContinuousEval::new(classes.classes(), truth.before.as_ref().map_or(&truth.dense, |b| &b.1).clone());
                 let progress = bar(frames.len(), &format!("{} {}", row.geometry, name_of(row)));
                 // Each frame's labels come back asynchronously while later frames run;
                 // steps are scored in frame order as they arrive.
@@ -134,6 +141,9 @@ pub fn run(args: Args) -> Result<()> {
                     mapper.request_labels();
                     let last = t + 1 == frames.len();
                     while let Some(labels) = mapper.next_labels(last)? {
+                        if truth.before.as_ref().is_some_and(|b| b.0 == scored) {
+                            continuous.change_truth(truth.dense.clone())?;
+                        }
                         let mask = truth.mask(scored).with_context(|| format!("{}: no visibility mask for frame {scored}", scene.display()))?;
                         continuous.step(&labels, mask)?;
                         scored += 1;
@@ -142,7 +152,14 @@ pub fn run(args: Args) -> Result<()> {
                 }
                 row.fusing += start.elapsed();
                 progress.finish_and_clear();
-                row.counts.add(&masked, &mapper.read_labels()?)?;
+                let labels = mapper.read_labels()?;
+                row.counts.add(&masked, &labels)?;
+                if let Some(moved) = &moved {
+                    // An unobserved voxel reads as empty, as the continuous scores read it.
+                    let as_pred = |l: u8| if l == memocc_core::metrics::IGNORED { 0 } else { l };
+                    let right = (0..labels.len()).filter(|&i| moved[i] && as_pred(labels[i]) == truth.dense[i]).count();
+                    row.moved = (row.moved.0 + right as u64, row.moved.1 + moved.iter().filter(|&&m| m).count() as u64);
+                }
                 row.epr = (row.epr.0 + continuous.still_wrong, row.epr.1 + continuous.wrong_before);
                 row.flicker = (row.flicker.0 + continuous.changed, row.flicker.1 + continuous.observed_pairs);
                 row.frames += frames.len();
@@ -151,15 +168,18 @@ pub fn run(args: Args) -> Result<()> {
         let title = format!("{} ({} scene{}, labels {}, {})", input.display(), scenes.len(), if scenes.len() == 1 { "" } else { "s" }, args.labels, backend.describe());
         let ratio = |(a, b): (u64, u64)| a as f64 / b.max(1) as f64;
         println!("\n{title}");
-        println!("{:<8} {:<28} {:>7} {:>9} {:>7} {:>8} {:>9}", "geometry", "fusion", "mIoU", "geom IoU", "EPR", "flicker", "ms/frame");
-        markdown += &format!("\n### {title}\n\n| geometry | fusion | mIoU | geometric IoU | error propagation rate | flicker | ms / frame |\n|---|---|---|---|---|---|---|\n");
+        let (moved_head, moved_md, moved_rule) = if any_moves { (format!(" {:>9}", "moved acc"), " moved voxels right |", "---|") } else { (String::new(), "", "") };
+        println!("{:<8} {:<28} {:>7} {:>9} {:>7} {:>8} {:>9}{moved_head}", "geometry", "fusion", "mIoU", "geom IoU", "EPR", "flicker", "ms/frame");
+        markdown += &format!("\n### {title}\n\n| geometry | fusion | mIoU | geometric IoU | error propagation rate | flicker | ms / frame |{moved_md}\n|---|---|---|---|---|---|---|{moved_rule}\n");
         let mut json_rows = Vec::new();
         for r in &rows {
             let (miou, geom, epr, flicker) = (r.counts.mean_iou(), r.counts.iou()[0].unwrap_or(f64::NAN), ratio(r.epr), ratio(r.flicker));
             let ms = r.fusing.as_secs_f64() * 1e3 / r.frames.max(1) as f64;
-            println!("{:<8} {:<28} {miou:>7.4} {geom:>9.4} {epr:>7.4} {flicker:>8.4} {ms:>9.1}", r.geometry, name_of(r));
-            markdown += &format!("| {} | {} | {miou:.4} | {geom:.4} | {epr:.4} | {flicker:.4} | {ms:.1} |\n", r.geometry, name_of(r));
-            json_rows.push(json!({ "geometry": r.geometry, "fusion": r.fusion.to_string(), "weights": weights[r.weights].0, "miou": miou, "geometric_iou": geom, "error_propagation_rate": epr, "flicker": flicker, "ms_per_frame": ms }));
+            let moved = any_moves.then(|| ratio(r.moved));
+            let (moved_text, moved_cell) = moved.map_or((String::new(), String::new()), |m| (format!(" {m:>9.4}"), format!(" {m:.4} |")));
+            println!("{:<8} {:<28} {miou:>7.4} {geom:>9.4} {epr:>7.4} {flicker:>8.4} {ms:>9.1}{moved_text}", r.geometry, name_of(r));
+            markdown += &format!("| {} | {} | {miou:.4} | {geom:.4} | {epr:.4} | {flicker:.4} | {ms:.1} |{moved_cell}\n", r.geometry, name_of(r));
+            json_rows.push(json!({ "geometry": r.geometry, "fusion": r.fusion.to_string(), "weights": weights[r.weights].0, "miou": miou, "geometric_iou": geom, "error_propagation_rate": epr, "flicker": flicker, "moved_voxels_right": moved, "ms_per_frame": ms }));
         }
         tables.push(json!({ "input": input, "scenes": scenes, "labels": args.labels, "backend": backend.describe(), "rows": json_rows }));
     }

@@ -107,8 +107,14 @@ pub fn continuous(pred: &Prediction, truth: &GroundTruth, classes: u32) -> Resul
     if shape.len() != 4 || indices.len() != shape[0] as usize {
         bail!("{}: {} steps but summary.json lists {} fused frames", steps_path.display(), shape.first().copied().unwrap_or(0), indices.len());
     }
-    let mut eval = ContinuousEval::new(classes, truth.dense.clone());
+    // A scene whose objects move is scored against its state at each frame.
+    let mut eval = ContinuousEval::new(classes, truth.before.as_ref().map_or(&truth.dense, |b| &b.1).clone());
+    let mut moved = false;
     for (step, &frame) in steps.chunks_exact(n).zip(&indices) {
+        if !moved && truth.before.as_ref().is_some_and(|b| frame >= b.0) {
+            eval.change_truth(truth.dense.clone())?;
+            moved = true;
+        }
         let mask = truth.mask(frame).with_context(|| format!("the ground truth has no mask for frame {frame}"))?;
         eval.step(step, mask)?;
     }

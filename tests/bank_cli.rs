@@ -166,8 +166,8 @@ fn run_refuses_a_corrupt_or_mismatching_bank_and_leaves_it_alone() {
 
 #[test]
 fn table7_prints_the_three_settings() {
-    let out = stdout(&["bank", "table7", "--rooms", "2", "--frames", "10", "--first", "2", "--width", "80", "--height", "60", "--backend", "cpu"]);
-    for row in ["| w/o TGI (fresh start) |", "| TGI (retrieved token) |", "| Neg-TGI (mismatched token) |", "TGI retrieval at the first re-entry frame"] {
+    let out = stdout(&["bank", "table7", "--rooms", "2", "--frames", "10", "--first", "2", "--width", "80", "--height", "60", "--backend", "cpu", "--seeds", "1,2"]);
+    for row in ["| w/o TGI (fresh start) |", "| TGI (retrieved token) |", "| Neg-TGI (mismatched token) |", "sd over seeds", "TGI - w/o TGI: ", "w/o TGI - Neg-TGI: ", "of 4 re-entries", "TGI retrieval at the first re-entry frame"] {
         assert!(out.contains(row), "{row} missing from:\n{out}");
     }
 }

@@ -48,3 +48,21 @@ fn synth_moves_records_the_move_and_refuses_frames_outside_the_walk() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `memocc compare` on a scene whose objects move scores the voxels the moves changed:
+/// `last` follows the scene, `vote` keeps the majority of the views before the move.
+#[test]
+fn compare_scores_the_voxels_a_move_changed() {
+    let dir = temp("compare");
+    let scene = dir.join("scene");
+    let o = memocc(&["synth", "--seed", "3", "--frames", "16", "--moves", "2", "--out", scene.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = dir.join("table");
+    let o = memocc(&["compare", scene.to_str().unwrap(), "--fusion", "last,vote", "--backend", "cpu", "--out", table.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = json(&table.with_extension("json"))["tables"][0]["rows"].as_array().unwrap().clone();
+    let moved = |fusion: &str| rows.iter().find(|r| r["fusion"] == fusion).unwrap()["moved_voxels_right"].as_f64().unwrap();
+    assert!(moved("last") > moved("vote") + 0.2 && moved("last") <= 1.0 && moved("vote") >= 0.0, "last {} vs vote {}", moved("last"), moved("vote"));
+    assert!(std::fs::read_to_string(table.with_extension("md")).unwrap().contains("moved voxels right"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -246,6 +246,10 @@ impl SegmentationCounts {
 pub struct ContinuousEval {
     classes: u32,
     truth: Vec<u8>,
+    /// The truth of the previous step, when the scene changed since.
+    truth_before: Option<Vec<u8>>,
+    /// Voxels whose truth has changed (moved objects): a label change there is no flicker.
+    changed_truth: Vec<bool>,
     seen_so_far: Vec<bool>,
     previous: Option<Vec<u8>>,
     /// mIoU after each step.
@@ -263,7 +267,21 @@ impl ContinuousEval {
     /// `truth`: dense labels without a mask (0 empty, 1..=K classes).
     pub fn new(classes: u32, truth: Vec<u8>) -> Self {
         let n = truth.len();
-        ContinuousEval { classes, truth, seen_so_far: vec![false; n], previous: None, miou_per_step: Vec::new(), wrong_before: 0, still_wrong: 0, observed_pairs: 0, changed: 0 }
+        ContinuousEval { classes, truth, truth_before: None, changed_truth: vec![false; n], seen_so_far: vec![false; n], previous: None, miou_per_step: Vec::new(), wrong_before: 0, still_wrong: 0, observed_pairs: 0, changed: 0 }
+    }
+
+    /// The scene changes before the next step (objects moved, `memocc synth --moves`):
+    /// score from it on against `truth`. The step's errors before are judged by the old
+    /// truth, and voxels whose truth changed no longer count in the flicker.
+    pub fn change_truth(&mut self, truth: Vec<u8>) -> Result<()> {
+        if truth.len() != self.truth.len() {
+            return Err(Error::Config(format!("a new truth of {} voxels for a {}-voxel scene", truth.len(), self.truth.len())));
+        }
+        for ((c, &a), &b) in self.changed_truth.iter_mut().zip(&self.truth).zip(&truth) {
+            *c |= a != b;
+        }
+        self.truth_before = Some(std::mem::replace(&mut self.truth, truth));
+        Ok(())
     }
 
     pub fn step(&mut self, labels: &[u8], visible: &[bool]) -> Result<()> {
@@ -273,17 +291,18 @@ impl ContinuousEval {
         }
         let as_pred = |l: u8| if l == IGNORED { 0 } else { l };
         if let Some(prev) = &self.previous {
+            let truth_prev = self.truth_before.as_ref().unwrap_or(&self.truth);
             for i in 0..n {
                 // Only errors the map had made count: a voxel never observed before is
                 // absent, not wrong.
-                let wrong_prev = prev[i] != IGNORED && as_pred(prev[i]) != self.truth[i];
+                let wrong_prev = prev[i] != IGNORED && as_pred(prev[i]) != truth_prev[i];
                 if visible[i] && wrong_prev {
                     self.wrong_before += 1;
                     self.still_wrong += (as_pred(labels[i]) != self.truth[i]) as u64;
                 }
-                // The ground truth is one static scene here, so every label change of an
-                // observed voxel is flicker.
-                if prev[i] != IGNORED && labels[i] != IGNORED {
+                // Where the truth stays put, every label change of an observed voxel is
+                // flicker.
+                if prev[i] != IGNORED && labels[i] != IGNORED && !self.changed_truth[i] {
                     self.observed_pairs += 1;
                     self.changed += (prev[i] != labels[i]) as u64;
                 }
@@ -297,6 +316,7 @@ impl ContinuousEval {
         counts.add(&masked, labels)?;
         self.miou_per_step.push(counts.mean_iou());
         self.previous = Some(labels.to_vec());
+        self.truth_before = None;
         Ok(())
     }
 

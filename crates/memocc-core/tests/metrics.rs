@@ -96,3 +96,23 @@ fn error_propagation_and_flicker_by_hand() {
     assert_eq!(e.miou_per_step[1], c.mean_iou());
     assert!(e.step(&[0; 3], &[true; 3]).is_err());
 }
+
+#[test]
+fn a_changed_truth_scores_each_step_against_the_scene_as_it_was() {
+    use memocc_core::metrics::ContinuousEval;
+    // Voxel 0 holds class 1 until an object moves away before step 2 (truth 0 after);
+    // voxel 1 is always class 2.
+    let mut e = ContinuousEval::new(2, vec![1, 2]);
+    e.step(&[1, 2], &[true, true]).unwrap();
+    e.step(&[1, 1], &[true, true]).unwrap(); // voxel 1 flickers to a wrong label
+    e.change_truth(vec![0, 2]).unwrap();
+    e.step(&[0, 1], &[true, true]).unwrap(); // voxel 0 follows the move; voxel 1 still wrong
+    // Wrong at t-1 (judged by the truth of t-1) and seen at t: voxel 1 at steps 1 -> 2
+    // only; voxel 0's label 1 at step 1 was right then, so it is no error that survived.
+    assert_eq!((e.wrong_before, e.still_wrong), (1, 1));
+    // Pairs: step 0 -> 1 both voxels (voxel 1 changed); step 1 -> 2 voxel 1 only, since
+    // voxel 0's truth changed and its label change is the map following the scene.
+    assert_eq!((e.observed_pairs, e.changed), (3, 1));
+    assert_eq!(e.miou_per_step.len(), 3);
+    assert!(e.change_truth(vec![0]).is_err(), "a truth of another size is refused");
+}

@@ -1,6 +1,8 @@
 //! EmbodiedScan-style ground truth, from a scene folder (`gt/occupancy.npy`,
 //! `gt/visible_occupancy.npy`, `gt/grid.json`) or from an `occupancy.npy` file with its
-//! siblings; grids without a `grid.json` are the EmbodiedScan preset.
+//! siblings; grids without a `grid.json` are the EmbodiedScan preset. A scene whose
+//! objects move (`memocc synth --moves`) also has `occupancy_before.npy` and `moves.json`:
+//! `occupancy.npy` is then the final state, the one a map is scored against at the end.
 
 use std::path::{Path, PathBuf};
 
@@ -17,7 +19,31 @@ pub struct GroundTruth {
     pub dense: Vec<u8>,
     /// One visibility mask per image (T x N), when given.
     pub masks: Option<Vec<bool>>,
+    /// Moved objects: the frame from which `dense` holds, and the dense labels before it.
+    pub before: Option<(usize, Vec<u8>)>,
     pub source: PathBuf,
+}
+
+/// `occupancy.npy` rows `(ix, iy, iz, label)` as dense labels.
+fn dense_rows(path: &Path, grid: &GridSpec) -> Result<Vec<u8>> {
+    let (shape, rows): (_, Vec<i64>) = read_npy(path)?;
+    if shape.len() != 2 || shape[1] != 4 {
+        return Err(Error::invalid(path, format!("expected shape (N, 4), found {shape:?}")));
+    }
+    let rows: Vec<[i64; 4]> = rows.chunks_exact(4).map(|r| [r[0], r[1], r[2], r[3]]).collect();
+    dense_ground_truth(grid.dims, &rows, None).map_err(|e| Error::invalid(path, e.to_string()))
+}
+
+/// The move frame of `moves.json` and the state before it, when the scene has them.
+fn read_before(dir: &Path, grid: &GridSpec) -> Result<Option<(usize, Vec<u8>)>> {
+    let (moves, before) = (dir.join("moves.json"), dir.join("occupancy_before.npy"));
+    if !moves.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read(&moves).map_err(|e| Error::invalid(&moves, e.to_string()))?;
+    let json: serde_json::Value = serde_json::from_slice(&text).map_err(|e| Error::invalid(&moves, format!("not JSON: {e}")))?;
+    let frame = json["move_frame"].as_u64().ok_or_else(|| Error::invalid(&moves, "no move_frame"))? as usize;
+    Ok(Some((frame, dense_rows(&before, grid)?)))
 }
 
 impl GroundTruth {
@@ -27,12 +53,8 @@ impl GroundTruth {
         let dir = rows_path.parent().unwrap_or(Path::new("."));
         let grid_path = dir.join("grid.json");
         let grid = if grid_path.exists() { GridFile::read(&grid_path)?.grid() } else { GridSpec::EMBODIEDSCAN };
-        let (shape, rows): (_, Vec<i64>) = read_npy(&rows_path)?;
-        if shape.len() != 2 || shape[1] != 4 {
-            return Err(Error::invalid(&rows_path, format!("expected shape (N, 4), found {shape:?}")));
-        }
-        let rows: Vec<[i64; 4]> = rows.chunks_exact(4).map(|r| [r[0], r[1], r[2], r[3]]).collect();
-        let dense = dense_ground_truth(grid.dims, &rows, None).map_err(|e| Error::invalid(&rows_path, e.to_string()))?;
+        let dense = dense_rows(&rows_path, &grid)?;
+        let before = read_before(dir, &grid)?;
         let masks_path = dir.join("visible_occupancy.npy");
         let masks = if masks_path.exists() {
             let (shape, masks): (_, Vec<bool>) = read_npy(&masks_path)?;
@@ -45,7 +67,16 @@ impl GroundTruth {
         } else {
             None
         };
-        Ok(GroundTruth { grid, dense, masks, source: rows_path })
+        Ok(GroundTruth { grid, dense, masks, before, source: rows_path })
+    }
+
+    /// The voxels whose truth the moves changed that a frame from the move on sees:
+    /// where a map has to forget (vacated) or learn (newly occupied, relabelled).
+    pub fn moved(&self) -> Option<Vec<bool>> {
+        let (frame, before) = self.before.as_ref()?;
+        let n = self.dense.len();
+        let seen_after = |i: usize| self.masks.as_ref().is_none_or(|m| (*frame..m.len() / n).any(|t| m[t * n + i]));
+        Some((0..n).map(|i| before[i] != self.dense[i] && seen_after(i)).collect())
     }
 
     pub fn frames(&self) -> usize {
