@@ -130,7 +130,7 @@ pub fn run(args: Args) -> Result<()> {
                 rule.apply(&mut config)?;
                 let mut mapper = backend.mapper(&config)?;
                 // A scene whose objects move is scored against its state at each frame.
-                let mut continuous = ContinuousEval::new(classes.classes(), truth.before.as_ref().map_or(&truth.dense, |b| &b.1).clone());
+                let mut continuous = ContinuousEval::new(classes.classes(), truth.initial().to_vec());
                 let progress = bar(frames.len(), &format!("{} {}", row.geometry, name_of(row)));
                 // Each frame's labels come back asynchronously while later frames run;
                 // steps are scored in frame order as they arrive.
@@ -141,7 +141,7 @@ pub fn run(args: Args) -> Result<()> {
                     mapper.request_labels();
                     let last = t + 1 == frames.len();
                     while let Some(labels) = mapper.next_labels(last)? {
-                        if truth.before.as_ref().is_some_and(|b| b.0 == scored) {
+                        if truth.move_frame() == Some(scored) {
                             continuous.change_truth(truth.dense.clone())?;
                         }
                         let mask = truth.mask(scored).with_context(|| format!("{}: no visibility mask for frame {scored}", scene.display()))?;

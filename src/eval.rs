@@ -108,10 +108,10 @@ pub fn continuous(pred: &Prediction, truth: &GroundTruth, classes: u32) -> Resul
         bail!("{}: {} steps but summary.json lists {} fused frames", steps_path.display(), shape.first().copied().unwrap_or(0), indices.len());
     }
     // A scene whose objects move is scored against its state at each frame.
-    let mut eval = ContinuousEval::new(classes, truth.before.as_ref().map_or(&truth.dense, |b| &b.1).clone());
+    let mut eval = ContinuousEval::new(classes, truth.initial().to_vec());
     let mut moved = false;
     for (step, &frame) in steps.chunks_exact(n).zip(&indices) {
-        if !moved && truth.before.as_ref().is_some_and(|b| frame >= b.0) {
+        if !moved && truth.move_frame().is_some_and(|m| frame >= m) {
             eval.change_truth(truth.dense.clone())?;
             moved = true;
         }

@@ -71,7 +71,8 @@ pub struct Args {
     height: u32,
     #[arg(long)]
     backend: Option<String>,
-    /// Keep the generated rooms in this folder (default: a temporary one, removed).
+    /// Keep the generated rooms in this folder, as seed-S/room-R (default: a temporary
+    /// one, removed).
     #[arg(long)]
     keep: Option<PathBuf>,
     /// Also write the table as FILE.md and FILE.json.

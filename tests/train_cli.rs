@@ -83,14 +83,15 @@ fn training_lowers_the_validation_loss_deterministically_and_resumes_exactly() {
     assert!(!o.status.success() && err.contains("cut.safetensors") && err.contains("corrupt"), "{err}");
 }
 
-/// The shipped default: trained, saying how, with a head; on a room no training used
+/// The shipped default: trained with the bank, saying how, with a head and a key layer; on a room no training used
 /// (seed 31, noisy labels) it maps better than the hand-set prior.
 #[test]
 fn the_shipped_trained_weights_beat_the_prior_on_a_held_out_room() {
     let shipped = Weights::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/weights/trained-embodiedscan80.safetensors"))).unwrap();
     assert_eq!(shipped.meta.kind, memocc_core::WeightsKind::Trained);
     assert!(shipped.meta.description.contains("memocc train") && shipped.meta.description.contains("synth_seeds"), "{}", shipped.meta.description);
-    assert!(shipped.head.is_some());
+    assert!(shipped.head.is_some() && shipped.key.is_some(), "a head and a learned key layer");
+    assert!(shipped.meta.description.contains("--bank"), "{}", shipped.meta.description);
     let dir = temp("held-out");
     let room = dir.join("room");
     let o = memocc(&["synth", "--seed", "31", "--frames", "30", "--seg-noise", "0.3", "--out", room.to_str().unwrap()]);

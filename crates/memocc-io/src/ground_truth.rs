@@ -70,6 +70,16 @@ impl GroundTruth {
         Ok(GroundTruth { grid, dense, masks, before, source: rows_path })
     }
 
+    /// The truth at the first frame: the state before the moves, or the one state.
+    pub fn initial(&self) -> &[u8] {
+        self.before.as_ref().map_or(&self.dense, |b| &b.1)
+    }
+
+    /// The frame from which `dense` holds, when objects move.
+    pub fn move_frame(&self) -> Option<usize> {
+        self.before.as_ref().map(|b| b.0)
+    }
+
     /// The voxels whose truth the moves changed that a frame from the move on sees:
     /// where a map has to forget (vacated) or learn (newly occupied, relabelled).
     pub fn moved(&self) -> Option<Vec<bool>> {

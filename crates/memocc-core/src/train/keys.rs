@@ -4,21 +4,22 @@
 //! The layer is the fixed seeded projection `P` of the untrained keys with a learned gain
 //! `g_k` and offset `o_k` per observation channel k, and a learned bias `beta` in key
 //! space: `z = P diag(g) (p - o) + beta`, written to the weights file as the plain
-//! linear layer `W = P diag(g)`, `b = beta - W o`. Two numbers a channel, not a free
-//! `Dk x Din` matrix, because a few dozen training rooms cannot pin
-//! down 670k weights but can say which classes tell rooms apart (furniture) and which
-//! every room shares (free space, floor, wall) and should count less; the offset centres
-//! the observation so that unrelated rooms land near similarity 0 instead of sharing the
+//! linear layer `W = P diag(g)`, `b = beta - W o`. Two numbers a channel and Dk for the
+//! bias, not a free `Dk x Din` matrix: a few dozen training rooms cannot pin down 670k
+//! weights, but they can say which classes tell rooms apart (furniture) and which every
+//! room shares (free space, floor, wall) and should count less. The offset centres the
+//! observation, so that unrelated rooms land near similarity 0 instead of sharing the
 //! positive mean of every pooled class share; `beta`, a direction every key shares, lifts
-//! the similarities of a room's partial views to its whole-room scene key over the hit
-//! threshold while others stay below it.
+//! the similarity of a room's partial views to its whole-room scene key over the hit
+//! threshold while the other rooms stay below it.
 //!
 //! The loss mirrors retrieval. A fold holds rooms, each with the frames that make its
-//! scene key (eq. 7: normalised mean of the frame keys) and query frames (re-entries); per
-//! query, the cross-entropy of `softmax(s / T)` over the fold's rooms at its own room
-//! (weighted `ce_weight`), plus hinges that put its own room above the hit threshold and the others below it:
-//! `max(0, positive - s_own) + mean over others max(0, s_other - negative)`. Mean over
-//! queries. Gradient by hand in f64, checked against central differences (tests).
+//! scene key (eq. 7: normalised mean of the frame keys) and query frames (re-entries). Per
+//! query: hinges that put its own room above the hit threshold and the others below it,
+//! `max(0, positive - s_own) + mean over others max(0, s_other - negative)`, plus
+//! `ce_weight` times the cross-entropy of `softmax(s / T)` over the fold's rooms at its
+//! own room, which orders the rooms. Mean over queries. Gradient by hand in f64, checked
+//! against central differences (tests).
 
 use rayon::prelude::*;
 
@@ -129,9 +130,18 @@ impl KeyModel {
         KeyWeights { w, b }
     }
 
-    /// A frame's unit key under this model (None when it has no direction).
+    /// A frame's unit key under this model: None for a frame that saw nothing (as
+    /// [`Projection::key`] has none) or a key with no direction.
     pub fn key(&self, frame: &Projected) -> Option<Vec<f64>> {
-        unit(&self.pre_key(frame, &self.shared())).map(|k| k.0)
+        self.unit_key(frame, &self.shared()).map(|k| k.0)
+    }
+
+    /// The key and the norm before normalising, given [`Self::shared`].
+    fn unit_key(&self, frame: &Projected, shared: &[f64]) -> Option<(Vec<f64>, f64)> {
+        if frame.blocks.is_empty() {
+            return None;
+        }
+        unit(&self.pre_key(frame, shared))
     }
 
     /// What every key shares: `beta - sum_k g_k o_k B_k`.
@@ -193,7 +203,7 @@ struct FrameKey<'a> {
 
 /// Keys of `pooled` frames, on all cores (in order); frames that saw nothing are dropped.
 fn frame_keys<'a>(model: &KeyModel, frames: &'a [Projected], shared: &[f64]) -> Vec<FrameKey<'a>> {
-    let keys: Vec<Option<FrameKey>> = frames.par_iter().map(|f| unit(&model.pre_key(f, shared)).map(|(key, norm)| FrameKey { frame: f, key, norm })).collect();
+    let keys: Vec<Option<FrameKey>> = frames.par_iter().map(|f| model.unit_key(f, shared).map(|(key, norm)| FrameKey { frame: f, key, norm })).collect();
     keys.into_iter().flatten().collect()
 }
 
