@@ -62,6 +62,8 @@ impl SceneBank {
     /// The bank of `args` for a mapper with `config`, or None without `--bank`.
     pub fn open(args: &RunBankArgs, config: &MapperConfig) -> Result<Option<SceneBank>> {
         let Some(path) = &args.bank else { return Ok(None) };
+        // The mode first: its refusal says more than a key projection's would.
+        memocc_core::bank::check_mode(config.fusion)?;
         let existing = if path.exists() { Some(Bank::load(path)?) } else { None };
         // A new bank takes the weights' learned key layer when they carry one; an existing
         // bank keeps the keys it was made with (and refuses weights without its layer).

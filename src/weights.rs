@@ -1,8 +1,9 @@
 //! The default weights: for the modes with learned gates and the EmbodiedScan classes the
-//! shipped trained weights (`memocc train`, README "Training": gates and a head), else the
-//! hand-set prior (no head: the baselines decode as they are defined, by the evidence
-//! argmax); `--weights prior` asks for the prior, a path for a file (used as given, by
-//! any mode).
+//! shipped trained weights (`memocc train`, README "Training": gates, a head and the
+//! bank's key layer), else the hand-set prior (no head: the baselines decode as they are
+//! defined, by the evidence argmax) with the trained key layer, since bank keys come from
+//! the observation whatever the mode, so a bank serves every mode; `--weights prior` asks
+//! for the bare prior, a path for a file (used as given, by any mode).
 
 use std::path::Path;
 
@@ -25,12 +26,16 @@ pub fn prior(classes: u32) -> Weights {
 }
 
 /// The shipped trained weights for a mode with learned gates and the EmbodiedScan
-/// classes, else the prior.
+/// classes; for the other modes there, the prior with the trained key layer; else the prior.
 pub fn default_weights(fusion: FusionMode, classes: u32) -> Weights {
-    if fusion.uses_gates() && classes == SHIPPED_CLASSES {
-        Weights::from_bytes(SHIPPED_TRAINED, "assets/weights/trained-embodiedscan80.safetensors").expect("the shipped trained weights are valid")
+    if classes != SHIPPED_CLASSES {
+        return prior(classes);
+    }
+    let trained = Weights::from_bytes(SHIPPED_TRAINED, "assets/weights/trained-embodiedscan80.safetensors").expect("the shipped trained weights are valid");
+    if fusion.uses_gates() {
+        trained
     } else {
-        prior(classes)
+        Weights { key: trained.key, ..prior(classes) }
     }
 }
 

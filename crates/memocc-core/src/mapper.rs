@@ -356,12 +356,7 @@ pub fn check_bank(config: &MapperConfig, frames: u32, session: &BankSession) -> 
     if frames > 0 {
         return Err(crate::Error::Config(format!("a memory bank must be attached before the first frame ({frames} already fused)")));
     }
-    if !crate::bank::supports(config.fusion) {
-        return Err(crate::Error::Config(format!(
-            "fusion mode {} keeps no memory estimate a bank token can warm-start; use smec, smec-no-confidence, smec-write-only, smec-fixed-beta, mean or last",
-            config.fusion
-        )));
-    }
+    crate::bank::check_mode(config.fusion)?;
     let layout = session.layout();
     let want = BankLayout { grid: config.grid, channels: config.channels(), ..layout.clone() };
     layout.check_same(&want, "(the bank given to the mapper)")

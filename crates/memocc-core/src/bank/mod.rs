@@ -102,6 +102,16 @@ pub fn supports(mode: FusionMode) -> bool {
     )
 }
 
+/// The refusal of a bank for a mode it cannot warm-start ([`supports`]).
+pub fn check_mode(mode: FusionMode) -> Result<()> {
+    if supports(mode) {
+        return Ok(());
+    }
+    Err(Error::Config(format!(
+        "fusion mode {mode} keeps no memory estimate a bank token can warm-start; use smec, smec-no-confidence, smec-write-only, smec-fixed-beta, mean or last"
+    )))
+}
+
 /// Everything that fixes the shape and meaning of keys and tokens: a bank made with one
 /// layout is refused by a mapper with another.
 #[derive(Clone, Debug, PartialEq)]
