@@ -2,7 +2,7 @@
 //! (keeping what the backward pass needs) and backward (reverse mode written out by
 //! hand, through time). The forward arithmetic is the CPU twins' (`cpu::gates`,
 //! `cpu::fuse`), term for term and in the same order, so in f32 it gives their memory
-//! and readout (tests/train_forward.rs); the backward pass is checked against central
+//! and readout (tests/training.rs); the backward pass is checked against central
 //! differences in f64 (train::tests).
 //!
 //! Per step t, at voxel i (DESIGN.md sections 4 and 8b):
