@@ -93,7 +93,7 @@ pub struct Args {
     geometry: crate::engine::GeometryArgs,
 }
 
-/// Adam's step for the key layer's gains and offsets (they start at 1 and 0).
+/// Adam's step for the key layer's gains, offsets and bias (they start at 1, 0 and 0).
 const KEY_LEARNING_RATE: f32 = 0.05;
 
 fn seeds(text: &str, flag: &str) -> Result<Range<u64>> {
