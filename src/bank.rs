@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _, Result};
-use memocc_core::bank::keys::{self, KeySource};
+use memocc_core::bank::keys;
 use memocc_core::bank::{file, Bank, BankConfig, BankLayout, BankSession, RecallOptions};
 use memocc_core::{GridSpec, MapperConfig};
 
@@ -68,9 +68,7 @@ impl SceneBank {
         // A new bank takes the weights' learned key layer when they carry one; an existing
         // bank keeps the keys it was made with (and refuses weights without its layer).
         let learned_key = config.weights.key.clone();
-        let key_source = KeySource::for_weights(learned_key.as_ref());
-        let key_dim = learned_key.as_ref().map_or(BankConfig::default().key_dim, |k| k.outputs());
-        let mut bank_config = BankConfig { threshold: args.bank_threshold, tau_ret: args.tgi_tau, key_source, key_dim, ..Default::default() };
+        let mut bank_config = BankConfig { threshold: args.bank_threshold, tau_ret: args.tgi_tau, ..Default::default() }.with_learned_key(learned_key.as_ref());
         if let Some(b) = &existing {
             let l = b.layout();
             (bank_config.key_cells, bank_config.key_dim, bank_config.key_source, bank_config.token_factor) = (l.key_cells, l.key_dim, l.key_source, l.token_factor);

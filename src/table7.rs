@@ -135,9 +135,7 @@ fn run_seed(args: &Args, seed: u64, root: &std::path::Path, revisit: usize, back
     let config0 = &scenes.first().context("--rooms must be at least 1")?.config;
     let token_factor = crate::bank::triple(&args.token_factor, "--token-factor")?;
     let learned_key = config0.weights.key.as_ref();
-    let key_source = memocc_core::bank::keys::KeySource::for_weights(learned_key);
-    let key_dim = learned_key.map_or(memocc_core::bank::DEFAULT_KEY_DIM, |k| k.outputs());
-    let bank_config = BankConfig { threshold: args.bank_threshold, tau_ret: args.tgi_tau, token_factor, key_source, key_dim, ..Default::default() };
+    let bank_config = BankConfig { threshold: args.bank_threshold, tau_ret: args.tgi_tau, token_factor, ..Default::default() }.with_learned_key(learned_key);
     let layout = BankLayout::new(config0.grid, config0.channels(), &bank_config)?;
     let recall = |mode| RecallOptions { mode, ..RecallOptions::from_config(&bank_config) };
 

@@ -234,25 +234,12 @@ fn bad_move_options_are_refused() {
 fn the_final_truth_agrees_with_what_the_camera_sees_after_the_move() {
     let grid = GridSpec::EMBODIEDSCAN;
     let (w, h) = (160, 120);
-    let k = memocc_synth::scannet_intrinsics(w, h);
     for seed in [0u64, 3] {
         let room = Room::generate(seed, &grid);
         let poses = trajectory(&room, FRAMES, seed);
         let m = plan(&room, &poses, 2, FRAMES / 2, seed, &grid);
         let dense = memocc_synth::truth::occupancy_dense(&m.after, &grid);
-        let (mut ok, mut total) = (0u64, 0u64);
-        for pose in &poses[FRAMES / 2..] {
-            let r = memocc_synth::render(&m.after, pose, &k, w, h);
-            for i in 0..r.depth.len() {
-                if r.depth[i] <= 0.0 || r.labels[i] == 0 {
-                    continue;
-                }
-                if let Some([x, y, z]) = grid.voxel_of_point(r.points[i]) {
-                    total += 1;
-                    ok += (dense[grid.voxel_index(x, y, z)] == r.labels[i]) as u64;
-                }
-            }
-        }
+        let (ok, total) = common::points_in_their_label(&m.after, &poses[FRAMES / 2..], &dense, &grid, (w, h));
         let share = ok as f64 / total as f64;
         assert!(total > 50_000 && share >= 0.99, "seed {seed}: {:.2} % of {total} depth points in a voxel of their label", 100.0 * share);
     }

@@ -1,6 +1,8 @@
 //! Ground truth against what the camera sees: noiseless depth points land in occupied
 //! voxels of their own label, and the visibility masks mean what they say.
 
+mod common;
+
 use memocc_core::{GridSpec, Pose};
 use memocc_synth::geometry::cuboid;
 use memocc_synth::truth::{occupancy_dense, visibility};
@@ -10,25 +12,11 @@ use memocc_synth::{render, scannet_intrinsics, trajectory, Object, Role, Room};
 fn noiseless_depth_points_fall_in_occupied_voxels_of_their_label() {
     let grid = GridSpec::EMBODIEDSCAN;
     let (w, h) = (320, 240);
-    let k = scannet_intrinsics(w, h);
     let (mut all_ok, mut all) = (0u64, 0u64);
     for seed in [0u64, 1, 2, 3] {
         let room = Room::generate(seed, &grid);
         let dense = occupancy_dense(&room, &grid);
-        let (mut ok, mut total) = (0u64, 0u64);
-        for pose in trajectory(&room, 16, seed) {
-            let r = render(&room, &pose, &k, w, h);
-            for i in 0..r.depth.len() {
-                // Label 0 is the ceiling, which EmbodiedScan has no class for.
-                if r.depth[i] <= 0.0 || r.labels[i] == 0 {
-                    continue;
-                }
-                if let Some([x, y, z]) = grid.voxel_of_point(r.points[i]) {
-                    total += 1;
-                    ok += (dense[grid.voxel_index(x, y, z)] == r.labels[i]) as u64;
-                }
-            }
-        }
+        let (ok, total) = common::points_in_their_label(&room, &trajectory(&room, 16, seed), &dense, &grid, (w, h));
         let share = ok as f64 / total as f64;
         println!("seed {seed}: {:.2} % of {total} depth points in a voxel of their label", 100.0 * share);
         assert!(total > 500_000, "seed {seed}: only {total} points");

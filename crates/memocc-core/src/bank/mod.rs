@@ -71,6 +71,14 @@ impl Default for BankConfig {
 }
 
 impl BankConfig {
+    /// The keys of a new bank for weights carrying `key`: the learned layer (and its Dk)
+    /// when there is one, else the default seeded projection.
+    pub fn with_learned_key(mut self, key: Option<&crate::weights::KeyWeights>) -> BankConfig {
+        self.key_source = keys::KeySource::for_weights(key);
+        self.key_dim = key.map_or(DEFAULT_KEY_DIM, |k| k.outputs());
+        self
+    }
+
     pub fn validate(&self) -> Result<()> {
         let bad = |what: String| Err(Error::Config(format!("memory bank: {what}")));
         if self.capacity == 0 {

@@ -42,3 +42,24 @@ pub fn read_matrix(path: &Path) -> [[f64; 4]; 4] {
     }
     m
 }
+
+/// Noiseless depth points of `room` seen from `poses` (label 0, the ceiling, left out)
+/// that land in a voxel of `dense` holding their own label: (in their label, all).
+pub fn points_in_their_label(room: &memocc_synth::Room, poses: &[memocc_core::Pose], dense: &[u16], grid: &memocc_core::GridSpec, (w, h): (u32, u32)) -> (u64, u64) {
+    let k = memocc_synth::scannet_intrinsics(w, h);
+    let (mut ok, mut total) = (0u64, 0u64);
+    for pose in poses {
+        let r = memocc_synth::render(room, pose, &k, w, h);
+        for i in 0..r.depth.len() {
+            // Label 0 is the ceiling, which EmbodiedScan has no class for.
+            if r.depth[i] <= 0.0 || r.labels[i] == 0 {
+                continue;
+            }
+            if let Some([x, y, z]) = grid.voxel_of_point(r.points[i]) {
+                total += 1;
+                ok += (dense[grid.voxel_index(x, y, z)] == r.labels[i]) as u64;
+            }
+        }
+    }
+    (ok, total)
+}
