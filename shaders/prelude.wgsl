@@ -379,3 +379,74 @@ fn brick_cell(entry: u32, local: u32) -> vec3<u32> {
 fn group_index(wg: vec3<u32>, num_wg: vec3<u32>) -> u32 {
     return wg.y * num_wg.x + wg.x;
 }
+
+// ---- Drawing (render_*.wgsl; memocc_core::render) ----
+
+// Twin of memocc_core::render::RenderParams.
+struct RenderParams {
+    view_proj: mat4x4<f32>,
+    eye: vec4<f32>,                        // xyz camera centre
+    heights: vec4<f32>,                    // height ramp bottom, top; clip z; -
+    options: vec4<u32>,                    // sRGB target, mesh colours (1 labels), -, -
+    line_colour: vec4<f32>,
+}
+
+const OUTLINE_WIDTH: f32 = 0.06;           // memocc_core::render::OUTLINE_WIDTH
+const OUTLINE_SHADE: f32 = 0.7;            // memocc_core::render::OUTLINE_SHADE
+
+// A voxel's byte of a label buffer packed four to a word (Element::LabelU8Packed).
+fn packed_label(word: u32, id: u32) -> u32 {
+    return (word >> (8u * (id % 4u))) & 0xFFu;
+}
+
+// memocc_core::render::FACE_SHADE: -x, +x, -y, +y, -z, +z.
+fn face_shade(face: u32) -> f32 {
+    switch face {
+        case 0u: { return 0.70; }
+        case 1u: { return 0.80; }
+        case 2u: { return 0.62; }
+        case 3u: { return 0.90; }
+        case 4u: { return 0.45; }
+        default: { return 1.0; }
+    }
+}
+
+// memocc_core::render::height_colour.
+fn height_colour(z: f32, low: f32, high: f32) -> vec3<f32> {
+    let t = clamp((z - low) / max(high - low, 1e-6), 0.0, 1.0) * 3.0;
+    let i = min(u32(floor(t)), 2u);
+    let f = t - f32(i);
+    var a = vec3<f32>(0.19, 0.30, 0.80);
+    var b = vec3<f32>(0.15, 0.70, 0.60);
+    if (i == 1u) {
+        a = vec3<f32>(0.15, 0.70, 0.60);
+        b = vec3<f32>(0.95, 0.80, 0.20);
+    } else if (i == 2u) {
+        a = vec3<f32>(0.95, 0.80, 0.20);
+        b = vec3<f32>(0.85, 0.25, 0.15);
+    }
+    return a + (b - a) * f;
+}
+
+// memocc_core::render::srgb_to_linear, per channel.
+fn srgb_to_linear(c: vec3<f32>) -> vec3<f32> {
+    let low = c / 12.92;
+    let high = pow((c + vec3<f32>(0.055)) / 1.055, vec3<f32>(2.4));
+    return select(high, low, c <= vec3<f32>(0.04045));
+}
+
+// A palette entry (RGBA bytes in a word) as sRGB 0..1; alpha 0 asks for the height ramp.
+fn palette_colour(word: u32, z: f32, r: RenderParams) -> vec3<f32> {
+    if ((word >> 24u) == 0u) {
+        return height_colour(z, r.heights.x, r.heights.y);
+    }
+    return vec3<f32>(f32(word & 0xFFu), f32((word >> 8u) & 0xFFu), f32((word >> 16u) & 0xFFu)) / 255.0;
+}
+
+// What the fragment writes: sRGB colours converted for targets that encode on write.
+fn target_colour(srgb: vec3<f32>, r: RenderParams) -> vec4<f32> {
+    if (r.options.x == 1u) {
+        return vec4<f32>(srgb_to_linear(srgb), 1.0);
+    }
+    return vec4<f32>(srgb, 1.0);
+}

@@ -9,6 +9,7 @@ use std::path::Path;
 /// WGSL structs that Rust uploads as bytes, and their Rust twins.
 const STRUCTS: &[(&str, &str)] = &[("Params", "memocc_core::params::PassParams"), ("ResampleParams", "memocc_core::cpu::pool::ResampleParams"),
     ("TsdfParams", "memocc_core::tsdf::TsdfParams"),
+    ("RenderParams", "memocc_core::render::RenderParams"),
 ];
 
 /// WGSL constants that the CPU twins and the host use too.
@@ -49,6 +50,8 @@ const CONSTANTS: &[(&str, &str)] = &[
     ("LISTS_ACTIVE_COUNT", "memocc_core::cpu::active_bricks::lists::ACTIVE_COUNT"),
     ("LISTS_DILATED_COUNT", "memocc_core::cpu::active_bricks::lists::DILATED_COUNT"),
     ("LISTS_HEADER", "memocc_core::cpu::active_bricks::lists::HEADER"),
+    ("OUTLINE_WIDTH", "memocc_core::render::OUTLINE_WIDTH"),
+    ("OUTLINE_SHADE", "memocc_core::render::OUTLINE_SHADE"),
     ("STATE_COUNT", "crate::tsdf::state::COUNT"),
     ("STATE_FLAGS", "crate::tsdf::state::FLAGS"),
     ("STATE_ACTIVE", "crate::tsdf::state::ACTIVE"),

@@ -52,6 +52,7 @@ pub enum PassId {
     MarchingCubesList,
     MarchingCubesVertices,
     MarchingCubesTriangles,
+    RenderVisible,
 }
 
 /// What one invocation of a pass works on; the host turns it into a thread count.
@@ -145,6 +146,7 @@ pub const PASSES: &[PassDef] = &[
     pass!(MarchingCubesList, "marching_cubes.list", marching_cubes::list, Bricks, memocc_core::cpu::marching_cubes::marching_cubes_emit),
     pass!(MarchingCubesVertices, "marching_cubes.emit_vertices", marching_cubes::emit_vertices, Given, memocc_core::cpu::marching_cubes::marching_cubes_emit),
     pass!(MarchingCubesTriangles, "marching_cubes.emit_triangles", marching_cubes::emit_triangles, Given, memocc_core::cpu::marching_cubes::marching_cubes_emit),
+    pass!(RenderVisible, "render_visible", render_visible::main, Given, memocc_core::cpu::render_visible::render_visible),
 ];
 
 const _: () = {

@@ -53,6 +53,7 @@ pub mod state {
 }
 
 pub use memocc_core::tsdf::TsdfTiming;
+pub use crate::tsdf_mesh::DeviceMesh;
 
 pub(crate) struct Layers {
     pub tsdf: wgpu::Buffer,
@@ -523,6 +524,12 @@ impl GpuTsdf {
     /// Marching cubes over every allocated brick (tsdf_mesh.rs).
     pub fn mesh(&self) -> Result<Mesh> {
         crate::tsdf_mesh::mesh(self)
+    }
+
+    /// The same mesh left on the device for drawing (`render::MeshSource`); None when
+    /// it is empty. Reads back only its two counts.
+    pub fn device_mesh(&self) -> Result<Option<DeviceMesh>> {
+        crate::tsdf_mesh::extract(self)
     }
 
     pub(crate) fn mesh_params(&self) -> TsdfParams {

@@ -70,10 +70,37 @@ impl Outputs {
     }
 }
 
+/// A mesh in device buffers, as marching_cubes.wgsl writes it: `positions` and `normals`
+/// three f32 per vertex, `colors` RGB bytes in a u32 per vertex, `triangles` three u32
+/// vertex indices per triangle. `memocc_gpu::render` draws it in place.
+pub struct DeviceMesh {
+    pub vertices: u32,
+    pub triangles: u32,
+    pub positions: wgpu::Buffer,
+    pub normals: wgpu::Buffer,
+    pub colors: wgpu::Buffer,
+    pub triangle_ids: wgpu::Buffer,
+}
+
 pub(crate) fn mesh(volume: &GpuTsdf) -> Result<Mesh> {
+    let Some(m) = extract(volume)? else { return Ok(Mesh::default()) };
+    let (nv, nt) = (m.vertices as usize, m.triangles as usize);
+    let [positions, normals, colors, triangles] =
+        read_all(&volume.ctx, [(&m.positions, 3 * nv), (&m.normals, 3 * nv), (&m.colors, nv), (&m.triangle_ids, 3 * nt)])?;
+    Ok(Mesh {
+        positions: bytemuck::pod_collect_to_vec(&positions),
+        normals: bytemuck::pod_collect_to_vec(&normals),
+        colors: bytemuck::cast_slice::<u8, u32>(&colors).iter().map(|&c| [c as u8, (c >> 8) as u8, (c >> 16) as u8]).collect(),
+        triangles: bytemuck::pod_collect_to_vec(&triangles),
+    })
+}
+
+/// Marching cubes into device buffers; None for an empty mesh. Only the two totals are
+/// read back (to size the outputs).
+pub(crate) fn extract(volume: &GpuTsdf) -> Result<Option<DeviceMesh>> {
     let bricks = volume.bricks() as usize;
     if bricks == 0 {
-        return Ok(Mesh::default());
+        return Ok(None);
     }
     let ctx = &volume.ctx;
     let voxels = bricks * BRICK_VOXELS;
@@ -131,7 +158,7 @@ pub(crate) fn mesh(volume: &GpuTsdf) -> Result<Mesh> {
     let counts: Vec<u32> = read(ctx, "marching cubes totals", &totals, 2)?;
     let (nv, nt) = (counts[0] as usize, counts[1] as usize);
     if nv == 0 {
-        return Ok(Mesh::default());
+        return Ok(None);
     }
     if nv > out.vertices || nt > out.triangles {
         // Beyond the estimate: outputs that fit (refused past a binding), then the
@@ -142,14 +169,7 @@ pub(crate) fn mesh(volume: &GpuTsdf) -> Result<Mesh> {
         shared.record_tail(&mut encoder, &tail, &out);
         ctx.queue.submit([encoder.finish()]);
     }
-    let [positions, normals, colors, triangles] =
-        read_all(ctx, [(&out.positions, 3 * nv), (&out.normals, 3 * nv), (&out.colors, nv), (&out.triangle_ids, 3 * nt)])?;
-    Ok(Mesh {
-        positions: bytemuck::pod_collect_to_vec(&positions),
-        normals: bytemuck::pod_collect_to_vec(&normals),
-        colors: bytemuck::cast_slice::<u8, u32>(&colors).iter().map(|&c| [c as u8, (c >> 8) as u8, (c >> 16) as u8]).collect(),
-        triangles: bytemuck::pod_collect_to_vec(&triangles),
-    })
+    Ok(Some(DeviceMesh { vertices: nv as u32, triangles: nt as u32, positions: out.positions, normals: out.normals, colors: out.colors, triangle_ids: out.triangle_ids }))
 }
 
 /// Buffers every pass after classify reads.
