@@ -1,6 +1,7 @@
 //! Files that are replaced whole or not at all (weights, banks): write a temporary file
 //! in the same folder, fsync it, rename it over the target, fsync the folder.
 
+use std::io::Write;
 use std::path::Path;
 use std::sync::atomic::{AtomicU32, Ordering};
 
@@ -36,4 +37,13 @@ pub(crate) fn replace_file(path: &Path, write: impl FnOnce(&Path) -> std::io::Re
     #[cfg(unix)]
     std::fs::File::open(dir).and_then(|d| d.sync_all()).map_err(io(dir))?;
     Ok(())
+}
+
+/// [`replace_file`] with `bytes`.
+pub(crate) fn replace_with_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
+    replace_file(path, |tmp| {
+        let mut f = std::fs::File::create(tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()
+    })
 }

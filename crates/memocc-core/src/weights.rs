@@ -6,8 +6,7 @@
 //! tensor, a converted dtype, a NaN) gives a map that looks plausible and is wrong.
 
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::Write;
+#[cfg(feature = "fs")]
 use std::path::Path;
 
 use safetensors::{Dtype, SafeTensorError, SafeTensors};
@@ -316,6 +315,7 @@ impl Weights {
         Ok(weights)
     }
 
+    #[cfg(feature = "fs")]
     pub fn load(path: &Path) -> Result<Weights> {
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         Weights::from_bytes(&bytes, &path.display().to_string())
@@ -352,14 +352,10 @@ impl Weights {
     /// Atomic save (`crate::atomic::replace_file`), so a crash leaves the old file or the
     /// new one, never half of one. Refuses weights that `load` would refuse, so no
     /// unloadable file is written.
+    #[cfg(feature = "fs")]
     pub fn save(&self, path: &Path) -> Result<()> {
         self.validate(&path.display().to_string())?;
-        let bytes = self.to_bytes();
-        crate::atomic::replace_file(path, |tmp| {
-            let mut f = File::create(tmp)?;
-            f.write_all(&bytes)?;
-            f.sync_all()
-        })
+        crate::atomic::replace_with_bytes(path, &self.to_bytes())
     }
 
     /// Catches weights trained for another class set before they produce a garbage map.

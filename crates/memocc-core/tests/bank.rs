@@ -262,6 +262,14 @@ fn a_bank_file_round_trips_and_tokens_are_read_on_demand() {
     for i in 0..5 {
         assert_eq!(reloaded.token(i).unwrap(), again.token(i).unwrap(), "entry {i}");
     }
+    // Bytes, as a browser has them: the file a save writes, and back.
+    let bytes = std::fs::read(&path).unwrap();
+    assert_eq!(reloaded.to_bytes(), bytes);
+    let in_memory = Bank::from_bytes(bytes, "fetched").unwrap();
+    for i in 0..again.len() {
+        assert_eq!((in_memory.key(i), in_memory.token(i).unwrap()), (again.key(i), again.token(i).unwrap()), "entry {i}");
+    }
+    assert!(Bank::from_bytes(vec![0; 4], "fetched").unwrap_err().to_string().contains("too short"));
     // update() adds under the lock, and leaves a lock sidecar but no temporary behind.
     file::update(&path, &layout, 5, |b| b.set_capacity(8).map(|_| ())).unwrap();
     assert_eq!(Bank::load(&path).unwrap().capacity(), 8);

@@ -5,9 +5,11 @@
 //!
 //! - Loading checks the header, names, dtypes and shapes against the metadata, the
 //!   version, and that every key is finite and unit norm; it names the problem and
-//!   never touches the file. Tokens are not read: the file is memory-mapped and a token
-//!   is decoded (and checked) when a hit asks for it, so a million-entry bank needs
-//!   memory for its keys alone.
+//!   never touches the file. Tokens are not read: [`Bank::load`] memory-maps the file
+//!   and a token is decoded (and checked) when a hit asks for it, so a million-entry
+//!   bank needs memory for its keys alone. [`Bank::from_bytes`] makes the same checks
+//!   on bytes already in memory (a browser's fetch); [`Bank::to_bytes`] is what a save
+//!   writes.
 //! - Saving never loses the previous bank: `<name>.tmp-<pid>-<n>` in the same folder,
 //!   fsync, rename over the bank, fsync the folder. A crash leaves the old bank or the
 //!   new one; the orphaned temporary is removed by the next update.
@@ -16,14 +18,15 @@
 //!   applies the change and saves, so two writers serialise instead of overwriting
 //!   each other's entries. The lock lives on a sidecar because the bank itself is
 //!   replaced by rename, and a lock on the replaced inode would guard nothing.
+//!
+//! Load, save and update take paths and need the feature `fs` (crate docs, "Files").
 
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::fmt;
+use std::io::Write;
+use std::ops::Deref;
 use std::sync::Arc;
 
-use memmap2::Mmap;
 use safetensors::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
 
@@ -35,10 +38,40 @@ pub const FORMAT: &str = "memocc-bank";
 pub const FORMAT_VERSION: u32 = 1;
 const NAMES: [&str; 3] = ["keys", "stamps", "tokens"];
 
+#[cfg(feature = "fs")]
+mod disk;
+#[cfg(feature = "fs")]
+pub use disk::{lock_path, update, update_existing, BankLock};
+
+/// A loaded file's bytes: memory-mapped from disk, or handed over whole.
+enum FileBytes {
+    #[cfg(feature = "fs")]
+    Mapped(memmap2::Mmap),
+    Owned(Vec<u8>),
+}
+
+impl Deref for FileBytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            #[cfg(feature = "fs")]
+            FileBytes::Mapped(map) => map,
+            FileBytes::Owned(bytes) => bytes,
+        }
+    }
+}
+
+impl fmt::Debug for FileBytes {
+    // Not the bytes themselves: a bank's tokens run to gigabytes.
+    fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "{} bytes", self.len())
+    }
+}
+
 /// The tokens of a loaded file, read on demand.
 #[derive(Clone, Debug)]
 pub(crate) struct MappedTokens {
-    map: Arc<Mmap>,
+    map: Arc<FileBytes>,
     /// Byte offset of the tokens tensor in the file.
     offset: usize,
     row_len: usize,
@@ -63,35 +96,24 @@ struct GridJson {
     dims: [u32; 3],
 }
 
-fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
-    move |source| Error::Io { path: path.to_path_buf(), source }
+/// Refuses what cannot even hold a safetensors header's length.
+fn check_length(len: u64, origin: &str) -> Result<()> {
+    if len < 8 {
+        return Err(Error::Bank { origin: origin.to_string(), problem: format!("{len} bytes is too short to be a safetensors file (truncated?)") });
+    }
+    Ok(())
 }
-
-/// The sidecar lock file of a bank.
-pub fn lock_path(path: &Path) -> PathBuf {
-    let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(".lock");
-    path.with_file_name(name)
-}
-
-use crate::atomic::folder;
 
 impl Bank {
-    /// Load and validate a bank file. See the module docs for what is checked.
-    pub fn load(path: &Path) -> Result<Bank> {
-        let origin = path.display().to_string();
+    /// Validate and take a bank file's bytes, as [`Bank::load`] does a file's (module
+    /// docs); `origin` names them in errors.
+    pub fn from_bytes(bytes: Vec<u8>, origin: &str) -> Result<Bank> {
+        Bank::parse(FileBytes::Owned(bytes), origin.to_string())
+    }
+
+    fn parse(map: FileBytes, origin: String) -> Result<Bank> {
         let bad = |problem: String| Error::Bank { origin: origin.clone(), problem };
-        let file = File::open(path).map_err(io(path))?;
-        let len = file.metadata().map_err(io(path))?.len();
-        if len < 8 {
-            return Err(bad(format!("{len} bytes is too short to be a safetensors file (truncated?)")));
-        }
-        // SAFETY: memocc never modifies a bank file in place (saves write a new file and
-        // rename it over), so the mapped bytes do not change under us; the map keeps
-        // the old inode alive after a rename. A foreign program truncating the file in
-        // place could still make a later token read fault: that is the documented
-        // price of not reading every token at load.
-        let map = unsafe { Mmap::map(&file) }.map_err(io(path))?;
+        check_length(map.len() as u64, &origin)?;
         let (header_len, header) = SafeTensors::read_metadata(&map[..])
             .map_err(|e| bad(format!("not a readable safetensors file ({e}); is it truncated or corrupt?")))?;
         let md = header.metadata().clone().unwrap_or_default();
@@ -180,16 +202,6 @@ impl Bank {
         Ok(Bank { layout, capacity, keys, index, stamps, scene_ids, tokens: (0..m).map(Token::Mapped).collect(), mapped: Some(mapped), clock })
     }
 
-    /// Load `path` if it exists, else an empty bank; either way it must fit `layout`.
-    pub fn open_or_new(path: &Path, layout: &BankLayout, capacity: usize) -> Result<Bank> {
-        if !path.exists() {
-            return Ok(Bank::new(layout.clone(), capacity));
-        }
-        let bank = Bank::load(path)?;
-        bank.layout.check_same(layout, &path.display().to_string())?;
-        Ok(bank)
-    }
-
     fn metadata(&self) -> BTreeMap<&'static str, String> {
         let l = &self.layout;
         let key_source = match l.key_source {
@@ -217,13 +229,16 @@ impl Bank {
         ])
     }
 
-    /// Atomic save (module docs). Streams the tensors, copying mapped tokens straight
-    /// from the old file, so saving a large bank needs no second copy in memory.
-    pub fn save(&self, path: &Path) -> Result<()> {
-        crate::atomic::replace_file(path, |tmp| self.write_to(tmp))
+    /// The file [`Bank::save`] writes.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::new();
+        self.write(&mut out).expect("writing to memory does not fail");
+        out
     }
 
-    fn write_to(&self, tmp: &Path) -> std::io::Result<()> {
+    /// Streams the tensors, copying mapped tokens straight from the old file, so saving
+    /// a large bank needs no second copy in memory.
+    fn write(&self, w: &mut impl Write) -> std::io::Result<()> {
         let (m, dk, dm) = (self.len(), self.layout.key_dim, self.layout.token_len());
         let sizes = [m * dk * 4, m * 8, m * dm * 4];
         let mut header = BTreeMap::new();
@@ -240,7 +255,6 @@ impl Bank {
         let mut json = serde_json::to_vec(&header).expect("strings and numbers always serialize");
         // Padded with spaces to 8 bytes, as safetensors does, so the data is aligned.
         json.resize(json.len().next_multiple_of(8), b' ');
-        let mut w = BufWriter::with_capacity(1 << 22, File::create(tmp)?);
         w.write_all(&(json.len() as u64).to_le_bytes())?;
         w.write_all(&json)?;
         for k in &self.keys {
@@ -259,70 +273,11 @@ impl Bank {
                 }
             }
         }
-        let file = w.into_inner().map_err(|e| e.into_error())?;
-        file.sync_all()
+        Ok(())
     }
 }
 
 /// Compact JSON text: safetensors metadata values are strings.
 fn text<T: Serialize>(value: &T) -> String {
     serde_json::to_string(value).expect("plain data always serializes")
-}
-
-/// An exclusive hold on a bank: the advisory lock on its sidecar, released on drop.
-pub struct BankLock {
-    file: File,
-}
-
-impl BankLock {
-    /// Block until this process holds the bank's lock.
-    pub fn acquire(path: &Path) -> Result<BankLock> {
-        let lock = lock_path(path);
-        let file = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&lock).map_err(io(&lock))?;
-        fs4::FileExt::lock(&file).map_err(io(&lock))?;
-        Ok(BankLock { file })
-    }
-}
-
-impl Drop for BankLock {
-    fn drop(&mut self) {
-        // Closing the file releases the lock too; unlocking first says so explicitly.
-        let _ = fs4::FileExt::unlock(&self.file);
-    }
-}
-
-/// Temporaries left by writers that died mid-save. Only called under the lock, when no
-/// other memocc writer can be between its create and its rename.
-fn remove_orphans(path: &Path) {
-    let (Some(name), Ok(entries)) = (path.file_name(), std::fs::read_dir(folder(path))) else { return };
-    let prefix = format!("{}.tmp-", name.to_string_lossy());
-    for entry in entries.flatten() {
-        if entry.file_name().to_string_lossy().starts_with(&prefix) {
-            let _ = std::fs::remove_file(entry.path());
-        }
-    }
-}
-
-/// Read-modify-write under the lock: load the bank as it is now (or start an empty one
-/// with `layout` and `capacity` when there is no file), apply `change`, save. The
-/// change sees every entry other processes saved before it got the lock. A bank that
-/// does not load, or does not fit `layout`, is refused and left untouched.
-pub fn update<T>(path: &Path, layout: &BankLayout, capacity: usize, change: impl FnOnce(&mut Bank) -> Result<T>) -> Result<T> {
-    let _lock = BankLock::acquire(path)?;
-    remove_orphans(path);
-    let mut bank = Bank::open_or_new(path, layout, capacity)?;
-    let out = change(&mut bank)?;
-    bank.save(path)?;
-    Ok(out)
-}
-
-/// [`update`] for a bank whose layout is whatever the file says (the `memocc bank`
-/// maintenance commands): the file must exist.
-pub fn update_existing<T>(path: &Path, change: impl FnOnce(&mut Bank) -> Result<T>) -> Result<T> {
-    let _lock = BankLock::acquire(path)?;
-    remove_orphans(path);
-    let mut bank = Bank::load(path)?;
-    let out = change(&mut bank)?;
-    bank.save(path)?;
-    Ok(out)
 }

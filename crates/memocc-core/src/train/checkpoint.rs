@@ -5,8 +5,7 @@
 //! settings is refused, naming the first that differs) and the loss history.
 
 use std::collections::HashMap;
-use std::fs::File;
-use std::io::Write;
+#[cfg(feature = "fs")]
 use std::path::Path;
 
 use safetensors::tensor::TensorView;
@@ -106,19 +105,16 @@ impl Checkpoint {
         })
     }
 
+    #[cfg(feature = "fs")]
     pub fn load(path: &Path) -> Result<Checkpoint> {
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         Checkpoint::from_bytes(&bytes, &path.display().to_string())
     }
 
     /// Atomic save: a crash leaves the previous checkpoint or this one.
+    #[cfg(feature = "fs")]
     pub fn save(&self, path: &Path) -> Result<()> {
-        let bytes = self.to_bytes();
-        crate::atomic::replace_file(path, |tmp| {
-            let mut f = File::create(tmp)?;
-            f.write_all(&bytes)?;
-            f.sync_all()
-        })
+        crate::atomic::replace_with_bytes(path, &self.to_bytes())
     }
 
     /// Refuse to resume with other settings than the run was started with.
