@@ -92,6 +92,11 @@ pub fn run(args: Args) -> Result<()> {
     for (path, img) in &extra {
         write_png(path, img)?;
     }
+    let trajectory: Vec<[f32; 3]> = frames.iter().map(|f| config.scene_from_world.mul(&f.camera_to_world).translation().map(|x| x as f32)).collect();
+    let view = crate::render::MapView { grid, labels: &smec.labels, classes: Some(&classes), mesh: None, trajectory: &trajectory, title: "memocc demo: smec".into() };
+    let render_png = crate::render::write_render_png(&args.out, backend.context(), &view)?;
+    let generator = json!({ "command": "memocc demo", "seed": args.seed, "fusion": "smec" });
+    let grid_json = crate::frames::write_output_grid(&args.out, &grid, &config.scene_from_world, &grid_file.label_space, frames.len(), generator)?;
     let mut fusion_json = serde_json::Map::new();
     for (fusion, result) in &results {
         fusion_json.insert(fusion.to_string(), score(result, &truth, &classes)?);
@@ -110,7 +115,7 @@ pub fn run(args: Args) -> Result<()> {
         "geometry": config.geometry.name(),
         "fusion": fusion_json,
         "seconds": { "generate": generated.as_secs_f64(), "total": start.elapsed().as_secs_f64() },
-        "outputs": outputs.iter().chain(extra.iter().map(|(p, _)| p)).collect::<Vec<_>>(),
+        "outputs": outputs.iter().chain(extra.iter().map(|(p, _)| p)).chain([&render_png, &grid_json]).collect::<Vec<_>>(),
     });
     let summary_path = args.out.join("summary.json");
     memocc_io::write_bytes(&summary_path, serde_json::to_string_pretty(&summary)?.as_bytes()).context("writing summary.json")?;
@@ -129,6 +134,6 @@ pub fn run(args: Args) -> Result<()> {
             result.elapsed.as_secs_f64() * 1e3 / result.fused.max(1) as f64
         );
     }
-    println!("wrote {} (maps, topdown.png, summary.json) in {:.1} s", args.out.display(), start.elapsed().as_secs_f64());
+    println!("wrote {} (maps, render.png, topdown.png, summary.json) in {:.1} s", args.out.display(), start.elapsed().as_secs_f64());
     Ok(())
 }

@@ -31,6 +31,14 @@ impl Backend {
         self.0.describe()
     }
 
+    /// The device of the GPU backend (None on the CPU twins).
+    pub fn context(&self) -> Option<&memocc_gpu::Context> {
+        match &self.0 {
+            memocc_gpu::Backend::Gpu(ctx) => Some(ctx),
+            memocc_gpu::Backend::Cpu => None,
+        }
+    }
+
     pub fn mapper(&self, config: &MapperConfig) -> Result<Box<dyn Mapper>> {
         Ok(self.0.mapper(config)?)
     }

@@ -13,6 +13,7 @@ mod frames;
 mod geometry;
 mod info;
 mod progress;
+mod render;
 mod run;
 mod summary;
 mod synth;
@@ -47,6 +48,10 @@ enum Command {
     /// Map a scene folder (or a list of them) into occupancy, labels, confidence, a PLY
     /// map, pictures and summary.json.
     Run(run::Args),
+    /// Draw a finished run's map (its output folder) as a PNG: a perspective view of the
+    /// labelled voxels or of mesh.ply, with the class legend; every run also writes
+    /// render.png this way.
+    Render(render::Args),
     /// Score a run against EmbodiedScan-style ground truth: per-class and macro IoU,
     /// precision, recall, F1, Dice, accuracy; continuous metrics with --record-steps.
     Eval(eval::Args),
@@ -110,6 +115,7 @@ fn main() -> Result<()> {
         Command::Demo(args) => demo::run(args),
         Command::Synth(args) => synth::run(args),
         Command::Run(args) => run::run(args),
+        Command::Render(args) => render::run(args),
         Command::Tsdf(args) => tsdf::run(args),
         Command::ExportVolume(args) => volume::run(args),
         Command::EvalSeg(args) => eval_seg::run(args),

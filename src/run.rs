@@ -151,10 +151,10 @@ fn auto_grid(source: &FrameFolder, order: &[usize], voxel: f32, config: &MapperC
     Ok(grid)
 }
 
-/// `mesh.ply`: the geometry layer's marching-cubes mesh (scene frame, as `map.ply`), each
-/// vertex in the class colour of the label of the voxel it lies in; vertices in free,
-/// unobserved or off-grid voxels keep the fused colour of the frames.
-fn write_label_mesh(out: &Path, mut mesh: memocc_core::tsdf::Mesh, grid: &GridSpec, labels: &[u8], title: &str) -> Result<PathBuf> {
+/// The mesh of `mesh.ply`: the geometry layer's marching-cubes mesh (scene frame, as
+/// `map.ply`), each vertex in the class colour of the label of the voxel it lies in;
+/// vertices in free, unobserved or off-grid voxels keep the fused colour of the frames.
+fn label_mesh(mut mesh: memocc_core::tsdf::Mesh, grid: &GridSpec, labels: &[u8]) -> memocc_core::tsdf::Mesh {
     for (p, colour) in mesh.positions.iter().zip(mesh.colors.iter_mut()) {
         if let Some(v) = grid.voxel_of_point(*p) {
             let label = labels[grid.voxel_index(v[0], v[1], v[2])];
@@ -163,9 +163,7 @@ fn write_label_mesh(out: &Path, mut mesh: memocc_core::tsdf::Mesh, grid: &GridSp
             }
         }
     }
-    let path = out.join("mesh.ply");
-    memocc_io::mesh_ply::write_mesh_ply(&path, &mesh, &format!("memocc run: {title}, the TSDF's mesh coloured by label"))?;
-    Ok(path)
+    mesh
 }
 
 /// Map one scene into `out`. Returns the summary written to `out/summary.json`.
@@ -211,6 +209,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     let source: Arc<dyn FrameSource> = Arc::new(source);
     let mut fusing = Duration::ZERO;
     let mut steps: Vec<u8> = Vec::new();
+    let mut trajectory: Vec<[f32; 3]> = Vec::new();
     let frames = for_each_frame(source.clone(), &order, &args.input, scene, "mapping", |_, mut frame| {
         if geometry_only {
             frame.semantics = Semantics::Labels(vec![1; frame.pixel_count()]);
@@ -219,6 +218,7 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
         let r = mapper.integrate(&frame);
         fusing += fuse_start.elapsed();
         r?;
+        trajectory.push(config.scene_from_world.mul(&frame.camera_to_world).translation().map(|x| x as f32));
         if args.record_steps {
             // Read back while later frames run (see the drain after the loop).
             mapper.request_labels();
@@ -244,9 +244,23 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     let write_start = Instant::now();
     let title = format!("{} ({}, {fused} frames)", scene.file_name().unwrap_or_default().to_string_lossy(), config.fusion);
     let mut outputs = write_map_outputs(out, &config.grid, &labels, &confidence, &labelling.classes, &title)?;
-    if let Some(mesh) = mapper.geometry_mesh()? {
-        outputs.push(write_label_mesh(out, mesh, &config.grid, &labels, &title)?);
+    // Geometry only: the mesh keeps the frames' colours (every occupied voxel is "occupied").
+    let mesh = mapper.geometry_mesh()?.map(|mesh| if geometry_only { mesh } else { label_mesh(mesh, &config.grid, &labels) });
+    if let Some(mesh) = &mesh {
+        let path = out.join("mesh.ply");
+        let colours = if geometry_only { "in the fused colour of the frames" } else { "coloured by label" };
+        memocc_io::mesh_ply::write_mesh_ply(&path, mesh, &format!("memocc run: {title}, the TSDF's mesh {colours}"))?;
+        outputs.push(path);
     }
+    let view = crate::render::MapView {
+        grid: config.grid,
+        labels: &labels,
+        classes: (!geometry_only).then_some(&labelling.classes),
+        mesh: mesh.as_ref(),
+        trajectory: &trajectory,
+        title: format!("memocc run: {title}"),
+    };
+    outputs.push(crate::render::write_render_png(out, backend.context(), &view)?);
     if args.record_steps {
         let path = out.join("steps.npy");
         let d = config.grid.dims;

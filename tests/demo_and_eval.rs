@@ -41,7 +41,7 @@ fn demo_writes_both_scores_and_the_pictures() {
         let miou = summary["fusion"][fusion]["miou"].as_f64().unwrap();
         assert!(miou > 0.05 && miou <= 1.0, "{fusion} mIoU {miou}");
     }
-    for f in ["occupancy.npy", "semantic.npy", "confidence.npy", "map.ply", "topdown.png", "slices.png", "topdown-truth.png", "scene/gt/grid.json"] {
+    for f in ["occupancy.npy", "semantic.npy", "confidence.npy", "map.ply", "topdown.png", "slices.png", "topdown-truth.png", "render.png", "grid.json", "scene/gt/grid.json"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
     std::fs::remove_dir_all(&out).unwrap();
@@ -72,6 +72,15 @@ fn run_uses_the_scene_grid_and_eval_scores_it_continuously() {
         assert!(n * 20 > vertices, "only {n} of {vertices} vertices in the colour of class {class}");
     }
 
+    // render.png: the labelled voxels in perspective, mostly in the map's class colours.
+    let picture = image::open(out.join("render.png")).unwrap().to_rgb8();
+    assert!(picture.width() >= 960 && picture.height() >= 720, "{}x{}", picture.width(), picture.height());
+    let drawn = picture.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+    assert!(drawn > 50_000, "only {drawn} pixels drawn");
+    let in_class = |class| picture.pixels().filter(|p| p.0 == memocc_core::class_colour(class)).count();
+    assert!(in_class(1) > 1000 && in_class(2) > 1000, "floor {} and wall {} pixels at full brightness", in_class(1), in_class(2));
+    assert_render_cli(&out, &dir);
+
     let plot = dir.join("steps.png");
     let stdout = ok(&["eval", out.to_str().unwrap(), scene.to_str().unwrap(), "--plot", plot.to_str().unwrap()]);
     assert!(stdout.contains("mean (macro)") && stdout.contains("error propagation rate"), "{stdout}");
@@ -90,6 +99,32 @@ fn run_uses_the_scene_grid_and_eval_scores_it_continuously() {
     let o = memocc(&["eval", other.to_str().unwrap(), scene.to_str().unwrap()]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("grid"), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `memocc render` redraws a run: voxels from a given eye, the mesh, and refuses bad
+/// settings and folders with the problem named.
+fn assert_render_cli(run: &Path, dir: &Path) {
+    let (r, v) = (run.to_str().unwrap(), dir.join("view.png"));
+    let stdout = ok(&["render", r, "--out", v.to_str().unwrap(), "--size", "320x200", "--view", "3,-4,5,0,0,0.5", "--clip-z", "1.0"]);
+    assert!(stdout.contains("320x200"), "{stdout}");
+    let view = image::open(&v).unwrap().to_rgb8();
+    assert!(view.height() >= 200 && view.pixels().filter(|p| p.0 != [255, 255, 255]).count() > 5000);
+    let m = dir.join("mesh.png");
+    ok(&["render", r, "--out", m.to_str().unwrap(), "--mode", "mesh", "--size", "320x200"]);
+    let mesh = image::open(&m).unwrap().to_rgb8();
+    assert!(mesh.pixels().filter(|p| p.0 != [255, 255, 255]).count() > 5000, "the mesh draws");
+    for (args, says) in [
+        (vec!["--size", "3x3"], "--size 3x3"),
+        (vec!["--view", "1,2,3"], "EX,EY,EZ,TX,TY,TZ"),
+        (vec!["--mode", "points"], "expected voxels or mesh"),
+    ] {
+        let mut all = vec!["render", r, "--out", m.to_str().unwrap()];
+        all.extend(args);
+        let o = memocc(&all);
+        assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains(says), "{all:?}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    let o = memocc(&["render", dir.to_str().unwrap(), "--out", m.to_str().unwrap()]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("grid.json"), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
 #[test]

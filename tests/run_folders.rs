@@ -286,9 +286,14 @@ fn seven_scenes_redkitchen_maps_all_frames_with_an_auto_grid() {
     }
     // Occupied voxels are where the points are: their rows index the auto grid.
     assert!(rows.chunks(4).all(|r| r[3] == 1), "geometry only: every occupied voxel is class 1");
-    for f in ["semantic.npy", "confidence.npy", "topdown.png", "slices.png"] {
+    for f in ["semantic.npy", "confidence.npy", "topdown.png", "slices.png", "render.png"] {
         assert!(out.join(f).is_file());
     }
+    // Geometry only: mesh.ply keeps the frames' colours (not one class colour), and it
+    // reads back as written.
+    let mesh = memocc_io::mesh_ply::read_mesh_ply(&out.join("mesh.ply")).unwrap();
+    let brown = mesh.colors.iter().filter(|&&c| c == memocc_core::class_colour(1)).count();
+    assert!(mesh.triangles.len() > 10_000 && brown * 10 < mesh.colors.len(), "{brown} of {} vertices in class 1's colour", mesh.colors.len());
     std::fs::remove_dir_all(&out).unwrap();
 }
 

@@ -54,3 +54,54 @@ pub fn write_mesh_ply(path: &Path, mesh: &Mesh, comment: &str) -> Result<()> {
         Ok(())
     })
 }
+
+/// The header lines after `comment` that [`write_mesh_ply`] writes, with the counts cut.
+const VERTEX_PROPERTIES: &str = "property float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n";
+const FACE_PROPERTIES: &str = "property list uchar int vertex_indices\n";
+
+/// Read a `mesh.ply` that [`write_mesh_ply`] wrote (its exact binary layout; other PLY
+/// layouts are refused with the header named). Counts are checked against the file's
+/// length before anything is allocated.
+pub fn read_mesh_ply(path: &Path) -> Result<Mesh> {
+    let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.into(), source })?;
+    let bad = |what: String| Error::invalid(path, what);
+    let end = bytes.windows(11).position(|w| w == b"end_header\n").ok_or_else(|| bad("no PLY end_header line".into()))? + 11;
+    let header = std::str::from_utf8(&bytes[..end]).map_err(|_| bad("the PLY header is not text".into()))?;
+    let mut lines = header.lines().filter(|l| !l.starts_with("comment"));
+    let mut next = || lines.next().unwrap_or("");
+    if next() != "ply" || next() != "format binary_little_endian 1.0" {
+        return Err(bad("not a binary little-endian PLY (memocc reads the mesh.ply it writes)".into()));
+    }
+    let count = |line: &str, element: &str| -> Result<usize> {
+        line.strip_prefix(&format!("element {element} ")).and_then(|n| n.trim().parse().ok()).ok_or_else(|| bad(format!("expected 'element {element} N', found '{line}'")))
+    };
+    let vertices = count(next(), "vertex")?;
+    let rest: Vec<&str> = (0..9).map(|_| next()).collect();
+    if rest.join("\n") + "\n" != VERTEX_PROPERTIES {
+        return Err(bad("vertex properties other than x y z nx ny nz red green blue (float, uchar)".into()));
+    }
+    let faces = count(next(), "face")?;
+    if format!("{}\n", next()) != FACE_PROPERTIES || next() != "end_header" {
+        return Err(bad("face properties other than 'list uchar int vertex_indices'".into()));
+    }
+    let body = &bytes[end..];
+    let expected = vertices.checked_mul(27).zip(faces.checked_mul(13)).and_then(|(v, f)| v.checked_add(f));
+    if expected != Some(body.len()) {
+        return Err(bad(format!("{vertices} vertices and {faces} triangles need {expected:?} bytes after the header; the file has {}", body.len())));
+    }
+    let f32_at = |b: &[u8], i: usize| f32::from_le_bytes(b[4 * i..4 * i + 4].try_into().unwrap());
+    let mut mesh = Mesh::default();
+    for record in body[..27 * vertices].chunks_exact(27) {
+        mesh.positions.push([0, 1, 2].map(|k| f32_at(record, k)));
+        mesh.normals.push([3, 4, 5].map(|k| f32_at(record, k)));
+        mesh.colors.push([record[24], record[25], record[26]]);
+    }
+    for face in body[27 * vertices..].chunks_exact(13) {
+        let t = [0, 1, 2].map(|k| i32::from_le_bytes(face[1 + 4 * k..5 + 4 * k].try_into().unwrap()));
+        if face[0] != 3 || t.iter().any(|&i| i < 0 || i as usize >= vertices) {
+            return Err(bad(format!("face {t:?} ({} indices) is not a triangle of the {vertices} vertices", face[0])));
+        }
+        mesh.triangles.push(t.map(|i| i as u32));
+    }
+    Ok(mesh)
+}

@@ -176,3 +176,46 @@ pub fn line_plot(title: &str, y_label: &str, series: &[(String, Vec<f64>)]) -> R
     }
     img
 }
+
+/// What a rendered view's legend explains.
+pub enum Legend<'a> {
+    /// The classes present in the map (labels 1..=254), by name.
+    Classes(&'a [u8], &'a ClassList),
+    /// The height ramp (`memocc_core::render::height_colour`) from `low` to `high` metres.
+    Height(f32, f32),
+    /// Nothing to explain (the fused colours of the frames).
+    None,
+}
+
+/// A rendered view (`render.png`) with a title above it and its legend beside it.
+pub fn framed_view(view: &RgbImage, title: &str, legend: Legend) -> RgbImage {
+    let header = 24;
+    let (entries, legend_w, legend_h) = match &legend {
+        Legend::Classes(labels, classes) => {
+            let entries = present(labels).into_iter().filter(|&l| l != 255).collect::<Vec<_>>();
+            let w = legend_width(&entries, classes);
+            (entries.clone(), w, entries.len() as u32 * 14)
+        }
+        Legend::Height(..) => (Vec::new(), 120, 12 * 14),
+        Legend::None => (Vec::new(), 0, 0),
+    };
+    let (w, h) = (view.width() + if legend_w > 0 { 16 + legend_w } else { 0 }, header + view.height().max(legend_h));
+    let mut img = RgbImage::from_pixel(w, h, BACKGROUND);
+    image::imageops::replace(&mut img, view, 0, header as i64);
+    draw_text(&mut img, 4, 6, title, 1, [0, 0, 0]);
+    let x = view.width() + 12;
+    match legend {
+        Legend::Classes(_, classes) => draw_legend(&mut img, x, header, &entries, classes),
+        Legend::Height(low, high) => {
+            draw_text(&mut img, x, header + 2, &format!("z {high:.2} m"), 1, [0, 0, 0]);
+            for i in 0..10u32 {
+                let z = high - (high - low) * i as f32 / 9.0;
+                let c = memocc_core::render::height_colour(z, low, high).map(|v| (v * 255.0).round() as u8);
+                fill(&mut img, x, header + 16 + i * 14, 24, 14, c);
+            }
+            draw_text(&mut img, x, header + 16 + 10 * 14 + 4, &format!("z {low:.2} m"), 1, [0, 0, 0]);
+        }
+        Legend::None => {}
+    }
+    img
+}

@@ -1,7 +1,7 @@
 //! `mesh.ply` reads back as a PLY reader parses it: header, counts, records.
 
 use memocc_core::tsdf::Mesh;
-use memocc_io::mesh_ply::write_mesh_ply;
+use memocc_io::mesh_ply::{read_mesh_ply, write_mesh_ply};
 
 fn tetrahedron() -> Mesh {
     Mesh {
@@ -58,5 +58,26 @@ fn mesh_ply_reads_back() {
     assert_eq!(std::fs::read(&path).unwrap(), bytes);
     let leftovers = std::fs::read_dir(&dir).unwrap().count();
     assert_eq!(leftovers, 1, "a temporary file was left behind");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_written_mesh_reads_back_and_a_cut_or_foreign_one_is_refused() {
+    let dir = std::env::temp_dir().join(format!("memocc-io-mesh-read-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("mesh.ply");
+    write_mesh_ply(&path, &tetrahedron(), "a test").unwrap();
+    assert_eq!(read_mesh_ply(&path).unwrap(), tetrahedron());
+
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() - 5]).unwrap();
+    let e = read_mesh_ply(&path).unwrap_err().to_string();
+    assert!(e.contains("mesh.ply") && e.contains("bytes after the header"), "{e}");
+    // A header that claims a billion vertices is refused before anything is allocated.
+    let text = String::from_utf8_lossy(&bytes).replacen("element vertex 4", "element vertex 1000000000", 1);
+    std::fs::write(&path, text.as_bytes()).unwrap();
+    assert!(read_mesh_ply(&path).unwrap_err().to_string().contains("1000000000 vertices"));
+    std::fs::write(&path, b"ply\nformat ascii 1.0\nend_header\n").unwrap();
+    assert!(read_mesh_ply(&path).unwrap_err().to_string().contains("binary little-endian"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
