@@ -199,7 +199,9 @@ pub fn run(args: Args) -> Result<()> {
         Mode::Mesh => Some(memocc_io::mesh_ply::read_mesh_ply(&args.dir.join("mesh.ply"))?),
         Mode::Voxels => None,
     };
-    let title = format!("memocc render: {}", args.dir.display());
+    // Named as the run that made it: its folder and grid.json's generator.
+    let made_by = grid_file.generator.as_ref().and_then(|g| Some(format!(", {} {}", g["command"].as_str()?, g["fusion"].as_str().unwrap_or(""))));
+    let title = format!("{}{}", args.dir.file_name().unwrap_or(args.dir.as_os_str()).to_string_lossy(), made_by.unwrap_or_default().trim_end());
     let view = MapView { grid, labels: &labels, classes: classes.as_ref(), mesh: mesh.as_ref(), trajectory: &[], title };
     let ctx = Context::headless().map_err(|e| eprintln!("notice: {e}; drawing with the CPU ray cast instead")).ok();
     let image = picture(ctx.as_ref(), &view, mode, eye_target, size, args.clip_z)?;
