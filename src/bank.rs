@@ -115,12 +115,7 @@ impl SceneBank {
         let (Some(mut memory), true) = (memory, self.write) else { return Ok(out) };
         memory.scene_id = scene_id.to_string();
         let capacity = self.capacity.unwrap_or(self.snapshot.capacity());
-        let written = file::update(&self.path, &self.layout, capacity, |bank| {
-            if let Some(c) = self.capacity.filter(|&c| c != bank.capacity()) {
-                bank.set_capacity(c)?;
-            }
-            memory.apply(bank)
-        })?;
+        let written = file::update(&self.path, &self.layout, capacity, |bank| memory.apply_with_capacity(bank, self.capacity))?;
         out.written = Some(WrittenBack { entry: written.entry, replaced: written.replaced, refreshed: written.refreshed, entries: written.entries, frames_in_key: memory.frames });
         Ok(out)
     }

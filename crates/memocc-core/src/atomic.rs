@@ -29,7 +29,12 @@ pub(crate) fn replace_file(path: &Path, write: impl FnOnce(&Path) -> std::io::Re
     let mut tmp_name = name.to_os_string();
     tmp_name.push(format!(".tmp-{}-{}", std::process::id(), SAVES.fetch_add(1, Ordering::Relaxed)));
     let tmp = dir.join(tmp_name);
-    if let Err(e) = write(&tmp).and_then(|()| std::fs::rename(&tmp, path)) {
+    // The new file keeps the old one's permissions (a bank shared by a group stays so).
+    let keep_permissions = |tmp: &Path| match std::fs::metadata(path) {
+        Ok(old) => std::fs::set_permissions(tmp, old.permissions()),
+        Err(_) => Ok(()),
+    };
+    if let Err(e) = write(&tmp).and_then(|()| keep_permissions(&tmp)).and_then(|()| std::fs::rename(&tmp, path)) {
         let _ = std::fs::remove_file(&tmp);
         return Err(io(path)(e));
     }

@@ -103,8 +103,16 @@ fn at_capacity_the_least_recently_used_entry_is_overwritten_and_a_hit_refreshes(
     assert_eq!(session.recall().unwrap().used.as_ref().unwrap().entry, 0);
     let mut memory = session.finish(token(&layout, 9.0)).unwrap();
     memory.scene_id = "s6".into();
-    let written = memory.apply(&mut bank).unwrap();
+    let written = memory.apply(&mut bank.clone()).unwrap();
     assert_eq!((written.entry, written.replaced.as_deref(), written.refreshed), (1, Some("s4"), Some(0)));
+
+    // Shrinking the capacity at that write-back (`--bank-capacity 2`) evicts by age
+    // after the refresh: s3, the oldest entry but the one just retrieved, stays.
+    let written = memory.apply_with_capacity(&mut bank, Some(2)).unwrap();
+    let ids: Vec<&str> = (0..bank.len()).map(|i| bank.scene_id(i)).collect();
+    assert_eq!((bank.capacity(), ids.len()), (2, 2));
+    assert!(ids.contains(&"s3") && ids.contains(&"s6"), "{ids:?}");
+    assert_eq!(written.refreshed.map(|i| bank.scene_id(i)), Some("s3"));
 }
 
 #[test]
@@ -289,6 +297,56 @@ fn a_bank_file_round_trips_and_tokens_are_read_on_demand() {
 }
 
 /// Raw safetensors bytes with the bank's metadata and arbitrary tensors.
+/// Two symbolic links to one bank (one absolute, one relative through another folder):
+/// both take the target's lock, a save through either replaces the target, the links
+/// stay links and the file keeps its permissions.
+#[cfg(unix)]
+#[test]
+fn a_bank_behind_symbolic_links_is_locked_and_saved_as_its_target() {
+    use std::os::unix::fs::{symlink, PermissionsExt};
+    use std::time::{Duration, Instant};
+    let dir = temp("links");
+    let layout = small_layout(16);
+    let mut rng = Rng(11);
+    std::fs::create_dir_all(dir.join("store")).unwrap();
+    std::fs::create_dir_all(dir.join("work")).unwrap();
+    let target = dir.join("store/bank.safetensors");
+    let mut bank = Bank::new(layout.clone(), 10);
+    bank.insert(&rng.unit(16), token(&layout, 1.0), "first").unwrap();
+    bank.save(&target).unwrap();
+    std::fs::set_permissions(&target, std::fs::Permissions::from_mode(0o640)).unwrap();
+    let (absolute, relative) = (dir.join("work/a.safetensors"), dir.join("work/b.safetensors"));
+    symlink(&target, &absolute).unwrap();
+    symlink("../store/bank.safetensors", &relative).unwrap();
+    assert_eq!(std::fs::canonicalize(lock_path(&absolute).parent().unwrap()).unwrap(), std::fs::canonicalize(dir.join("store")).unwrap());
+    assert_eq!(lock_path(&absolute).file_name(), lock_path(&relative).file_name());
+
+    for (link, scene) in [(&absolute, "through-a"), (&relative, "through-b")] {
+        let key = rng.unit(16);
+        file::update(link, &layout, 10, |b| b.insert(&key, token(&layout, 2.0), scene).map(|_| ())).unwrap();
+        assert!(std::fs::symlink_metadata(link).unwrap().file_type().is_symlink(), "{} is still a link", link.display());
+        assert_eq!(std::fs::metadata(&target).unwrap().permissions().mode() & 0o777, 0o640);
+    }
+    let saved = Bank::load(&target).unwrap();
+    assert_eq!((0..saved.len()).map(|i| saved.scene_id(i)).collect::<Vec<_>>(), ["first", "through-a", "through-b"]);
+    let stray: Vec<_> = std::fs::read_dir(dir.join("work")).unwrap().flatten().map(|e| e.file_name()).filter(|n| n.to_string_lossy().contains("lock")).collect();
+    assert!(stray.is_empty(), "no lock beside the links: {stray:?}");
+
+    // One lock: while it is held through one link, an update through the other waits.
+    let held = file::BankLock::acquire(&absolute).unwrap();
+    let (relative2, layout2) = (relative.clone(), layout.clone());
+    let key = rng.unit(16);
+    let writer = std::thread::spawn(move || {
+        let start = Instant::now();
+        file::update(&relative2, &layout2, 10, |b| b.insert(&key, token(&layout2, 3.0), "waited").map(|_| ())).unwrap();
+        start.elapsed()
+    });
+    std::thread::sleep(Duration::from_millis(400));
+    drop(held);
+    assert!(writer.join().unwrap() >= Duration::from_millis(300), "the second link's update did not wait for the lock");
+    assert_eq!(Bank::load(&relative).unwrap().len(), 4);
+}
+
 fn raw_bank(meta: &serde_json::Value, tensors: &[(&str, &str, Vec<usize>, Vec<u8>)]) -> Vec<u8> {
     let mut header = serde_json::Map::new();
     header.insert("__metadata__".into(), meta.clone());

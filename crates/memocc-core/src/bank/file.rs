@@ -41,7 +41,7 @@ const NAMES: [&str; 3] = ["keys", "stamps", "tokens"];
 #[cfg(feature = "fs")]
 mod disk;
 #[cfg(feature = "fs")]
-pub use disk::{lock_path, update, update_existing, BankLock};
+pub use disk::{lock_path, resolve, update, update_existing, BankLock};
 
 /// A loaded file's bytes: memory-mapped from disk, or handed over whole.
 enum FileBytes {

@@ -91,9 +91,22 @@ impl SceneMemory {
     /// capacity, else overwrite the least recently used entry (never the one just
     /// refreshed, which now has the newest stamp).
     pub fn apply(&self, bank: &mut Bank) -> Result<WriteBack> {
-        let refreshed = self.refresh_key.as_deref().and_then(|k| bank.find_key(k));
+        self.apply_with_capacity(bank, None)
+    }
+
+    /// [`Self::apply`] that also changes the bank's capacity (`--bank-capacity`) between
+    /// the refresh and the insert, so a shrink evicts the least recently used entries
+    /// and never the one this scene was warm-started from (with a capacity of one, the
+    /// new entry then takes its place, as any insert into a full bank would).
+    pub fn apply_with_capacity(&self, bank: &mut Bank, capacity: Option<usize>) -> Result<WriteBack> {
+        let mut refreshed = self.refresh_key.as_deref().and_then(|k| bank.find_key(k));
         if let Some(i) = refreshed {
             bank.touch(i);
+        }
+        if let Some(c) = capacity.filter(|&c| c != bank.capacity()) {
+            bank.set_capacity(c)?;
+            // Entries moved down: find the refreshed one again (it has the newest stamp).
+            refreshed = refreshed.and_then(|_| self.refresh_key.as_deref().and_then(|k| bank.find_key(k)));
         }
         let (entry, replaced) = bank.insert(&self.key, self.token.clone(), &self.scene_id)?;
         // An overwrite can only have hit the refreshed entry if the bank holds one entry.

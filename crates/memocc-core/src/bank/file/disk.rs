@@ -1,5 +1,6 @@
 //! The bank file on disk (feature `fs`): load through a memory map, atomic save, and
-//! read-modify-write under the sidecar lock (the parent module's docs).
+//! read-modify-write under the sidecar lock (the parent module's docs). A path that is
+//! a symbolic link means the file it names ([`resolve`]).
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -16,11 +17,31 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |source| Error::Io { path: path.to_path_buf(), source }
 }
 
-/// The sidecar lock file of a bank.
+/// The sidecar lock file of a bank (of the file a link names: [`resolve`]).
 pub fn lock_path(path: &Path) -> PathBuf {
+    let path = resolve(path).unwrap_or_else(|_| path.to_path_buf());
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(".lock");
     path.with_file_name(name)
+}
+
+/// The file a bank path names: a symbolic link followed to its target (a relative one
+/// from the link's folder; chains too), so that every link to one bank takes the same
+/// lock and a save replaces the target, leaving the link a link. Any other path (a
+/// file, or one that does not exist yet) is itself.
+pub fn resolve(path: &Path) -> Result<PathBuf> {
+    let mut at = path.to_path_buf();
+    // Linux's own limit on a chain of links.
+    for _ in 0..40 {
+        match std::fs::symlink_metadata(&at) {
+            Ok(meta) if meta.file_type().is_symlink() => {
+                let target = std::fs::read_link(&at).map_err(io(&at))?;
+                at = if target.is_absolute() { target } else { folder(&at).join(target) };
+            }
+            _ => return Ok(at),
+        }
+    }
+    Err(Error::Io { path: path.to_path_buf(), source: std::io::Error::other("more than 40 symbolic links in a chain") })
 }
 
 impl Bank {
@@ -50,7 +71,7 @@ impl Bank {
 
     /// Atomic save (module docs), streamed, so a large bank needs no second copy in memory.
     pub fn save(&self, path: &Path) -> Result<()> {
-        crate::atomic::replace_file(path, |tmp| {
+        crate::atomic::replace_file(&resolve(path)?, |tmp| {
             let mut w = BufWriter::with_capacity(1 << 22, File::create(tmp)?);
             self.write(&mut w)?;
             w.into_inner().map_err(|e| e.into_error())?.sync_all()
@@ -97,6 +118,7 @@ fn remove_orphans(path: &Path) {
 /// change sees every entry other processes saved before it got the lock. A bank that
 /// does not load, or does not fit `layout`, is refused and left untouched.
 pub fn update<T>(path: &Path, layout: &BankLayout, capacity: usize, change: impl FnOnce(&mut Bank) -> Result<T>) -> Result<T> {
+    let path = &resolve(path)?;
     let _lock = BankLock::acquire(path)?;
     remove_orphans(path);
     let mut bank = Bank::open_or_new(path, layout, capacity)?;
@@ -108,6 +130,7 @@ pub fn update<T>(path: &Path, layout: &BankLayout, capacity: usize, change: impl
 /// [`update`] for a bank whose layout is whatever the file says (the `memocc bank`
 /// maintenance commands): the file must exist.
 pub fn update_existing<T>(path: &Path, change: impl FnOnce(&mut Bank) -> Result<T>) -> Result<T> {
+    let path = &resolve(path)?;
     let _lock = BankLock::acquire(path)?;
     remove_orphans(path);
     let mut bank = Bank::load(path)?;
