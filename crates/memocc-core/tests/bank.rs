@@ -347,6 +347,44 @@ fn a_bank_behind_symbolic_links_is_locked_and_saved_as_its_target() {
     assert_eq!(Bank::load(&relative).unwrap().len(), 4);
 }
 
+/// Tokens are read from the file when asked, under a shared lock: a writer holding the
+/// exclusive one (another process: flock(1) here) makes the read wait, a replace by
+/// rename leaves the loaded bank reading its own file, and a file cut short in place
+/// under it gives that token an error, not a fault (as a memory map would).
+#[cfg(unix)]
+#[test]
+fn tokens_are_read_under_a_shared_lock_and_a_cut_file_is_an_error() {
+    use std::time::{Duration, Instant};
+    let dir = temp("shared-read");
+    let path = dir.join("bank.safetensors");
+    let layout = small_layout(16);
+    let mut rng = Rng(3);
+    let mut bank = Bank::new(layout.clone(), 4);
+    bank.insert(&rng.unit(16), token(&layout, 7.0), "a").unwrap();
+    bank.insert(&rng.unit(16), token(&layout, 8.0), "b").unwrap();
+    bank.save(&path).unwrap();
+    let loaded = Bank::load(&path).unwrap();
+
+    let mut holder = std::process::Command::new("flock").arg(lock_path(&path)).args(["sleep", "1"]).spawn().expect("flock(1) from util-linux");
+    std::thread::sleep(Duration::from_millis(200));
+    let start = Instant::now();
+    assert_eq!(loaded.token(0).unwrap(), token(&layout, 7.0));
+    assert!(start.elapsed() >= Duration::from_millis(500), "the read did not wait for the writer's lock ({:?})", start.elapsed());
+    holder.wait().unwrap();
+
+    // Another writer replaces the file (rename over it): the loaded bank reads its own.
+    let mut other = Bank::new(layout.clone(), 4);
+    other.insert(&rng.unit(16), token(&layout, -1.0), "c").unwrap();
+    other.save(&path).unwrap();
+    assert_eq!(loaded.token(1).unwrap(), token(&layout, 8.0));
+
+    // A foreign program cuts a loaded bank's file in place: an error naming it.
+    let loaded = Bank::load(&path).unwrap();
+    std::fs::OpenOptions::new().write(true).open(&path).unwrap().set_len(64).unwrap();
+    let e = loaded.token(0).unwrap_err().to_string();
+    assert!(e.contains("bank.safetensors"), "{e}");
+}
+
 fn raw_bank(meta: &serde_json::Value, tensors: &[(&str, &str, Vec<usize>, Vec<u8>)]) -> Vec<u8> {
     let mut header = serde_json::Map::new();
     header.insert("__metadata__".into(), meta.clone());

@@ -5,9 +5,9 @@
 //!
 //! - Loading checks the header, names, dtypes and shapes against the metadata, the
 //!   version, and that every key is finite and unit norm; it names the problem and
-//!   never touches the file. Tokens are not read: [`Bank::load`] memory-maps the file
-//!   and a token is decoded (and checked) when a hit asks for it, so a million-entry
-//!   bank needs memory for its keys alone. [`Bank::from_bytes`] makes the same checks
+//!   never touches the file. Tokens are not read: [`Bank::load`] keeps the file open
+//!   and a token is read (and checked) when a hit asks for it, under a shared lock
+//!   (disk.rs), so a million-entry bank needs memory for its keys alone. [`Bank::from_bytes`] makes the same checks
 //!   on bytes already in memory (a browser's fetch); [`Bank::to_bytes`] is what a save
 //!   writes.
 //! - Saving never loses the previous bank: `<name>.tmp-<pid>-<n>` in the same folder,
@@ -23,11 +23,12 @@
 
 use std::collections::BTreeMap;
 use std::fmt;
+use std::borrow::Cow;
 use std::io::Write;
-use std::ops::Deref;
 use std::sync::Arc;
 
-use safetensors::{Dtype, SafeTensors};
+use safetensors::tensor::Metadata;
+use safetensors::Dtype;
 use serde::{Deserialize, Serialize};
 
 use super::keys::KeySource;
@@ -37,55 +38,66 @@ use crate::{Error, GridSpec, Result};
 pub const FORMAT: &str = "memocc-bank";
 pub const FORMAT_VERSION: u32 = 1;
 const NAMES: [&str; 3] = ["keys", "stamps", "tokens"];
+/// The largest header read (safetensors' own limit).
+const MAX_HEADER: u64 = 100_000_000;
 
 #[cfg(feature = "fs")]
 mod disk;
 #[cfg(feature = "fs")]
 pub use disk::{lock_path, resolve, update, update_existing, BankLock};
 
-/// A loaded file's bytes: memory-mapped from disk, or handed over whole.
-enum FileBytes {
+/// Where a loaded bank's bytes are: handed over whole, or in its file, read span by
+/// span (the tokens only when a hit asks for one).
+pub(crate) enum Stored {
+    Bytes(Vec<u8>),
     #[cfg(feature = "fs")]
-    Mapped(memmap2::Mmap),
-    Owned(Vec<u8>),
+    File(disk::BankFile),
 }
 
-impl Deref for FileBytes {
-    type Target = [u8];
-    fn deref(&self) -> &[u8] {
+impl Stored {
+    fn len(&self) -> u64 {
         match self {
+            Stored::Bytes(b) => b.len() as u64,
             #[cfg(feature = "fs")]
-            FileBytes::Mapped(map) => map,
-            FileBytes::Owned(bytes) => bytes,
+            Stored::File(f) => f.len(),
+        }
+    }
+
+    /// `len` bytes from byte `start` (checked against the length by the caller).
+    fn read(&self, start: u64, len: usize) -> Result<Cow<'_, [u8]>> {
+        match self {
+            Stored::Bytes(b) => Ok(Cow::Borrowed(&b[start as usize..start as usize + len])),
+            #[cfg(feature = "fs")]
+            Stored::File(f) => f.read(start, len).map(Cow::Owned),
         }
     }
 }
 
-impl fmt::Debug for FileBytes {
+impl fmt::Debug for Stored {
     // Not the bytes themselves: a bank's tokens run to gigabytes.
     fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
         write!(f, "{} bytes", self.len())
     }
 }
 
-/// The tokens of a loaded file, read on demand.
+/// The tokens of a loaded bank, read on demand.
 #[derive(Clone, Debug)]
-pub(crate) struct MappedTokens {
-    map: Arc<FileBytes>,
+pub(crate) struct StoredTokens {
+    stored: Arc<Stored>,
     /// Byte offset of the tokens tensor in the file.
-    offset: usize,
+    offset: u64,
     row_len: usize,
     pub origin: String,
 }
 
-impl MappedTokens {
-    fn bytes(&self, row: usize) -> &[u8] {
-        let start = self.offset + row * self.row_len * 4;
-        &self.map[start..start + self.row_len * 4]
+impl StoredTokens {
+    fn bytes(&self, row: usize) -> Result<Cow<'_, [u8]>> {
+        let row_bytes = self.row_len * 4;
+        self.stored.read(self.offset + (row * row_bytes) as u64, row_bytes)
     }
     /// Decoded per 4 bytes, never cast: the data may sit at any alignment.
-    pub fn row(&self, row: usize) -> Vec<f32> {
-        self.bytes(row).chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
+    pub fn row(&self, row: usize) -> Result<Vec<f32>> {
+        Ok(self.bytes(row)?.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
     }
 }
 
@@ -108,14 +120,24 @@ impl Bank {
     /// Validate and take a bank file's bytes, as [`Bank::load`] does a file's (module
     /// docs); `origin` names them in errors.
     pub fn from_bytes(bytes: Vec<u8>, origin: &str) -> Result<Bank> {
-        Bank::parse(FileBytes::Owned(bytes), origin.to_string())
+        Bank::parse(Stored::Bytes(bytes), origin.to_string())
     }
 
-    fn parse(map: FileBytes, origin: String) -> Result<Bank> {
+    /// Everything but the tokens is read here: the header, the keys and the stamps.
+    fn parse(stored: Stored, origin: String) -> Result<Bank> {
         let bad = |problem: String| Error::Bank { origin: origin.clone(), problem };
-        check_length(map.len() as u64, &origin)?;
-        let (header_len, header) = SafeTensors::read_metadata(&map[..])
-            .map_err(|e| bad(format!("not a readable safetensors file ({e}); is it truncated or corrupt?")))?;
+        let file_len = stored.len();
+        check_length(file_len, &origin)?;
+        let header_len = u64::from_le_bytes(stored.read(0, 8)?[..].try_into().expect("8 bytes"));
+        if header_len > MAX_HEADER || 8 + header_len > file_len {
+            return Err(bad(format!("not a readable safetensors file (a header of {header_len} bytes in a file of {file_len}); is it truncated or corrupt?")));
+        }
+        let header_len = header_len as usize;
+        let header_bytes = stored.read(8, header_len)?;
+        let header: Metadata = std::str::from_utf8(&header_bytes)
+            .map_err(|e| e.to_string())
+            .and_then(|text| serde_json::from_str(text).map_err(|e| e.to_string()))
+            .map_err(|e| bad(format!("not a readable safetensors file (its header: {e}); is it truncated or corrupt?")))?;
         let md = header.metadata().clone().unwrap_or_default();
         let get = |key: &str| md.get(key).map(String::as_str).ok_or_else(|| bad(format!("metadata has no {key:?}; not a memocc bank?")));
         if get("format")? != FORMAT {
@@ -159,9 +181,9 @@ impl Bank {
         }
         let m = scene_ids.len();
         let (dk, dm) = (layout.key_dim, layout.token_len());
-        let data_start = 8 + header_len;
+        let data_start = 8 + header_len as u64;
         let mut spans = BTreeMap::new();
-        for (name, dtype, shape) in [("keys", Dtype::F32, vec![m, dk]), ("stamps", Dtype::U64, vec![m]), ("tokens", Dtype::F32, vec![m, dm])] {
+        for (name, dtype, shape, size) in [("keys", Dtype::F32, vec![m, dk], 4), ("stamps", Dtype::U64, vec![m], 8), ("tokens", Dtype::F32, vec![m, dm], 4)] {
             let info = header.info(name).expect("names checked above");
             if info.dtype != dtype {
                 return Err(bad(format!("tensor {name} has dtype {}, expected {dtype}", info.dtype)));
@@ -174,7 +196,18 @@ impl Bank {
                     layout.token_dims()
                 )));
             }
-            spans.insert(name, (data_start + info.data_offsets.0, data_start + info.data_offsets.1));
+            let (start, end) = info.data_offsets;
+            if end < start || (end - start) as u64 != shape.iter().product::<usize>() as u64 * size {
+                return Err(bad(format!("tensor {name} spans bytes {start}..{end}, not the {} its shape {shape:?} needs", shape.iter().product::<usize>() * size as usize)));
+            }
+            spans.insert(name, (data_start + start as u64, data_start + end as u64));
+        }
+        // As safetensors requires: the tensors tile the data, which ends the file.
+        let mut tiles: Vec<(u64, u64)> = spans.values().copied().collect();
+        tiles.sort_unstable();
+        let tiled = tiles.windows(2).all(|w| w[0].1 == w[1].0) && tiles[0].0 == data_start;
+        if !tiled || tiles[2].1 != file_len {
+            return Err(bad(format!("not a readable safetensors file: the tensors' data ({tiles:?}) does not fill bytes {data_start}..{file_len} exactly; is it truncated?")));
         }
         if capacity == 0 {
             return Err(bad("capacity 0: a bank holds at least one entry".to_string()));
@@ -182,8 +215,11 @@ impl Bank {
         if m > capacity {
             return Err(bad(format!("{m} entries, more than its capacity {capacity}")));
         }
-        let (ks, ke) = spans["keys"];
-        let keys: Vec<f32> = map[ks..ke].chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+        let span = |name: &str| -> Result<Cow<'_, [u8]>> {
+            let (start, end) = spans[name];
+            stored.read(start, (end - start) as usize)
+        };
+        let keys: Vec<f32> = span("keys")?.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
         for (i, key) in keys.chunks_exact(dk.max(1)).enumerate() {
             if let Some(j) = key.iter().position(|v| !v.is_finite()) {
                 return Err(bad(format!("entry {i} ({}): key value {j} is {}", scene_ids[i], key[j])));
@@ -193,13 +229,12 @@ impl Bank {
                 return Err(bad(format!("entry {i} ({}): key norm is {norm}, keys must be unit vectors", scene_ids[i])));
             }
         }
-        let (ss, se) = spans["stamps"];
-        let stamps: Vec<u64> = map[ss..se].chunks_exact(8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes"))).collect();
+        let stamps: Vec<u64> = span("stamps")?.chunks_exact(8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes"))).collect();
         let index = search::Index::from_keys(&keys, dk);
-        let map = Arc::new(map);
-        let mapped = MappedTokens { map, offset: spans["tokens"].0, row_len: dm, origin };
+        let tokens_at = spans["tokens"].0;
+        let stored = StoredTokens { stored: Arc::new(stored), offset: tokens_at, row_len: dm, origin };
         let clock = stamps.iter().copied().max().unwrap_or(0);
-        Ok(Bank { layout, capacity, keys, index, stamps, scene_ids, tokens: (0..m).map(Token::Mapped).collect(), mapped: Some(mapped), clock })
+        Ok(Bank { layout, capacity, keys, index, stamps, scene_ids, tokens: (0..m).map(Token::Stored).collect(), stored: Some(stored), clock })
     }
 
     fn metadata(&self) -> BTreeMap<&'static str, String> {
@@ -236,7 +271,7 @@ impl Bank {
         out
     }
 
-    /// Streams the tensors, copying mapped tokens straight from the old file, so saving
+    /// Streams the tensors, copying stored tokens straight from the old file, so saving
     /// a large bank needs no second copy in memory.
     fn write(&self, w: &mut impl Write) -> std::io::Result<()> {
         let (m, dk, dm) = (self.len(), self.layout.key_dim, self.layout.token_len());
@@ -265,7 +300,10 @@ impl Bank {
         }
         for token in &self.tokens {
             match token {
-                Token::Mapped(row) => w.write_all(self.mapped.as_ref().expect("mapped tokens come with their map").bytes(*row))?,
+                Token::Stored(row) => {
+                    let stored = self.stored.as_ref().expect("stored tokens come with their store");
+                    w.write_all(&stored.bytes(*row).map_err(std::io::Error::other)?)?
+                }
                 Token::Owned(t) => {
                     for v in t.iter() {
                         w.write_all(&v.to_le_bytes())?;

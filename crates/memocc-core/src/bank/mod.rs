@@ -6,7 +6,7 @@
 //! - [`keys`]: the seeded projection, normalisation, the scene key of eq. 7.
 //! - [`search`]: exact nearest-key search that stays fast at a million entries.
 //! - [`file`]: the bank file (safetensors + JSON metadata), validated, saved
-//!   atomically, updated under an advisory lock, tokens memory-mapped.
+//!   atomically, updated under an advisory lock, tokens read from the file on demand.
 //! - [`session`]: what a mapper does with a bank during one scene.
 //!
 //! Stamps are a logical clock, not wall time: every use (an insert, a hit) takes the
@@ -277,7 +277,7 @@ impl BankLayout {
 /// memory map) or in memory (written since the load).
 #[derive(Clone, Debug)]
 pub(crate) enum Token {
-    Mapped(usize),
+    Stored(usize),
     Owned(Arc<[f32]>),
 }
 
@@ -292,7 +292,7 @@ pub struct Bank {
     stamps: Vec<u64>,
     scene_ids: Vec<String>,
     tokens: Vec<Token>,
-    mapped: Option<file::MappedTokens>,
+    stored: Option<file::StoredTokens>,
     /// The largest stamp in use (0 for an empty bank): kept so a tick is O(1).
     clock: u64,
 }
@@ -306,7 +306,7 @@ pub struct Hit {
 
 impl Bank {
     pub fn new(layout: BankLayout, capacity: usize) -> Bank {
-        Bank { index: search::Index::new(layout.key_dim), layout, capacity: capacity.max(1), keys: Vec::new(), stamps: Vec::new(), scene_ids: Vec::new(), tokens: Vec::new(), mapped: None, clock: 0 }
+        Bank { index: search::Index::new(layout.key_dim), layout, capacity: capacity.max(1), keys: Vec::new(), stamps: Vec::new(), scene_ids: Vec::new(), tokens: Vec::new(), stored: None, clock: 0 }
     }
 
     pub fn layout(&self) -> &BankLayout {
@@ -335,16 +335,17 @@ impl Bank {
         &self.scene_ids[entry]
     }
 
-    /// The token of an entry (read from the memory-mapped file if it came from one).
+    /// The token of an entry (read from its file if it came from one: an error there,
+    /// a file replaced under a network mount say, is returned, never a fault).
     /// A token with a non-finite value is refused here, where it is first read, so that
     /// a million-entry bank loads without reading its tokens.
     pub fn token(&self, entry: usize) -> Result<Vec<f32>> {
         let values = match &self.tokens[entry] {
             Token::Owned(t) => t.to_vec(),
-            Token::Mapped(row) => self.mapped.as_ref().expect("mapped tokens come with their map").row(*row),
+            Token::Stored(row) => self.stored.as_ref().expect("stored tokens come with their store").row(*row)?,
         };
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            let origin = self.mapped.as_ref().map(|m| m.origin.clone()).unwrap_or_else(|| "(in memory)".into());
+            let origin = self.stored.as_ref().map(|m| m.origin.clone()).unwrap_or_else(|| "(in memory)".into());
             return Err(Error::Bank { origin, problem: format!("entry {entry} ({}): token value {i} is {}", self.scene_ids[entry], values[i]) });
         }
         Ok(values)

@@ -1,14 +1,20 @@
-//! The bank file on disk (feature `fs`): load through a memory map, atomic save, and
-//! read-modify-write under the sidecar lock (the parent module's docs). A path that is
-//! a symbolic link means the file it names ([`resolve`]).
+//! The bank file on disk (feature `fs`): load, atomic save, and read-modify-write under
+//! the sidecar lock (the parent module's docs). A path that is a symbolic link means the
+//! file it names ([`resolve`]).
+//!
+//! Reads hold a shared lock on the sidecar: loading (header, keys, stamps) and each
+//! token a hit reads later, by a positioned read from the file opened at load. A memocc
+//! writer, here or on another host of a network filesystem, takes the exclusive lock,
+//! so it cannot replace the file while a read is under way, and a read that fails
+//! anyway (a file replaced by something else: NFS's stale handle) is an error of that
+//! token's retrieval, not a fault as with a memory map.
 
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
-use memmap2::Mmap;
-
-use super::{check_length, FileBytes};
+use super::Stored;
 use crate::atomic::folder;
 use crate::bank::{Bank, BankLayout};
 use crate::{Error, Result};
@@ -45,18 +51,11 @@ pub fn resolve(path: &Path) -> Result<PathBuf> {
 }
 
 impl Bank {
-    /// Load and validate a bank file. See the module docs for what is checked.
+    /// Load and validate a bank file (module docs): everything but the tokens is read.
     pub fn load(path: &Path) -> Result<Bank> {
-        let origin = path.display().to_string();
-        let file = File::open(path).map_err(io(path))?;
-        check_length(file.metadata().map_err(io(path))?.len(), &origin)?;
-        // SAFETY: memocc never modifies a bank file in place (saves write a new file and
-        // rename it over), so the mapped bytes do not change under us; the map keeps
-        // the old inode alive after a rename. A foreign program truncating the file in
-        // place could still make a later token read fault: that is the documented
-        // price of not reading every token at load.
-        let map = unsafe { Mmap::map(&file) }.map_err(io(path))?;
-        Bank::parse(FileBytes::Mapped(map), origin)
+        let file = BankFile::open(path)?;
+        let _shared = file.shared_lock();
+        Bank::parse(Stored::File(file), path.display().to_string())
     }
 
     /// Load `path` if it exists, else an empty bank; either way it must fit `layout`.
@@ -79,9 +78,73 @@ impl Bank {
     }
 }
 
+/// A bank file opened for reading: its length at open, and its sidecar lock.
+pub(crate) struct BankFile {
+    file: File,
+    len: u64,
+    lock: PathBuf,
+    path: PathBuf,
+}
+
+impl BankFile {
+    fn open(path: &Path) -> Result<BankFile> {
+        let file = File::open(path).map_err(io(path))?;
+        let len = file.metadata().map_err(io(path))?.len();
+        Ok(BankFile { file, len, lock: lock_path(path), path: path.to_path_buf() })
+    }
+
+    pub(crate) fn len(&self) -> u64 {
+        self.len
+    }
+
+    /// `len` bytes at `start`, under the shared lock.
+    pub(crate) fn read(&self, start: u64, len: usize) -> Result<Vec<u8>> {
+        let _shared = self.shared_lock();
+        let mut bytes = vec![0; len];
+        read_at(&self.file, &mut bytes, start).map_err(io(&self.path))?;
+        Ok(bytes)
+    }
+
+    /// The shared lock on the sidecar while it lives; none when this process holds the
+    /// exclusive one (its own update reading the bank: flock would wait on itself) or
+    /// when the sidecar cannot be opened (a bank in a folder this user cannot write).
+    fn shared_lock(&self) -> Option<File> {
+        if exclusive_holds().iter().any(|held| held == &self.lock) {
+            return None;
+        }
+        let file = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&self.lock).or_else(|_| File::open(&self.lock)).ok()?;
+        fs4::FileExt::lock_shared(&file).ok()?;
+        Some(file)
+    }
+}
+
+/// A positioned read that leaves the file's cursor alone (so a shared `File` needs no lock).
+#[cfg(unix)]
+fn read_at(file: &File, bytes: &mut [u8], start: u64) -> std::io::Result<()> {
+    std::os::unix::fs::FileExt::read_exact_at(file, bytes, start)
+}
+
+#[cfg(windows)]
+fn read_at(file: &File, mut bytes: &mut [u8], mut start: u64) -> std::io::Result<()> {
+    while !bytes.is_empty() {
+        match std::os::windows::fs::FileExt::seek_read(file, bytes, start)? {
+            0 => return Err(std::io::ErrorKind::UnexpectedEof.into()),
+            n => (bytes, start) = (&mut bytes[n..], start + n as u64),
+        }
+    }
+    Ok(())
+}
+
+/// The sidecars this process holds exclusively (a `BankLock` alive).
+fn exclusive_holds() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    static HELD: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+    HELD.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// An exclusive hold on a bank: the advisory lock on its sidecar, released on drop.
 pub struct BankLock {
     file: File,
+    lock: PathBuf,
 }
 
 impl BankLock {
@@ -90,12 +153,17 @@ impl BankLock {
         let lock = lock_path(path);
         let file = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&lock).map_err(io(&lock))?;
         fs4::FileExt::lock(&file).map_err(io(&lock))?;
-        Ok(BankLock { file })
+        exclusive_holds().push(lock.clone());
+        Ok(BankLock { file, lock })
     }
 }
 
 impl Drop for BankLock {
     fn drop(&mut self) {
+        let mut held = exclusive_holds();
+        if let Some(i) = held.iter().position(|h| h == &self.lock) {
+            held.swap_remove(i);
+        }
         // Closing the file releases the lock too; unlocking first says so explicitly.
         let _ = fs4::FileExt::unlock(&self.file);
     }
