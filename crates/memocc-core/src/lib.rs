@@ -6,7 +6,7 @@
 //!
 //! Everything that touches a file by its path sits behind the default feature `fs`:
 //! `Weights::load`/`save`, `train::Checkpoint::load`/`save`, and `Bank::load`/`save`,
-//! `open_or_new`, the lock and `bank::file::update*` (memory map, flock, atomic
+//! `open_or_new`, the lock and `bank::file::update*` (positioned reads, flock, atomic
 //! replace). Without it the crate builds for `wasm32-unknown-unknown` (memocc-gpu
 //! depends on it that way), where a browser hands over bytes instead: every file
 //! format keeps its `from_bytes`/`to_bytes`, and the in-memory bank and the CPU twins

@@ -273,8 +273,8 @@ impl BankLayout {
     }
 }
 
-/// Where an entry's token lives: still in the loaded file (read on demand through the
-/// memory map) or in memory (written since the load).
+/// Where an entry's token lives: still in the loaded file (read on demand, file.rs) or
+/// in memory (written since the load).
 #[derive(Clone, Debug)]
 pub(crate) enum Token {
     Stored(usize),
