@@ -149,6 +149,11 @@ pub fn for_each_frame(
         out.waited += clock.elapsed();
         match frame.map_err(anyhow::Error::from).and_then(|frame| fuse(index, frame)) {
             Ok(()) => out.fused_indices.push(index),
+            Err(e) if matches!(e.downcast_ref::<memocc_gpu::Error>(), Some(memocc_gpu::Error::DeviceLost(_))) => {
+                // Not the frame's fault: no later frame can be fused either.
+                progress.abandon();
+                bail!("frame {} of {}: {e:#}; the run stops and writes nothing (outputs are written when a scene is finished)", source.frame_name(index), scene.display());
+            }
             Err(e) => {
                 let skip = SkippedFrame { frame: source.frame_name(index), reason: format!("{e:#}") };
                 if input.strict {

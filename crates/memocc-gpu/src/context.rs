@@ -1,6 +1,6 @@
 //! The device memocc runs on: its own headless one, or one a host application made.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crate::passes::PipelineCache;
@@ -22,6 +22,8 @@ pub struct Context {
     pub adapter_info: Option<wgpu::AdapterInfo>,
     pub(crate) pipelines: Arc<PipelineCache>,
     pub(crate) staging: Arc<StagingPool>,
+    /// The first problem the device reported outside a call (see [`Context::watch_device`]).
+    health: Arc<Mutex<Option<String>>>,
 }
 
 impl Context {
@@ -46,14 +48,40 @@ impl Context {
             })
             .await
             .map_err(|source| Error::RequestDevice { adapter: info.name.clone(), source })?;
-        Ok(Context { device, queue, adapter_info: Some(info), pipelines: Default::default(), staging: Default::default() })
+        let ctx = Context { device, queue, adapter_info: Some(info), pipelines: Default::default(), staging: Default::default(), health: Default::default() };
+        ctx.watch_device();
+        Ok(ctx)
     }
 
     /// Use a device that a host application (a renderer) created, so the map's
     /// buffers live next to its own and can be drawn without a readback.
     /// Enable `TIMESTAMP_QUERY` on it for GPU stage timing.
+    /// The device's error handlers stay the host's: call [`Self::watch_device`] to have
+    /// memocc's calls report a lost device as an error instead.
     pub fn from_device(device: wgpu::Device, queue: wgpu::Queue) -> Context {
-        Context { device, queue, adapter_info: None, pipelines: Default::default(), staging: Default::default() }
+        Context { device, queue, adapter_info: None, pipelines: Default::default(), staging: Default::default(), health: Default::default() }
+    }
+
+    /// Watch the device: a device-lost callback and an uncaptured-error handler that
+    /// record the first problem (wgpu's default handler panics), so that the next
+    /// mapper call returns [`Error::DeviceLost`] with it. [`Self::headless`] does this.
+    pub fn watch_device(&self) {
+        let record = |health: &Arc<Mutex<Option<String>>>, problem: String| {
+            let mut first = health.lock().unwrap_or_else(|e| e.into_inner());
+            first.get_or_insert(problem);
+        };
+        let health = self.health.clone();
+        self.device.set_device_lost_callback(move |reason, message| record(&health, format!("device lost ({reason:?}): {message}")));
+        let health = self.health.clone();
+        self.device.on_uncaptured_error(Arc::new(move |error: wgpu::Error| record(&health, format!("{error}"))));
+    }
+
+    /// Err once the device was lost or a command on it failed (watched devices only).
+    pub fn check(&self) -> Result<()> {
+        match self.health.lock().unwrap_or_else(|e| e.into_inner()).as_ref() {
+            Some(problem) => Err(Error::DeviceLost(problem.clone())),
+            None => Ok(()),
+        }
     }
 
     pub fn is_software(&self) -> bool {
@@ -63,7 +91,7 @@ impl Context {
     /// Block until the queue is idle, with [`POLL_TIMEOUT`].
     pub fn wait(&self) -> Result<()> {
         self.device.poll(wgpu::PollType::Wait { submission_index: None, timeout: Some(POLL_TIMEOUT) })?;
-        Ok(())
+        self.check()
     }
 
     /// One line a user can read: name, backend, device type.

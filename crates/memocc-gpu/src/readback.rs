@@ -126,6 +126,7 @@ pub(crate) fn read<T: bytemuck::Pod>(ctx: &Context, what: &'static str, buffer: 
     if size == 0 {
         return Ok(Vec::new());
     }
-    let bytes = PendingRead::start(ctx, what, buffer, size).wait(ctx)?;
-    Ok(bytemuck::pod_collect_to_vec(&bytes))
+    let bytes = PendingRead::start(ctx, what, buffer, size).wait(ctx);
+    ctx.check()?;
+    Ok(bytemuck::pod_collect_to_vec(&bytes?))
 }

@@ -341,6 +341,7 @@ impl GpuTsdf {
     }
 
     fn integrate_inner(&mut self, frame: &Frame, scene_from_world: &Pose, profiled: bool) -> Result<(FrameStats, TsdfTiming)> {
+        self.ctx.check()?;
         self.upload_frame(frame)?;
         let mut stats = FrameStats::default();
         let mut timing = TsdfTiming::default();

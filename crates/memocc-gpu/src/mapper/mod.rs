@@ -174,6 +174,7 @@ impl GpuMapper {
     /// Fuse one frame: upload it and submit every pass, without waiting for the GPU.
     /// A frame that must not be fused is refused with `InvalidFrame`, map untouched.
     pub fn integrate(&mut self, frame: &Frame) -> Result<()> {
+        self.ctx.check()?;
         self.config.check_frame(frame)?;
         if self.in_flight.len() >= MAX_FRAMES_IN_FLIGHT {
             let oldest = self.in_flight.pop_front().expect("non-empty");
@@ -189,6 +190,7 @@ impl GpuMapper {
             }
         }
         self.in_flight.push_back(self.ctx.queue.submit([encoder.finish()]));
+        self.ctx.check()?;
         self.frames += 1;
         Ok(())
     }
