@@ -27,11 +27,15 @@ enum Mode {
     /// TSDF allocation, integration and mesh milliseconds, memocc's backends beside
     /// Open3D's VoxelBlockGrid (when it imports) on the same frames, with ratios.
     Tsdf(crate::bench_tsdf::Args),
+    /// Resident memory over a very long run: a synthetic room's walk fused again and
+    /// again (20,000 frames by default), sampled every 1,000 frames.
+    Soak(crate::bench_soak::Args),
 }
 
 pub fn run_cli(cli: BenchCli) -> Result<()> {
     match cli.mode {
         Some(Mode::Tsdf(args)) => crate::bench_tsdf::run(args),
+        Some(Mode::Soak(args)) => crate::bench_soak::run(args),
         None => run(cli.semantic),
     }
 }

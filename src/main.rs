@@ -2,6 +2,7 @@
 
 mod bank;
 mod bench;
+mod bench_soak;
 mod bench_tsdf;
 mod demo;
 mod compare;
