@@ -88,10 +88,10 @@ fn maybe_seen(b: vec3<u32>) -> bool {
     let edge = 8.0 * s;
     let far = params.depth.y + params.depth.z + s;
     let k = params.intrinsics;
-    var z_min = 3.4028235e38;
-    var z_max = -3.4028235e38;
-    var uv_min = vec2<f32>(3.4028235e38);
-    var uv_max = vec2<f32>(-3.4028235e38);
+    var z_min = 0x1.fffffep+127f;
+    var z_max = -0x1.fffffep+127f;
+    var uv_min = vec2<f32>(0x1.fffffep+127f);
+    var uv_max = vec2<f32>(-0x1.fffffep+127f);
     var in_front = true;
     let size = vec2<f32>(f32(params.image.x), f32(params.image.y));
     // The twin's `inside`: some corner on the image's side of each side plane.

@@ -39,7 +39,7 @@ fn decode_head(voxel: u32) -> u32 {
     let w_base = 2u * gate_stride();
     let b_base = w_base + (k + 1u) * c;
     var best = 0u;
-    var best_logit = -3.4028235e38;
+    var best_logit = -0x1.fffffep+127f;
     for (var label = 0u; label <= k; label++) {
         var logit = weights[b_base + label];
         for (var w = 0u; w < support_words(); w++) {
@@ -62,7 +62,7 @@ fn decode_evidence(voxel: u32) -> u32 {
     let mode = params.channels.w;
     // One walk over the support's channels (r is zero elsewhere): each is a load per lane
     // on lavapipe.
-    var best_score = -3.4028235e38; // bayes: the plain argmax
+    var best_score = -0x1.fffffep+127f; // bayes: the plain argmax
     var bayes_best = 0u;
     var free = 0.0;
     var occupied = 0.0;

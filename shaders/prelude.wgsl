@@ -19,6 +19,10 @@ struct Params {
     flags: vec4<u32>,                      // every brick, sparse supports, x on its support, -
 }
 
+// A uniform, as WebGPU's default limits allow (fuse binds 8 storage buffers). On a
+// software adapter the engine binds it as read-only storage instead (passes.rs,
+// `PARAMS_DECLARATION`): lavapipe (Mesa 22.3) JIT-compiles a new copy of a pass that
+// branches on uniforms each time it is bound, and keeps them all.
 @group(0) @binding(0) var<uniform> params: Params;
 
 // The uniform of the bank's pool and upsample passes. Twin of

@@ -1,7 +1,7 @@
 // The camera trajectory: a line strip through the camera centres, in one colour, drawn
 // over the map with the depth test on (a path behind a wall stays hidden).
 
-@group(0) @binding(1) var<uniform> render: RenderParams;
+@group(0) @binding(1) var<storage, read> render: RenderParams;
 @group(0) @binding(11) var<storage, read> path: array<f32>;
 
 @vertex

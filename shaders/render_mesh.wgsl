@@ -4,7 +4,7 @@
 // a triangle, as a TSDF mesh has no inside). Reference: memocc_core::render's docs; the
 // mesh test checks a known plane.
 
-@group(0) @binding(1) var<uniform> render: RenderParams;
+@group(0) @binding(1) var<storage, read> render: RenderParams;
 @group(0) @binding(2) var<storage, read> labels: array<u32>;
 @group(0) @binding(3) var<storage, read> lists: array<u32>;
 @group(0) @binding(6) var<storage, read> palette: array<u32>;

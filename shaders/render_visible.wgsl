@@ -9,7 +9,7 @@
 // table, `slot_entry` in the prelude) are the mapper's own, or an upload of a finished
 // map laid out the same way.
 
-@group(0) @binding(1) var<uniform> render: RenderParams;
+@group(0) @binding(1) var<storage, read> render: RenderParams;
 @group(0) @binding(2) var<storage, read> labels: array<u32>;
 @group(0) @binding(3) var<storage, read> lists: array<u32>;
 // Per instance: voxel id, face mask.

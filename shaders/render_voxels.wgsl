@@ -5,7 +5,7 @@
 // along its edges (memocc_core::render). CPU reference: memocc_core::cpu::render_voxels
 // (a ray cast of the same cubes).
 
-@group(0) @binding(1) var<uniform> render: RenderParams;
+@group(0) @binding(1) var<storage, read> render: RenderParams;
 @group(0) @binding(2) var<storage, read> labels: array<u32>;
 @group(0) @binding(3) var<storage, read> lists: array<u32>;
 @group(0) @binding(4) var<storage, read> instances: array<vec2<u32>>;

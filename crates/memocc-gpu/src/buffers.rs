@@ -37,12 +37,14 @@ pub(crate) fn storage_init(ctx: &Context, label: &'static str, data: &[u8]) -> w
     ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents: data, usage: STORAGE })
 }
 
-/// A uniform buffer holding `value`, rewritable with `queue.write_buffer`.
+/// A buffer of a pass's parameters holding `value`, rewritable with `queue.write_buffer`.
+/// Usable as a uniform and as read-only storage (the passes bind `Params` as storage on
+/// software adapters: passes.rs, `PARAMS_DECLARATION`).
 pub(crate) fn uniform<T: bytemuck::Pod>(ctx: &Context, label: &'static str, value: &T) -> wgpu::Buffer {
     ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some(label),
         contents: bytemuck::bytes_of(value),
-        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
     })
 }
 

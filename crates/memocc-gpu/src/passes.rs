@@ -182,15 +182,43 @@ fn binding_type(access: Access) -> wgpu::BindingType {
     }
 }
 
+/// How prelude.wgsl declares the passes' `Params`, and what [`Pipeline::build`] puts in
+/// its place when it binds them as read-only storage.
+const PARAMS_DECLARATION: &str = "@group(0) @binding(0) var<uniform> params: Params;";
+const PARAMS_AS_STORAGE: &str = "@group(0) @binding(0) var<storage, read> params: Params;";
+
+/// Whether a pass binds `Params` as read-only storage: on software adapters, where the
+/// device's limits leave room for one more storage buffer. lavapipe (Mesa 22.3) compiles
+/// a new copy of a pass whose branches read uniforms each time the pass is bound and
+/// never frees the old ones: about 1 MiB of resident memory a frame (`memocc bench
+/// soak`: +108 MiB per 100 frames with uniforms, flat with storage). Real GPUs keep the
+/// uniform, and so does a host's device memocc knows nothing about (`from_device`).
+fn params_as_storage(device: &wgpu::Device, software: bool, def: &PassDef) -> bool {
+    let storage = def.layout.iter().filter(|b| matches!(b.access, Access::Read | Access::ReadWrite)).count() as u32;
+    let params = def.layout.iter().any(|b| b.binding == 0 && b.access == Access::Uniform);
+    software && params && storage < device.limits().max_storage_buffers_per_shader_stage
+}
+
+/// A shader's source with `Params` declared as read-only storage when `as_storage`.
+pub(crate) fn shader_source(source: &'static str, as_storage: bool) -> std::borrow::Cow<'static, str> {
+    if as_storage {
+        debug_assert!(source.contains(PARAMS_DECLARATION), "prelude.wgsl declares Params as PARAMS_DECLARATION says");
+        source.replacen(PARAMS_DECLARATION, PARAMS_AS_STORAGE, 1).into()
+    } else {
+        source.into()
+    }
+}
+
 impl Pipeline {
-    fn build(device: &wgpu::Device, def: &'static PassDef) -> Pipeline {
+    fn build(device: &wgpu::Device, software: bool, def: &'static PassDef) -> Pipeline {
+        let as_storage = params_as_storage(device, software, def);
         let entries: Vec<_> = def
             .layout
             .iter()
             .map(|b| wgpu::BindGroupLayoutEntry {
                 binding: b.binding,
                 visibility: wgpu::ShaderStages::COMPUTE,
-                ty: binding_type(b.access),
+                ty: binding_type(if as_storage && b.binding == 0 { Access::Read } else { b.access }),
                 count: None,
             })
             .collect();
@@ -198,7 +226,7 @@ impl Pipeline {
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label, entries: &entries });
         let pipeline_layout =
             device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label, bind_group_layouts: &[Some(&layout)], immediate_size: 0 });
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor { label, source: wgpu::ShaderSource::Wgsl(def.source.into()) });
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor { label, source: wgpu::ShaderSource::Wgsl(shader_source(def.source, as_storage)) });
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label,
             layout: Some(&pipeline_layout),
@@ -277,13 +305,13 @@ pub(crate) struct PipelineCache {
 }
 
 impl PipelineCache {
-    pub fn get(&self, device: &wgpu::Device, id: PassId) -> Arc<Pipeline> {
+    pub fn get(&self, device: &wgpu::Device, software: bool, id: PassId) -> Arc<Pipeline> {
         let mut built = self.built.lock().unwrap_or_else(|e| e.into_inner());
         built
             .entry(id)
             .or_insert_with(|| {
                 self.builds.fetch_add(1, Ordering::Relaxed);
-                Arc::new(Pipeline::build(device, id.def()))
+                Arc::new(Pipeline::build(device, software, id.def()))
             })
             .clone()
     }
@@ -302,11 +330,25 @@ impl std::fmt::Debug for PipelineCache {
 impl Context {
     /// The pipeline of a pass on this context's device, built on first use.
     pub fn pipeline(&self, id: PassId) -> Arc<Pipeline> {
-        self.pipelines.get(&self.device, id)
+        self.pipelines.get(&self.device, self.is_software(), id)
     }
 
     /// Pipelines built on this context so far (each pass at most once).
     pub fn pipelines_built(&self) -> usize {
         self.pipelines.builds()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_pass_binding_params_declares_them_as_the_substitution_expects() {
+        for def in PASSES {
+            if def.layout.iter().any(|b| b.binding == 0 && b.access == Access::Uniform) {
+                assert!(def.source.contains(PARAMS_DECLARATION), "{}: Params not declared as {PARAMS_DECLARATION}", def.label);
+            }
+        }
     }
 }

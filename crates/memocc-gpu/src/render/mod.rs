@@ -25,7 +25,9 @@ pub use memocc_core::render::{MeshColours, Palette, RenderStyle, ViewCamera};
 pub use offscreen::{Offscreen, OFFSCREEN_FORMAT};
 
 use crate::buffers::{storage, storage_init, STORAGE};
-use crate::passes::{shaders, PassId};
+use std::borrow::Cow;
+
+use crate::passes::{shader_source, shaders, PassId};
 use crate::readback::read;
 use crate::{Context, DeviceMesh, GpuMapper, Result};
 
@@ -154,9 +156,11 @@ impl MapRenderer {
     /// of K = `classes` until [`Self::set_palette`] says otherwise.
     pub fn new(ctx: &Context, format: wgpu::TextureFormat, classes: u32) -> Result<MapRenderer> {
         let device = &ctx.device;
-        let voxels = pipeline(device, "render_voxels", shaders::render_voxels::SOURCE, format, wgpu::PrimitiveTopology::TriangleList, true);
-        let mesh = pipeline(device, "render_mesh", shaders::render_mesh::SOURCE, format, wgpu::PrimitiveTopology::TriangleList, true);
-        let lines = pipeline(device, "render_lines", shaders::render_lines::SOURCE, format, wgpu::PrimitiveTopology::LineStrip, false);
+        // Params as storage on software adapters, as the compute passes (passes.rs says why).
+        let source = |s| shader_source(s, ctx.is_software());
+        let voxels = pipeline(device, "render_voxels", source(shaders::render_voxels::SOURCE), format, wgpu::PrimitiveTopology::TriangleList, true);
+        let mesh = pipeline(device, "render_mesh", source(shaders::render_mesh::SOURCE), format, wgpu::PrimitiveTopology::TriangleList, true);
+        let lines = pipeline(device, "render_lines", source(shaders::render_lines::SOURCE), format, wgpu::PrimitiveTopology::LineStrip, false);
         let palette = storage_init(ctx, "palette", bytemuck::cast_slice(&Palette::classes(classes).words()));
         let draw_args = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("voxel draw arguments"),
@@ -238,7 +242,7 @@ impl MapRenderer {
             style.mesh_colours = MeshColours::Fused;
         }
         let uniform = |label, bytes: &[u8]| {
-            self.ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents: bytes, usage: wgpu::BufferUsages::UNIFORM })
+            self.ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents: bytes, usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::STORAGE })
         };
         (uniform("render params", bytemuck::bytes_of(&style.params(camera, self.srgb))), uniform("render grid", bytemuck::bytes_of(&grid_params(voxels))))
     }
@@ -306,8 +310,8 @@ fn grid_params(voxels: Option<&VoxelSource>) -> PassParams {
 
 /// A render pipeline of `source`'s `vs_main` and `fs_main`, its layout derived from the
 /// bindings they use.
-fn pipeline(device: &wgpu::Device, label: &str, source: &str, format: wgpu::TextureFormat, topology: wgpu::PrimitiveTopology, depth_write: bool) -> wgpu::RenderPipeline {
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(label), source: wgpu::ShaderSource::Wgsl(source.into()) });
+fn pipeline(device: &wgpu::Device, label: &str, source: Cow<'static, str>, format: wgpu::TextureFormat, topology: wgpu::PrimitiveTopology, depth_write: bool) -> wgpu::RenderPipeline {
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(label), source: wgpu::ShaderSource::Wgsl(source) });
     device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
         label: Some(label),
         layout: None,
