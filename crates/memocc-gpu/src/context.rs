@@ -62,6 +62,13 @@ impl Context {
         Context { device, queue, adapter_info: None, pipelines: Default::default(), staging: Default::default(), health: Default::default() }
     }
 
+    /// Say which adapter the host's device is on (`adapter.get_info()`), so that memocc
+    /// can describe it and choose its software-adapter paths (passes.rs).
+    pub fn with_adapter_info(mut self, info: wgpu::AdapterInfo) -> Context {
+        self.adapter_info = Some(info);
+        self
+    }
+
     /// Watch the device: a device-lost callback and an uncaptured-error handler that
     /// record the first problem (wgpu's default handler panics), so that the next
     /// mapper call returns [`Error::DeviceLost`] with it. [`Self::headless`] does this.
