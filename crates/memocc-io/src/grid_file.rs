@@ -59,8 +59,13 @@ impl GridFile {
     /// Read and check a grid file; every refusal names the file and the problem.
     pub fn read(path: &Path) -> Result<GridFile> {
         let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+        GridFile::parse(&text, path)
+    }
+
+    /// [`GridFile::read`] of text already read; `path` names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<GridFile> {
         let file: GridFile =
-            serde_json::from_str(&text).map_err(|e| Error::invalid(path, format!("not a readable grid file: {e}")))?;
+            serde_json::from_str(text).map_err(|e| Error::invalid(path, format!("not a readable grid file: {e}")))?;
         file.check().map_err(|problem| Error::invalid(path, problem))?;
         Ok(file)
     }
@@ -104,6 +109,12 @@ impl GridFile {
         }
         if self.dims.contains(&0) {
             return Err(format!("dims {:?}: every dimension must be at least 1", self.dims));
+        }
+        // Checked here, not by `GridSpec::validate` alone: its product of three u32
+        // could wrap, and the dense truth and outputs are allocated from it.
+        let voxels = self.dims.iter().try_fold(1u64, |n, &d| n.checked_mul(d as u64));
+        if voxels.is_none_or(|n| n > GridSpec::MAX_DENSE_VOXELS as u64) {
+            return Err(format!("dims {:?}: more voxels than the dense outputs hold (2^30)", self.dims));
         }
         if self.scene_from_world.iter().flatten().any(|v| !v.is_finite()) {
             return Err("scene_from_world has a non-finite entry".into());

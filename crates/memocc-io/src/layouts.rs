@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use memocc_core::{Intrinsics, Pose};
 
-use crate::source::{matrix, read_numbers, FrameFiles, FrameFolder, Layout, PoseFile};
+use crate::source::{matrix, parse_numbers, FrameFiles, FrameFolder, Layout, PoseFile};
 use crate::{Error, Result};
 
 fn list(dir: &Path) -> Result<Vec<String>> {
@@ -13,15 +13,23 @@ fn list(dir: &Path) -> Result<Vec<String>> {
     Ok(entries.filter_map(|e| e.ok()?.file_name().into_string().ok()).collect())
 }
 
+fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })
+}
+
 /// Intrinsics from a 3x3 or 4x4 K matrix file.
 fn read_k(path: &Path) -> Result<Intrinsics> {
-    let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+    parse_k(&read_text(path)?, path)
+}
+
+/// A K matrix file's text; `path` names it in errors.
+pub(crate) fn parse_k(text: &str, path: &Path) -> Result<Intrinsics> {
     let n = text.split_whitespace().count();
-    let v = read_numbers(path, if n == 16 { 16 } else { 9 })?;
+    let v = parse_numbers(text, if n == 16 { 16 } else { 9 }, path)?;
     let stride = if n == 16 { 4 } else { 3 };
     let k = Intrinsics { fx: v[0] as f32, fy: v[stride + 1] as f32, cx: v[2] as f32, cy: v[stride + 2] as f32 };
-    if !(k.fx > 0.0 && k.fy > 0.0) {
-        return Err(Error::invalid(path, format!("focal lengths {} and {} must be positive", k.fx, k.fy)));
+    if !(k.fx > 0.0 && k.fy > 0.0 && [k.fx, k.fy, k.cx, k.cy].iter().all(|v| v.is_finite())) {
+        return Err(Error::invalid(path, format!("focal lengths {} and {} must be positive, and fx, fy, cx, cy finite (cx {}, cy {})", k.fx, k.fy, k.cx, k.cy)));
     }
     Ok(k)
 }
@@ -29,7 +37,11 @@ fn read_k(path: &Path) -> Result<Intrinsics> {
 /// A 4x4 camera-to-rig matrix (ScanNet's `extrinsic_*.txt`): finite and rigid, or an
 /// error naming the file.
 fn read_extrinsic(path: &Path) -> Result<Pose> {
-    let v = read_numbers(path, 16)?;
+    parse_extrinsic(&read_text(path)?, path)
+}
+
+pub(crate) fn parse_extrinsic(text: &str, path: &Path) -> Result<Pose> {
+    let v = parse_numbers(text, 16, path)?;
     let m = matrix(&v);
     let r = |i: usize, j: usize| m.0[i][j];
     let orthonormal = (0..3).all(|i| (0..3).all(|j| ((0..3).map(|k| r(i, k) * r(j, k)).sum::<f64>() - (i == j) as u8 as f64).abs() < 1e-3));
@@ -106,44 +118,53 @@ pub fn scannet(dir: &Path) -> Result<FrameFolder> {
     Ok(s)
 }
 
-/// `colorWidth` and `colorHeight` from the folder's `scene*.txt` (the SensReader
-/// export's header): the image size `intrinsic_color.txt` belongs to.
-fn color_size(dir: &Path) -> Result<Option<(u32, u32)>> {
+/// The folder's `scene*.txt` files (the SensReader export's header), in name order,
+/// with their text.
+fn scene_headers(dir: &Path) -> Result<Vec<(PathBuf, String)>> {
     let mut names: Vec<String> = list(dir)?.into_iter().filter(|n| n.starts_with("scene") && n.ends_with(".txt")).collect();
     names.sort();
-    for name in names {
-        let path = dir.join(&name);
-        let text = std::fs::read_to_string(&path).map_err(|source| Error::Io { path: path.clone(), source })?;
-        let value = |key: &str| -> Result<Option<u32>> {
-            let Some(line) = text.lines().find(|l| l.split('=').next().is_some_and(|k| k.trim() == key)) else { return Ok(None) };
-            let v = line.split_once('=').map_or("", |(_, v)| v.trim());
-            v.parse::<u32>().ok().filter(|&v| v > 0).map(Some).ok_or_else(|| Error::invalid(&path, format!("{key} = {v} is not a positive whole number")))
-        };
-        if let (Some(w), Some(h)) = (value("colorWidth")?, value("colorHeight")?) {
-            return Ok(Some((w, h)));
+    names.into_iter().map(|name| Ok((dir.join(&name), read_text(&dir.join(name))?))).collect()
+}
+
+/// `colorWidth` and `colorHeight` from the folder's `scene*.txt`: the image size
+/// `intrinsic_color.txt` belongs to.
+fn color_size(dir: &Path) -> Result<Option<(u32, u32)>> {
+    for (path, text) in scene_headers(dir)? {
+        if let Some(size) = parse_color_size(&text, &path)? {
+            return Ok(Some(size));
         }
     }
     Ok(None)
 }
 
+pub(crate) fn parse_color_size(text: &str, path: &Path) -> Result<Option<(u32, u32)>> {
+    let value = |key: &str| -> Result<Option<u32>> {
+        let Some(line) = text.lines().find(|l| l.split('=').next().is_some_and(|k| k.trim() == key)) else { return Ok(None) };
+        let v = line.split_once('=').map_or("", |(_, v)| v.trim());
+        v.parse::<u32>().ok().filter(|&v| v > 0).map(Some).ok_or_else(|| Error::invalid(path, format!("{key} = {v} is not a positive whole number")))
+    };
+    Ok(value("colorWidth")?.zip(value("colorHeight")?))
+}
+
 /// `axisAlignment = 16 numbers` from the folder's `scene*.txt`, if there is one.
 fn axis_alignment(dir: &Path) -> Result<Option<Pose>> {
-    let mut names: Vec<String> = list(dir)?.into_iter().filter(|n| n.starts_with("scene") && n.ends_with(".txt")).collect();
-    names.sort();
-    for name in names {
-        let path = dir.join(&name);
-        let text = std::fs::read_to_string(&path).map_err(|source| Error::Io { path: path.clone(), source })?;
-        if let Some(line) = text.lines().find(|l| l.trim_start().starts_with("axisAlignment")) {
-            let values = line.split_once('=').map_or("", |(_, v)| v);
-            let v: Vec<f64> = values.split_whitespace().map(|t| t.parse::<f64>()).collect::<Result<_, _>>()
-                .map_err(|_| Error::invalid(&path, "axisAlignment holds a non-number"))?;
-            if v.len() != 16 || v.iter().any(|x| !x.is_finite()) {
-                return Err(Error::invalid(&path, format!("axisAlignment needs 16 finite numbers, found {}", v.len())));
-            }
-            return Ok(Some(matrix(&v)));
+    for (path, text) in scene_headers(dir)? {
+        if let Some(alignment) = parse_axis_alignment(&text, &path)? {
+            return Ok(Some(alignment));
         }
     }
     Ok(None)
+}
+
+pub(crate) fn parse_axis_alignment(text: &str, path: &Path) -> Result<Option<Pose>> {
+    let Some(line) = text.lines().find(|l| l.trim_start().starts_with("axisAlignment")) else { return Ok(None) };
+    let values = line.split_once('=').map_or("", |(_, v)| v);
+    let v: Vec<f64> =
+        values.split_whitespace().map(|t| t.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| Error::invalid(path, "axisAlignment holds a non-number"))?;
+    if v.len() != 16 || v.iter().any(|x| !x.is_finite()) {
+        return Err(Error::invalid(path, format!("axisAlignment needs 16 finite numbers, found {}", v.len())));
+    }
+    Ok(Some(matrix(&v)))
 }
 
 pub(crate) fn has_seven_scenes_frames(dir: &Path) -> bool {
@@ -183,12 +204,17 @@ pub fn seven_scenes(dir: &Path) -> Result<FrameFolder> {
     let mut s = source(Layout::SevenScenes, dir, read_k(&k_path)?, 1000.0, frames);
     let gravity_path = dir.join("gravity-direction.txt");
     if gravity_path.exists() {
-        let g = read_numbers(&gravity_path, 3)?;
-        s.gravity = Some([g[0], g[1], g[2]]);
-        s.scene_from_world =
-            Pose::gravity_alignment([g[0], g[1], g[2]]).ok_or_else(|| Error::invalid(&gravity_path, "gravity direction has zero length"))?;
+        let (g, alignment) = parse_gravity(&read_text(&gravity_path)?, &gravity_path)?;
+        (s.gravity, s.scene_from_world) = (Some(g), alignment);
     }
     Ok(s)
+}
+
+/// `gravity-direction.txt`'s text: the direction, and the scene frame it gives.
+pub(crate) fn parse_gravity(text: &str, path: &Path) -> Result<([f64; 3], Pose)> {
+    let g = parse_numbers(text, 3, path)?;
+    let g = [g[0], g[1], g[2]];
+    Ok((g, Pose::gravity_alignment(g).ok_or_else(|| Error::invalid(path, "gravity direction has zero length"))?))
 }
 
 #[derive(serde::Deserialize)]
@@ -226,11 +252,16 @@ pub fn replica(dir: &Path) -> Result<FrameFolder> {
         .into_iter()
         .find(|p| p.exists())
         .ok_or_else(|| Error::invalid(dir, "missing cam_params.json (looked here and one folder up)"))?;
-    let text = std::fs::read_to_string(&params_path).map_err(|source| Error::Io { path: params_path.clone(), source })?;
-    let params: CamParams = serde_json::from_str(&text).map_err(|e| Error::invalid(&params_path, format!("not NICE-SLAM camera parameters: {e}")))?;
+    let (intrinsics, scale) = parse_cam_params(&read_text(&params_path)?, &params_path)?;
+    Ok(source(Layout::Replica, dir, intrinsics, scale, frames))
+}
+
+/// `cam_params.json`'s text: the intrinsics and the depth units per metre.
+pub(crate) fn parse_cam_params(text: &str, path: &Path) -> Result<(Intrinsics, f32)> {
+    let params: CamParams = serde_json::from_str(text).map_err(|e| Error::invalid(path, format!("not NICE-SLAM camera parameters: {e}")))?;
     let c = params.camera;
-    if !(c.scale > 0.0 && c.fx > 0.0 && c.fy > 0.0) {
-        return Err(Error::invalid(&params_path, "scale and focal lengths must be positive"));
+    if !(c.scale > 0.0 && c.fx > 0.0 && c.fy > 0.0 && [c.scale, c.fx, c.fy, c.cx, c.cy].iter().all(|v| v.is_finite())) {
+        return Err(Error::invalid(path, "scale and focal lengths must be positive, and all five finite"));
     }
-    Ok(source(Layout::Replica, dir, Intrinsics { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy }, c.scale, frames))
+    Ok((Intrinsics { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy }, c.scale))
 }

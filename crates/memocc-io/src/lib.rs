@@ -2,6 +2,7 @@
 
 mod atomic;
 mod error;
+pub mod fuzzing;
 pub mod grid_file;
 pub mod ground_truth;
 mod image_files;
@@ -19,7 +20,7 @@ pub mod trajectory_files;
 
 pub use atomic::{write_atomic, write_bytes};
 pub use error::{Error, Result};
-pub use image_files::{read_depth_png, read_label_png};
+pub use image_files::{decode_color, decode_depth_png, decode_label_png, read_color, read_depth_png, read_label_png, MAX_IMAGE_SIDE};
 pub use label_map::{LabelMap, LabelSpace};
 pub use map_outputs::{occupancy_rows, write_map_outputs, write_png};
 pub use prefetch::Prefetch;

@@ -250,11 +250,10 @@ fn label_file_name(layout: Layout, frame_name: &str, depth: &Path) -> String {
 /// Whitespace-separated numbers, exactly `count` of them (`-inf`, as ScanNet writes for
 /// lost tracking, parses: `read_pose` refuses it with the file's name).
 pub(crate) fn read_numbers(path: &Path, count: usize) -> Result<Vec<f64>> {
-    let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
-    parse_numbers(&text, count, path)
+    parse_numbers(&read_text(path)?, count, path)
 }
 
-fn parse_numbers(text: &str, count: usize, path: &Path) -> Result<Vec<f64>> {
+pub(crate) fn parse_numbers(text: &str, count: usize, path: &Path) -> Result<Vec<f64>> {
     let values: Vec<f64> = text
         .split_whitespace()
         .map(|t| t.parse::<f64>().map_err(|_| Error::invalid(path, format!("'{t}' is not a number"))))
@@ -270,15 +269,29 @@ pub(crate) fn matrix(v: &[f64]) -> Pose {
 }
 
 fn read_pose(pose: &PoseFile) -> Result<Pose> {
-    let (path, values) = match pose {
-        PoseFile::Matrix(path) => (path, read_numbers(path, 16)?),
-        PoseFile::TrajectoryLine(path, line) => {
-            let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
-            let row = text.lines().nth(*line).ok_or_else(|| Error::invalid(path, format!("has no line {}", line + 1)))?;
-            (path, parse_numbers(row, 16, path).map_err(|e| Error::invalid(path, format!("line {}: {e}", line + 1)))?)
-        }
-    };
-    let pose = matrix(&values);
+    match pose {
+        PoseFile::Matrix(path) => parse_pose(&read_text(path)?, path),
+        PoseFile::TrajectoryLine(path, line) => parse_trajectory_line(&read_text(path)?, *line, path),
+    }
+}
+
+fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })
+}
+
+/// A 4x4 pose file's text; `path` names it in errors.
+pub(crate) fn parse_pose(text: &str, path: &Path) -> Result<Pose> {
+    finite_pose(matrix(&parse_numbers(text, 16, path)?), path)
+}
+
+/// Line `line` (0-based) of a trajectory file's text, 16 numbers.
+pub(crate) fn parse_trajectory_line(text: &str, line: usize, path: &Path) -> Result<Pose> {
+    let row = text.lines().nth(line).ok_or_else(|| Error::invalid(path, format!("has no line {}", line + 1)))?;
+    let values = parse_numbers(row, 16, path).map_err(|e| Error::invalid(path, format!("line {}: {e}", line + 1)))?;
+    finite_pose(matrix(&values), path)
+}
+
+fn finite_pose(pose: Pose, path: &Path) -> Result<Pose> {
     if !pose.is_finite() {
         return Err(Error::invalid(path, "pose has a non-finite entry (lost tracking)"));
     }
@@ -288,16 +301,28 @@ fn read_pose(pose: &PoseFile) -> Result<Pose> {
 /// A per-pixel `.npy` of float32, (H, W, D) or (D, H, W) (D taken as the axis smaller
 /// than both image axes): (width, height, D, pixel-major values).
 fn read_pixel_values(path: &Path) -> Result<(u32, u32, usize, Vec<f32>)> {
-    let (shape, values): (_, Vec<f32>) = crate::npy::read_npy(path)?;
+    let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.into(), source })?;
+    parse_pixel_values(&bytes, path)
+}
+
+/// [`read_pixel_values`] of bytes already read; `path` names them in errors.
+pub(crate) fn parse_pixel_values(bytes: &[u8], path: &Path) -> Result<(u32, u32, usize, Vec<f32>)> {
+    let (shape, values): (_, Vec<f32>) = crate::npy::parse_npy(bytes, path)?;
     let [a, b, c] = shape[..] else {
         return Err(Error::invalid(path, format!("expected a 3-D array (H, W, D) or (D, H, W), found shape {shape:?}")));
     };
-    let (a, b, c) = (a as usize, b as usize, c as usize);
-    if c <= a && c <= b {
-        return Ok((b as u32, a as u32, c, values));
+    // (H, W, D) when the last axis is the smallest, else (D, H, W).
+    let transposed = !(c <= a && c <= b);
+    let (d, h, w) = if transposed { (a, b, c) } else { (c, a, b) };
+    let side = |n: u64| (1..=crate::image_files::MAX_IMAGE_SIDE as u64).contains(&n);
+    if d == 0 || !side(h) || !side(w) {
+        return Err(Error::invalid(path, format!("shape {shape:?}: expected image sides 1..={} and at least one value per pixel", crate::image_files::MAX_IMAGE_SIDE)));
+    }
+    let (d, h, w) = (d as usize, h as usize, w as usize);
+    if !transposed {
+        return Ok((w as u32, h as u32, d, values));
     }
     // (D, H, W): transpose to pixel-major.
-    let (d, h, w) = (a, b, c);
     let mut out = vec![0.0; values.len()];
     for ch in 0..d {
         for p in 0..h * w {
@@ -310,7 +335,7 @@ fn read_pixel_values(path: &Path) -> Result<(u32, u32, usize, Vec<f32>)> {
 /// Labels (or per-pixel vectors of `per_pixel` values) at another resolution of the
 /// same aspect ratio are resampled nearest to the depth resolution; a different aspect
 /// ratio means the wrong image.
-fn resample_nearest<T: Copy>(path: &Path, ids: &[T], per_pixel: usize, from: (u32, u32), to: (u32, u32)) -> Result<Vec<T>> {
+pub(crate) fn resample_nearest<T: Copy>(path: &Path, ids: &[T], per_pixel: usize, from: (u32, u32), to: (u32, u32)) -> Result<Vec<T>> {
     if from == to {
         return Ok(ids.to_vec());
     }

@@ -66,6 +66,11 @@ fn read_pose_folder(dir: &Path) -> Result<Vec<(String, Pose)>> {
 
 fn read_tum(path: &Path) -> Result<Vec<(String, Pose)>> {
     let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+    parse_tum(&text, path)
+}
+
+/// A TUM trajectory file's text (as [`read_trajectory`] reads a file); `path` names it in errors.
+pub fn parse_tum(text: &str, path: &Path) -> Result<Vec<(String, Pose)>> {
     let mut poses = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();

@@ -32,7 +32,7 @@ use safetensors::Dtype;
 use serde::{Deserialize, Serialize};
 
 use super::keys::KeySource;
-use super::{search, Bank, BankLayout, Token};
+use super::{search, Bank, BankConfig, BankLayout, Token};
 use crate::{Error, GridSpec, Result};
 
 pub const FORMAT: &str = "memocc-bank";
@@ -152,20 +152,18 @@ impl Bank {
         let parse = |key: &str| -> Result<u64> { get(key)?.trim().parse().map_err(|_| bad(format!("metadata {key} = {:?} is not a whole number", md[key]))) };
         let g: GridJson = serde_json::from_value(json("grid")?).map_err(|e| bad(format!("metadata grid: {e}")))?;
         let triple = |key: &str| -> Result<[u32; 3]> { serde_json::from_value(json(key)?).map_err(|e| bad(format!("metadata {key}: {e} (expected [x, y, z])"))) };
-        let layout = BankLayout {
-            grid: GridSpec { min: g.min, voxel: g.voxel, dims: g.dims },
-            channels: parse("channels")? as u32,
-            key_cells: triple("key_cells")?,
-            key_dim: parse("key_dim")? as usize,
-            key_source: match md.get("learned_key") {
-                Some(text) => KeySource::Learned { fingerprint: u64::from_str_radix(text.trim().trim_start_matches("0x"), 16).map_err(|_| bad(format!("metadata learned_key = {text:?} is not a hexadecimal fingerprint")))? },
-                None => KeySource::Gaussian { seed: parse("projection_seed")? },
-            },
-            token_factor: triple("token_factor")?,
+        let key_source = match md.get("learned_key") {
+            Some(text) => KeySource::Learned { fingerprint: u64::from_str_radix(text.trim().trim_start_matches("0x"), 16).map_err(|_| bad(format!("metadata learned_key = {text:?} is not a hexadecimal fingerprint")))? },
+            None => KeySource::Gaussian { seed: parse("projection_seed")? },
         };
-        if layout.grid.validate().is_err() || layout.channels == 0 || layout.key_dim == 0 || layout.key_dim > super::MAX_KEY_DIM || layout.key_cells.contains(&0) || layout.token_factor.contains(&0) {
-            return Err(bad(format!("metadata describes an impossible layout: {layout:?}")));
+        // The checks of a layout memocc makes, the axes first: `GridSpec::validate`'s
+        // product of three u32 can wrap.
+        if g.dims.iter().any(|&d| d > 65_535) {
+            return Err(bad(format!("metadata grid {:?} has an axis over 65535 voxels", g.dims)));
         }
+        let config = BankConfig { key_cells: triple("key_cells")?, key_dim: parse("key_dim")? as usize, key_source, token_factor: triple("token_factor")?, ..BankConfig::default() };
+        let layout = BankLayout::new(GridSpec { min: g.min, voxel: g.voxel, dims: g.dims }, parse("channels")? as u32, &config)
+            .map_err(|e| bad(format!("metadata describes an impossible layout: {e}")))?;
         let capacity = parse("capacity")? as usize;
         let scene_ids: Vec<String> = serde_json::from_value(json("scene_ids")?).map_err(|e| bad(format!("metadata scene_ids: {e} (expected a list of strings)")))?;
 

@@ -87,6 +87,10 @@ impl Checkpoint {
             }
             at.as_f64().ok_or_else(|| bad(origin, format!("state.{} is missing or not a number", path.join("."))))
         };
+        // A NaN moment or an infinite learning rate would carry on into the weights.
+        if let Some(i) = m.iter().position(|x| !x.is_finite()).or_else(|| v.iter().position(|x| !(x.is_finite() && *x >= 0.0))) {
+            return Err(bad(origin, format!("Adam moment {i} is {} / {}: first moments must be finite, second moments finite and >= 0", m[i], v[i])));
+        }
         let adam = Adam {
             learning_rate: number(&["adam", "learning_rate"])? as f32,
             beta1: number(&["adam", "beta1"])? as f32,
@@ -96,6 +100,10 @@ impl Checkpoint {
             m,
             v,
         };
+        let in_unit = |b: f32| (0.0..1.0).contains(&b);
+        if !(adam.learning_rate.is_finite() && adam.learning_rate > 0.0 && in_unit(adam.beta1) && in_unit(adam.beta2) && adam.eps.is_finite() && adam.eps > 0.0) {
+            return Err(bad(origin, format!("Adam's learning rate {}, betas {} and {}, eps {}: the rate and eps must be finite and > 0, the betas in [0, 1)", adam.learning_rate, adam.beta1, adam.beta2, adam.eps)));
+        }
         Ok(Checkpoint {
             weights,
             adam,
