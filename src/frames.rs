@@ -99,15 +99,22 @@ pub fn scene_grid_file(scene: &Path) -> Result<Option<GridFile>> {
 }
 
 /// What a frame loop did: which frames were fused, which skipped and why, and how long
-/// the consumer waited for decoded frames.
+/// the consumer waited for decoded frames. `done` positions of the order are behind it
+/// (fused or skipped; more than `read` only never).
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct FrameLoop {
     pub read: usize,
+    pub done: usize,
     pub fused_indices: Vec<usize>,
     pub skipped: Vec<SkippedFrame>,
     pub waited: Duration,
 }
 
 impl FrameLoop {
+    pub fn new(read: usize) -> FrameLoop {
+        FrameLoop { read, ..Default::default() }
+    }
+
     pub fn fused(&self) -> usize {
         self.fused_indices.len()
     }
@@ -130,44 +137,61 @@ impl FrameLoop {
     }
 }
 
+/// Where a frame loop's frames go: `fuse` each decoded frame, then `after` each
+/// position of the order, fused or skipped (a resumable run checkpoints there). A
+/// closure `FnMut(usize, Frame) -> Result<()>` is a sink with nothing to do after.
+pub trait FrameSink {
+    fn fuse(&mut self, index: usize, frame: Frame) -> Result<()>;
+    fn after(&mut self, _progress: &FrameLoop) -> Result<()> {
+        Ok(())
+    }
+}
+
+impl<F: FnMut(usize, Frame) -> Result<()>> FrameSink for F {
+    fn fuse(&mut self, index: usize, frame: Frame) -> Result<()> {
+        self(index, frame)
+    }
+}
+
 /// Decode `order` ahead on worker threads and hand each frame to `fuse`, with a
 /// progress bar on stderr. A frame that fails to decode or that `fuse` refuses is
 /// skipped with its reason, or, with `--strict`, stops the loop with an error naming it.
-pub fn for_each_frame(
-    source: Arc<dyn FrameSource>,
-    order: &[usize],
-    input: &FrameArgs,
-    scene: &Path,
-    what: &str,
-    mut fuse: impl FnMut(usize, Frame) -> Result<()>,
-) -> Result<FrameLoop> {
-    let frames = Prefetch::new(source.clone(), order.to_vec(), 2, input.prefetch);
-    let progress = bar(order.len(), what);
-    let mut out = FrameLoop { read: order.len(), fused_indices: Vec::new(), skipped: Vec::new(), waited: Duration::ZERO };
+pub fn for_each_frame(source: Arc<dyn FrameSource>, order: &[usize], input: &FrameArgs, scene: &Path, what: &str, mut fuse: impl FnMut(usize, Frame) -> Result<()>) -> Result<FrameLoop> {
+    frame_loop(source, order, input, scene, what, FrameLoop::new(order.len()), &mut fuse)
+}
+
+/// [`for_each_frame`] from `progress.done` on (a resumed run's progress so far).
+pub fn frame_loop(source: Arc<dyn FrameSource>, order: &[usize], input: &FrameArgs, scene: &Path, what: &str, progress: FrameLoop, sink: &mut dyn FrameSink) -> Result<FrameLoop> {
+    let mut out = progress;
+    let frames = Prefetch::new(source.clone(), order[out.done.min(order.len())..].to_vec(), 2, input.prefetch);
+    let bar = bar(order.len(), what);
+    bar.inc(out.done as u64);
     let mut clock = Instant::now();
     for (index, frame) in frames {
         out.waited += clock.elapsed();
-        match frame.map_err(anyhow::Error::from).and_then(|frame| fuse(index, frame)) {
+        match frame.map_err(anyhow::Error::from).and_then(|frame| sink.fuse(index, frame)) {
             Ok(()) => out.fused_indices.push(index),
             Err(e) if matches!(e.downcast_ref::<memocc_gpu::Error>(), Some(memocc_gpu::Error::DeviceLost(_))) => {
                 // Not the frame's fault: no later frame can be fused either.
-                progress.abandon();
-                bail!("frame {} of {}: {e:#}; the run stops and writes nothing (outputs are written when a scene is finished)", source.frame_name(index), scene.display());
+                bar.abandon();
+                bail!("frame {} of {}: {e:#}; the run stops here and writes no output (outputs are written when a scene is finished; a checkpoint of --checkpoint-every stays for --resume)", source.frame_name(index), scene.display());
             }
             Err(e) => {
                 let skip = SkippedFrame { frame: source.frame_name(index), reason: format!("{e:#}") };
                 if input.strict {
-                    progress.abandon();
+                    bar.abandon();
                     bail!("frame {} of {}: {} (--strict stops at the first bad frame)", skip.frame, scene.display(), skip.reason);
                 }
-                progress.println(format!("skipped frame {}: {}", skip.frame, skip.reason));
+                bar.println(format!("skipped frame {}: {}", skip.frame, skip.reason));
                 out.skipped.push(skip);
             }
         }
-        progress.inc(1);
+        out.done += 1;
+        sink.after(&out)?;
+        bar.inc(1);
         clock = Instant::now();
     }
-    progress.finish_and_clear();
+    bar.finish_and_clear();
     Ok(out)
 }
 

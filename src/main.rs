@@ -4,6 +4,7 @@ mod bank;
 mod bench;
 mod bench_soak;
 mod bench_tsdf;
+mod checkpoint;
 mod demo;
 mod compare;
 mod engine;

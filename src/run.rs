@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{bail, Context as _, Result};
 use memocc_core::{ClassList, Frame, FusionMode, GridSpec, MapperConfig, Semantics};
@@ -11,7 +11,8 @@ use memocc_io::grid_file::GridFile;
 use memocc_io::{write_map_outputs, FrameFolder, FrameSource, LabelMap, LabelSpace, Layout, PixelValues, SourceOptions};
 
 use crate::engine::Backend;
-use crate::frames::{for_each_frame, frame_range, label_space, scene_grid_file, write_output_grid, FrameArgs, LabelArgs};
+use crate::checkpoint::{Checkpoints, RunProgress};
+use crate::frames::{frame_loop, frame_range, label_space, scene_grid_file, write_output_grid, FrameArgs, FrameLoop, FrameSink, LabelArgs};
 use crate::summary::{print_summary, write_summary, Metrics, RunSummary, Seconds};
 
 #[derive(clap::Args)]
@@ -55,6 +56,70 @@ pub struct Args {
     pub input: FrameArgs,
     #[command(flatten)]
     bank: crate::bank::RunBankArgs,
+    /// Save OUT/checkpoint.safetensors every N frames, for --resume (README, "Resumable runs").
+    #[arg(long, value_name = "N")]
+    checkpoint_every: Option<usize>,
+    /// Continue from OUT/checkpoint.safetensors where there is one (made with the same
+    /// settings); start afresh where there is none. With --scenes, a scene with its
+    /// summary.json and no checkpoint is finished and is not run again.
+    #[arg(long)]
+    resume: bool,
+}
+
+/// What a checkpoint must have been made with to be resumed by this run: the readable
+/// settings, and a digest of the whole mapper configuration (weights included).
+fn checkpoint_settings(scene: &Path, args: &Args, backend: &Backend, config: &MapperConfig, order: &[usize]) -> serde_json::Value {
+    use std::hash::{Hash, Hasher};
+    let digest = |text: String| {
+        let mut h = std::hash::DefaultHasher::new();
+        text.hash(&mut h);
+        format!("{:016x}", h.finish())
+    };
+    serde_json::json!({
+        "scene": scene,
+        "backend": backend.describe(),
+        "fusion": config.fusion.to_string(),
+        "grid": format!("{:?}", config.grid),
+        "frames": format!("{} frames, {:?}..{:?}, order {}", order.len(), order.first(), order.last(), digest(format!("{order:?}"))),
+        "record_steps": args.record_steps,
+        "labels": format!("{:?}", args.labels),
+        "mapper configuration": digest(format!("{config:?}")),
+    })
+}
+
+/// The per-frame work of `run_scene`: fuse, keep the trajectory and steps, checkpoint.
+struct SceneSink<'a> {
+    mapper: &'a mut dyn memocc_gpu::Mapper,
+    config: &'a MapperConfig,
+    geometry_only: bool,
+    record_steps: bool,
+    progress: RunProgress,
+    checkpoints: &'a Checkpoints,
+}
+
+impl FrameSink for SceneSink<'_> {
+    fn fuse(&mut self, _index: usize, mut frame: Frame) -> Result<()> {
+        if self.geometry_only {
+            frame.semantics = Semantics::Labels(vec![1; frame.pixel_count()]);
+        }
+        let fuse_start = Instant::now();
+        let r = self.mapper.integrate(&frame);
+        self.progress.fusing += fuse_start.elapsed();
+        r?;
+        self.progress.trajectory.push(self.config.scene_from_world.mul(&frame.camera_to_world).translation().map(|x| x as f32));
+        if self.record_steps {
+            // Read back while later frames run (see the drain after the loop).
+            self.mapper.request_labels();
+            while let Some(labels) = self.mapper.next_labels(false)? {
+                self.progress.steps.extend(labels);
+            }
+        }
+        Ok(())
+    }
+
+    fn after(&mut self, frames: &FrameLoop) -> Result<()> {
+        self.checkpoints.after_frame(self.mapper, frames, &mut self.progress)
+    }
 }
 
 /// What the scene's labels are, once the options and the folder are combined.
@@ -206,28 +271,21 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     }
 
     let geometry_only = labelling.options.labels.is_none() && labelling.options.values.is_none();
+    let checkpoints = Checkpoints::new(out, args.checkpoint_every, checkpoint_settings(scene, args, backend, &config, &order))?;
+    let resumed = if args.resume { checkpoints.resume(mapper.as_mut())? } else { None };
+    if !args.resume && checkpoints.path.exists() {
+        eprintln!("note: {} is left from an earlier run; this run starts afresh (--resume continues from it)", checkpoints.path.display());
+    }
+    let resumed_at = resumed.as_ref().map(|(frames, _)| frames.done);
+    let fused_before = resumed.as_ref().map_or(0, |(frames, _)| frames.fused());
+    if let Some(done) = resumed_at {
+        eprintln!("resuming {} from {} after {done} of {} frames", scene.display(), checkpoints.path.display(), order.len());
+    }
+    let (done_so_far, progress) = resumed.unwrap_or_else(|| (FrameLoop::new(order.len()), RunProgress::default()));
     let source: Arc<dyn FrameSource> = Arc::new(source);
-    let mut fusing = Duration::ZERO;
-    let mut steps: Vec<u8> = Vec::new();
-    let mut trajectory: Vec<[f32; 3]> = Vec::new();
-    let frames = for_each_frame(source.clone(), &order, &args.input, scene, "mapping", |_, mut frame| {
-        if geometry_only {
-            frame.semantics = Semantics::Labels(vec![1; frame.pixel_count()]);
-        }
-        let fuse_start = Instant::now();
-        let r = mapper.integrate(&frame);
-        fusing += fuse_start.elapsed();
-        r?;
-        trajectory.push(config.scene_from_world.mul(&frame.camera_to_world).translation().map(|x| x as f32));
-        if args.record_steps {
-            // Read back while later frames run (see the drain after the loop).
-            mapper.request_labels();
-            while let Some(labels) = mapper.next_labels(false)? {
-                steps.extend(labels);
-            }
-        }
-        Ok(())
-    })?;
+    let mut sink = SceneSink { mapper: mapper.as_mut(), config: &config, geometry_only, record_steps: args.record_steps, progress, checkpoints: &checkpoints };
+    let frames = frame_loop(source.clone(), &order, &args.input, scene, "mapping", done_so_far, &mut sink)?;
+    let RunProgress { trajectory, mut steps, fusing } = sink.progress;
     while let Some(labels) = mapper.next_labels(true)? {
         steps.extend(labels);
     }
@@ -296,13 +354,25 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
             writing_outputs: write_start.elapsed().as_secs_f64(),
             total: start.elapsed().as_secs_f64(),
         },
-        frames_per_second: fused as f64 / map_seconds.as_secs_f64(),
+        frames_per_second: (fused - fused_before) as f64 / map_seconds.as_secs_f64(),
+        resumed_after: resumed_at,
         metrics,
         bank: bank_summary,
         outputs,
     };
     write_summary(&out.join("summary.json"), &summary)?;
+    checkpoints.finish()?;
     Ok(summary)
+}
+
+/// Under --resume, a scene whose outputs were all written (summary.json, and no
+/// checkpoint left) is not run again.
+fn finished_earlier(args: &Args, out: &Path) -> bool {
+    let done = args.resume && out.join("summary.json").exists() && !out.join(crate::checkpoint::FILE).exists();
+    if done {
+        eprintln!("{}: finished earlier (summary.json, no checkpoint); --resume leaves it", out.display());
+    }
+    done
 }
 
 /// `i/n` with i < n.
@@ -318,6 +388,9 @@ pub fn run(args: Args) -> Result<()> {
     let backend = Backend::pick(args.backend.as_deref())?;
     let Some(list) = &args.scenes else {
         let scene = args.scene.as_deref().context("give a SCENE folder or --scenes LIST")?;
+        if finished_earlier(&args, &args.out) {
+            return Ok(());
+        }
         let summary = run_scene(scene, &args.out, &args, &backend)?;
         print_summary(&summary);
         return Ok(());
@@ -329,6 +402,9 @@ pub fn run(args: Args) -> Result<()> {
     let mut failed = 0;
     for scene in mine {
         let name = scene.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
+        if finished_earlier(&args, &args.out.join(&name)) {
+            continue;
+        }
         match run_scene(scene, &args.out.join(&name), &args, &backend) {
             Ok(summary) => print_summary(&summary),
             Err(e) if !args.input.strict => {

@@ -24,7 +24,14 @@ pub struct RunSummary {
     /// The semantic layers' brick pool after the run.
     pub brick_pool: BrickPool,
     pub seconds: Seconds,
+    /// Frames fused per second of this process's mapping (a resumed run: the frames
+    /// after the checkpoint).
     pub frames_per_second: f64,
+    /// Frames of the order behind the checkpoint this run resumed from (None: not
+    /// resumed). `seconds.fusing` and `waiting_for_frames` cover every process of the
+    /// run, the other seconds this one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub resumed_after: Option<usize>,
     /// None: the scene has no ground truth on the grid mapped.
     pub metrics: Option<Metrics>,
     /// None: run without --bank.
@@ -62,7 +69,7 @@ pub struct FrameCounts {
     pub skip_reasons: BTreeMap<String, usize>,
 }
 
-#[derive(Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct SkippedFrame {
     pub frame: String,
     pub reason: String,

@@ -165,3 +165,88 @@ fn a_bank_is_refused_where_it_cannot_work() {
     let e = gpu.attach_bank(session(&bank, &config, RecallMode::Nearest)).unwrap_err().to_string();
     assert!(e.contains("before the first frame"), "{e}");
 }
+
+#[test]
+fn a_snapshot_mid_scene_resumes_to_the_same_map_and_bank_entry() {
+    // Both mappers, TSDF geometry and a bank: the scene split at frame 3 by a snapshot
+    // through its file bytes into a fresh mapper (as `memocc run --resume` does) ends
+    // as the scene run in one go: labels identical, confidence within 1e-6, the same
+    // bank entry written back.
+    let mut config = config();
+    config.geometry = memocc_core::Geometry::tsdf_for(config.grid.voxel);
+    let poses = orbit(16);
+    let mut bank = Bank::new(layout(&config), 10);
+    let mut first = CpuMapper::new(config.clone()).unwrap();
+    first.attach_bank(session(&Arc::new(bank.clone()), &config, RecallMode::Nearest)).unwrap();
+    for f in frames(5, &poses.iter().step_by(2).copied().collect::<Vec<_>>()) {
+        first.integrate(&f).unwrap();
+    }
+    let mut memory = first.finish_scene().unwrap();
+    memory.scene_id = "room".into();
+    memory.apply(&mut bank).unwrap();
+    let bank = Arc::new(bank);
+    let second = frames(9, &poses.iter().skip(1).step_by(2).copied().collect::<Vec<_>>());
+    let make = || {
+        let mut mappers = both_mappers(&config);
+        for m in &mut mappers {
+            m.attach_bank(session(&bank, &config, RecallMode::Nearest)).unwrap();
+        }
+        mappers
+    };
+    for (mut whole, (mut before, mut after)) in make().into_iter().zip(make().into_iter().zip(make())) {
+        let what = whole.backend();
+        for f in &second {
+            whole.integrate(f).unwrap();
+        }
+        for f in &second[..3] {
+            before.integrate(f).unwrap();
+        }
+        let bytes = before.snapshot().unwrap().to_bytes();
+        drop(before);
+        after.restore(memocc_core::snapshot::Snapshot::from_bytes(&bytes, "snapshot").unwrap()).unwrap();
+        assert_eq!(after.frames_integrated(), 3, "{what}");
+        assert!(after.bank_recall().is_some_and(|r| r.used_scene.as_deref() == Some("room")), "{what}: the first frame's retrieval is restored");
+        for f in &second[3..] {
+            after.integrate(f).unwrap();
+        }
+        assert!(whole.read_labels().unwrap() == after.read_labels().unwrap(), "{what}: labels differ after the restore");
+        let (cw, ca) = (whole.read_confidence().unwrap(), after.read_confidence().unwrap());
+        assert_close(&format!("{what} confidence"), &ca, &cw, cw.len(), 1e-6, 0.0);
+        let (mw, ma) = (whole.geometry_mesh().unwrap().unwrap(), after.geometry_mesh().unwrap().unwrap());
+        assert_eq!(mw.positions.len(), ma.positions.len(), "{what}: mesh vertices");
+        let (ew, ea) = (whole.finish_scene().unwrap().unwrap(), after.finish_scene().unwrap().unwrap());
+        assert_eq!(ew.frames, ea.frames, "{what}");
+        assert_close(&format!("{what} written key"), &ea.key, &ew.key, ew.key.len(), 1e-6, 0.0);
+        assert_close(&format!("{what} written token"), &ea.token, &ew.token, ew.token.len(), 1e-6, 0.0);
+    }
+    // A snapshot does not go into a mapper of the other backend, of another grid, or
+    // without the bank it was taken with; the refused mapper carries on unchanged.
+    let mut mappers = make();
+    for m in &mut mappers {
+        m.integrate(&second[0]).unwrap();
+    }
+    if mappers.len() == 2 {
+        let labels: Vec<Vec<u8>> = mappers.iter().map(|m| m.read_labels().unwrap()).collect();
+        let (cpu, gpu) = (mappers[0].snapshot().unwrap(), mappers[1].snapshot().unwrap());
+        let e = mappers[0].restore(gpu).unwrap_err().to_string();
+        assert!(e.contains("--backend gpu"), "{e}");
+        let e = mappers[1].restore(cpu).unwrap_err().to_string();
+        assert!(e.contains("--backend cpu"), "{e}");
+        for (m, labels) in mappers.iter().zip(&labels) {
+            assert!(m.frames_integrated() == 1 && &m.read_labels().unwrap() == labels, "{}: a refused restore changed the mapper", m.backend());
+        }
+    }
+    for m in &mut mappers {
+        let what = m.backend();
+        let snapshot = m.snapshot().unwrap();
+        let mut bankless = both_mappers(&config).into_iter().find(|o| o.backend() == what).unwrap();
+        let e = bankless.restore(snapshot.clone()).unwrap_err().to_string();
+        assert!(e.contains("bank"), "{what}: {e}");
+        let larger = MapperConfig { grid: memocc_core::GridSpec { dims: [40, 40, 16], ..config.grid }, ..config.clone() };
+        let mut other = both_mappers(&larger).into_iter().find(|o| o.backend() == what).unwrap();
+        other.attach_bank(session(&Arc::new(Bank::new(layout(&larger), 1)), &larger, RecallMode::Nearest)).unwrap();
+        let e = other.restore(snapshot).unwrap_err().to_string();
+        assert!(e.contains("values where this mapper holds"), "{what}: {e}");
+        assert!(other.frames_integrated() == 0 && other.bank_recall().is_none(), "{what}: a refused restore changed the mapper");
+    }
+}

@@ -21,7 +21,7 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
 
 /// Replace `path` with what `write` puts in the temporary file it is given (`write`
 /// must fsync it). On any error the temporary file is removed and `path` is untouched.
-pub(crate) fn replace_file(path: &Path, write: impl FnOnce(&Path) -> std::io::Result<()>) -> Result<()> {
+pub fn replace_file(path: &Path, write: impl FnOnce(&Path) -> std::io::Result<()>) -> Result<()> {
     // Unique per process and per save, so two threads saving one path do not collide.
     static SAVES: AtomicU32 = AtomicU32::new(0);
     let name = path.file_name().ok_or_else(|| io(path)(std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file name")))?;
@@ -45,7 +45,7 @@ pub(crate) fn replace_file(path: &Path, write: impl FnOnce(&Path) -> std::io::Re
 }
 
 /// [`replace_file`] with `bytes`.
-pub(crate) fn replace_with_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
+pub fn replace_with_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
     replace_file(path, |tmp| {
         let mut f = std::fs::File::create(tmp)?;
         f.write_all(bytes)?;

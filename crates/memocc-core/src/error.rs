@@ -33,6 +33,10 @@ pub enum Error {
     /// key would fuse a far-away surface into a brick near the origin.
     #[error("brick {brick:?} lies more than {limit} bricks ({span_m} m) from the origin brick {origin:?}: use a larger voxel or move the origin brick")]
     BrickOutOfRange { brick: [i32; 3], origin: [i32; 3], limit: i32, span_m: f32 },
+    /// A run checkpoint that cannot be resumed from (unreadable, made by another
+    /// mapper or other settings); `problem` says why.
+    #[error("checkpoint {origin}: {problem}")]
+    Checkpoint { origin: String, problem: String },
     /// A brick hash table or pool that cannot grow any further.
     #[error("brick capacity: {0}")]
     Capacity(String),

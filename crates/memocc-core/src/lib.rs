@@ -20,7 +20,7 @@
 
 pub mod bank;
 #[cfg(feature = "fs")]
-mod atomic;
+pub mod atomic;
 pub mod brick_slots;
 pub mod bricks;
 pub mod camera;
@@ -36,6 +36,7 @@ pub mod metrics;
 pub mod params;
 pub mod render;
 pub mod schedule;
+pub mod snapshot;
 pub mod train;
 pub mod trajectory;
 pub mod tsdf;

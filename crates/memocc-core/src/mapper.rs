@@ -11,6 +11,7 @@ use crate::brick_slots::SlotTable;
 use crate::cpu::{self, active_bricks::ActiveBricks, fuse::MemoryState};
 use crate::params::{label_words, PassParams, UNOBSERVED};
 use crate::schedule::{schedule, Stage, StageTimes};
+use crate::snapshot::{Array, Snapshot};
 use crate::tsdf::{TsdfParams, TsdfVolume};
 use crate::{Frame, Geometry, MapperConfig, Result};
 
@@ -289,6 +290,87 @@ impl CpuMapper {
     /// The first frame's retrieval, once it ran.
     pub fn bank_recall(&self) -> Option<&Recall> {
         self.bank.as_ref().and_then(|s| s.recall())
+    }
+
+    /// Everything the next frame reads, raw (`snapshot` module): the persistent state
+    /// and labels by voxel id, the slot table, the last frame's buffers, the geometry
+    /// layer and the bank session. Refused while requested labels wait to be taken.
+    pub fn snapshot(&self) -> Result<Snapshot> {
+        if !self.requested.is_empty() {
+            return Err(crate::Error::Config("snapshot with requested labels not yet taken (next_labels)".into()));
+        }
+        let mut s = Snapshot::new();
+        s.set("backend", "cpu");
+        let (state, last) = (&self.state, &self.last);
+        for (name, values) in [("memory", &state.memory), ("confidence", &state.confidence), ("aux", &state.aux), ("ring", &state.ring), ("obs", &last.obs), ("hidden", &last.hidden), ("gates", &last.gates), ("readout", &last.readout)] {
+            s.put(name, Array::F32(values.clone()));
+        }
+        for (name, words) in [("support", &state.support), ("labels", &self.labels), ("surface", &last.surface), ("hits", &last.hits), ("xsupport", &last.xsupport), ("bricks.active", &last.bricks.active), ("bricks.dilated", &last.bricks.dilated)] {
+            s.put(name, Array::U32(words.clone()));
+        }
+        s.put("slots", Array::U32(last.slots.words()));
+        s.set("slots.count", last.slots.count);
+        s.set("slots.refused", last.slots.refused);
+        s.set("frames", self.frames);
+        s.set("state_replaced", self.state_replaced);
+        if let Some(v) = &self.geometry {
+            v.snapshot(&mut s);
+        }
+        if let Some(b) = &self.bank {
+            b.snapshot(&mut s);
+        }
+        Ok(s)
+    }
+
+    /// Put back a [`Self::snapshot`] of a mapper made with this one's configuration
+    /// (and, when it had one, with a bank session attached): every array is checked
+    /// against this mapper's sizes before anything is replaced.
+    pub fn restore(&mut self, s: Snapshot) -> Result<()> {
+        let mut next = CpuMapper::new(self.config.clone())?;
+        next.bank = self.bank.take();
+        let restored = next.restore_into_fresh(s);
+        match restored {
+            Ok(()) => *self = next,
+            Err(_) => self.bank = next.bank.take(),
+        }
+        restored
+    }
+
+    fn restore_into_fresh(&mut self, mut s: Snapshot) -> Result<()> {
+        if s.get::<String>("backend").ok().as_deref() != Some("cpu") {
+            return Err(crate::Error::Checkpoint { origin: s.origin.clone(), problem: "made by the GPU mapper; resume with --backend gpu".into() });
+        }
+        let next = self;
+        let len = |v: &Vec<f32>| Some(v.len());
+        let lenu = |v: &Vec<u32>| Some(v.len());
+        let (state, last) = (&mut next.state, &mut next.last);
+        state.memory = s.take_f32("memory", len(&state.memory))?;
+        state.confidence = s.take_f32("confidence", len(&state.confidence))?;
+        state.aux = s.take_f32("aux", len(&state.aux))?;
+        state.ring = s.take_f32("ring", len(&state.ring))?;
+        state.support = s.take_u32("support", lenu(&state.support))?;
+        next.labels = s.take_u32("labels", lenu(&next.labels))?;
+        last.obs = s.take_f32("obs", len(&last.obs))?;
+        last.hidden = s.take_f32("hidden", len(&last.hidden))?;
+        last.gates = s.take_f32("gates", len(&last.gates))?;
+        last.readout = s.take_f32("readout", len(&last.readout))?;
+        last.hits = s.take_u32("hits", lenu(&last.hits))?;
+        last.xsupport = s.take_u32("xsupport", lenu(&last.xsupport))?;
+        last.surface = s.take_u32("surface", None)?;
+        last.bricks = ActiveBricks { active: s.take_u32("bricks.active", None)?, dilated: s.take_u32("bricks.dilated", None)? };
+        let words = s.take_u32("slots", Some(last.slots.words().len()))?;
+        last.slots = SlotTable::from_words(next.config.grid, next.config.pool_bricks(), &words, s.get("slots.count")?, s.get("slots.refused")?);
+        next.frames = s.get("frames")?;
+        next.state_replaced = s.get("state_replaced")?;
+        if let Some(v) = &mut next.geometry {
+            v.restore(&mut s)?;
+        }
+        match (&mut next.bank, s.state.contains_key("bank.frames")) {
+            (Some(b), true) => b.restore(&mut s)?,
+            (None, false) => {}
+            (had, _) => return Err(crate::Error::Checkpoint { origin: s.origin.clone(), problem: format!("the snapshot {} a memory bank session, this mapper {}", if had.is_some() { "has no" } else { "holds" }, if had.is_some() { "has one" } else { "has none" }) }),
+        }
+        Ok(())
     }
 
     /// End of the scene: the bank entry it contributes (scene key and `F_E(h)`), for the

@@ -20,8 +20,9 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::bricks::{BrickIndex, TsdfLayers, FLAG_OUT_OF_RANGE, FLAG_POOL_FULL, FLAG_TABLE_FULL};
+use crate::bricks::{BrickIndex, TsdfLayers, BRICK_VOXELS, FLAG_OUT_OF_RANGE, FLAG_POOL_FULL, FLAG_TABLE_FULL};
 use crate::cpu::{marching_cubes, tsdf_allocate, tsdf_integrate};
+use crate::snapshot::{Array, Snapshot};
 use crate::{Error, Frame, Pose, Result};
 
 /// What the geometry layer is asked to do.
@@ -283,6 +284,45 @@ impl TsdfVolume {
         stats.new_bricks = self.index.count - before;
         self.last_active = active;
         Ok((stats, TsdfTiming { allocate, integrate: integrate_start.elapsed() }))
+    }
+
+    /// Everything the next frame reads into `s`, under `tsdf.` (layers of the allocated
+    /// bricks only: the rest of the pool is zero).
+    pub fn snapshot(&self, s: &mut Snapshot) {
+        let (index, voxels) = (&self.index, self.bricks() as usize * BRICK_VOXELS);
+        s.put("tsdf.table", Array::U32(index.table.clone()));
+        s.put("tsdf.stamps", Array::U32(index.stamps.clone()));
+        s.put("tsdf.coords", Array::U32(bytemuck::cast_slice(&index.coords).to_vec()));
+        s.put("tsdf.layers.tsdf", Array::F32(self.layers.tsdf[..voxels].to_vec()));
+        s.put("tsdf.layers.weight", Array::F32(self.layers.weight[..voxels].to_vec()));
+        s.put("tsdf.layers.color", Array::U32(self.layers.color[..voxels].to_vec()));
+        s.put("tsdf.last_active", Array::U32(self.last_active.clone()));
+        s.set("tsdf.count", index.count);
+        s.set("tsdf.pool_capacity", index.pool_capacity);
+        s.set("tsdf.passes", self.passes);
+    }
+
+    pub fn restore(&mut self, s: &mut Snapshot) -> Result<()> {
+        let (count, pool): (u32, u32) = (s.get("tsdf.count")?, s.get("tsdf.pool_capacity")?);
+        let table = s.take_u32("tsdf.table", None)?;
+        let entries = table.len() / 2;
+        if !entries.is_power_of_two() || table.len() % 2 != 0 || count > pool {
+            return Err(Error::Checkpoint { origin: s.origin.clone(), problem: format!("TSDF table of {} words, {count} of {pool} slots: not a brick index", table.len()) });
+        }
+        let voxels = count as usize * BRICK_VOXELS;
+        let coords = s.take_u32("tsdf.coords", Some(4 * pool as usize))?;
+        self.index.stamps = s.take_u32("tsdf.stamps", Some(entries))?;
+        self.index.coords = bytemuck::cast_slice(&coords).to_vec();
+        self.index.table = table;
+        self.index.count = count;
+        self.index.pool_capacity = pool;
+        self.layers = TsdfLayers::new(pool);
+        self.layers.tsdf[..voxels].copy_from_slice(&s.take_f32("tsdf.layers.tsdf", Some(voxels))?);
+        self.layers.weight[..voxels].copy_from_slice(&s.take_f32("tsdf.layers.weight", Some(voxels))?);
+        self.layers.color[..voxels].copy_from_slice(&s.take_u32("tsdf.layers.color", Some(voxels))?);
+        self.last_active = s.take_u32("tsdf.last_active", None)?;
+        self.passes = s.get("tsdf.passes")?;
+        Ok(())
     }
 
     /// Marching cubes over every allocated brick.

@@ -5,6 +5,7 @@
 use memocc_core::bank::{BankSession, Recall, SceneMemory};
 use memocc_core::brick_slots::SlotTable;
 use memocc_core::cpu::fuse::MemoryState;
+use memocc_core::snapshot::Snapshot;
 use memocc_core::tsdf::Mesh;
 use memocc_core::{CpuMapper, Frame, Intermediates, MapperConfig};
 
@@ -39,6 +40,10 @@ pub trait Mapper {
     fn geometry_mesh(&self) -> Result<Option<Mesh>>;
     /// The brick pool of the semantic layers: slots used, and bricks refused when full.
     fn brick_pool(&self) -> Result<SlotTable>;
+    /// Everything the next frame reads, raw, for a resumable run (`memocc_core::snapshot`).
+    fn snapshot(&self) -> Result<Snapshot>;
+    /// Put back a snapshot of a mapper of this backend and configuration.
+    fn restore(&mut self, snapshot: Snapshot) -> Result<()>;
 }
 
 impl Mapper for GpuMapper {
@@ -90,6 +95,12 @@ impl Mapper for GpuMapper {
     fn brick_pool(&self) -> Result<SlotTable> {
         self.read_slots()
     }
+    fn snapshot(&self) -> Result<Snapshot> {
+        GpuMapper::snapshot(self)
+    }
+    fn restore(&mut self, snapshot: Snapshot) -> Result<()> {
+        GpuMapper::restore(self, snapshot)
+    }
 }
 
 impl Mapper for CpuMapper {
@@ -140,6 +151,12 @@ impl Mapper for CpuMapper {
     }
     fn brick_pool(&self) -> Result<SlotTable> {
         Ok(self.intermediates().slots.clone())
+    }
+    fn snapshot(&self) -> Result<Snapshot> {
+        Ok(CpuMapper::snapshot(self)?)
+    }
+    fn restore(&mut self, snapshot: Snapshot) -> Result<()> {
+        Ok(CpuMapper::restore(self, snapshot)?)
     }
 }
 

@@ -13,6 +13,7 @@ use std::sync::Arc;
 
 use memocc_core::bank::{BankSession, SceneMemory};
 use memocc_core::cpu::pool::ResampleParams;
+use memocc_core::snapshot::{Array, Snapshot};
 
 use crate::buffers::{self, storage, uniform};
 use crate::passes::{shaders, PassId, Pipeline};
@@ -129,6 +130,29 @@ impl GpuBank {
     /// `F_E(h)` into `token_out`.
     pub fn record_token_pool(&self, encoder: &mut wgpu::CommandEncoder) {
         self.pool.dispatch(encoder, &self.token_pool_group, self.session.layout().token_len(), None);
+    }
+
+    /// The session and the key rows of the frames so far into `s`.
+    pub fn snapshot(&self, ctx: &Context, s: &mut Snapshot) -> Result<()> {
+        self.session.snapshot(s);
+        s.put("gpu.bank.rows", Array::F32(read(ctx, "bank key rows", &self.rows, self.frames * self.pooled_len())?));
+        s.set("gpu.bank.frames", self.frames);
+        Ok(())
+    }
+
+    /// Put back a [`Self::snapshot`]; refused, with nothing changed, when it does not fit.
+    pub fn restore(&mut self, ctx: &Context, obs: &wgpu::Buffer, s: &mut Snapshot) -> Result<()> {
+        let frames: usize = s.get("gpu.bank.frames")?;
+        let rows = s.take_f32("gpu.bank.rows", Some(frames * self.pooled_len()))?;
+        // Room for the rows so far; record_key_pool doubles it when full, as before.
+        let capacity = frames.next_power_of_two().max(FIRST_FRAME_ROWS);
+        let buffer = storage(ctx, "bank key rows", capacity * self.pooled_len())?;
+        self.session.restore(s)?;
+        ctx.queue.write_buffer(&buffer, 0, bytemuck::cast_slice(&rows));
+        (self.rows, self.row_capacity) = (buffer, capacity);
+        self.frames = frames;
+        self.key_group = pool_group(ctx, &self.pool, &self.key_params, obs, &self.rows);
+        Ok(())
     }
 
     /// End of the scene: read the token and the key rows of frames 1.. (the first

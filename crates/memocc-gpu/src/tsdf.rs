@@ -30,6 +30,7 @@ use std::collections::BTreeMap;
 
 use memocc_core::bricks::{unpack_key, BrickIndex, TsdfLayers, BRICK_VOXELS, EMPTY_KEY, FLAG_OUT_OF_RANGE, FLAG_POOL_FULL, FLAG_TABLE_FULL};
 use memocc_core::tsdf::{FrameStats, Mesh, TsdfConfig, TsdfParams};
+use memocc_core::snapshot::{Array, Snapshot};
 use memocc_core::{Frame, Pose};
 
 use crate::buffers::{storage, storage_init, uniform, FrameImage, STORAGE};
@@ -520,6 +521,62 @@ impl GpuTsdf {
             weight: read(&self.ctx, "tsdf weight layer", &self.layers.weight, voxels)?,
             color: read(&self.ctx, "tsdf colour layer", &self.layers.color, voxels)?,
         })
+    }
+
+    /// Every buffer the next frame reads into `s`, under `gpu.tsdf.` (the layers of the
+    /// allocated bricks only: the rest of the pool is zero).
+    pub fn snapshot(&self, s: &mut Snapshot) -> Result<()> {
+        let (ctx, entries, pool) = (&self.ctx, self.shape.capacity() as usize, self.shape.pool_capacity as usize);
+        let voxels = self.bricks() as usize * BRICK_VOXELS;
+        let words = |what, buffer, len| read::<u32>(ctx, what, buffer, len).map(Array::U32);
+        s.put("gpu.tsdf.table", words("tsdf hash table", &self.table, 2 * entries)?);
+        s.put("gpu.tsdf.stamps", words("tsdf stamps", &self.stamps, entries)?);
+        s.put("gpu.tsdf.active", words("tsdf active list", &self.active, entries)?);
+        s.put("gpu.tsdf.coords", words("tsdf brick coords", &self.coords, 4 * pool)?);
+        s.put("gpu.tsdf.state", words("tsdf state", &self.state, state::WORDS)?);
+        s.put("gpu.tsdf.indirect", words("tsdf integrate indirect", &self.indirect, 4)?);
+        s.put("gpu.tsdf.layers.tsdf", Array::F32(read(ctx, "tsdf layer", &self.layers.tsdf, voxels)?));
+        s.put("gpu.tsdf.layers.weight", Array::F32(read(ctx, "tsdf weight layer", &self.layers.weight, voxels)?));
+        s.put("gpu.tsdf.layers.color", words("tsdf colour layer", &self.layers.color, voxels)?);
+        s.set("gpu.tsdf.count", self.count);
+        s.set("gpu.tsdf.pool_capacity", self.shape.pool_capacity);
+        s.set("gpu.tsdf.passes", self.passes);
+        Ok(())
+    }
+
+    /// A volume of `config` holding a [`Self::snapshot`], or the reason it cannot.
+    pub fn from_snapshot(ctx: &Context, config: TsdfConfig, s: &mut Snapshot) -> Result<GpuTsdf> {
+        let (count, pool): (u32, u32) = (s.get("gpu.tsdf.count")?, s.get("gpu.tsdf.pool_capacity")?);
+        let table = s.take_u32("gpu.tsdf.table", None)?;
+        let entries = table.len() / 2;
+        if !entries.is_power_of_two() || table.len() % 2 != 0 || count > pool || pool > MAX_BRICKS {
+            return Err(memocc_core::Error::Checkpoint { origin: s.origin.clone(), problem: format!("TSDF table of {} words, {count} of {pool} slots: not a brick index", table.len()) }.into());
+        }
+        let voxels = count as usize * BRICK_VOXELS;
+        let mut volume = GpuTsdf::new(ctx, config)?;
+        let init = |label, words: &[u32]| storage_init(ctx, label, bytemuck::cast_slice(words));
+        volume.table = init("tsdf hash table", &table);
+        volume.stamps = init("tsdf stamps", &s.take_u32("gpu.tsdf.stamps", Some(entries))?);
+        volume.active = init("tsdf active list", &s.take_u32("gpu.tsdf.active", Some(entries))?);
+        let grown = |label, data: &[u8], words: usize| -> Result<wgpu::Buffer> {
+            let buffer = storage(ctx, label, words)?;
+            ctx.queue.write_buffer(&buffer, 0, data);
+            Ok(buffer)
+        };
+        let pool_voxels = pool as usize * BRICK_VOXELS;
+        volume.coords = grown("tsdf brick coords", bytemuck::cast_slice(&s.take_u32("gpu.tsdf.coords", Some(4 * pool as usize))?), 4 * pool as usize)?;
+        volume.layers = Layers {
+            tsdf: grown("tsdf layer", bytemuck::cast_slice(&s.take_f32("gpu.tsdf.layers.tsdf", Some(voxels))?), pool_voxels)?,
+            weight: grown("tsdf weight layer", bytemuck::cast_slice(&s.take_f32("gpu.tsdf.layers.weight", Some(voxels))?), pool_voxels)?,
+            color: grown("tsdf colour layer", bytemuck::cast_slice(&s.take_u32("gpu.tsdf.layers.color", Some(voxels))?), pool_voxels)?,
+        };
+        ctx.queue.write_buffer(&volume.state, 0, bytemuck::cast_slice(&s.take_u32("gpu.tsdf.state", Some(state::WORDS))?));
+        ctx.queue.write_buffer(&volume.indirect, 0, bytemuck::cast_slice(&s.take_u32("gpu.tsdf.indirect", Some(4))?));
+        volume.shape.table = vec![EMPTY_KEY; 2 * entries];
+        volume.shape.pool_capacity = pool;
+        volume.count = count;
+        volume.passes = s.get("gpu.tsdf.passes")?;
+        Ok(volume)
     }
 
     /// Marching cubes over every allocated brick (tsdf_mesh.rs).

@@ -298,7 +298,7 @@ pub struct Bank {
 }
 
 /// A retrieval's answer.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Hit {
     pub entry: usize,
     pub similarity: f32,

@@ -22,6 +22,7 @@ use std::sync::Arc;
 use super::keys::{scene_key, Projection};
 use crate::weights::KeyWeights;
 use super::{Bank, BankConfig, BankLayout, Hit};
+use crate::snapshot::{Array, Snapshot};
 use crate::Result;
 
 /// Which entry the first frame warm-starts from.
@@ -48,7 +49,7 @@ impl RecallOptions {
 }
 
 /// What the first frame's retrieval found.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Recall {
     /// The nearest entry and its similarity (None: an empty bank, or a first frame
     /// that saw nothing and so has no key).
@@ -184,6 +185,30 @@ impl BankSession {
             self.frame_keys.push(k);
         }
         Ok(token)
+    }
+
+    /// The session's progress into `s` (the bank itself stays where it is: a resumed
+    /// run attaches a session on the same bank file and restores this into it).
+    pub fn snapshot(&self, s: &mut Snapshot) {
+        s.put("bank.frame_keys", Array::F32(self.frame_keys.concat()));
+        s.set("bank.frame_key_count", self.frame_keys.len());
+        s.set("bank.frames", self.frames);
+        s.set("bank.recall", &self.recall);
+    }
+
+    pub fn restore(&mut self, s: &mut Snapshot) -> Result<()> {
+        let count: usize = s.get("bank.frame_key_count")?;
+        let keys = s.take_f32("bank.frame_keys", None)?;
+        let frame_keys = match keys.len().checked_div(count) {
+            Some(len) if len > 0 && len * count == keys.len() => keys.chunks_exact(len).map(<[f32]>::to_vec).collect(),
+            None if keys.is_empty() => Vec::new(),
+            _ => return Err(crate::Error::Checkpoint { origin: s.origin.clone(), problem: format!("{} key values do not split into {count} frame keys", keys.len()) }),
+        };
+        let (frames, recall) = (s.get("bank.frames")?, s.get("bank.recall")?);
+        self.frame_keys = frame_keys;
+        self.frames = frames;
+        self.recall = recall;
+        Ok(())
     }
 
     /// What the first frame's retrieval found (None before the first frame).

@@ -19,6 +19,7 @@ use crate::readback::read;
 use crate::timer::PassTimer;
 use crate::{Context, GpuTsdf, Result};
 
+mod snapshot;
 mod state_access;
 pub use state_access::{Element, GridLayout};
 use state_access::LabelRead;
