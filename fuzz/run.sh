@@ -9,6 +9,6 @@ cd "$(dirname "$0")/.."
 target=${1:?usage: fuzz/run.sh <target> [seconds] [libFuzzer options...]}
 seconds=${2:-600}
 shift $(($# < 2 ? $# : 2))
-cargo test --release -q -p memocc-io --test fuzz_readers -- --ignored write_seed_corpus >/dev/null
+MEMOCC_FUZZ_CORPUS="$PWD/fuzz/corpus" MEMOCC_FUZZ_INPUTS=0 cargo test --release -q -p memocc-io --test fuzz_readers "fuzz_$target" >/dev/null
 cd fuzz
 exec cargo +nightly fuzz run "$target" -- -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 "$@"

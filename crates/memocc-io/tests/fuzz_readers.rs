@@ -7,8 +7,8 @@
 //!
 //! `MEMOCC_FUZZ_INPUTS=n` sets the inputs per target (default: each target's own count,
 //! a tenth of it in a debug build).
-//! `cargo test --release -p memocc-io --test fuzz_readers -- --ignored` writes the seeds
-//! to `fuzz/corpus/<target>/`, where `cargo fuzz run <target>` starts from (`fuzz/run.sh`).
+//! `MEMOCC_FUZZ_CORPUS=DIR` also writes each target's seeds to `DIR/<target>/seed-<i>`:
+//! `fuzz/run.sh` seeds `fuzz/corpus/`, where `cargo fuzz run <target>` starts from.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
@@ -377,6 +377,13 @@ fn fuzz(target: &str, count: usize) {
     let count = if cfg!(debug_assertions) { count / 10 } else { count };
     let count = std::env::var("MEMOCC_FUZZ_INPUTS").ok().and_then(|n| n.parse().ok()).unwrap_or(count);
     let seeds = seeds(target);
+    if let Some(corpus) = std::env::var_os("MEMOCC_FUZZ_CORPUS") {
+        let dir = Path::new(&corpus).join(target);
+        std::fs::create_dir_all(&dir).unwrap();
+        for (i, seed) in seeds.iter().enumerate() {
+            std::fs::write(dir.join(format!("seed-{i}")), seed).unwrap();
+        }
+    }
     let started = Instant::now();
     let mut failures = Vec::new();
     for (i, seed) in seeds.iter().enumerate() {
@@ -514,18 +521,4 @@ fn fuzz_regressions_stay_fixed() {
     }
     assert!(!entries.is_empty());
     assert!(failures.is_empty(), "{}", failures.join("\n"));
-}
-
-/// Writes the seeds where `cargo fuzz run <target>` looks first (`fuzz/run.sh` does).
-#[test]
-#[ignore = "writes fuzz/corpus for cargo-fuzz"]
-fn write_seed_corpus() {
-    let corpus = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz/corpus");
-    for (target, _) in fuzzing::TARGETS {
-        let dir = corpus.join(target);
-        std::fs::create_dir_all(&dir).unwrap();
-        for (i, seed) in seeds(target).iter().enumerate() {
-            std::fs::write(dir.join(format!("seed-{i}")), seed).unwrap();
-        }
-    }
 }
