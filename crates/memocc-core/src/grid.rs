@@ -23,8 +23,10 @@ impl GridSpec {
     /// The most voxels of a grid: its dense outputs (`occupancy.npy`, ...) are allocated whole.
     pub const MAX_DENSE_VOXELS: usize = 1 << 30;
 
+    /// Saturating: a grid too large to count (2^96 voxels, or 2^32 on wasm32) counts as
+    /// `usize::MAX`, which `validate` refuses, instead of wrapping to a small number.
     pub fn voxel_count(&self) -> usize {
-        self.dims.iter().map(|&d| d as usize).product()
+        self.dims.iter().fold(1usize, |n, &d| n.saturating_mul(d as usize))
     }
 
     pub fn validate(&self) -> Result<()> {
@@ -107,5 +109,19 @@ impl std::str::FromStr for GridSpec {
         let grid = GridSpec { min: [v[0] as f32, v[1] as f32, v[2] as f32], voxel: v[3] as f32, dims: [v[4] as u32, v[5] as u32, v[6] as u32] };
         grid.validate()?;
         Ok(grid)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_grid_too_large_to_count_is_refused_not_wrapped() {
+        // 2^32 x 2^32 x 2^32 - 1 wraps a u64 product to a small number.
+        let huge = GridSpec { min: [0.0; 3], voxel: 0.05, dims: [u32::MAX, 65537, 65537] };
+        assert_eq!(huge.voxel_count(), usize::MAX);
+        assert!(huge.validate().unwrap_err().to_string().contains("more than the dense outputs hold"));
+        assert_eq!(GridSpec { dims: [40, 40, 16], ..huge }.voxel_count(), 25600);
     }
 }

@@ -165,12 +165,13 @@ impl BankLayout {
 
     /// Dm = C x token cells.
     pub fn token_len(&self) -> usize {
-        self.channels as usize * self.token_dims().iter().map(|&d| d as usize).product::<usize>()
+        // Saturating, as GridSpec::voxel_count: usize is 32 bits on wasm32.
+        self.token_dims().iter().fold(self.channels as usize, |n, &d| n.saturating_mul(d as usize))
     }
 
     /// Floats of a pooled observation, the input of the key projection: C x key cells.
     pub fn pooled_len(&self) -> usize {
-        self.channels as usize * self.key_cells.iter().map(|&d| d as usize).product::<usize>()
+        self.key_cells.iter().fold(self.channels as usize, |n, &d| n.saturating_mul(d as usize))
     }
 
     /// The key projection of this layout: the seeded one, or `learned` (the mapper's
