@@ -53,6 +53,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             gpu.integrate(f, &sfw)?;
         }
         let total = t.elapsed().as_secs_f64();
+        let mut ahead = GpuTsdf::new(&ctx, config.clone())?;
+        let t = Instant::now();
+        for (i, f) in loaded.iter().enumerate() {
+            match loaded.get(i + 1) {
+                Some(next) => ahead.integrate_before(f, next, &sfw)?,
+                None => ahead.integrate(f, &sfw)?,
+            };
+        }
+        println!("one frame ahead: total {:.2} ms/frame (wall), against {:.2}", t.elapsed().as_secs_f64() * 1e3 / n, total * 1e3 / n);
         let t = Instant::now();
         let mesh = gpu.mesh()?;
         let mesh_s = t.elapsed().as_secs_f64();

@@ -92,12 +92,13 @@ fn measure(backend: &str, config: &TsdfConfig, frames: &[Frame]) -> Result<Colum
     progress.finish_and_clear();
     if matches!(tsdf, Tsdf::Gpu { .. }) {
         // Timestamps make each frame wait for its queries: the whole step is timed on a
-        // second volume without them, as a run integrates.
+        // second volume without them, as `memocc tsdf` integrates: each call also uploads
+        // the next frame while the GPU works on its own.
         let mut plain = Tsdf::open(Some(backend), config.clone())?;
         total.clear();
-        for f in frames {
+        for (i, f) in frames.iter().enumerate() {
             let start = Instant::now();
-            plain.integrate(f, &Pose::IDENTITY)?;
+            plain.integrate_before(f, frames.get(i + 1), &Pose::IDENTITY)?;
             total.push(start.elapsed().as_secs_f64() * 1e3);
         }
     }

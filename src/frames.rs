@@ -137,19 +137,21 @@ impl FrameLoop {
     }
 }
 
-/// Where a frame loop's frames go: `fuse` each decoded frame, then `after` each
+/// Where a frame loop's frames go: `fuse` each decoded frame (with the next one when it
+/// is decoded and readable, for a sink that uploads one ahead), then `after` each
 /// position of the order, fused or skipped (a resumable run checkpoints there). A
-/// closure `FnMut(usize, Frame) -> Result<()>` is a sink with nothing to do after.
+/// closure `FnMut(usize, Frame, Option<&Frame>) -> Result<()>` is a sink with nothing
+/// to do after.
 pub trait FrameSink {
-    fn fuse(&mut self, index: usize, frame: Frame) -> Result<()>;
+    fn fuse(&mut self, index: usize, frame: Frame, next: Option<&Frame>) -> Result<()>;
     fn after(&mut self, _progress: &FrameLoop) -> Result<()> {
         Ok(())
     }
 }
 
-impl<F: FnMut(usize, Frame) -> Result<()>> FrameSink for F {
-    fn fuse(&mut self, index: usize, frame: Frame) -> Result<()> {
-        self(index, frame)
+impl<F: FnMut(usize, Frame, Option<&Frame>) -> Result<()>> FrameSink for F {
+    fn fuse(&mut self, index: usize, frame: Frame, next: Option<&Frame>) -> Result<()> {
+        self(index, frame, next)
     }
 }
 
@@ -157,19 +159,20 @@ impl<F: FnMut(usize, Frame) -> Result<()>> FrameSink for F {
 /// progress bar on stderr. A frame that fails to decode or that `fuse` refuses is
 /// skipped with its reason, or, with `--strict`, stops the loop with an error naming it.
 pub fn for_each_frame(source: Arc<dyn FrameSource>, order: &[usize], input: &FrameArgs, scene: &Path, what: &str, mut fuse: impl FnMut(usize, Frame) -> Result<()>) -> Result<FrameLoop> {
-    frame_loop(source, order, input, scene, what, FrameLoop::new(order.len()), &mut fuse)
+    frame_loop(source, order, input, scene, what, FrameLoop::new(order.len()), &mut |index, frame, _: Option<&Frame>| fuse(index, frame))
 }
 
 /// [`for_each_frame`] from `progress.done` on (a resumed run's progress so far).
 pub fn frame_loop(source: Arc<dyn FrameSource>, order: &[usize], input: &FrameArgs, scene: &Path, what: &str, progress: FrameLoop, sink: &mut dyn FrameSink) -> Result<FrameLoop> {
     let mut out = progress;
-    let frames = Prefetch::new(source.clone(), order[out.done.min(order.len())..].to_vec(), 2, input.prefetch);
+    let mut frames = Prefetch::new(source.clone(), order[out.done.min(order.len())..].to_vec(), 2, input.prefetch).peekable();
     let bar = bar(order.len(), what);
     bar.inc(out.done as u64);
     let mut clock = Instant::now();
-    for (index, frame) in frames {
+    while let Some((index, frame)) = frames.next() {
+        let next = frames.peek().and_then(|(_, f)| f.as_ref().ok());
         out.waited += clock.elapsed();
-        match frame.map_err(anyhow::Error::from).and_then(|frame| sink.fuse(index, frame)) {
+        match frame.map_err(anyhow::Error::from).and_then(|frame| sink.fuse(index, frame, next)) {
             Ok(()) => out.fused_indices.push(index),
             Err(e) if matches!(e.downcast_ref::<memocc_gpu::Error>(), Some(memocc_gpu::Error::DeviceLost(_))) => {
                 // Not the frame's fault: no later frame can be fused either.

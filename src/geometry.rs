@@ -55,10 +55,13 @@ impl Tsdf {
         }
     }
 
-    pub fn integrate(&mut self, frame: &Frame, scene_from_world: &Pose) -> Result<FrameStats> {
-        match self {
-            Tsdf::Cpu(v) => Ok(v.integrate(frame, scene_from_world)?),
-            Tsdf::Gpu { tsdf, .. } => Ok(tsdf.integrate(frame, scene_from_world)?),
+    /// Integrate `frame`, given the frame of the next call when there is one: the GPU
+    /// volume uploads it while its GPU works on this one (`GpuTsdf::integrate_before`).
+    pub fn integrate_before(&mut self, frame: &Frame, next: Option<&Frame>, scene_from_world: &Pose) -> Result<FrameStats> {
+        match (self, next) {
+            (Tsdf::Cpu(v), _) => Ok(v.integrate(frame, scene_from_world)?),
+            (Tsdf::Gpu { tsdf, .. }, Some(next)) => Ok(tsdf.integrate_before(frame, next, scene_from_world)?),
+            (Tsdf::Gpu { tsdf, .. }, None) => Ok(tsdf.integrate(frame, scene_from_world)?),
         }
     }
 

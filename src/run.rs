@@ -98,7 +98,7 @@ struct SceneSink<'a> {
 }
 
 impl FrameSink for SceneSink<'_> {
-    fn fuse(&mut self, _index: usize, mut frame: Frame) -> Result<()> {
+    fn fuse(&mut self, _index: usize, mut frame: Frame, _next: Option<&Frame>) -> Result<()> {
         if self.geometry_only {
             frame.semantics = Semantics::Labels(vec![1; frame.pixel_count()]);
         }

@@ -12,7 +12,7 @@ use memocc_core::{GridSpec, Pose};
 use memocc_io::mesh_ply::write_mesh_ply;
 use memocc_io::{FrameFolder, FrameSource, SourceOptions};
 
-use crate::frames::{for_each_frame, frame_range, scene_grid_file, write_output_grid, FrameArgs, FrameLoop};
+use crate::frames::{frame_loop, frame_range, scene_grid_file, write_output_grid, FrameArgs, FrameLoop};
 use crate::geometry::{Bricks, Tsdf};
 use crate::summary::{write_summary, LabelPass, TsdfSeconds, TsdfSummary};
 
@@ -80,15 +80,16 @@ pub fn integrate_scene(args: &Args) -> Result<Integrated> {
     let mut tsdf = Tsdf::open(args.backend.as_deref(), args.config())?;
     let (mut integrating, mut table_growths, mut pool_growths) = (Duration::ZERO, 0, 0);
     let shared: Arc<dyn FrameSource> = Arc::new(source.clone());
-    let frames = for_each_frame(shared, &order, &args.input, &args.scene, "integrating", |_, frame| {
+    let integrate = |_, frame: memocc_core::Frame, next: Option<&memocc_core::Frame>| {
         let t = Instant::now();
-        let stats = tsdf.integrate(&frame, &scene_from_world);
+        let stats = tsdf.integrate_before(&frame, next, &scene_from_world);
         integrating += t.elapsed();
         let stats = stats?;
         table_growths += stats.table_growths;
         pool_growths += stats.pool_growths;
         Ok(())
-    })?;
+    };
+    let frames = frame_loop(shared, &order, &args.input, &args.scene, "integrating", FrameLoop::new(order.len()), &mut { integrate })?;
     if tsdf.bricks() == 0 {
         bail!(
             "{}: no brick was allocated ({} of {} frames fused): no valid depth within --depth-max {} m",

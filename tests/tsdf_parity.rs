@@ -261,6 +261,44 @@ fn tsdf_integrate_gpu_layers_match_the_twin() {
 }
 
 #[test]
+fn tsdf_integrate_gpu_one_frame_ahead_matches_the_twin() {
+    // Each call also stages the next frame (`integrate_before`), through pool and table
+    // growth; then a call with another frame than the one staged (even one whose depth
+    // lies in the same memory, changed) and a staged frame that is invalid: each call
+    // fuses its own frame.
+    let Some(ctx) = support::gpu() else { return };
+    let small = TsdfConfig { table_capacity: 16, pool_capacity: 2, ..config() };
+    let (mut gpu, mut cpu) = (GpuTsdf::new(&ctx, small.clone()).unwrap(), TsdfVolume::new(small).unwrap());
+    let mut frames = frames();
+    for (i, f) in frames.iter().enumerate() {
+        let g = match frames.get(i + 1) {
+            Some(next) => gpu.integrate_before(f, next, &Pose::IDENTITY).unwrap(),
+            None => gpu.integrate(f, &Pose::IDENTITY).unwrap(),
+        };
+        let c = cpu.integrate(f, &Pose::IDENTITY).unwrap();
+        assert_eq!((g.active_bricks, g.new_bricks, g.pool_growths, g.table_growths), (c.active_bricks, c.new_bricks, c.pool_growths, c.table_growths), "frame {i}");
+    }
+    assert_layers_match(&gpu, &cpu);
+    let (first, second) = (frames[0].clone(), frames[1].clone());
+    gpu.integrate_before(&first, &frames[2], &Pose::IDENTITY).unwrap();
+    cpu.integrate(&first, &Pose::IDENTITY).unwrap();
+    // Staged frames[2]; its depth changes in place before the call that fuses it.
+    for d in frames[2].depth.as_mut().unwrap().iter_mut().step_by(3) {
+        *d *= 0.97;
+    }
+    let mut invalid = second.clone();
+    invalid.depth.as_mut().unwrap().pop();
+    gpu.integrate_before(&frames[2], &invalid, &Pose::IDENTITY).unwrap();
+    cpu.integrate(&frames[2], &Pose::IDENTITY).unwrap();
+    assert!(gpu.integrate(&invalid, &Pose::IDENTITY).is_err() && cpu.integrate(&invalid, &Pose::IDENTITY).is_err());
+    gpu.integrate_before(&second, &first, &Pose::IDENTITY).unwrap();
+    cpu.integrate(&second, &Pose::IDENTITY).unwrap();
+    gpu.integrate(&frames[3], &Pose::IDENTITY).unwrap();
+    cpu.integrate(&frames[3], &Pose::IDENTITY).unwrap();
+    assert_layers_match(&gpu, &cpu);
+}
+
+#[test]
 fn tsdf_integrate_gpu_profiled_matches_and_times() {
     let Some(ctx) = support::gpu() else { return };
     let frames = frames();

@@ -14,6 +14,7 @@ pub mod passes;
 mod readback;
 pub mod render;
 mod timer;
+mod frame_upload;
 mod tsdf;
 mod tsdf_mesh;
 

@@ -34,6 +34,7 @@ use memocc_core::snapshot::{Array, Snapshot};
 use memocc_core::{Frame, Pose};
 
 use crate::buffers::{storage, storage_init, uniform, FrameImage, STORAGE};
+use crate::frame_upload::{FrameUpload, Layout};
 use crate::passes::{shaders, PassId};
 use crate::readback::{read, wait_mapped};
 use crate::timer::PassTimer;
@@ -88,25 +89,7 @@ pub struct GpuTsdf {
     pub(crate) layers: Layers,
     groups: Option<[wgpu::BindGroup; 3]>,
     timer: Option<PassTimer>,
-    /// Zero depth for a frame without one (validation refuses those today), and the
-    /// frame's packed colour, reused every frame (no per-frame allocation).
-    depth_host: Vec<f32>,
-    rgb_host: Vec<u32>,
-    /// The frame's depth then packed colour, written by the host into this persistently
-    /// reused staging buffer and copied to `depth` and `rgb` by the frame's submission;
-    /// remapped right after it (the map completes in the frame's own wait). write_buffer
-    /// instead took ~0.7 ms/frame on lavapipe, mostly fresh staging memory each frame.
-    upload: Option<wgpu::Buffer>,
-    upload_mapped: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    /// Row pitches (bytes) of depth and colour in `upload` for the current frame.
-    upload_pitch: (u32, u32),
-}
-
-
-/// Bytes per staging row of a `width`-texel image of 4-byte texels (copies into a
-/// texture need rows aligned to 256 bytes).
-fn row_pitch(width: u32) -> u32 {
-    (width * 4).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
+    upload: FrameUpload,
 }
 
 fn indirect_buffer(ctx: &Context) -> wgpu::Buffer {
@@ -158,11 +141,7 @@ impl GpuTsdf {
             layers,
             groups: None,
             timer: None,
-            depth_host: Vec::new(),
-            rgb_host: Vec::new(),
-            upload: None,
-            upload_mapped: Default::default(),
-            upload_pitch: (0, 0),
+            upload: FrameUpload::default(),
             config,
             shape,
             count: 0,
@@ -193,7 +172,16 @@ impl GpuTsdf {
     /// `TsdfVolume::integrate`: an invalid frame, or a brick beyond the key range (the
     /// bricks allocated before the refusal stay allocated and unobserved).
     pub fn integrate(&mut self, frame: &Frame, scene_from_world: &Pose) -> Result<FrameStats> {
-        self.integrate_inner(frame, scene_from_world, false).map(|(s, _)| s)
+        self.integrate_inner(frame, None, scene_from_world, false).map(|(s, _)| s)
+    }
+
+    /// [`Self::integrate`] that also writes `next`, the frame of the next call, into a
+    /// staging buffer while the GPU works on `frame`, so that the next call only submits
+    /// (a stream of frames, one ahead: the host's upload overlaps the GPU). A next call
+    /// with another frame than `next` uploads that frame itself; a `next` that would be
+    /// refused is refused by its own call.
+    pub fn integrate_before(&mut self, frame: &Frame, next: &Frame, scene_from_world: &Pose) -> Result<FrameStats> {
+        self.integrate_inner(frame, Some(next), scene_from_world, false).map(|(s, _)| s)
     }
 
     /// [`Self::integrate`] with the GPU time of allocation and integration (timestamps;
@@ -202,95 +190,18 @@ impl GpuTsdf {
         if self.timer.is_none() {
             self.timer = PassTimer::new(&self.ctx, 32);
         }
-        self.integrate_inner(frame, scene_from_world, true)
+        self.integrate_inner(frame, None, scene_from_world, true)
     }
 
-    fn upload_frame(&mut self, frame: &Frame) -> Result<()> {
-        frame.validate(memocc_core::LiftMode::Depth)?;
-        // Depth as it is: the shaders test its validity (`0 < d <= depth_max`, which NaN
-        // fails) themselves. Colour packed to one u32 per pixel (one storage read per
-        // voxel in the shader) into a reused vector.
-        let depth: &[f32] = match &frame.depth {
-            Some(d) => d,
-            None => {
-                self.depth_host.clear();
-                self.depth_host.resize(frame.pixel_count(), 0.0);
-                &self.depth_host
-            }
-        };
-        let rgb: &[u8] = match &frame.color {
-            Some(c) => {
-                if c.rgb.len() != c.width as usize * c.height as usize * 3 {
-                    return Err(memocc_core::Error::InvalidFrame(format!("colour has {} bytes for {}x{} RGB", c.rgb.len(), c.width, c.height)).into());
-                }
-                &c.rgb
-            }
-            None => &[],
-        };
-        let color_size = frame.color.as_ref().map_or((0, 0), |c| (c.width, c.height));
-        if self.depth_image.size() != (frame.width, frame.height) {
-            self.depth_image = FrameImage::new(&self.ctx, "tsdf depth image", wgpu::TextureFormat::R32Float, (frame.width, frame.height));
+    /// The frame's textures at its images' sizes (made again when they change).
+    fn fit_images(&mut self, layout: &Layout) {
+        if self.depth_image.size() != layout.depth_size {
+            self.depth_image = FrameImage::new(&self.ctx, "tsdf depth image", wgpu::TextureFormat::R32Float, layout.depth_size);
             self.groups = None;
         }
-        if !rgb.is_empty() && self.color_image.size() != color_size {
-            self.color_image = FrameImage::new(&self.ctx, "tsdf colour image", wgpu::TextureFormat::Rgba8Uint, color_size);
+        if layout.color_pitch > 0 && self.color_image.size() != layout.color_size {
+            self.color_image = FrameImage::new(&self.ctx, "tsdf colour image", wgpu::TextureFormat::Rgba8Uint, layout.color_size);
             self.groups = None;
-        }
-        let dpitch = row_pitch(frame.width);
-        let cpitch = if rgb.is_empty() { 0 } else { row_pitch(color_size.0) };
-        let dbytes = dpitch as u64 * frame.height as u64;
-        let need = dbytes + cpitch as u64 * color_size.1 as u64;
-        use std::sync::atomic::Ordering;
-        if self.upload.as_ref().is_none_or(|u| u.size() < need) {
-            self.upload = Some(self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("tsdf frame upload"),
-                size: need,
-                usage: wgpu::BufferUsages::MAP_WRITE | wgpu::BufferUsages::COPY_SRC,
-                mapped_at_creation: true,
-            }));
-            self.upload_mapped.store(true, Ordering::Release);
-        }
-        let upload = self.upload.as_ref().expect("made above");
-        if !self.upload_mapped.load(Ordering::Acquire) {
-            self.ctx.device.poll(wgpu::PollType::Wait { submission_index: None, timeout: Some(crate::POLL_TIMEOUT) })?;
-            if !self.upload_mapped.load(Ordering::Acquire) {
-                return Err(Error::Readback { what: "tsdf frame upload", detail: "staging buffer did not map".into() });
-            }
-        }
-        {
-            let mut view = upload.slice(..need).get_mapped_range_mut().map_err(|e| Error::Readback { what: "tsdf frame upload", detail: e.to_string() })?;
-            // Row by row at the copy's pitch (the mapping is write-only: colour is packed
-            // on the host first, r | g << 8 | b << 16, the bytes of an rgba8uint texel).
-            let w = frame.width as usize;
-            for (y, row) in depth.chunks_exact(w).enumerate() {
-                let at = y * dpitch as usize;
-                view.slice(at..at + 4 * w).copy_from_slice(bytemuck::cast_slice(row));
-            }
-            if cpitch > 0 {
-                let cw = color_size.0 as usize;
-                self.rgb_host.resize(cw * color_size.1 as usize, 0);
-                memocc_core::cpu::tsdf_integrate::pack_rgb_into(rgb, bytemuck::cast_slice_mut(&mut self.rgb_host));
-                for (y, row) in self.rgb_host.chunks_exact(cw).enumerate() {
-                    let at = dbytes as usize + y * cpitch as usize;
-                    view.slice(at..at + 4 * cw).copy_from_slice(bytemuck::cast_slice(row));
-                }
-            }
-        }
-        upload.unmap();
-        self.upload_mapped.store(false, Ordering::Release);
-        self.upload_pitch = (dpitch, cpitch);
-        Ok(())
-    }
-
-    /// After the frame's submission: map the upload buffer again for the next frame.
-    fn remap_upload(&self) {
-        if let Some(u) = &self.upload {
-            let flag = self.upload_mapped.clone();
-            u.slice(..).map_async(wgpu::MapMode::Write, move |r| {
-                if r.is_ok() {
-                    flag.store(true, std::sync::atomic::Ordering::Release);
-                }
-            });
         }
     }
 
@@ -341,9 +252,10 @@ impl GpuTsdf {
         TsdfParams::new(&self.config, &self.shape, frame, scene_from_world, self.passes)
     }
 
-    fn integrate_inner(&mut self, frame: &Frame, scene_from_world: &Pose, profiled: bool) -> Result<(FrameStats, TsdfTiming)> {
+    fn integrate_inner(&mut self, frame: &Frame, next: Option<&Frame>, scene_from_world: &Pose, profiled: bool) -> Result<(FrameStats, TsdfTiming)> {
         self.ctx.check()?;
-        self.upload_frame(frame)?;
+        let (staging, layout) = self.upload.frame(&self.ctx, frame)?;
+        self.fit_images(&layout);
         let mut stats = FrameStats::default();
         let mut timing = TsdfTiming::default();
         let before = self.count;
@@ -370,11 +282,10 @@ impl GpuTsdf {
             }
             let ctx = &self.ctx;
             if first {
-                let (dpitch, cpitch) = self.upload_pitch;
-                let upload = self.upload.as_ref().expect("uploaded");
-                self.depth_image.copy_from(&mut encoder, upload, 0, dpitch);
-                if cpitch > 0 {
-                    self.color_image.copy_from(&mut encoder, upload, dpitch as u64 * frame.height as u64, cpitch);
+                let upload = self.upload.buffer(staging);
+                self.depth_image.copy_from(&mut encoder, upload, 0, layout.depth_pitch);
+                if layout.color_pitch > 0 {
+                    self.color_image.copy_from(&mut encoder, upload, layout.color_offset(), layout.color_pitch);
                 }
             }
             ctx.pipeline(PassId::TsdfAllocate).dispatch(&mut encoder, allocate, allocate_threads, timer.as_mut().map(|t| t.next("tsdf_allocate")));
@@ -386,7 +297,10 @@ impl GpuTsdf {
             encoder.copy_buffer_to_buffer(&self.state, 0, &self.state_staging, 0, (state::WORDS * 4) as u64);
             let submission = ctx.queue.submit([encoder.finish()]);
             if first {
-                self.remap_upload();
+                self.upload.submitted();
+                if let Some(next) = next {
+                    self.upload.stage(&self.ctx, next);
+                }
                 first = false;
             }
             let words = read_state(&self.ctx, &self.state_staging, submission)?;
