@@ -341,21 +341,13 @@ impl CpuMapper {
             return Err(crate::Error::Checkpoint { origin: s.origin.clone(), problem: "made by the GPU mapper; resume with --backend gpu".into() });
         }
         let next = self;
-        let len = |v: &Vec<f32>| Some(v.len());
-        let lenu = |v: &Vec<u32>| Some(v.len());
         let (state, last) = (&mut next.state, &mut next.last);
-        state.memory = s.take_f32("memory", len(&state.memory))?;
-        state.confidence = s.take_f32("confidence", len(&state.confidence))?;
-        state.aux = s.take_f32("aux", len(&state.aux))?;
-        state.ring = s.take_f32("ring", len(&state.ring))?;
-        state.support = s.take_u32("support", lenu(&state.support))?;
-        next.labels = s.take_u32("labels", lenu(&next.labels))?;
-        last.obs = s.take_f32("obs", len(&last.obs))?;
-        last.hidden = s.take_f32("hidden", len(&last.hidden))?;
-        last.gates = s.take_f32("gates", len(&last.gates))?;
-        last.readout = s.take_f32("readout", len(&last.readout))?;
-        last.hits = s.take_u32("hits", lenu(&last.hits))?;
-        last.xsupport = s.take_u32("xsupport", lenu(&last.xsupport))?;
+        for (name, values) in [("memory", &mut state.memory), ("confidence", &mut state.confidence), ("aux", &mut state.aux), ("ring", &mut state.ring), ("obs", &mut last.obs), ("hidden", &mut last.hidden), ("gates", &mut last.gates), ("readout", &mut last.readout)] {
+            s.take_into_f32(name, values)?;
+        }
+        for (name, words) in [("support", &mut state.support), ("labels", &mut next.labels), ("hits", &mut last.hits), ("xsupport", &mut last.xsupport)] {
+            s.take_into_u32(name, words)?;
+        }
         last.surface = s.take_u32("surface", None)?;
         last.bricks = ActiveBricks { active: s.take_u32("bricks.active", None)?, dilated: s.take_u32("bricks.dilated", None)? };
         let words = s.take_u32("slots", Some(last.slots.words().len()))?;
@@ -368,7 +360,10 @@ impl CpuMapper {
         match (&mut next.bank, s.state.contains_key("bank.frames")) {
             (Some(b), true) => b.restore(&mut s)?,
             (None, false) => {}
-            (had, _) => return Err(crate::Error::Checkpoint { origin: s.origin.clone(), problem: format!("the snapshot {} a memory bank session, this mapper {}", if had.is_some() { "has no" } else { "holds" }, if had.is_some() { "has one" } else { "has none" }) }),
+            (had, _) => {
+                let problem = if had.is_some() { "has no memory bank session; this run has one (--bank)" } else { "holds a memory bank session; this run has none (--bank)" };
+                return Err(crate::Error::Checkpoint { origin: s.origin.clone(), problem: problem.into() });
+            }
         }
         Ok(())
     }

@@ -121,6 +121,17 @@ impl Snapshot {
         }
     }
 
+    /// Replace `into` with the array `name`, which must have its length.
+    pub fn take_into_f32(&mut self, name: &str, into: &mut Vec<f32>) -> Result<()> {
+        *into = self.take_f32(name, Some(into.len()))?;
+        Ok(())
+    }
+
+    pub fn take_into_u32(&mut self, name: &str, into: &mut Vec<u32>) -> Result<()> {
+        *into = self.take_u32(name, Some(into.len()))?;
+        Ok(())
+    }
+
     pub fn to_bytes(&self) -> Vec<u8> {
         let tensors = self.arrays.iter().map(|(name, a)| (name.clone(), TensorView::new(a.dtype(), vec![a.len()], a.bytes()).expect("sizes match")));
         let metadata = HashMap::from([

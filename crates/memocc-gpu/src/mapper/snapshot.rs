@@ -59,8 +59,8 @@ impl GpuMapper {
             return Err(refuse(&s, "made by the CPU mapper; resume with --backend cpu".into()));
         }
         if self.bank.is_some() != s.state.contains_key("gpu.bank.frames") {
-            let has = |yes: bool| if yes { "has" } else { "has no" };
-            return Err(refuse(&s, format!("the checkpoint {} a memory bank session, this run {} (--bank)", has(self.bank.is_none()), has(self.bank.is_some()))));
+            let has = |yes: bool| if yes { "has a" } else { "has no" };
+            return Err(refuse(&s, format!("the checkpoint {} memory bank session, this run {} (--bank)", has(self.bank.is_none()), has(self.bank.is_some()))));
         }
         let mut words = Vec::new();
         for (name, buffer) in self.persistent() {
