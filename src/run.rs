@@ -82,6 +82,7 @@ fn checkpoint_settings(scene: &Path, args: &Args, backend: &Backend, config: &Ma
         "grid": format!("{:?}", config.grid),
         "frames": format!("{} frames, {:?}..{:?}, order {}", order.len(), order.first(), order.last(), digest(format!("{order:?}"))),
         "record_steps": args.record_steps,
+        "bank": args.bank.bank,
         "labels": format!("{:?}", args.labels),
         "mapper configuration": digest(format!("{config:?}")),
     })

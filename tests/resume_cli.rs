@@ -210,3 +210,56 @@ fn a_checkpoint_of_other_settings_is_refused_by_name() {
     assert!(!o.status.success() && err.contains("checkpoint.safetensors") && err.contains("truncated"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_run_killed_after_its_bank_write_back_resumes_without_a_second_entry() {
+    // The window between the scene's write-back into --bank and the checkpoint's removal:
+    // the checkpoint is kept aside while a run finishes, then put back, as a kill there
+    // would leave it. The resumed run writes the same entry again: the bank holds one,
+    // equal to an uninterrupted run's, and the outputs are the same.
+    let dir = std::env::temp_dir().join(format!("memocc-resume-bank-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scene = dir.join("scene");
+    ok(&["synth", "--seed", "4", "--frames", "40", "--out", scene.to_str().unwrap()]);
+    let scene = scene.to_str().unwrap();
+    let with_bank = |out: &Path, bank: &Path| {
+        let mut a: Vec<String> = run_args(scene, out.to_str().unwrap(), "cpu").into_iter().map(String::from).collect();
+        a.extend(["--bank".into(), bank.to_str().unwrap().into()]);
+        a
+    };
+    let (reference, reference_bank) = (dir.join("reference"), dir.join("reference-bank.safetensors"));
+    let args = with_bank(&reference, &reference_bank);
+    ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let (out, bank) = (dir.join("out"), dir.join("bank.safetensors"));
+    let args = with_bank(&out, &bank);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut run = spawn(&args, None);
+    let checkpoint = out.join("checkpoint.safetensors");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let mut kept = None;
+    loop {
+        if let Ok(bytes) = std::fs::read(&checkpoint) {
+            if memocc_core::snapshot::Snapshot::from_bytes(&bytes, "copy").is_ok() {
+                kept = Some(bytes);
+            }
+        }
+        if let Some(status) = run.child.try_wait().unwrap() {
+            assert!(status.success());
+            break;
+        }
+        assert!(Instant::now() < deadline, "the run did not finish");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let kept = kept.expect("a checkpoint was seen");
+    assert!(!checkpoint.exists() && memocc_core::bank::Bank::load(&bank).unwrap().len() == 1);
+    std::fs::write(&checkpoint, kept).unwrap();
+    finish(&args);
+    let (want, got) = (memocc_core::bank::Bank::load(&reference_bank).unwrap(), memocc_core::bank::Bank::load(&bank).unwrap());
+    assert_eq!(got.len(), 1, "the resumed write-back added a second entry");
+    assert!(want.key(0) == got.key(0) && want.token(0).unwrap() == got.token(0).unwrap() && got.scene_id(0) == want.scene_id(0));
+    for file in ["semantic.npy", "steps.npy"] {
+        assert!(std::fs::read(reference.join(file)).unwrap() == std::fs::read(out.join(file)).unwrap(), "{file}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+

@@ -549,3 +549,21 @@ fn configuration_is_checked() {
     let d = BankConfig::default();
     assert_eq!((d.capacity, d.threshold, d.tau_ret, d.key_cells, d.key_dim, d.token_factor), (300, 0.72, 0.5, [4, 4, 2], 256, [4, 4, 4]));
 }
+
+#[test]
+fn the_same_scene_written_twice_is_one_entry() {
+    // A resumed run killed after its write-back writes the same entry again: same scene
+    // id, same key bit for bit. That rewrites the entry; another scene with that key, or
+    // the same scene with another key, is a new entry.
+    let layout = small_layout(4);
+    let mut bank = Bank::new(layout.clone(), 8);
+    let key = [0.5f32, 0.5, 0.5, 0.5];
+    assert_eq!(bank.insert(&key, token(&layout, 1.0), "scene0000_00").unwrap(), (0, None));
+    assert_eq!(bank.insert(&[1.0, 0.0, 0.0, 0.0], token(&layout, 2.0), "other").unwrap(), (1, None));
+    assert_eq!(bank.insert(&key, token(&layout, 3.0), "scene0000_00").unwrap(), (0, None));
+    assert_eq!((bank.len(), bank.token(0).unwrap()[0]), (2, 3.0));
+    assert_eq!(bank.least_recently_used(), Some(1), "the rewritten entry takes the newest stamp");
+    assert_eq!(bank.insert(&key, token(&layout, 4.0), "scene0001_00").unwrap(), (2, None));
+    assert_eq!(bank.insert(&[0.0, 1.0, 0.0, 0.0], token(&layout, 5.0), "scene0000_00").unwrap(), (3, None));
+    assert_eq!(bank.len(), 4);
+}

@@ -400,13 +400,21 @@ impl Bank {
     }
 
     /// Write-back of one entry: append while below capacity, else overwrite the least
-    /// recently used entry. Either way the entry takes the next stamp. Returns its
-    /// index and, when one was overwritten, the scene id it replaced.
+    /// recently used entry; an entry of the same scene id and key is rewritten in place.
+    /// Either way the entry takes the next stamp. Returns its index and, when one was
+    /// overwritten, the scene id it replaced.
     pub fn insert(&mut self, key: &[f32], token: Vec<f32>, scene_id: &str) -> Result<(usize, Option<String>)> {
         self.check_entry(key, &token)?;
         let stamp = self.tick();
         let token = Token::Owned(token.into());
         let d = self.layout.key_dim;
+        // The same scene with the same key, bit for bit (a resumed run that was killed
+        // after its write-back, a job run twice): the one entry is rewritten, not doubled.
+        if let Some(i) = self.find_key(key).filter(|&i| self.scene_ids[i] == scene_id) {
+            self.stamps[i] = stamp;
+            self.tokens[i] = token;
+            return Ok((i, None));
+        }
         if self.len() < self.capacity {
             self.keys.extend_from_slice(key);
             self.index.push(key);
