@@ -109,12 +109,19 @@ fn run_with_a_bank_creates_retrieves_warm_starts_and_writes_back() {
     assert!(b["warm_started_from"].is_null() && b["written"].is_null(), "{b}");
     assert_eq!(std::fs::read(&bank).unwrap(), before);
 
-    // Capacity 2 with 2 entries: the next write-back overwrites the least recently used.
-    // This run retrieves room-again (its own views) and refreshes it, so room-first,
-    // last used by the second visit's hit, is the one overwritten.
-    let b = run(&again, &bank, &["--bank-capacity", "2"]).unwrap();
+    // The same scene run again writes the same key (the frames' keys, not the memory,
+    // make it): its entry is rewritten in place, not doubled.
+    let b = run(&again, &bank, &[]).unwrap();
     assert_eq!(b["nearest"]["scene"], "room-again", "{b}");
-    assert_eq!(b["written"]["replaced"], "room-first", "{b}");
+    assert_eq!((b["written"]["entry"].as_u64(), b["written"]["entries"].as_u64()), (Some(1), Some(2)), "{b}");
+    assert!(b["written"]["replaced"].is_null(), "{b}");
+    // Capacity 2 with 2 entries: a third scene's write-back overwrites the least recently
+    // used entry, never the one it just retrieved and refreshed.
+    let third = scene(&root, "room-third", &poses.iter().skip(3).step_by(4).copied().collect::<Vec<_>>(), 5);
+    let b = run(&third, &bank, &["--bank-capacity", "2"]).unwrap();
+    let replaced = b["written"]["replaced"].as_str().unwrap_or_else(|| panic!("{b}")).to_string();
+    assert!(["room-first", "room-again"].contains(&replaced.as_str()) && b["warm_started_from"] != replaced.as_str(), "{b}");
+    assert_eq!(b["written"]["entries"].as_u64(), Some(2), "{b}");
     // A smaller capacity evicts at once, LRU first.
     let b = run(&first, &bank, &["--bank-capacity", "1"]).unwrap();
     assert_eq!(b["written"]["entries"].as_u64(), Some(1), "{b}");
