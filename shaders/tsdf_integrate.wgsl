@@ -43,17 +43,24 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let base = vec3<f32>(f32(b.x) * brick, f32(b.y) * brick, f32(b.z) * brick);
     // Phase 1: which voxels of this plane the frame updates (two per iteration: half the
     // loop's overhead).
+    // Voxel (x, y, lz) in the depth camera: its plane's first voxel plus x and y steps
+    // along the camera's view of the brick axes (memocc_core::cpu::tsdf_integrate::
+    // plane_steps): three multiply-adds a voxel instead of a full transform.
+    let c0 = apply_rows(tp.camera_from_scene, brick_voxel_centre(base, lz));
+    let r = tp.camera_from_scene;
+    let ax = vec3<f32>(r[0].x, r[1].x, r[2].x) * tp.voxel.x;
+    let ay = vec3<f32>(r[0].y, r[1].y, r[2].y) * tp.voxel.x;
     var todo = vec2<u32>(0u);
     for (var xy = 0u; xy < 32u; xy++) {
         let bit = 1u << xy;
-        todo.x |= select(0u, bit, depth_sample(brick_voxel_centre(base, xy * 8u + lz)).ok);
-        todo.y |= select(0u, bit, depth_sample(brick_voxel_centre(base, (xy + 32u) * 8u + lz)).ok);
+        todo.x |= select(0u, bit, depth_sample(c0 + f32(xy >> 3u) * ax + f32(xy & 7u) * ay).ok);
+        todo.y |= select(0u, bit, depth_sample(c0 + f32((xy >> 3u) + 4u) * ax + f32(xy & 7u) * ay).ok);
     }
     // Phase 2: the marked voxels.
     loop {
         if (any(todo != vec2<u32>(0u))) {
-            let local = next_voxel(&todo) * 8u + lz;
-            fuse_voxel(slot * BRICK_VOXELS + local, brick_voxel_centre(base, local));
+            let xy = next_voxel(&todo);
+            fuse_voxel(slot * BRICK_VOXELS + xy * 8u + lz, c0 + f32(xy >> 3u) * ax + f32(xy & 7u) * ay);
         }
         continuing {
             break if all(todo == vec2<u32>(0u));
@@ -61,7 +68,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     }
 }
 
-// The voxel centre in the depth camera and its depth pixel, computed without a branch
+// A voxel centre `c` in the depth camera: its depth pixel, computed without a branch
 // (lavapipe runs both sides of every `if`, and loops end only when no lane needs another
 // iteration): `ok` holds the twin's tests for an update (in front of depth_min, inside
 // the image, valid depth, not more than trunc behind it); the pixel is clamped into the
@@ -73,8 +80,7 @@ struct DepthSample {
     ok: bool,
 }
 
-fn depth_sample(centre: vec3<f32>) -> DepthSample {
-    let c = apply_rows(tp.camera_from_scene, centre);
+fn depth_sample(c: vec3<f32>) -> DepthSample {
     let z = c.z;
     let k = tp.depth_intrinsics;
     let px = floor(k.x * c.x / z + k.z + 0.5);
@@ -136,16 +142,17 @@ fn next_voxel(todo: ptr<function, vec2<u32>>) -> u32 {
     return 32u + firstTrailingBit(t.y);
 }
 
-// The update of a marked voxel: TSDF, weight and colour.
-fn fuse_voxel(v: u32, centre: vec3<f32>) {
-    let s = depth_sample(centre);
+// The update of a marked voxel (`camera`: its centre in the depth camera): TSDF, weight and
+// colour.
+fn fuse_voxel(v: u32, camera: vec3<f32>) {
+    let s = depth_sample(camera);
     let obs = min(s.sdf / tp.tsdf.x, 1.0);
     let w = weight[v];
     tsdf[v] = (w * tsdf[v] + obs) / (w + 1.0);
     weight[v] = min(w + 1.0, tp.tsdf.w);
-    let c = color_pixel(s);
-    if (c.ok) {
-        color[v] = blend_color(color[v], textureLoad(color_image, c.pixel, 0).xyz);
+    let q = color_pixel(s);
+    if (q.ok) {
+        color[v] = blend_color(color[v], textureLoad(color_image, q.pixel, 0).xyz);
     }
 }
 

@@ -1,8 +1,8 @@
 //! CPU twin of shaders/tsdf_integrate.wgsl (one invocation per voxel of the frame's
 //! active bricks: workgroup = brick, 512 voxels).
 //!
-//! Per voxel (docs/ARCHITECTURE.md section 4b): the centre `brick * (8 voxel) + (local + 0.5) * voxel` goes
-//! to the camera and is projected with section 2's rounding; a centre closer than
+//! Per voxel (docs/ARCHITECTURE.md section 4b): the centre `brick * (8 voxel) + (local + 0.5) * voxel`,
+//! in the depth camera by [`plane_steps`], is projected with section 2's rounding; a centre closer than
 //! `depth_min`, outside the image, or on an invalid depth pixel is skipped, as is one
 //! more than `trunc` behind the measured depth (`sdf < -trunc`: occluded, unknown).
 //! Otherwise `tsdf_obs = min(1, sdf / trunc)` (so the fused value stays in [-1, 1]),
@@ -82,8 +82,19 @@ pub fn tsdf_integrate(
 }
 
 /// One brick at `b` (its 512 voxels of each layer), as one workgroup of the shader.
-fn integrate_brick(p: &TsdfParams, depth: &[f32], color: &[u32], b: [i32; 4], tsdf: &mut [f32], weight: &mut [f32], rgb_mean: &mut [u32]) {
+/// The brick's voxels in the depth camera, as the shader computes them: voxel (x, y, z)
+/// is `planes[z] + x * ax + y * ay` (left to right), where `planes[z]` is voxel (0, 0, z)
+/// through `camera_from_scene` and `ax`, `ay` are the camera's view of one voxel step
+/// along the brick's x and y axes (three multiply-adds a voxel, not a full transform).
+fn plane_steps(p: &TsdfParams, base: [f32; 3]) -> ([[f32; 3]; 8], [[f32; 3]; 2]) {
     let voxel = p.voxel[0];
+    let r = &p.camera_from_scene;
+    let planes = std::array::from_fn(|z| Pose::apply_rows(r, [base[0] + 0.5 * voxel, base[1] + 0.5 * voxel, base[2] + (z as f32 + 0.5) * voxel]));
+    let column = |j: usize| [r[0][j] * voxel, r[1][j] * voxel, r[2][j] * voxel];
+    (planes, [column(0), column(1)])
+}
+
+fn integrate_brick(p: &TsdfParams, depth: &[f32], color: &[u32], b: [i32; 4], tsdf: &mut [f32], weight: &mut [f32], rgb_mean: &mut [u32]) {
     let brick = p.voxel[2];
     let [trunc, depth_min, depth_max, w_max] = p.tsdf;
     let [fx, fy, cx, cy] = p.depth_intrinsics;
@@ -91,14 +102,11 @@ fn integrate_brick(p: &TsdfParams, depth: &[f32], color: &[u32], b: [i32; 4], ts
     let [width, height, cwidth, cheight] = p.image;
     let color_cap = color_count_cap(w_max);
     let base = [b[0] as f32 * brick, b[1] as f32 * brick, b[2] as f32 * brick];
+    let (planes, [ax, ay]) = plane_steps(p, base);
     for v in 0..BRICK_VOXELS {
         let l = local_coords(v);
-        let centre = [
-            base[0] + (l[0] as f32 + 0.5) * voxel,
-            base[1] + (l[1] as f32 + 0.5) * voxel,
-            base[2] + (l[2] as f32 + 0.5) * voxel,
-        ];
-        let c = Pose::apply_rows(&p.camera_from_scene, centre);
+        let (x, y, c0) = (l[0] as f32, l[1] as f32, planes[l[2] as usize]);
+        let c: [f32; 3] = std::array::from_fn(|i| c0[i] + x * ax[i] + y * ay[i]);
         let z = c[2];
         if !(z >= depth_min) {
             continue;
