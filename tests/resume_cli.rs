@@ -263,3 +263,27 @@ fn a_run_killed_after_its_bank_write_back_resumes_without_a_second_entry() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+
+#[test]
+fn a_requeued_scene_list_skips_the_finished_scenes_and_resumes_the_cut_one() {
+    // A SLURM job over two scenes killed in the second: requeued with --resume, the
+    // first (summary.json, no checkpoint) is left as it is and the second resumes.
+    let dir = std::env::temp_dir().join(format!("memocc-resume-list-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (a, b) = (dir.join("alpha"), dir.join("beta"));
+    ok(&["synth", "--seed", "6", "--frames", "20", "--out", a.to_str().unwrap()]);
+    ok(&["synth", "--seed", "7", "--frames", "60", "--out", b.to_str().unwrap()]);
+    let list = dir.join("scenes.txt");
+    std::fs::write(&list, format!("{}\n{}\n", a.display(), b.display())).unwrap();
+    let out = dir.join("out");
+    let args = ["run", "--scenes", list.to_str().unwrap(), "--out", out.to_str().unwrap(), "--backend", "cpu", "--checkpoint-every", "10", "--resume"];
+    after_checkpoint(spawn(&args, None), &out.join("beta"), SystemTime::UNIX_EPOCH, Duration::ZERO, "in the second scene");
+    let finished = std::fs::read(out.join("alpha/summary.json")).unwrap();
+    let o = memocc().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success() && err.contains("finished earlier") && err.contains("resuming"), "{err}");
+    assert!(std::fs::read(out.join("alpha/summary.json")).unwrap() == finished, "the finished scene was run again");
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("beta/summary.json")).unwrap()).unwrap();
+    assert!(summary["resumed_after"].as_u64().is_some_and(|n| n >= 10) && summary["frames"]["fused"] == 60, "{summary}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
