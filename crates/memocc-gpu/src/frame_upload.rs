@@ -85,7 +85,7 @@ pub(crate) struct FrameUpload {
     staged: Option<(usize, Fingerprint)>,
     /// The buffer of the frame being submitted.
     in_flight: Option<usize>,
-    /// Zero depth for a frame without one, and the frame's packed colour, reused.
+    /// Zero depth for a frame without one, and a row of packed colour, reused.
     zeros: Vec<f32>,
     packed: Vec<u32>,
 }
@@ -198,11 +198,13 @@ impl FrameUpload {
             }
             if layout.color_pitch > 0 {
                 let cw = color_size.0 as usize;
-                self.packed.resize(cw * color_size.1 as usize, 0);
-                memocc_core::cpu::tsdf_integrate::pack_rgb_into(rgb, bytemuck::cast_slice_mut(&mut self.packed));
-                for (y, row) in self.packed.chunks_exact(cw).enumerate() {
+                // One row at a time through a row buffer that stays in cache (a whole
+                // packed image first cost another 1.2 MB written and read a frame).
+                self.packed.resize(cw, 0);
+                for (y, row) in rgb.chunks_exact(3 * cw).enumerate() {
+                    memocc_core::cpu::tsdf_integrate::pack_rgb_into(row, bytemuck::cast_slice_mut(&mut self.packed));
                     let at = layout.color_offset() as usize + y * layout.color_pitch as usize;
-                    view.slice(at..at + 4 * cw).copy_from_slice(bytemuck::cast_slice(row));
+                    view.slice(at..at + 4 * cw).copy_from_slice(bytemuck::cast_slice(&self.packed));
                 }
             }
         }
