@@ -6,8 +6,9 @@
 //! fsynced and renamed (`memocc_core::atomic`), so a kill at any moment leaves the
 //! previous checkpoint or the new one, never a torn file. `--resume` continues from it
 //! when it is there (and starts afresh when it is not), refusing a checkpoint made with
-//! other settings; the outputs are those an uninterrupted run writes. The checkpoint is
-//! removed once the scene's outputs are all written.
+//! other settings (and one of another memocc build, whose configuration digest differs);
+//! the outputs are those an uninterrupted run writes. The checkpoint is removed once the
+//! scene's outputs are all written.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -50,11 +51,16 @@ impl Checkpoints {
     }
 
     /// After `frames.done` positions: save when one is due (not after the last
-    /// position: the outputs follow at once).
-    pub fn after_frame(&self, mapper: &mut dyn Mapper, frames: &FrameLoop, progress: &mut RunProgress) -> Result<()> {
+    /// position: the outputs follow at once). A save that fails (a full disk) is said
+    /// on stderr and the run goes on; the previous checkpoint stays as it was.
+    pub fn after_frame(&self, mapper: &mut dyn Mapper, frames: &FrameLoop, progress: &mut RunProgress) {
         match self.every {
-            Some(every) if frames.done.is_multiple_of(every) && frames.done < frames.read => self.save(mapper, frames, progress),
-            _ => Ok(()),
+            Some(every) if frames.done.is_multiple_of(every) && frames.done < frames.read => {
+                if let Err(e) = self.save(mapper, frames, progress) {
+                    eprintln!("warning: checkpoint after {} frames not saved: {e:#}", frames.done);
+                }
+            }
+            _ => {}
         }
     }
 

@@ -119,7 +119,8 @@ impl FrameSink for SceneSink<'_> {
     }
 
     fn after(&mut self, frames: &FrameLoop) -> Result<()> {
-        self.checkpoints.after_frame(self.mapper, frames, &mut self.progress)
+        self.checkpoints.after_frame(self.mapper, frames, &mut self.progress);
+        Ok(())
     }
 }
 
