@@ -15,8 +15,10 @@
 //!   counts, written on the device by `tsdf_allocate.finish`.
 //!
 //! Per frame, one submission: copies of the frame's depth (raw; the shaders test
-//! validity) and packed colour from a persistent staging buffer, allocation (per pixel), finish (zero workgroups when any
-//! flag is up, so a frame that must be rerun or refused leaves the TSDF untouched),
+//! validity) and packed colour from one of two staging buffers (frame_upload.rs; the
+//! next frame's is written while this one runs, `integrate_before`), allocation (per
+//! pixel), finish (zero workgroups when any flag is up, so a frame that must be rerun
+//! or refused leaves the TSDF untouched),
 //! integration (indirect, one workgroup per active brick), then a 32-byte readback of
 //! `state`, which `FrameStats` and the growth decision need. On a flag the host grows
 //! and reruns the frame, as `TsdfVolume::integrate` does:
