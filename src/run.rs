@@ -88,6 +88,10 @@ fn checkpoint_settings(scene: &Path, args: &Args, backend: &Backend, config: &Ma
     })
 }
 
+/// Test hook: destroy the GPU device (what a driver reset does) before the frame after
+/// this many fused frames (tests/resume_cli.rs: the run stops, the checkpoint stays).
+const LOSE_DEVICE_ENV: &str = "MEMOCC_TEST_LOSE_DEVICE_AFTER";
+
 /// The per-frame work of `run_scene`: fuse, keep the trajectory and steps, checkpoint.
 struct SceneSink<'a> {
     mapper: &'a mut dyn memocc_gpu::Mapper,
@@ -96,10 +100,16 @@ struct SceneSink<'a> {
     record_steps: bool,
     progress: RunProgress,
     checkpoints: &'a Checkpoints,
+    lose_device: Option<(usize, &'a memocc_gpu::Context)>,
 }
 
 impl FrameSink for SceneSink<'_> {
     fn fuse(&mut self, _index: usize, mut frame: Frame, _next: Option<&Frame>) -> Result<()> {
+        if let Some((after, ctx)) = self.lose_device {
+            if self.mapper.frames_integrated() as usize == after {
+                ctx.device.destroy();
+            }
+        }
         if self.geometry_only {
             frame.semantics = Semantics::Labels(vec![1; frame.pixel_count()]);
         }
@@ -285,7 +295,8 @@ fn run_scene(scene: &Path, out: &Path, args: &Args, backend: &Backend) -> Result
     }
     let (done_so_far, progress) = resumed.unwrap_or_else(|| (FrameLoop::new(order.len()), RunProgress::default()));
     let source: Arc<dyn FrameSource> = Arc::new(source);
-    let mut sink = SceneSink { mapper: mapper.as_mut(), config: &config, geometry_only, record_steps: args.record_steps, progress, checkpoints: &checkpoints };
+    let lose_device = std::env::var(LOSE_DEVICE_ENV).ok().and_then(|n| n.parse().ok()).zip(backend.context());
+    let mut sink = SceneSink { mapper: mapper.as_mut(), config: &config, geometry_only, record_steps: args.record_steps, progress, checkpoints: &checkpoints, lose_device };
     let frames = frame_loop(source.clone(), &order, &args.input, scene, "mapping", done_so_far, &mut sink)?;
     let RunProgress { trajectory, mut steps, fusing } = sink.progress;
     while let Some(labels) = mapper.next_labels(true)? {

@@ -287,3 +287,32 @@ fn a_requeued_scene_list_skips_the_finished_scenes_and_resumes_the_cut_one() {
     assert!(summary["resumed_after"].as_u64().is_some_and(|n| n >= 10) && summary["frames"]["fused"] == 60, "{summary}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_lost_device_stops_the_run_keeps_its_checkpoint_and_a_resume_finishes_it() {
+    // The test hook destroys the wgpu device after 25 fused frames, as a driver reset
+    // would: the run stops with the reason, writes no output, and its checkpoint after
+    // frame 20 stays; --resume on a fresh device ends with an uninterrupted run's outputs.
+    if memocc_gpu::Context::headless().is_err() {
+        panic!("no GPU adapter: this test needs lavapipe (mesa-vulkan-drivers), as .ci/run installs");
+    }
+    let dir = std::env::temp_dir().join(format!("memocc-resume-lost-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scene = dir.join("scene");
+    ok(&["synth", "--seed", "8", "--frames", "50", "--out", scene.to_str().unwrap()]);
+    let scene = scene.to_str().unwrap();
+    let reference = dir.join("reference");
+    ok(&["run", scene, "--out", reference.to_str().unwrap(), "--backend", "gpu", "--record-steps"]);
+    let out = dir.join("out");
+    let args = run_args(scene, out.to_str().unwrap(), "gpu");
+    let o = memocc().args(&args).env("MEMOCC_TEST_LOSE_DEVICE_AFTER", "25").output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("stopped working") && err.contains("--resume"), "{err}");
+    let left: Vec<String> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert_eq!(left, ["checkpoint.safetensors"], "what the stopped run left");
+    finish(&args);
+    assert_same_outputs(&reference, &out);
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["resumed_after"], 20);
+    let _ = std::fs::remove_dir_all(&dir);
+}
