@@ -2,9 +2,9 @@
 //! moments (after a checkpoint, before the first, in the middle of writing one, and a
 //! resumed run killed again), resumed with `--resume` each time, ends with the outputs
 //! of an uninterrupted run: labels, steps and occupancy identical, confidence within
-//! 1e-6, the same mesh (as a set of vertices: the GPU hands out TSDF slots in the
-//! order its threads arrive, so vertex order differs between any two runs), the same
-//! frame counts, and no checkpoint or temporary file left behind.
+//! 1e-6, the same mesh.ply byte for byte (written in its canonical order: the GPU hands
+//! out TSDF slots in the order its threads arrive), the same frame counts, and no
+//! checkpoint or temporary file left behind.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -115,15 +115,9 @@ impl Delays {
     }
 }
 
-fn sorted_positions(path: &Path) -> Vec<[f32; 3]> {
-    let mut p = memocc_io::mesh_ply::read_mesh_ply(path).unwrap().positions;
-    p.sort_by(|a, b| a.iter().zip(b).map(|(x, y)| x.total_cmp(y)).find(|o| o.is_ne()).unwrap_or(std::cmp::Ordering::Equal));
-    p
-}
-
 fn assert_same_outputs(reference: &Path, resumed: &Path) {
     let what = format!("{} against {}", resumed.display(), reference.display());
-    for file in ["semantic.npy", "steps.npy", "occupancy.npy", "map.ply"] {
+    for file in ["semantic.npy", "steps.npy", "occupancy.npy", "map.ply", "mesh.ply"] {
         assert!(std::fs::read(reference.join(file)).unwrap() == std::fs::read(resumed.join(file)).unwrap(), "{file} differs: {what}");
     }
     let (shape, want) = read_npy::<f32>(&reference.join("confidence.npy")).unwrap();
@@ -131,10 +125,6 @@ fn assert_same_outputs(reference: &Path, resumed: &Path) {
     assert_eq!(shape, shape2);
     let worst = want.iter().zip(&got).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
     assert!(worst <= 1e-6, "confidence differs by {worst}: {what}");
-    let (a, b) = (sorted_positions(&reference.join("mesh.ply")), sorted_positions(&resumed.join("mesh.ply")));
-    assert_eq!(a.len(), b.len(), "mesh vertices: {what}");
-    let worst = a.iter().zip(&b).flat_map(|(p, q)| p.iter().zip(q).map(|(x, y)| (x - y).abs())).fold(0.0f32, f32::max);
-    assert!(worst <= 1e-5, "mesh vertices differ by {worst} m: {what}");
     let summary = |dir: &Path| serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     let (s0, s1) = (summary(reference), summary(resumed));
     assert_eq!(s0["frames"], s1["frames"], "frame counts: {what}");

@@ -179,6 +179,43 @@ pub struct Mesh {
     pub triangles: Vec<[u32; 3]>,
 }
 
+impl Mesh {
+    /// The same mesh in an order that depends only on its contents: vertices sorted by
+    /// position (then normal, then colour, bit patterns), each triangle turned (keeping
+    /// its winding) to start at its lowest vertex, triangles sorted. The GPU hands out
+    /// brick slots in the order its threads arrive, so its vertex order differs from
+    /// run to run; `mesh.ply` is written in this order, the same file every run.
+    pub fn canonical(&self) -> Mesh {
+        let bits = |v: &[f32; 3]| v.map(f32::to_bits);
+        let mut order: Vec<u32> = (0..self.positions.len() as u32).collect();
+        order.sort_by_key(|&i| {
+            let i = i as usize;
+            (bits(&self.positions[i]), bits(&self.normals[i]), self.colors[i])
+        });
+        let mut new_index = vec![0u32; order.len()];
+        for (new, &old) in order.iter().enumerate() {
+            new_index[old as usize] = new as u32;
+        }
+        let mut triangles: Vec<[u32; 3]> = self
+            .triangles
+            .iter()
+            .map(|t| {
+                let t = t.map(|i| new_index[i as usize]);
+                let first = (0..3).min_by_key(|&k| t[k]).expect("three corners");
+                [t[first], t[(first + 1) % 3], t[(first + 2) % 3]]
+            })
+            .collect();
+        triangles.sort_unstable();
+        let pick = |i: &u32| *i as usize;
+        Mesh {
+            positions: order.iter().map(|i| self.positions[pick(i)]).collect(),
+            normals: order.iter().map(|i| self.normals[pick(i)]).collect(),
+            colors: order.iter().map(|i| self.colors[pick(i)]).collect(),
+            triangles,
+        }
+    }
+}
+
 /// What integrating one frame did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct FrameStats {

@@ -11,8 +11,10 @@ use memocc_core::tsdf::Mesh;
 
 use crate::{write_atomic, Error, Result};
 
-/// Write `mesh` to `path` (temporary file, fsync, rename). `comment` goes in the header
-/// (e.g. the voxel size and the frame the positions are in).
+/// Write `mesh` to `path` (temporary file, fsync, rename) in its canonical order
+/// (`Mesh::canonical`: the same file for the same mesh, whatever order the GPU made it
+/// in). `comment` goes in the header (e.g. the voxel size and the frame the positions
+/// are in).
 pub fn write_mesh_ply(path: &Path, mesh: &Mesh, comment: &str) -> Result<()> {
     let n = mesh.positions.len();
     if mesh.normals.len() != n || mesh.colors.len() != n {
@@ -24,6 +26,7 @@ pub fn write_mesh_ply(path: &Path, mesh: &Mesh, comment: &str) -> Result<()> {
     if let Some(t) = mesh.triangles.iter().find(|t| t.iter().any(|&i| i as usize >= n)) {
         return Err(Error::invalid(path, format!("triangle {t:?} indexes past the {n} vertices")));
     }
+    let mesh = &mesh.canonical();
     let comment = comment.replace(['\n', '\r'], " ");
     write_atomic(path, |w| {
         write!(
