@@ -17,8 +17,10 @@ fn mesh_ply_reads_back() {
     let dir = std::env::temp_dir().join(format!("memocc-io-mesh-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("mesh.ply");
-    let mesh = tetrahedron();
-    write_mesh_ply(&path, &mesh, "voxel 0.048 m, scene frame").unwrap();
+    write_mesh_ply(&path, &tetrahedron(), "voxel 0.048 m, scene frame").unwrap();
+    // The file holds the mesh in its canonical order (vertices sorted by position).
+    let mesh = tetrahedron().canonical();
+    assert_eq!(mesh.positions, [[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]);
     let bytes = std::fs::read(&path).unwrap();
     let end = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
     let header = std::str::from_utf8(&bytes[..end]).unwrap();
@@ -42,8 +44,12 @@ fn mesh_ply_reads_back() {
     let body = &bytes[end..];
     assert_eq!(body.len(), 4 * 27 + 4 * 13);
     let f32_at = |o: usize| f32::from_le_bytes(body[o..o + 4].try_into().unwrap());
-    assert_eq!((f32_at(27), f32_at(27 + 12)), (1.0, 1.0));
-    assert_eq!(&body[3 * 27 + 24..3 * 27 + 27], &[7, 8, 9]);
+    for (i, ((p, n), c)) in mesh.positions.iter().zip(&mesh.normals).zip(&mesh.colors).enumerate() {
+        let record: Vec<f32> = (0..6).map(|k| f32_at(27 * i + 4 * k)).collect();
+        assert_eq!(record, [p[0], p[1], p[2], n[0], n[1], n[2]], "vertex {i}");
+        assert_eq!(&body[27 * i + 24..27 * i + 27], c, "vertex {i}");
+    }
+    assert_eq!(&body[24 + 27..27 + 27], &[7, 8, 9], "the colour of (0, 0, 1), vertex 1 in canonical order");
     let faces = &body[4 * 27..];
     for (i, t) in mesh.triangles.iter().enumerate() {
         let f = &faces[13 * i..13 * i + 13];
@@ -52,7 +58,7 @@ fn mesh_ply_reads_back() {
         assert_eq!(idx, t.to_vec());
     }
     // A mesh whose triangles index past its vertices is refused, and the old file stays.
-    let mut bad = mesh.clone();
+    let mut bad = tetrahedron();
     bad.triangles.push([0, 1, 4]);
     assert!(write_mesh_ply(&path, &bad, "").is_err());
     assert_eq!(std::fs::read(&path).unwrap(), bytes);
@@ -67,7 +73,7 @@ fn a_written_mesh_reads_back_and_a_cut_or_foreign_one_is_refused() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("mesh.ply");
     write_mesh_ply(&path, &tetrahedron(), "a test").unwrap();
-    assert_eq!(read_mesh_ply(&path).unwrap(), tetrahedron());
+    assert_eq!(read_mesh_ply(&path).unwrap(), tetrahedron().canonical());
 
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(&path, &bytes[..bytes.len() - 5]).unwrap();
