@@ -147,6 +147,11 @@ pub trait FrameSink {
     fn after(&mut self, _progress: &FrameLoop) -> Result<()> {
         Ok(())
     }
+    /// Whether `fuse` uses `next`: the loop then waits for the next frame's decode
+    /// before fusing this one, which a sink that ignores it should not pay for.
+    fn wants_next(&self) -> bool {
+        true
+    }
 }
 
 impl<F: FnMut(usize, Frame, Option<&Frame>) -> Result<()>> FrameSink for F {
@@ -155,11 +160,23 @@ impl<F: FnMut(usize, Frame, Option<&Frame>) -> Result<()>> FrameSink for F {
     }
 }
 
+/// A closure that takes no next frame, as a sink.
+struct WithoutNext<F>(F);
+
+impl<F: FnMut(usize, Frame) -> Result<()>> FrameSink for WithoutNext<F> {
+    fn fuse(&mut self, index: usize, frame: Frame, _next: Option<&Frame>) -> Result<()> {
+        (self.0)(index, frame)
+    }
+    fn wants_next(&self) -> bool {
+        false
+    }
+}
+
 /// Decode `order` ahead on worker threads and hand each frame to `fuse`, with a
 /// progress bar on stderr. A frame that fails to decode or that `fuse` refuses is
 /// skipped with its reason, or, with `--strict`, stops the loop with an error naming it.
-pub fn for_each_frame(source: Arc<dyn FrameSource>, order: &[usize], input: &FrameArgs, scene: &Path, what: &str, mut fuse: impl FnMut(usize, Frame) -> Result<()>) -> Result<FrameLoop> {
-    frame_loop(source, order, input, scene, what, FrameLoop::new(order.len()), &mut |index, frame, _: Option<&Frame>| fuse(index, frame))
+pub fn for_each_frame(source: Arc<dyn FrameSource>, order: &[usize], input: &FrameArgs, scene: &Path, what: &str, fuse: impl FnMut(usize, Frame) -> Result<()>) -> Result<FrameLoop> {
+    frame_loop(source, order, input, scene, what, FrameLoop::new(order.len()), &mut WithoutNext(fuse))
 }
 
 /// [`for_each_frame`] from `progress.done` on (a resumed run's progress so far).
@@ -170,7 +187,7 @@ pub fn frame_loop(source: Arc<dyn FrameSource>, order: &[usize], input: &FrameAr
     bar.inc(out.done as u64);
     let mut clock = Instant::now();
     while let Some((index, frame)) = frames.next() {
-        let next = frames.peek().and_then(|(_, f)| f.as_ref().ok());
+        let next = if sink.wants_next() { frames.peek().and_then(|(_, f)| f.as_ref().ok()) } else { None };
         out.waited += clock.elapsed();
         match frame.map_err(anyhow::Error::from).and_then(|frame| sink.fuse(index, frame, next)) {
             Ok(()) => out.fused_indices.push(index),

@@ -104,7 +104,7 @@ struct SceneSink<'a> {
 }
 
 impl FrameSink for SceneSink<'_> {
-    fn fuse(&mut self, _index: usize, mut frame: Frame, _next: Option<&Frame>) -> Result<()> {
+    fn fuse(&mut self, _index: usize, mut frame: Frame, _: Option<&Frame>) -> Result<()> {
         if let Some((after, ctx)) = self.lose_device {
             if self.mapper.frames_integrated() as usize == after {
                 ctx.device.destroy();
@@ -131,6 +131,10 @@ impl FrameSink for SceneSink<'_> {
     fn after(&mut self, frames: &FrameLoop) -> Result<()> {
         self.checkpoints.after_frame(self.mapper, frames, &mut self.progress);
         Ok(())
+    }
+
+    fn wants_next(&self) -> bool {
+        false
     }
 }
 
