@@ -11,7 +11,11 @@
 // evidence beats free evidence (logodds: log-odds > 0), label the strongest class;
 // bayes holds log-scores and takes the plain argmax.
 
-@group(0) @binding(1) var<storage, read> weights: array<f32>;
+// The head (memocc_core::weights::Head::texels), rgba32float: texel (ch, q) holds channel
+// ch's weights of labels 4q..4q+3, texel (C, q) their biases (a 1 x 1 placeholder without
+// a head). A texel load is one gather on lavapipe, where a storage load is a loop over
+// the lanes: the head's 81 x |support| weights per voxel were most of decode's time.
+@group(0) @binding(1) var head: texture_2d<f32>;
 @group(0) @binding(2) var<storage, read> readout: array<f32>;
 @group(0) @binding(3) var<storage, read> confidence: array<f32>;
 @group(0) @binding(5) var<storage, read_write> labels: array<atomic<u32>>; // packed, see above
@@ -35,23 +39,37 @@ fn r_at(k: u32, voxel: u32) -> f32 {
 fn decode_head(voxel: u32) -> u32 {
     let c = channel_count();
     let k = params.channels.y;
-    // The head follows both gates in Weights::packed().
-    let w_base = 2u * gate_stride();
-    let b_base = w_base + (k + 1u) * c;
     var best = 0u;
     var best_logit = -0x1.fffffep+127f;
-    for (var label = 0u; label <= k; label++) {
-        var logit = weights[b_base + label];
+    // Four labels at a time: one texel holds a channel's weights of labels 4q..4q+3.
+    // (Holding the support's first channels and their r in registers as well gained
+    // under 10 %: the texel loads are what is left.)
+    for (var q = 0u; 4u * q <= k; q++) {
+        var logit = textureLoad(head, vec2<u32>(c, q), 0);
         for (var w = 0u; w < support_words(); w++) {
             var bits = supports[support_at(w, voxel)];
             while (bits != 0u) {
                 let ch = next_channel(&bits, w);
-                logit += weights[w_base + label * c + ch] * r_at(ch, voxel);
+                logit += textureLoad(head, vec2<u32>(ch, q), 0) * r_at(ch, voxel);
             }
         }
-        if (logit > best_logit) {
+        // Labels in order, the first of equal logits wins (the twin's argmax).
+        let label = 4u * q;
+        if (logit.x > best_logit) {
             best = label;
-            best_logit = logit;
+            best_logit = logit.x;
+        }
+        if (label + 1u <= k && logit.y > best_logit) {
+            best = label + 1u;
+            best_logit = logit.y;
+        }
+        if (label + 2u <= k && logit.z > best_logit) {
+            best = label + 2u;
+            best_logit = logit.z;
+        }
+        if (label + 3u <= k && logit.w > best_logit) {
+            best = label + 3u;
+            best_logit = logit.w;
         }
     }
     return best;

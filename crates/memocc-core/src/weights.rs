@@ -92,6 +92,37 @@ pub struct Head {
     pub b: Vec<f32>,
 }
 
+impl Head {
+    /// Labels (K + 1) and channels (C).
+    fn shape(&self) -> (usize, usize) {
+        (self.b.len(), self.w.len() / self.b.len().max(1))
+    }
+
+    /// (width, height) of [`Self::texels`]: C + 1 columns, a row per four labels.
+    pub fn texel_size(&self) -> (u32, u32) {
+        let (labels, channels) = self.shape();
+        (channels as u32 + 1, labels.div_ceil(4) as u32)
+    }
+
+    /// The head as an rgba32float image for decode.wgsl, row-major: texel (ch, q) holds
+    /// channel ch's weights of labels 4q..4q+3, texel (C, q) their biases; zero past
+    /// label K.
+    pub fn texels(&self) -> Vec<f32> {
+        let (labels, channels) = self.shape();
+        let (width, height) = self.texel_size();
+        let mut out = vec![0.0; 4 * (width * height) as usize];
+        for label in 0..labels {
+            let (q, j) = (label / 4, label % 4);
+            let row = q * width as usize;
+            for ch in 0..channels {
+                out[4 * (row + ch) + j] = self.w[label * channels + ch];
+            }
+            out[4 * (row + channels) + j] = self.b[label];
+        }
+        out
+    }
+}
+
 /// Optional learned key layer of the memory bank, `nn.Linear(Din, Dk)` over a frame's
 /// pooled observation (Din = C x key cells), replacing the seeded random projection.
 #[derive(Clone, Debug, PartialEq)]
@@ -401,7 +432,7 @@ impl Weights {
     /// four units per load and keeps its accumulators in vec4 registers): per gate, w1
     /// transposed to [input][P], b1 [P], w2 transposed to [tap][P], b2 and three zeros
     /// (P = `padded_hidden()`, units past H zero); write gate, read gate (gate g starts
-    /// at `g * gate_stride()`), then `head.w`, `head.b` if any.
+    /// at `g * gate_stride()`). The head goes to the GPU as [`Head::texels`].
     pub fn packed(&self) -> Vec<f32> {
         let (inputs, h, p) = (2 * self.channels + 2, self.hidden, self.padded_hidden());
         let mut out = Vec::with_capacity(2 * self.gate_stride());
@@ -415,10 +446,6 @@ impl Weights {
             out.extend((0..p).map(|unit| if unit < h { g.b1[unit] } else { 0.0 }));
             unit_major(&mut out, &g.w2, 27);
             out.extend([g.b2, 0.0, 0.0, 0.0]);
-        }
-        if let Some(head) = &self.head {
-            out.extend(&head.w);
-            out.extend(&head.b);
         }
         out
     }

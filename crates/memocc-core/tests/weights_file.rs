@@ -107,7 +107,8 @@ fn assert_has(msg: &str, parts: &[&str]) {
 }
 
 fn bits(w: &Weights) -> Vec<u32> {
-    w.packed().iter().map(|v| v.to_bits()).collect()
+    let head = w.head.as_ref().map(|h| h.texels()).unwrap_or_default();
+    w.packed().iter().chain(&head).map(|v| v.to_bits()).collect()
 }
 
 fn scratch(name: &str) -> PathBuf {
@@ -500,7 +501,7 @@ fn packed_layout() {
     let stride = w.gate_stride();
     assert_eq!((w.padded_hidden(), stride), (4, 12 * 4 + 4 + 27 * 4 + 4));
     let p = w.packed();
-    assert_eq!(p.len(), 2 * stride + 4 * c + 4);
+    assert_eq!(p.len(), 2 * stride);
     let g = &w.read_gate;
     assert_eq!(p[stride + 7 * 4 + 2], g.w1[2 * 12 + 7]); // unit 2, input 7
     assert_eq!(p[stride + 12 * 4 + 1], g.b1[1]);
@@ -508,8 +509,25 @@ fn packed_layout() {
     assert_eq!(p[stride + 7 * 4 + 3], 0.0, "unit 3 is padding");
     assert_eq!(p[2 * stride - 4], g.b2);
     assert_eq!(p[stride - 4], w.write_gate.b2);
+    // The head as decode.wgsl's rgba32float image: texel (ch, q) holds channel ch's
+    // weights of labels 4q..4q+3, texel (C, q) their biases, zeros past label K (six
+    // labels: the second row half padding).
+    let w = random_weights(c, 3, 6, 21);
     let head = w.head.as_ref().unwrap();
-    assert_eq!(p[2 * stride + 3 * c + 2], head.w[3 * c + 2]);
-    assert_eq!(p[2 * stride + 4 * c + 3], head.b[3]);
+    let labels = head.b.len();
+    let (width, height) = head.texel_size();
+    assert_eq!((width as usize, height as usize), (c + 1, labels.div_ceil(4)));
+    let t = head.texels();
+    assert_eq!(t.len(), 4 * (c + 1) * labels.div_ceil(4));
+    let texel = |ch: usize, q: usize| &t[4 * (q * (c + 1) + ch)..][..4];
+    assert_eq!((texel(2, 0)[3], texel(4, 1)[1]), (head.w[3 * c + 2], head.w[5 * c + 4]));
+    assert_eq!((texel(c, 0)[3], texel(c, 1)[2]), (head.b[3], 0.0));
+    for label in 0..labels.div_ceil(4) * 4 {
+        let (q, j) = (label / 4, label % 4);
+        for ch in 0..c {
+            assert_eq!(texel(ch, q)[j], if label < labels { head.w[label * c + ch] } else { 0.0 }, "label {label}, channel {ch}");
+        }
+        assert_eq!(texel(c, q)[j], if label < labels { head.b[label] } else { 0.0 });
+    }
 }
 

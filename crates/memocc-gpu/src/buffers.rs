@@ -91,13 +91,14 @@ impl FrameImage {
         );
     }
 
-    /// Write the whole image of 4-byte texels, row-major, through the queue.
+    /// Write the whole image, row-major, through the queue.
     pub(crate) fn write(&self, queue: &wgpu::Queue, texels: &[u8]) {
         let (width, height) = self.size();
+        let texel_bytes = self.texture.format().block_copy_size(None).expect("a colour format");
         queue.write_texture(
             self.texture.as_image_copy(),
             texels,
-            wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(4 * width), rows_per_image: Some(height) },
+            wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(texel_bytes * width), rows_per_image: Some(height) },
             wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
         );
     }

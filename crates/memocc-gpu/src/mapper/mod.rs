@@ -69,6 +69,8 @@ pub struct GpuMapper {
     /// Packed four to a word ([`Element::LabelU8Packed`]).
     labels: wgpu::Buffer,
     weights: wgpu::Buffer,
+    /// The head as decode.wgsl reads it (`Head::texels`; 1 x 1 without a head).
+    head: FrameImage,
     /// The geometry layer (`Geometry::Tsdf`) and the marks of its zero crossings per
     /// voxel (one u32 each; a placeholder word for the hits geometry).
     geometry: Option<GpuTsdf>,
@@ -107,6 +109,14 @@ impl GpuMapper {
         let mut packed = config.weights.packed();
         packed.resize(packed.len().div_ceil(4) * 4, 0.0);
         let weights = buffers::storage_init(&ctx, "weights", bytemuck::cast_slice(&packed));
+        let head = match &config.weights.head {
+            Some(h) => {
+                let image = FrameImage::new(&ctx, "decode head", wgpu::TextureFormat::Rgba32Float, h.texel_size());
+                image.write(&ctx.queue, bytemuck::cast_slice(&h.texels()));
+                image
+            }
+            None => FrameImage::new(&ctx, "decode head", wgpu::TextureFormat::Rgba32Float, (1, 1)),
+        };
         let hits = storage(&ctx, "hits", (c + 1) * n)?;
         let obs = storage(&ctx, "observation", (c + 2) * n)?;
         let hidden = storage(&ctx, "gate hidden units", if config.fusion.uses_gates() { 2 * h * n } else { 1 })?;
@@ -147,6 +157,7 @@ impl GpuMapper {
             readout,
             labels,
             weights,
+            head,
             geometry,
             surface,
             lists,
@@ -387,8 +398,9 @@ impl GpuMapper {
                 (PassId::Fuse, fuse::main::Bindings { params, obs, gates, memory, confidence, ring, readout, lists, supports }.in_order().to_vec())
             }
             Stage::Decode => {
-                let bindings = decode::main::Bindings { params, weights, readout: &self.readout, confidence, labels: &self.labels, memory, obs, lists, supports };
-                (PassId::Decode, bindings.in_order().to_vec())
+                let (params, head, readout, confidence, labels) = (buffer(params), self.head.binding(), buffer(&self.readout), buffer(confidence), buffer(&self.labels));
+                let bindings = decode::main::Bindings { params, head, readout, confidence, labels, memory: buffer(memory), obs: buffer(obs), lists: buffer(lists), supports: buffer(supports) };
+                return with_images(PassId::Decode, bindings.in_order().into());
             }
             Stage::Bank | Stage::Tsdf | Stage::Surface | Stage::Bricks => unreachable!("bound by bank_passes, GpuTsdf and record_bricks"),
         };
@@ -427,10 +439,21 @@ impl GpuMapper {
     fn bind_bricks(&self, inputs: &FrameInputs) -> Vec<(PassId, wgpu::BindGroup, BrickWork)> {
         use shaders::active_bricks::*;
         let (ctx, params, lists, marks, obs) = (&self.ctx, &self.params, &self.lists, &self.marks, &self.obs);
-        let (weights, readout, confidence, labels, memory) = (&self.weights, &self.readout, &self.confidence, &self.labels, &self.memory);
+        let (readout, confidence, labels, memory) = (&self.readout, &self.confidence, &self.labels, &self.memory);
         let tiles = &inputs.tiles;
         let bricks = active_bricks::brick_count(&self.config.grid);
-        let settle = shaders::decode::settle::Bindings { params, weights, readout, confidence, labels, memory, obs, lists, supports: &self.supports };
+        let buffer = wgpu::Buffer::as_entire_binding;
+        let settle = shaders::decode::settle::Bindings {
+            params: buffer(params),
+            head: self.head.binding(),
+            readout: buffer(readout),
+            confidence: buffer(confidence),
+            labels: buffer(labels),
+            memory: buffer(memory),
+            obs: buffer(obs),
+            lists: buffer(lists),
+            supports: buffer(&self.supports),
+        };
         let wg = params::WORKGROUP_SIZE as usize;
         let bind = |id: PassId, buffers: Vec<&wgpu::Buffer>| ctx.pipeline(id).bind(&ctx.device, &buffers);
         let tiles_group = ctx.pipeline(PassId::ActiveBricksTiles).bind_resources(
@@ -438,7 +461,7 @@ impl GpuMapper {
             tiles_of_depth::Bindings { params: params.as_entire_binding(), depth_image: inputs.depth.binding(), tiles: tiles.as_entire_binding() }.in_order().into(),
         );
         vec![
-            (PassId::DecodeSettle, bind(PassId::DecodeSettle, settle.in_order().to_vec()), BrickWork::PreviousList),
+            (PassId::DecodeSettle, ctx.pipeline(PassId::DecodeSettle).bind_resources(&ctx.device, settle.in_order().into()), BrickWork::PreviousList),
             (PassId::ActiveBricksReset, bind(PassId::ActiveBricksReset, reset::Bindings { params, hits: &self.hits, obs, previous: lists }.in_order().to_vec()), BrickWork::PreviousList),
             (PassId::ActiveBricksTiles, tiles_group, BrickWork::Threads(tiles.size() as usize / 4)),
             (PassId::ActiveBricksMark, bind(PassId::ActiveBricksMark, mark::Bindings { params, lists, marks, tiles }.in_order().to_vec()), BrickWork::Threads(bricks)),
