@@ -1,4 +1,4 @@
-// Pass 1, per pixel (CPU twin: memocc_core::cpu::splat): back-project each valid depth
+// Pass 1, per SPLAT_PIXELS pixels (CPU twin: memocc_core::cpu::splat): back-project each valid depth
 // pixel to the scene frame and add its evidence to its voxel's counters, in 1/256 of a
 // point: a label adds a point to its channel, probabilities their share to each class
 // (none: to "class unknown"), features their signed values; plane C counts points.
@@ -24,32 +24,81 @@ fn add(channel: u32, voxel: u32, units: u32) {
     atomicAdd(&hits[channel * voxel_count() + voxel], units);
 }
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
-        @builtin(local_invocation_index) local: u32) {
-    let pixel = thread_index(wg, num_wg, local);
-    let width = params.image.x;
-    if (pixel >= width * params.image.y) {
-        return;
-    }
+// Pixels per invocation: consecutive pixels of a row mostly fall in one voxel, so a
+// label image's points are added as runs of equal (voxel, channel), an atomic pair per
+// run instead of per pixel (the sums are integers: exactly the twin's). lavapipe also
+// pays a fixed cost per invocation that was most of a pixel's.
+const SPLAT_PIXELS: u32 = 16u;
+
+// The voxel id of a pixel's depth point, NO_VOXEL where it has none (invalid depth,
+// outside the grid, a brick with no slot).
+fn pixel_voxel(pixel: u32) -> u32 {
     let d = depth_at(pixel);
     if (!(d > 0.0)) {
-        return;
+        return NO_VOXEL;
     }
+    let width = params.image.x;
     let camera = back_project(params.intrinsics, f32(pixel % width), f32(pixel / width), d);
     let cell = voxel_cell_of_point(apply_rows(params.scene_from_camera, camera));
     if (cell.x < 0) {
-        return;
+        return NO_VOXEL;
     }
     let at = vec3<u32>(cell);
-    let voxel = voxel_id(at, lists[slot_entry(at)]);
+    return voxel_id(at, lists[slot_entry(at)]);
+}
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
+        @builtin(local_invocation_index) local: u32) {
+    let first = thread_index(wg, num_wg, local) * SPLAT_PIXELS;
+    let pixels = params.image.x * params.image.y;
+    let kind = params.image.z;
+    if (kind == SEM_PROBS || kind == SEM_FEATURES) {
+        for (var i = 0u; i < SPLAT_PIXELS; i++) {
+            if (first + i < pixels) {
+                splat_values(first + i);
+            }
+        }
+        return;
+    }
+    // Labels (or none: every point "class unknown"), as runs.
+    let c = channel_count();
+    var run_voxel = NO_VOXEL;
+    var run_channel = 0u;
+    var run_points = 0u;
+    for (var i = 0u; i < SPLAT_PIXELS; i++) {
+        var voxel = NO_VOXEL;
+        var channel = 0u;
+        if (first + i < pixels) {
+            voxel = pixel_voxel(first + i);
+            channel = label_channel(label_at(first + i));
+        }
+        if (voxel != run_voxel || channel != run_channel) {
+            if (run_voxel != NO_VOXEL) {
+                add(run_channel, run_voxel, run_points * HIT_UNIT);
+                add(c, run_voxel, run_points * HIT_UNIT);
+            }
+            run_voxel = voxel;
+            run_channel = channel;
+            run_points = 0u;
+        }
+        run_points++;
+    }
+    if (run_voxel != NO_VOXEL) {
+        add(run_channel, run_voxel, run_points * HIT_UNIT);
+        add(c, run_voxel, run_points * HIT_UNIT);
+    }
+}
+
+// A pixel of probabilities or features.
+fn splat_values(pixel: u32) {
+    let voxel = pixel_voxel(pixel);
     if (voxel == NO_VOXEL) {
         return;
     }
     let c = channel_count();
     let classes = params.channels.y;
-    let kind = params.image.z;
-    if (kind == SEM_PROBS) {
+    if (params.image.z == SEM_PROBS) {
         var any = false;
         for (var class_index = 0u; class_index < classes; class_index++) {
             let q = quantise_prob(values[pixel * classes + class_index]);
@@ -61,12 +110,10 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         if (!any) {
             add(classes + 1u, voxel, HIT_UNIT);
         }
-    } else if (kind == SEM_FEATURES) {
+    } else {
         for (var ch = 0u; ch < c; ch++) {
             add(ch, voxel, quantise_feature(values[pixel * c + ch]));
         }
-    } else {
-        add(label_channel(label_at(pixel)), voxel, HIT_UNIT);
     }
     add(c, voxel, HIT_UNIT);
 }

@@ -173,7 +173,9 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
     let mut reference = CpuMapper::new(config.clone()).unwrap();
     let room = Room::new();
     let mut rng = Rng(7);
-    let opts = RenderOptions { depth_sigma: 0.01, label_noise: 0.2, invalid: 0.08, ..Default::default() };
+    // 61 x 47: no power of two, so per-pixel passes that take pixels in runs (splat's
+    // 16) end mid-row and mid-run.
+    let opts = RenderOptions { width: 61, height: 47, depth_sigma: 0.01, label_noise: 0.2, invalid: 0.08, ..Default::default() };
     let mut cov = Coverage::default();
     for (t, pose) in orbit(frames).into_iter().enumerate() {
         let mut frame = render(&room, pose, &opts, &mut rng);

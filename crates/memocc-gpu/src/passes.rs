@@ -59,6 +59,8 @@ pub enum PassId {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Threads {
     Pixels,
+    /// One per `splat::SPLAT_PIXELS` consecutive pixels of the row-major image.
+    PixelRuns,
     Voxels,
     /// BRICK_VOXELS per entry of the frame's active brick list (dispatched indirectly
     /// from the count `active_bricks.wgsl` left on the device).
@@ -124,7 +126,7 @@ pub const PASSES: &[PassDef] = &[
     pass!(ActiveBricksList, "active_bricks.list", active_bricks::list, GridBricks, memocc_core::cpu::active_bricks::active_bricks),
     pass!(ActiveBricksAllocate, "active_bricks.allocate", active_bricks::allocate, Workgroup, memocc_core::brick_slots::SlotTable),
     pass!(ActiveBricksFinish, "active_bricks.finish", active_bricks::finish, Single, memocc_core::cpu::active_bricks::lists),
-    pass!(Splat, "splat", splat::main, Pixels, memocc_core::cpu::splat::splat),
+    pass!(Splat, "splat", splat::main, PixelRuns, memocc_core::cpu::splat::splat),
     pass!(Lift, "lift", lift::main, ActiveVoxels, memocc_core::cpu::lift::lift),
     pass!(GatesHidden, "gates.hidden", gates::hidden, DilatedVoxels, memocc_core::cpu::gates::hidden),
     pass!(GatesConv, "gates.conv", gates::conv, ActiveVoxels, memocc_core::cpu::gates::conv),

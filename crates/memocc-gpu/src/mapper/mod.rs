@@ -425,6 +425,7 @@ impl GpuMapper {
         let bytes = |word: u32| 4 * word as u64;
         match pipeline.def.threads {
             Threads::Pixels => pipeline.dispatch(encoder, group, inputs.pixels, timestamps),
+            Threads::PixelRuns => pipeline.dispatch(encoder, group, inputs.pixels.div_ceil(shaders::constants::SPLAT_PIXELS as usize), timestamps),
             Threads::Voxels => pipeline.dispatch(encoder, group, self.config.pool_voxels(), timestamps),
             Threads::ActiveVoxels => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::ACTIVE_ARGS), timestamps),
             Threads::DilatedVoxels => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::DILATED_ARGS), timestamps),
