@@ -61,8 +61,13 @@ fn edge(fa: f32, centre: vec3<f32>, slot: u32, l: vec3<u32>, axis: vec3<u32>, ax
         return;
     }
     let w = far_slot * BRICK_VOXELS + (m.x * 8u + m.y) * 8u + m.z;
+    // The sign first: lavapipe loads a storage word lane by lane, skipping the lanes
+    // that left, and few edges change sign.
     let fb = tsdf[w];
-    if (!(weight[w] > 0.0) || (fa < 0.0) == (fb < 0.0)) {
+    if ((fa < 0.0) == (fb < 0.0)) {
+        return;
+    }
+    if (!(weight[w] > 0.0)) {
         return;
     }
     let s = fa / (fa - fb);
