@@ -111,6 +111,10 @@ impl GpuMapper {
         let weights = buffers::storage_init(&ctx, "weights", bytemuck::cast_slice(&packed));
         let head = match &config.weights.head {
             Some(h) => {
+                let widest = ctx.device.limits().max_texture_dimension_2d;
+                if h.texel_size().0 > widest {
+                    return Err(memocc_core::Error::Config(format!("a head over {c} channels: decode reads it as an image C + 1 texels wide, and this device's images are at most {widest} wide")).into());
+                }
                 let image = FrameImage::new(&ctx, "decode head", wgpu::TextureFormat::Rgba32Float, h.texel_size());
                 image.write(&ctx.queue, bytemuck::cast_slice(&h.texels()));
                 image
