@@ -28,7 +28,7 @@ fn add(channel: u32, voxel: u32, units: u32) {
 // label image's points are added as runs of equal (voxel, channel), an atomic pair per
 // run instead of per pixel (the sums are integers: exactly the twin's). lavapipe also
 // pays a fixed cost per invocation that was most of a pixel's.
-const SPLAT_PIXELS: u32 = 16u;
+const SPLAT_PIXELS: u32 = 16u; // memocc_core::cpu::splat::SPLAT_PIXELS
 
 // The voxel id of a pixel's depth point, NO_VOXEL where it has none (invalid depth,
 // outside the grid, a brick with no slot).

@@ -52,6 +52,7 @@ const CONSTANTS: &[(&str, &str)] = &[
     ("LISTS_HEADER", "memocc_core::cpu::active_bricks::lists::HEADER"),
     ("OUTLINE_WIDTH", "memocc_core::render::OUTLINE_WIDTH"),
     ("OUTLINE_SHADE", "memocc_core::render::OUTLINE_SHADE"),
+    ("SPLAT_PIXELS", "(memocc_core::cpu::splat::SPLAT_PIXELS as u32)"),
     ("STATE_COUNT", "crate::tsdf::state::COUNT"),
     ("STATE_FLAGS", "crate::tsdf::state::FLAGS"),
     ("STATE_ACTIVE", "crate::tsdf::state::ACTIVE"),

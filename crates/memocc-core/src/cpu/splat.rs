@@ -10,6 +10,10 @@ use crate::camera::back_project;
 use crate::params::{PassParams, HIT_UNIT};
 use crate::Pose;
 
+/// Pixels per invocation of splat.wgsl (and per task here): consecutive pixels of a row
+/// mostly fall in one voxel, so a label image's points go in as runs.
+pub const SPLAT_PIXELS: usize = 16;
+
 /// Per pixel: back-project the (sanitised) depth to the scene frame and add the pixel's
 /// evidence to the counters of the voxel it falls in, in units of 1/256 point:
 /// a label adds a whole point to its channel, probabilities add their share to each
@@ -25,40 +29,64 @@ pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], v
     let grid = p.grid();
     let width = p.image[0] as usize;
     let kind = p.image[2];
-    // Safety: AtomicU32 has u32's size and alignment, and `hits` is borrowed exclusively.
     let hits: &[AtomicU32] = unsafe { std::slice::from_raw_parts(hits.as_mut_ptr() as *const AtomicU32, hits.len()) };
-    depth.par_iter().enumerate().for_each(|(pixel, &d)| {
+    let add = |channel: usize, voxel: usize, units: u32| {
+        hits[channel * n + voxel].fetch_add(units, Ordering::Relaxed);
+    };
+    let pixel_voxel = |pixel: usize| -> Option<usize> {
+        let d = depth[pixel];
         if !(d > 0.0) {
-            return;
+            return None;
         }
         let px = (pixel % width) as f32;
         let py = (pixel / width) as f32;
         let scene = Pose::apply_rows(&p.scene_from_camera, back_project(p.intrinsics, px, py, d));
-        let Some(voxel) = grid.voxel_of_point(scene).and_then(|c| slots.voxel(c)) else { return };
-        let add = |channel: usize, units: u32| {
-            hits[channel * n + voxel].fetch_add(units, Ordering::Relaxed);
-        };
-        match kind {
-            SEM_PROBS => {
-                let mut any = false;
-                for class in 0..k {
-                    let q = quantise_prob(values[pixel * k + class]);
-                    if q > 0 {
-                        add(1 + class, q);
-                        any = true;
+        grid.voxel_of_point(scene).and_then(|c| slots.voxel(c))
+    };
+    // SPLAT_PIXELS pixels a task, as an invocation of the shader.
+    depth.par_chunks(SPLAT_PIXELS).enumerate().for_each(|(chunk, run_pixels)| {
+        let first = chunk * SPLAT_PIXELS;
+        let pixels = first..first + run_pixels.len();
+        if kind == SEM_PROBS || kind == SEM_FEATURES {
+            for pixel in pixels {
+                let Some(voxel) = pixel_voxel(pixel) else { continue };
+                if kind == SEM_PROBS {
+                    let mut any = false;
+                    for class in 0..k {
+                        let q = quantise_prob(values[pixel * k + class]);
+                        if q > 0 {
+                            add(1 + class, voxel, q);
+                            any = true;
+                        }
+                    }
+                    if !any {
+                        add(k + 1, voxel, HIT_UNIT);
+                    }
+                } else {
+                    for ch in 0..c {
+                        add(ch, voxel, quantise_feature(values[pixel * c + ch]));
                     }
                 }
-                if !any {
-                    add(k + 1, HIT_UNIT);
-                }
+                add(c, voxel, HIT_UNIT);
             }
-            SEM_FEATURES => {
-                for ch in 0..c {
-                    add(ch, quantise_feature(values[pixel * c + ch]));
-                }
-            }
-            _ => add(label_channel(labels[pixel], kind == SEM_LABELS, k as u32) as usize, HIT_UNIT),
+            return;
         }
-        add(c, HIT_UNIT);
+        // Labels (or none): runs of equal (voxel, channel), one add pair per run.
+        let mut run: Option<(usize, usize, u32)> = None;
+        let flush = |run: Option<(usize, usize, u32)>| {
+            if let Some((voxel, channel, points)) = run {
+                add(channel, voxel, points * HIT_UNIT);
+                add(c, voxel, points * HIT_UNIT);
+            }
+        };
+        for pixel in pixels {
+            let Some(voxel) = pixel_voxel(pixel) else { continue };
+            let channel = label_channel(labels[pixel], kind == SEM_LABELS, k as u32) as usize;
+            match &mut run {
+                Some((v, ch, points)) if *v == voxel && *ch == channel => *points += 1,
+                _ => flush(run.replace((voxel, channel, 1))),
+            }
+        }
+        flush(run);
     });
 }
