@@ -90,7 +90,6 @@ fn at_capacity_the_least_recently_used_entry_is_overwritten_and_a_hit_refreshes(
 
     // The same through a scene: its first frame hits s3, the write-back refreshes s3's
     // stamp before inserting, so the LRU entry that goes is s4, not s3.
-    let dk = layout.key_dim;
     let projection = layout.projection(None).unwrap();
     let pooled: Vec<f32> = (0..layout.pooled_len()).map(|i| (i % 7) as f32 / 7.0).collect();
     let scene_key = projection.key(&pooled).unwrap();
