@@ -16,6 +16,9 @@
 @group(0) @binding(6) var<storage, read_write> gates: array<f32>;
 @group(0) @binding(7) var<storage, read> lists: array<u32>;
 @group(0) @binding(8) var<storage, read> supports: array<u32>; // the memory's, lift's
+// Per voxel: 1 where `hidden_units` holds its units for x = 0, v = 0 and its present
+// memory and confidence (see `hidden`).
+@group(0) @binding(9) var<storage, read_write> hidden_fresh: array<u32>;
 
 // rho = clamp(c / tau, 0, 1), the last input of z (0 in smec-no-confidence).
 fn rho(voxel: u32) -> f32 {
@@ -114,6 +117,16 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     }
     let n = voxel_count();
     let v = obs[channel_count() * n + voxel];
+    // An unseen voxel's units depend only on its memory and confidence, which only a
+    // frame that sees it changes (in the modes that skip unseen voxels): the units the
+    // last frame that computed them left still hold, unless the voxel was seen since
+    // (its x went in, and fuse changed its state) or the host replaced the state (it
+    // clears `hidden_fresh`). Most voxels of the dilated bricks are unseen.
+    let idle = v == 0.0 && skips_unseen(params.channels.w) && params.flags.x == 0u;
+    if (idle && hidden_fresh[voxel] != 0u) {
+        return;
+    }
+    hidden_fresh[voxel] = select(0u, 1u, idle);
     // The biases b1 (the block after w1) start the sums.
     write0 = vec4<f32>(0.0); write1 = write0; write2 = write0; write3 = write0;
     read0 = write0; read1 = write0; read2 = write0; read3 = write0;

@@ -56,6 +56,9 @@ pub struct GpuMapper {
     hits: wgpu::Buffer,
     obs: wgpu::Buffer,
     hidden: wgpu::Buffer,
+    /// A word per voxel: its hidden units are those of an unseen voxel with its present
+    /// state (gates.wgsl's `hidden`); zeroed wherever the host replaces the state.
+    hidden_fresh: wgpu::Buffer,
     gates: wgpu::Buffer,
     memory: wgpu::Buffer,
     confidence: wgpu::Buffer,
@@ -124,6 +127,7 @@ impl GpuMapper {
         let hits = storage(&ctx, "hits", (c + 1) * n)?;
         let obs = storage(&ctx, "observation", (c + 2) * n)?;
         let hidden = storage(&ctx, "gate hidden units", if config.fusion.uses_gates() { 2 * h * n } else { 1 })?;
+        let hidden_fresh = storage(&ctx, "gate hidden units fresh", if config.fusion.uses_gates() { n } else { 1 })?;
         let gates = storage(&ctx, "gates", 2 * n)?;
         let memory = storage(&ctx, "memory", c * n)?;
         let confidence = storage(&ctx, "confidence and log-odds", 2 * n)?;
@@ -153,6 +157,7 @@ impl GpuMapper {
             hits,
             obs,
             hidden,
+            hidden_fresh,
             gates,
             memory,
             confidence,
@@ -293,6 +298,7 @@ impl GpuMapper {
         if let Some(token) = bank.session.frame(&pooled)? {
             bank.record_warm_start(&self.ctx, &token, encoder);
             encoder.clear_buffer(&self.confidence, 0, Some(4 * self.config.pool_voxels() as u64));
+            encoder.clear_buffer(&self.hidden_fresh, 0, None);
             // The warm start fills every channel.
             let (n, c) = (self.config.pool_voxels(), self.config.channels() as usize);
             self.ctx.queue.write_buffer(&self.supports, 0, bytemuck::cast_slice(&full_support(n, c, true)));
@@ -327,6 +333,14 @@ impl GpuMapper {
             Some(bank) => bank.finish(&self.ctx),
             None => Ok(None),
         }
+    }
+
+    /// After the host replaced memory or confidence: every voxel's hidden units are
+    /// computed again at the next frame (gates.wgsl's `hidden`).
+    fn forget_hidden_units(&self) {
+        let mut encoder = self.encoder();
+        encoder.clear_buffer(&self.hidden_fresh, 0, None);
+        self.ctx.queue.submit([encoder.finish()]);
     }
 
     fn encoder(&self) -> wgpu::CommandEncoder {
@@ -390,7 +404,7 @@ impl GpuMapper {
                 return with_images(PassId::ProjectVote, bindings.in_order().into());
             }
             Stage::GatesHidden => {
-                let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden, lists, supports };
+                let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden, lists, supports, hidden_fresh: &self.hidden_fresh };
                 (PassId::GatesHidden, bindings.in_order().to_vec())
             }
             Stage::GatesConv => {

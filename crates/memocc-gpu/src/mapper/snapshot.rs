@@ -9,7 +9,9 @@ use crate::{GpuTsdf, Result};
 
 impl GpuMapper {
     /// The buffers a frame leaves for the next, by name (the per-frame inputs and the
-    /// uniform are written anew by every frame, the weights by the configuration).
+    /// uniform are written anew by every frame, the weights by the configuration; the
+    /// hidden units' fresh marks are not kept: a restore has every voxel's units
+    /// computed again, to the same values).
     fn persistent(&self) -> [(&'static str, &wgpu::Buffer); 13] {
         [
             ("gpu.hits", &self.hits),
@@ -80,7 +82,7 @@ impl GpuMapper {
         self.geometry = geometry;
         self.frames = frames;
         self.state_replaced = state_replaced;
-        self.ctx.queue.submit([]);
+        self.forget_hidden_units();
         self.ctx.check()
     }
 }

@@ -178,6 +178,7 @@ impl GpuMapper {
         let support = derive_support(&pooled.memory, n, c, self.config.sparse_support());
         q.write_buffer(&self.supports, 0, bytemuck::cast_slice(&support));
         self.write_slots(&slots);
+        self.forget_hidden_units();
         self.state_replaced = true;
         Ok(())
     }
