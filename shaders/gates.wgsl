@@ -102,7 +102,8 @@ fn store_group(g: u32, q: u32, voxel: u32, units: vec4<f32>) {
 
 // Every voxel of the dilated bricks (the active ones and their neighbours): a seen
 // voxel's 3x3x3 layer reads its neighbours' units, and testing each voxel for a seen one
-// among its 27 cost more than computing them (cpu::gates::hidden).
+// among its 27 cost more than computing them (cpu::gates::hidden, which computes them
+// all; here an unseen voxel's units are kept while they hold, below).
 @compute @workgroup_size(WG)
 fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
           @builtin(local_invocation_index) local: u32) {
