@@ -36,11 +36,24 @@ fn r_at(k: u32, voxel: u32) -> f32 {
     return readout[k * voxel_count() + voxel];
 }
 
+// The argmax so far of decode_head.
+var<private> best: u32;
+var<private> best_logit: f32;
+
+// Label `label` with logit `logit`, labels in order: the first of equal logits wins (the
+// twin's argmax); labels past K (the image's padding) never do.
+fn consider(label: u32, logit: f32) {
+    if (label <= params.channels.y && logit > best_logit) {
+        best = label;
+        best_logit = logit;
+    }
+}
+
 fn decode_head(voxel: u32) -> u32 {
     let c = channel_count();
     let k = params.channels.y;
-    var best = 0u;
-    var best_logit = -0x1.fffffep+127f;
+    best = 0u;
+    best_logit = -0x1.fffffep+127f;
     // Four labels at a time: one texel holds a channel's weights of labels 4q..4q+3.
     // (Holding the support's first channels and their r in registers as well gained
     // under 10 %: the texel loads are what is left.)
@@ -53,24 +66,10 @@ fn decode_head(voxel: u32) -> u32 {
                 logit += textureLoad(head, vec2<u32>(ch, q), 0) * r_at(ch, voxel);
             }
         }
-        // Labels in order, the first of equal logits wins (the twin's argmax).
-        let label = 4u * q;
-        if (logit.x > best_logit) {
-            best = label;
-            best_logit = logit.x;
-        }
-        if (label + 1u <= k && logit.y > best_logit) {
-            best = label + 1u;
-            best_logit = logit.y;
-        }
-        if (label + 2u <= k && logit.z > best_logit) {
-            best = label + 2u;
-            best_logit = logit.z;
-        }
-        if (label + 3u <= k && logit.w > best_logit) {
-            best = label + 3u;
-            best_logit = logit.w;
-        }
+        consider(4u * q, logit.x);
+        consider(4u * q + 1u, logit.y);
+        consider(4u * q + 2u, logit.z);
+        consider(4u * q + 3u, logit.w);
     }
     return best;
 }

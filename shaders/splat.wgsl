@@ -1,5 +1,5 @@
-// Pass 1, per SPLAT_PIXELS pixels (CPU twin: memocc_core::cpu::splat): back-project each valid depth
-// pixel to the scene frame and add its evidence to its voxel's counters, in 1/256 of a
+// Pass 1, per SPLAT_PIXELS pixels (CPU twin: memocc_core::cpu::splat): back-project each
+// valid depth pixel to the scene frame and add its evidence to its voxel's counters, in 1/256 of a
 // point: a label adds a point to its channel, probabilities their share to each class
 // (none: to "class unknown"), features their signed values; plane C counts points.
 // A point whose brick has no slot (the pool was full) is dropped. Counters are zeroed
@@ -62,7 +62,6 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     // Labels (or none: every point "class unknown"), as runs.
-    let c = channel_count();
     var run_voxel = NO_VOXEL;
     var run_channel = 0u;
     var run_points = 0u;
@@ -74,19 +73,22 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
             channel = label_channel(label_at(first + i));
         }
         if (voxel != run_voxel || channel != run_channel) {
-            if (run_voxel != NO_VOXEL) {
-                add(run_channel, run_voxel, run_points * HIT_UNIT);
-                add(c, run_voxel, run_points * HIT_UNIT);
-            }
+            add_points(run_voxel, run_channel, run_points);
             run_voxel = voxel;
             run_channel = channel;
             run_points = 0u;
         }
         run_points++;
     }
-    if (run_voxel != NO_VOXEL) {
-        add(run_channel, run_voxel, run_points * HIT_UNIT);
-        add(c, run_voxel, run_points * HIT_UNIT);
+    add_points(run_voxel, run_channel, run_points);
+}
+
+// A run of `points` label points of one voxel (none for NO_VOXEL): to their channel and
+// to the point count.
+fn add_points(voxel: u32, channel: u32, points: u32) {
+    if (voxel != NO_VOXEL) {
+        add(channel, voxel, points * HIT_UNIT);
+        add(channel_count(), voxel, points * HIT_UNIT);
     }
 }
 
