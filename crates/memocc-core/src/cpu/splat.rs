@@ -29,6 +29,7 @@ pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], v
     let grid = p.grid();
     let width = p.image[0] as usize;
     let kind = p.image[2];
+    // Safety: AtomicU32 has u32's size and alignment, and `hits` is borrowed exclusively.
     let hits: &[AtomicU32] = unsafe { std::slice::from_raw_parts(hits.as_mut_ptr() as *const AtomicU32, hits.len()) };
     let add = |channel: usize, voxel: usize, units: u32| {
         hits[channel * n + voxel].fetch_add(units, Ordering::Relaxed);
