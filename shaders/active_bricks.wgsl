@@ -1,13 +1,13 @@
 // The bricks of the semantic grid that a frame can see (CPU twin:
 // memocc_core::cpu::active_bricks, whose module comment gives the rule), so lift, gates,
 // fuse and decode run over their voxels only, dispatched indirectly from the counts left
-// here. Entry points, recorded in one compute pass (after decode.wgsl's settle) in this
-// order:
-//   reset  over the previous frame's active bricks (its lists are still here): zero the
-//          splat counters where it left points, and v;
+// here. Entry points, recorded in one compute pass in this order:
 //   tiles_of_depth  per TILE x TILE block of the depth image: its farthest valid depth;
 //   mark   per brick of the grid: may the frame see a voxel of it? (thread 0 also
-//          zeroes the counts for `list`);
+//          keeps the previous active count and zeroes the counts for `list`);
+//   (decode.wgsl's settle, over the previous frame's bricks this frame does not mark)
+//   reset  over the previous frame's active bricks (its lists are still here): zero the
+//          splat counters where it left points, and v;
 //   list   per brick: append the marked ones to the active list, the ones with a marked
 //          brick among their 27 to the dilated list (the gates' 1x1x1 layer), and
 //          mark those dilated (marks, second half);
@@ -36,7 +36,7 @@ fn reset(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: 
          @builtin(local_invocation_index) local: u32) {
     let t = thread_index(wg, num_wg, local);
     let a = t / BRICK_VOXELS;
-    if (a >= previous[LISTS_ACTIVE_COUNT]) {
+    if (a >= previous[LISTS_PREVIOUS_ACTIVE_COUNT]) {
         return;
     }
     let entry = previous[LISTS_HEADER + a];
@@ -150,6 +150,7 @@ fn mark(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         @builtin(local_invocation_index) local: u32) {
     let t = thread_index(wg, num_wg, local);
     if (t == 0u) {
+        atomicStore(&lists[LISTS_PREVIOUS_ACTIVE_COUNT], atomicLoad(&lists[LISTS_ACTIVE_COUNT]));
         atomicStore(&lists[LISTS_ACTIVE_COUNT], 0u);
         atomicStore(&lists[LISTS_DILATED_COUNT], 0u);
     }

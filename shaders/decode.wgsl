@@ -24,6 +24,11 @@
 @group(0) @binding(8) var<storage, read> lists: array<u32>;
 // The channels where r may be non-zero (fuse's support of the memory): decode walks those.
 @group(0) @binding(9) var<storage, read> supports: array<u32>;
+// Per voxel: 1 where its label is its readout's (a frame saw it) and no decode from its
+// memory came since (`main`).
+@group(0) @binding(4) var<storage, read_write> from_readout: array<u32>;
+// active_bricks.wgsl's marks: this frame's bricks (`settle`).
+@group(0) @binding(10) var<storage, read> marks: array<u32>;
 
 // r: the readout where the frame saw the voxel, else its memory (fuse left the readout
 // unwritten there, the memory equal to it; memocc_core::cpu::decode).
@@ -134,42 +139,57 @@ fn write_label(voxel: u32, label: u32) {
     atomicOr(&labels[word], label << shift);
 }
 
-// The voxel of invocation t over the active list, NO_VOXEL past it.
-fn listed_voxel(t: u32) -> u32 {
-    if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
+// The voxel of invocation t over the active list of `count` entries, NO_VOXEL past it.
+fn listed_voxel(t: u32, count: u32) -> u32 {
+    if (t / BRICK_VOXELS >= count) {
         return NO_VOXEL;
     }
     let entry = lists[LISTS_HEADER + t / BRICK_VOXELS];
     return brick_voxel(entry, lists[entry_slot_entry(entry)], t % BRICK_VOXELS);
 }
 
+// Over this frame's active bricks: the seen voxels from their readout; an unseen one
+// whose label is still a readout's from its memory, as the dense schedule decodes it
+// (the frame before saw it and this frame does not: `settle` leaves the bricks this frame
+// lists to here, so a voxel seen again is decoded once).
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
-    let voxel = listed_voxel(thread_index(wg, num_wg, local));
+    let voxel = listed_voxel(thread_index(wg, num_wg, local), lists[LISTS_ACTIVE_COUNT]);
     if (voxel == NO_VOXEL) {
         return;
     }
     let seen = obs[channel_count() * voxel_count() + voxel] != 0.0;
+    let skips = skips_unseen(params.channels.w);
     if (params.flags.x == 0u && !seen) {
+        if (skips && from_readout[voxel] != 0u) {
+            write_label(voxel, decode_voxel(voxel, true));
+            from_readout[voxel] = 0u;
+        }
         return;
     }
-    write_label(voxel, decode_voxel(voxel, skips_unseen(params.channels.w) && !seen));
+    write_label(voxel, decode_voxel(voxel, skips && !seen));
+    from_readout[voxel] = u32(skips && seen);
 }
 
-// Before active_bricks.wgsl's reset, over the previous frame's active bricks (the lists
-// still hold them): a voxel that frame saw has the label of its readout; unless this
-// frame sees it again its label is its memory's, as the dense schedule decodes it, so
-// decode it from memory now (this frame leaves its memory alone; a voxel seen again is
-// decoded at the end of the frame). Not needed when every voxel is decoded anyway.
+// Over the previous frame's active bricks (their list is still here; mark has run):
+// a voxel that frame saw has the label of its readout; unless this frame sees it again
+// its label is its memory's, as the dense schedule decodes it. For the bricks this frame
+// does not mark nothing later decodes it, so decode it from memory now (this frame
+// leaves its memory alone); the bricks it marks are `main`'s. Not needed when every voxel
+// is decoded anyway.
 @compute @workgroup_size(WG)
 fn settle(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
           @builtin(local_invocation_index) local: u32) {
     if (params.flags.x != 0u || !skips_unseen(params.channels.w)) {
         return;
     }
-    let voxel = listed_voxel(thread_index(wg, num_wg, local));
+    let t = thread_index(wg, num_wg, local);
+    let voxel = listed_voxel(t, lists[LISTS_PREVIOUS_ACTIVE_COUNT]);
     if (voxel == NO_VOXEL || obs[channel_count() * voxel_count() + voxel] == 0.0) {
+        return;
+    }
+    if (marks[brick_index(unpack_brick(lists[LISTS_HEADER + t / BRICK_VOXELS]))] != 0u) {
         return;
     }
     write_label(voxel, decode_voxel(voxel, true));

@@ -98,3 +98,39 @@ fn what_needs_every_brick_is_refused_when_the_pool_cannot_hold_them() {
         assert_eq!(mapper.brick_pool().unwrap().count as usize, brick_count(&Room::grid()));
     }
 }
+
+#[test]
+fn a_voxel_whose_brick_leaves_the_view_shows_its_memory_on_both_backends() {
+    // A camera turning in place: each view sees a part of the 5 cm grid, so bricks one
+    // frame saw are not listed by the next. A voxel the frame before saw showed its
+    // readout's label; once no frame sees it, its memory's (decode.settle on the GPU for
+    // the bricks the frame does not list, decode for the ones it does), as the twin
+    // decodes it. Noisy labels, so readout and memory often decode differently.
+    let grid = GridSpec { min: [-2.0, -2.0, -0.2], voxel: 0.05, dims: [80, 80, 48] };
+    let mut rng = Rng(5);
+    let opts = RenderOptions { depth_sigma: 0.005, label_noise: 0.4, class_flip: 0.3, ..Default::default() };
+    let frames: Vec<_> = (0..10)
+        .map(|i| {
+            let a = i as f32 * 0.7;
+            render(&Room::new(), look_at([0.0, 0.0, 1.2], [a.cos(), a.sin(), 0.8]), &opts, &mut rng)
+        })
+        .collect();
+    // A write gate that lets little in (alpha = sigmoid(-2 - 4 rho)): the memory keeps
+    // older views, the readout (beta about 0.05) is mostly this frame's.
+    let mut weights = Weights::prior(C);
+    weights.write_gate.b2 = -2.0;
+    let config = MapperConfig { weights, ..config(grid, None) };
+    let mut runs = Vec::new();
+    for mut mapper in both_mappers(&config) {
+        let labels: Vec<Vec<u8>> = frames.iter().map(|f| mapper.integrate(f).and_then(|_| mapper.read_labels()).unwrap()).collect();
+        runs.push(labels);
+    }
+    if let [cpu, gpu] = &runs[..] {
+        for (t, (a, b)) in cpu.iter().zip(gpu).enumerate() {
+            let differ = a.iter().zip(b).filter(|(x, y)| x != y).count();
+            // 0 on lavapipe; a few allowed for rounding ties. Skipping either half of the
+            // settling made 110 and 205 differ at frame 2.
+            assert!(differ <= 20, "frame {t}: {differ} of {} labels differ between the backends", a.len());
+        }
+    }
+}

@@ -50,6 +50,7 @@ const CONSTANTS: &[(&str, &str)] = &[
     ("LISTS_ACTIVE_COUNT", "memocc_core::cpu::active_bricks::lists::ACTIVE_COUNT"),
     ("LISTS_DILATED_COUNT", "memocc_core::cpu::active_bricks::lists::DILATED_COUNT"),
     ("LISTS_HEADER", "memocc_core::cpu::active_bricks::lists::HEADER"),
+    ("LISTS_PREVIOUS_ACTIVE_COUNT", "memocc_core::cpu::active_bricks::lists::PREVIOUS_ACTIVE_COUNT"),
     ("OUTLINE_WIDTH", "memocc_core::render::OUTLINE_WIDTH"),
     ("OUTLINE_SHADE", "memocc_core::render::OUTLINE_SHADE"),
     ("SPLAT_PIXELS", "(memocc_core::cpu::splat::SPLAT_PIXELS as u32)"),

@@ -51,6 +51,9 @@ pub mod lists {
     /// Slots handed out (`SlotTable::count`) and allocations refused (`SlotTable::refused`).
     pub const SLOT_COUNT: u32 = 10;
     pub const REFUSED: u32 = 11;
+    /// The previous frame's active count, kept by the GPU's `mark` before it zeroes the
+    /// counts, for `decode.settle` and `reset`, which run after it over that list.
+    pub const PREVIOUS_ACTIVE_COUNT: u32 = 12;
     pub const HEADER: u32 = 16;
 
     /// Where the slot table starts (`SlotTable::words`: a slot per brick of the grid,

@@ -71,6 +71,9 @@ pub struct GpuMapper {
     readout: wgpu::Buffer,
     /// Packed four to a word ([`Element::LabelU8Packed`]).
     labels: wgpu::Buffer,
+    /// A word per voxel: its label is its readout's, not yet decoded from its memory
+    /// (decode.wgsl's `main` and `settle`).
+    from_readout: wgpu::Buffer,
     weights: wgpu::Buffer,
     /// The head as decode.wgsl reads it (`Head::texels`; 1 x 1 without a head).
     head: FrameImage,
@@ -136,6 +139,7 @@ impl GpuMapper {
         let ring = storage(&ctx, "window ring", window * (c + 1) * n)?;
         let readout = storage(&ctx, "readout", c * n)?;
         let labels = storage(&ctx, "labels", label_words(n))?;
+        let from_readout = storage(&ctx, "labels from readout", n)?;
         // Unobserved until the first frame says otherwise.
         ctx.queue.write_buffer(&labels, 0, &vec![UNOBSERVED; 4 * label_words(n)]);
         let geometry = match config.geometry {
@@ -165,6 +169,7 @@ impl GpuMapper {
             ring,
             readout,
             labels,
+            from_readout,
             weights,
             head,
             geometry,
@@ -417,7 +422,18 @@ impl GpuMapper {
             }
             Stage::Decode => {
                 let (params, head, readout, confidence, labels) = (buffer(params), self.head.binding(), buffer(&self.readout), buffer(confidence), buffer(&self.labels));
-                let bindings = decode::main::Bindings { params, head, readout, confidence, labels, memory: buffer(memory), obs: buffer(obs), lists: buffer(lists), supports: buffer(supports) };
+                let bindings = decode::main::Bindings {
+                    params,
+                    head,
+                    readout,
+                    confidence,
+                    labels,
+                    memory: buffer(memory),
+                    obs: buffer(obs),
+                    lists: buffer(lists),
+                    supports: buffer(supports),
+                    from_readout: buffer(&self.from_readout),
+                };
                 return with_images(PassId::Decode, bindings.in_order().into());
             }
             Stage::Bank | Stage::Tsdf | Stage::Surface | Stage::Bricks => unreachable!("bound by bank_passes, GpuTsdf and record_bricks"),
@@ -452,9 +468,10 @@ impl GpuMapper {
     }
 
     /// The Bricks stage's dispatches in recording order, each with its bind group and
-    /// workgroups (made with the frame inputs): settle the labels and reset what the
-    /// previous frame's bricks left, then this frame's depth tiles, marks, lists, slots
-    /// and counts (`decode.wgsl::settle`, `active_bricks.wgsl`).
+    /// workgroups (made with the frame inputs): this frame's depth tiles and marks, then
+    /// settle the labels of the previous frame's bricks this frame does not mark and
+    /// reset what its bricks left, then this frame's lists, slots and counts
+    /// (`decode.wgsl::settle`, `active_bricks.wgsl`).
     fn bind_bricks(&self, inputs: &FrameInputs) -> Vec<(PassId, wgpu::BindGroup, BrickWork)> {
         use shaders::active_bricks::*;
         let (ctx, params, lists, marks, obs) = (&self.ctx, &self.params, &self.lists, &self.marks, &self.obs);
@@ -472,6 +489,7 @@ impl GpuMapper {
             obs: buffer(obs),
             lists: buffer(lists),
             supports: buffer(&self.supports),
+            marks: buffer(marks),
         };
         let wg = params::WORKGROUP_SIZE as usize;
         let bind = |id: PassId, buffers: Vec<&wgpu::Buffer>| ctx.pipeline(id).bind(&ctx.device, &buffers);
@@ -480,10 +498,10 @@ impl GpuMapper {
             tiles_of_depth::Bindings { params: params.as_entire_binding(), depth_image: inputs.depth.binding(), tiles: tiles.as_entire_binding() }.in_order().into(),
         );
         vec![
-            (PassId::DecodeSettle, ctx.pipeline(PassId::DecodeSettle).bind_resources(&ctx.device, settle.in_order().into()), BrickWork::PreviousList),
-            (PassId::ActiveBricksReset, bind(PassId::ActiveBricksReset, reset::Bindings { params, hits: &self.hits, obs, previous: lists }.in_order().to_vec()), BrickWork::PreviousList),
             (PassId::ActiveBricksTiles, tiles_group, BrickWork::Threads(tiles.size() as usize / 4)),
             (PassId::ActiveBricksMark, bind(PassId::ActiveBricksMark, mark::Bindings { params, lists, marks, tiles }.in_order().to_vec()), BrickWork::Threads(bricks)),
+            (PassId::DecodeSettle, ctx.pipeline(PassId::DecodeSettle).bind_resources(&ctx.device, settle.in_order().into()), BrickWork::PreviousList),
+            (PassId::ActiveBricksReset, bind(PassId::ActiveBricksReset, reset::Bindings { params, hits: &self.hits, obs, previous: lists }.in_order().to_vec()), BrickWork::PreviousList),
             (PassId::ActiveBricksList, bind(PassId::ActiveBricksList, list::Bindings { params, lists, marks }.in_order().to_vec()), BrickWork::Threads(bricks)),
             (PassId::ActiveBricksAllocate, bind(PassId::ActiveBricksAllocate, allocate::Bindings { params, lists, marks }.in_order().to_vec()), BrickWork::Threads(wg)),
             (PassId::ActiveBricksFinish, bind(PassId::ActiveBricksFinish, finish::Bindings { lists }.in_order().to_vec()), BrickWork::Threads(1)),

@@ -12,7 +12,7 @@ impl GpuMapper {
     /// uniform are written anew by every frame, the weights by the configuration; the
     /// hidden units' fresh marks are not kept: a restore has every voxel's units
     /// computed again, to the same values).
-    fn persistent(&self) -> [(&'static str, &wgpu::Buffer); 13] {
+    fn persistent(&self) -> [(&'static str, &wgpu::Buffer); 14] {
         [
             ("gpu.hits", &self.hits),
             ("gpu.obs", &self.obs),
@@ -24,6 +24,7 @@ impl GpuMapper {
             ("gpu.ring", &self.ring),
             ("gpu.readout", &self.readout),
             ("gpu.labels", &self.labels),
+            ("gpu.from_readout", &self.from_readout),
             ("gpu.surface", &self.surface),
             ("gpu.lists", &self.lists),
             ("gpu.marks", &self.marks),
