@@ -1,5 +1,6 @@
 // The camera trajectory: a line strip through the camera centres, in one colour, drawn
-// over the map with the depth test on (a path behind a wall stays hidden).
+// over the map with the depth test on (a path behind a wall stays hidden). CPU twin:
+// memocc_core::cpu::render_lines.
 
 @group(0) @binding(1) var<storage, read> render: RenderParams;
 @group(0) @binding(11) var<storage, read> path: array<f32>;

@@ -1,8 +1,8 @@
 // The TSDF's marching-cubes mesh (marching_cubes.wgsl's outputs, read in place): three
 // vertices per triangle pulled through its indices, coloured by the fused colour or by
 // the label of the semantic voxel the vertex lies in, lit by a headlight (both sides of
-// a triangle, as a TSDF mesh has no inside). Reference: memocc_core::render's docs; the
-// mesh test checks a known plane.
+// a triangle, as a TSDF mesh has no inside). CPU twin: memocc_core::cpu::render_mesh (a
+// ray cast per pixel, fused colours); the mesh test also checks a known plane.
 
 @group(0) @binding(1) var<storage, read> render: RenderParams;
 @group(0) @binding(2) var<storage, read> labels: array<u32>;

@@ -7,12 +7,14 @@ mod support;
 
 use glam::Vec3;
 use memocc_core::brick_slots::SlotTable;
+use memocc_core::cpu::render_lines::render_lines;
+use memocc_core::cpu::render_mesh::render_mesh;
 use memocc_core::cpu::render_visible::render_visible;
 use memocc_core::cpu::render_voxels::{render_voxels, Picture};
 use memocc_core::render::{grid_bounds, MeshColours, Palette, RenderStyle, ViewCamera, BACKGROUND};
 use memocc_core::tsdf::TsdfConfig;
 use memocc_core::{GridSpec, MapperConfig, Pose, Weights};
-use memocc_gpu::render::{MapRenderer, Offscreen, RenderTarget, Scene, UploadedMap, DEPTH_FORMAT, OFFSCREEN_FORMAT};
+use memocc_gpu::render::{MapRenderer, Offscreen, RenderTarget, Scene, Trajectory, UploadedMap, DEPTH_FORMAT, OFFSCREEN_FORMAT};
 use memocc_gpu::{Context, GpuMapper, GpuTsdf};
 use support::*;
 
@@ -223,21 +225,33 @@ fn mapper_buffers_draw_into_the_hosts_own_texture() {
     assert!(same as f64 >= 0.99 * rgba.len() as f64, "{same} of {} pixels match", rgba.len());
 }
 
+/// A floor at z = 0 seen from four cameras above it, fused into a TSDF on the device.
+fn plane_tsdf(ctx: &Context) -> GpuTsdf {
+    let room = Room { boxes: vec![SceneBox { min: [-1.0, -1.0, -0.3], max: [1.0, 1.0, 0.0], label: 1 }] };
+    let mut tsdf = GpuTsdf::new(ctx, TsdfConfig { voxel: 0.04, trunc: 0.12, ..TsdfConfig::default() }).unwrap();
+    let mut rng = Rng(1);
+    for eye in [[0.0, -0.3, 1.4], [0.4, 0.2, 1.2], [-0.4, 0.3, 1.3], [0.1, 0.4, 1.5]] {
+        let mut frame = render(&room, look_at(eye, [0.0, 0.0, 0.0]), &RenderOptions { width: 160, height: 120, ..Default::default() }, &mut rng);
+        // Colour registered to depth: a gradient, so the mesh's fused colours vary.
+        let rgb = (0..160 * 120).flat_map(|i| [(i % 160) as u8 + 60, (i / 160) as u8 + 80, 150]).collect();
+        frame.color = Some(memocc_core::ColorImage { width: 160, height: 120, intrinsics: frame.intrinsics, color_from_depth: Pose::IDENTITY, rgb });
+        tsdf.integrate(&frame, &Pose::IDENTITY).unwrap();
+    }
+    tsdf
+}
+
+fn plane_camera() -> ViewCamera {
+    ViewCamera::look_at(Vec3::new(0.3, -1.6, 1.2), Vec3::ZERO, 50.0, SIZE.0 as f32 / SIZE.1 as f32, 0.1, 6.0)
+}
+
 #[test]
 fn mesh_mode_draws_a_plane_where_it_is() {
     let Some(ctx) = gpu() else { return };
-    // A floor at z = 0 seen from four cameras above it; the TSDF's mesh stays on the device.
-    let room = Room { boxes: vec![SceneBox { min: [-1.0, -1.0, -0.3], max: [1.0, 1.0, 0.0], label: 1 }] };
-    let mut tsdf = GpuTsdf::new(&ctx, TsdfConfig { voxel: 0.04, trunc: 0.12, ..TsdfConfig::default() }).unwrap();
-    let mut rng = Rng(1);
-    for eye in [[0.0, -0.3, 1.4], [0.4, 0.2, 1.2], [-0.4, 0.3, 1.3], [0.1, 0.4, 1.5]] {
-        let frame = render(&room, look_at(eye, [0.0, 0.0, 0.0]), &RenderOptions { width: 160, height: 120, ..Default::default() }, &mut rng);
-        tsdf.integrate(&frame, &Pose::IDENTITY).unwrap();
-    }
-    let mesh = tsdf.device_mesh().unwrap().expect("a mesh");
+    // The TSDF's mesh stays on the device.
+    let mesh = plane_tsdf(&ctx).device_mesh().unwrap().expect("a mesh");
     let mut renderer = MapRenderer::new(&ctx, OFFSCREEN_FORMAT, 1).unwrap();
     let offscreen = Offscreen::new(&ctx, SIZE);
-    let camera = ViewCamera::look_at(Vec3::new(0.3, -1.6, 1.2), Vec3::ZERO, 50.0, SIZE.0 as f32 / SIZE.1 as f32, 0.1, 6.0);
+    let camera = plane_camera();
     let style = RenderStyle { mesh_colours: MeshColours::Fused, ..RenderStyle::for_grid(&Room::grid()) };
     let picture = offscreen.draw(&mut renderer, &camera, &style, &Scene { mesh: Some(&mesh), ..Default::default() }).unwrap();
     keep("mesh-plane", &picture);
@@ -264,4 +278,51 @@ fn mesh_mode_draws_a_plane_where_it_is() {
         }
     }
     assert!(inside > 2000 && outside > 1000, "{inside} pixels on the plane, {outside} off it");
+}
+
+#[test]
+fn mesh_and_trajectory_match_their_cpu_references() {
+    let Some(ctx) = gpu() else { return };
+    let tsdf = plane_tsdf(&ctx);
+    let (device_mesh, mesh) = (tsdf.device_mesh().unwrap().expect("a mesh"), tsdf.mesh().unwrap());
+    let mut renderer = MapRenderer::new(&ctx, OFFSCREEN_FORMAT, 1).unwrap();
+    let offscreen = Offscreen::new(&ctx, SIZE);
+    let camera = plane_camera();
+    let style = RenderStyle { mesh_colours: MeshColours::Fused, line_colour: [255, 0, 255], ..RenderStyle::for_grid(&Room::grid()) };
+    let gpu_mesh = offscreen.draw(&mut renderer, &camera, &style, &Scene { mesh: Some(&device_mesh), ..Default::default() }).unwrap();
+    let cpu_mesh = render_mesh(&mesh, &camera, SIZE, BACKGROUND);
+    keep("mesh-gpu", &gpu_mesh);
+    keep("mesh-cpu", &cpu_mesh);
+    let (same, depth_error) = compare(&camera, &gpu_mesh, &cpu_mesh);
+    assert!(drawn_pixels(&cpu_mesh) > 2000, "the reference draws the plane");
+    assert!(same >= 0.98 && depth_error < 0.01, "mesh: {:.2} % of pixels agree, depth within {depth_error} m", 100.0 * same);
+
+    // A path over the plane that dips below it (that part hidden by the depth test).
+    let path = [[-0.6, -0.6, 0.3], [0.6, -0.4, 0.5], [0.4, 0.5, -0.6], [-0.5, 0.5, 0.4]];
+    let trajectory = Trajectory::new(&ctx, &path);
+    let gpu = offscreen.draw(&mut renderer, &camera, &style, &Scene { mesh: Some(&device_mesh), trajectory: Some(&trajectory), ..Default::default() }).unwrap();
+    let mut cpu = cpu_mesh.clone();
+    render_lines(&path, style.line_colour, &camera, &mut cpu);
+    let mut unhidden = Picture { rgba: vec![BACKGROUND; cpu.rgba.len()], depth: vec![1.0; cpu.depth.len()], ..cpu.clone() };
+    render_lines(&path, style.line_colour, &camera, &mut unhidden);
+    keep("lines-gpu", &gpu);
+    keep("lines-cpu", &cpu);
+    let line = |p: &Picture, x: i64, y: i64| x >= 0 && y >= 0 && x < SIZE.0 as i64 && y < SIZE.1 as i64 && p.rgba[(y * SIZE.0 as i64 + x) as usize] == [255, 0, 255, 255];
+    let near = |p: &Picture, x: i64, y: i64| (-1..=1).any(|dy| (-1..=1).any(|dx| line(p, x + dx, y + dy)));
+    let (mut drawn, mut unmatched) = ([0usize; 2], [0usize; 2]);
+    for y in 0..SIZE.1 as i64 {
+        for x in 0..SIZE.0 as i64 {
+            for (k, (a, b)) in [(&gpu, &cpu), (&cpu, &gpu)].into_iter().enumerate() {
+                if line(a, x, y) {
+                    drawn[k] += 1;
+                    unmatched[k] += !near(b, x, y) as usize;
+                }
+            }
+        }
+    }
+    let hidden = (0..cpu.rgba.len()).filter(|&i| unhidden.rgba[i] != BACKGROUND && cpu.rgba[i] != [255, 0, 255, 255]).count();
+    assert!(drawn[1] > 100 && hidden > 20, "{} line pixels, {hidden} hidden by the plane", drawn[1]);
+    for k in 0..2 {
+        assert!(unmatched[k] * 50 <= drawn[k], "{} of {} line pixels have none of the other's within a pixel", unmatched[k], drawn[k]);
+    }
 }

@@ -12,6 +12,8 @@ pub mod marching_cubes;
 pub mod marching_cubes_tables;
 pub mod pool;
 pub mod project_vote;
+pub mod render_lines;
+pub mod render_mesh;
 pub mod render_visible;
 pub mod render_voxels;
 pub mod splat;
