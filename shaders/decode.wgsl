@@ -139,9 +139,9 @@ fn write_label(voxel: u32, label: u32) {
     atomicOr(&labels[word], label << shift);
 }
 
-// The voxel of invocation t over the active list of `count` entries, NO_VOXEL past it.
-fn listed_voxel(t: u32, count: u32) -> u32 {
-    if (t / BRICK_VOXELS >= count) {
+// The voxel of invocation t over this frame's active list, NO_VOXEL past it.
+fn listed_voxel(t: u32) -> u32 {
+    if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
         return NO_VOXEL;
     }
     let entry = lists[LISTS_HEADER + t / BRICK_VOXELS];
@@ -155,7 +155,7 @@ fn listed_voxel(t: u32, count: u32) -> u32 {
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
-    let voxel = listed_voxel(thread_index(wg, num_wg, local), lists[LISTS_ACTIVE_COUNT]);
+    let voxel = listed_voxel(thread_index(wg, num_wg, local));
     if (voxel == NO_VOXEL) {
         return;
     }
@@ -185,11 +185,15 @@ fn settle(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
         return;
     }
     let t = thread_index(wg, num_wg, local);
-    let voxel = listed_voxel(t, lists[LISTS_PREVIOUS_ACTIVE_COUNT]);
-    if (voxel == NO_VOXEL || obs[channel_count() * voxel_count() + voxel] == 0.0) {
+    if (t / BRICK_VOXELS >= lists[LISTS_PREVIOUS_ACTIVE_COUNT]) {
         return;
     }
-    if (marks[brick_index(unpack_brick(lists[LISTS_HEADER + t / BRICK_VOXELS]))] != 0u) {
+    let entry = lists[LISTS_HEADER + t / BRICK_VOXELS];
+    if (marks[brick_index(unpack_brick(entry))] != 0u) {
+        return;
+    }
+    let voxel = brick_voxel(entry, lists[entry_slot_entry(entry)], t % BRICK_VOXELS);
+    if (voxel == NO_VOXEL || obs[channel_count() * voxel_count() + voxel] == 0.0) {
         return;
     }
     write_label(voxel, decode_voxel(voxel, true));

@@ -22,6 +22,13 @@ fn memocc() -> Command {
     c
 }
 
+/// An empty scratch folder for one test, under the system's temporary folder.
+fn fresh_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("memocc-resume-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
 fn ok(args: &[&str]) {
     let o = memocc().args(args).output().unwrap();
     assert!(o.status.success(), "memocc {args:?}:\n{}", String::from_utf8_lossy(&o.stderr));
@@ -135,8 +142,7 @@ fn assert_same_outputs(reference: &Path, resumed: &Path) {
 
 #[test]
 fn killed_runs_resume_to_the_uninterrupted_outputs() {
-    let dir = std::env::temp_dir().join(format!("memocc-resume-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh_dir("kills");
     let scene = dir.join("scene");
     ok(&["synth", "--seed", "5", "--frames", FRAMES, "--out", scene.to_str().unwrap()]);
     let seed = SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).unwrap().as_nanos() as u64;
@@ -179,8 +185,7 @@ fn killed_runs_resume_to_the_uninterrupted_outputs() {
 
 #[test]
 fn a_checkpoint_of_other_settings_is_refused_by_name() {
-    let dir = std::env::temp_dir().join(format!("memocc-resume-settings-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh_dir("settings");
     let scene = dir.join("scene");
     ok(&["synth", "--seed", "2", "--frames", "30", "--out", scene.to_str().unwrap()]);
     let (scene, out) = (scene.to_str().unwrap(), dir.join("out"));
@@ -207,8 +212,7 @@ fn a_run_killed_after_its_bank_write_back_resumes_without_a_second_entry() {
     // the checkpoint is kept aside while a run finishes, then put back, as a kill there
     // would leave it. The resumed run writes the same entry again: the bank holds one,
     // equal to an uninterrupted run's, and the outputs are the same.
-    let dir = std::env::temp_dir().join(format!("memocc-resume-bank-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh_dir("bank");
     let scene = dir.join("scene");
     ok(&["synth", "--seed", "4", "--frames", "40", "--out", scene.to_str().unwrap()]);
     let scene = scene.to_str().unwrap();
@@ -258,8 +262,7 @@ fn a_run_killed_after_its_bank_write_back_resumes_without_a_second_entry() {
 fn a_requeued_scene_list_skips_the_finished_scenes_and_resumes_the_cut_one() {
     // A SLURM job over two scenes killed in the second: requeued with --resume, the
     // first (summary.json, no checkpoint) is left as it is and the second resumes.
-    let dir = std::env::temp_dir().join(format!("memocc-resume-list-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh_dir("list");
     let (a, b) = (dir.join("alpha"), dir.join("beta"));
     ok(&["synth", "--seed", "6", "--frames", "20", "--out", a.to_str().unwrap()]);
     ok(&["synth", "--seed", "7", "--frames", "60", "--out", b.to_str().unwrap()]);
@@ -286,8 +289,7 @@ fn a_lost_device_stops_the_run_keeps_its_checkpoint_and_a_resume_finishes_it() {
     if memocc_gpu::Context::headless().is_err() {
         panic!("no GPU adapter: this test needs lavapipe (mesa-vulkan-drivers), as .ci/run installs");
     }
-    let dir = std::env::temp_dir().join(format!("memocc-resume-lost-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh_dir("lost");
     let scene = dir.join("scene");
     ok(&["synth", "--seed", "8", "--frames", "50", "--out", scene.to_str().unwrap()]);
     let scene = scene.to_str().unwrap();
