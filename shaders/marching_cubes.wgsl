@@ -1,23 +1,26 @@
 // Marching cubes over the allocated bricks (CPU twin: memocc_core::cpu::marching_cubes),
-// shaped for lavapipe, where every per-invocation scalar storage load is a scalarised
-// gather (the cost that dominates; an aligned vec4 load costs about the same as one
-// scalar), atomics are scalarised too, and idle SIMD lanes cost as much as busy ones.
+// shaped for lavapipe, where every storage access is a loop over the SIMD lanes, one
+// iteration per active lane and per component (a vec4 costs four scalars: measured,
+// docs/ARCHITECTURE.md section 10), atomics too, and idle lanes cost as much as busy
+// ones. So each voxel's TSDF and weight are loaded once, cases and edge flags are
+// packed (a byte, a nibble per voxel), and lanes that do not need a load are masked.
 // All passes run in one submission, no host round trip before the output is written:
 // 1. `neighbours` (per brick x 27): the twin's neighbour_slots, so that every later
 //    voxel lookup across a border is one load instead of a hash probe loop.
-// 2. `classify` (one invocation per 8-voxel column along z, a workgroup of 64 per brick):
-//    the four corner columns' TSDF and weights as vec4s (two per column of 8) turned
-//    into sign and observed bits; every voxel's case (0: emits nothing) from the bits.
-// 3. `count` (per column): each voxel's edge flags, gathered from the cases of the
+// 2. `column_bits` (one invocation per 8-voxel column along z, a workgroup of 64 per
+//    brick): the column's sign and observed bits, z = 0..8, in one word.
+// 3. `classify` (per column): every voxel's case (0: emits nothing) from the words of
+//    the four corner columns.
+// 4. `count` (per column): each voxel's edge flags, gathered from the cases of the
 //    cubes around its edges (no atomics, no clear), and the column's vertex and
-//    triangle counts. 4. `brick_scan` (per brick, 64 columns serially) and 5. `scan`
+//    triangle counts. 5. `brick_scan` (per brick, 64 columns serially) and 6. `scan`
 //    (one invocation, the bricks serially): exclusive offsets in slot, column, z order,
 //    the twin's voxel order, so the mesh comes out in the twin's order; `scan` also
-//    writes the totals and the indirect dispatch sizes of 7 and 8 (and can be rerun
+//    writes the totals and the indirect dispatch sizes of 8 and 9 (and can be rerun
 //    after the host grows the outputs: it reads the brick totals, writes elsewhere).
-// 6. `list` (per column): each voxel's global vertex offset, and compact lists of
-//    vertex (voxel, axis) and triangle (voxel, i) items, so 7. `emit_vertices` and
-//    8. `emit_triangles` run one invocation per output item with no idle lanes. Items
+// 7. `list` (per column): each voxel's global vertex offset, and compact lists of
+//    vertex (voxel, axis) and triangle (voxel, i) items, so 8. `emit_vertices` and
+//    9. `emit_triangles` run one invocation per output item with no idle lanes. Items
 //    past the buffers' capacity are not written; the host sees the totals, grows, reruns.
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
@@ -25,17 +28,20 @@
 @group(0) @binding(3) var<storage, read> coords: array<vec4<i32>>;
 @group(0) @binding(4) var<storage, read> tsdf: array<f32>;
 @group(0) @binding(5) var<storage, read> weight: array<f32>;
-// The same layers four voxels at a time: a column's 8 voxels are two aligned vec4s, and
-// on lavapipe one vec4 load costs about what one scalar gather does.
+// The same layers four voxels at a time: a column's 8 voxels are two aligned vec4s.
 @group(0) @binding(36) var<storage, read> tsdf4: array<vec4<f32>>;
 @group(0) @binding(37) var<storage, read> weight4: array<vec4<f32>>;
 // edge_mask[256], triangle_count[256], triangles[256][16] (edge numbers, EMPTY_KEY ends).
 @group(0) @binding(6) var<storage, read> mc_tables: array<u32>;
-@group(0) @binding(7) var<storage, read_write> cases_out: array<u32>;
+// Per column (slot * 64 + x * 8 + y): column_bits' word.
+@group(0) @binding(40) var<storage, read_write> bits_out: array<u32>;
+@group(0) @binding(41) var<storage, read> bits: array<u32>; // `bits_out`
+// Per voxel v: its case, byte v % 4 of word v / 4 (a column's two words as one vec2).
+@group(0) @binding(7) var<storage, read_write> cases_out: array<vec2<u32>>;
 @group(0) @binding(8) var<storage, read> cases: array<u32>;
-@group(0) @binding(38) var<storage, read> cases4: array<vec4<u32>>; // `cases`
-@group(0) @binding(39) var<storage, read> edge_flags4: array<vec4<u32>>; // `edge_flags`
-@group(0) @binding(9) var<storage, read_write> edges_out: array<vec4<u32>>;
+@group(0) @binding(38) var<storage, read> cases2: array<vec2<u32>>; // `cases`
+// Per voxel v: its edge flags, nibble v % 8 of word v / 8 (one word per column).
+@group(0) @binding(9) var<storage, read_write> edges_out: array<u32>;
 @group(0) @binding(10) var<storage, read> edge_flags: array<u32>; // `edges_out`, after count
 // x: bricks to mesh, y: vertex capacity, z: triangle capacity.
 @group(0) @binding(11) var<storage, read> mc_state: array<u32>;
@@ -108,7 +114,13 @@ fn neighbour_slot(o: vec3<i32>) -> u32 {
 // Layer index of the voxel at r (relative to own brick's corner, -8..16), or NO_SLOT
 // where its brick is missing or beyond the key range (voxel_at of the twin).
 fn voxel_at(r: vec3<i32>) -> u32 {
-    let slot = neighbour_slot(r >> vec3<u32>(3u));
+    // Most lookups stay in the own brick: only the lanes that leave it load a slot (a
+    // load costs only its active lanes).
+    let o = r >> vec3<u32>(3u);
+    var slot = own_slot;
+    if (any(o != vec3<i32>(0))) {
+        slot = neighbour_slot(o);
+    }
     if (slot == NO_SLOT) {
         return NO_SLOT;
     }
@@ -138,52 +150,57 @@ fn neighbours(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num
     neighbour_out[i] = slot;
 }
 
-// Slots of the four corner columns (dx, dy) of column (x, y): z 0..7 and z = 8.
-var<private> col_lo: vec4<u32>;
-var<private> col_hi: vec4<u32>;
-var<private> col_l: vec4<u32>; // (lx * 8 + ly) * 8 of each corner column in its brick
-
-fn column_setup(x: i32, y: i32) {
-    for (var k = 0u; k < 4u; k++) {
-        // Corner columns in Bourke's order of corners 0..3: (0,0) (1,0) (1,1) (0,1).
-        let d = vec2<i32>(corner(k).xy);
-        let s = vec2<i32>(x, y) + d;
-        let o = s >> vec2<u32>(3u);
-        col_lo[k] = neighbour_slot(vec3<i32>(o, 0));
-        col_hi[k] = neighbour_slot(vec3<i32>(o, 1));
-        let l = vec2<u32>(s & vec2<i32>(7));
-        col_l[k] = (l.x * 8u + l.y) * 8u;
-    }
+// Slots of the bricks at `lo` + (0,0,0), (1,0,0), (0,1,0), (1,1,0) from own_slot's: four
+// loads at workgroup-uniform indices; `pick` then chooses per lane without a load.
+fn quad(lo: vec3<i32>) -> vec4<u32> {
+    return vec4<u32>(neighbour_slot(lo), neighbour_slot(lo + vec3<i32>(1, 0, 0)), neighbour_slot(lo + vec3<i32>(0, 1, 0)), neighbour_slot(lo + vec3<i32>(1, 1, 0)));
 }
 
-// Bits z = 0..8 of corner column k: x inside (tsdf < 0), y observed (weight > 0),
-// both 0 where the voxel's brick is missing.
-fn column_bits(k: u32) -> vec2<u32> {
-    var inside = 0u;
-    var seen = 0u;
-    let lo = col_lo[k];
-    if (lo != NO_SLOT) {
-        let q = (lo * BRICK_VOXELS + col_l[k]) / 4u;
-        let t0 = tsdf4[q];
-        let t1 = tsdf4[q + 1u];
-        let w0 = weight4[q];
-        let w1 = weight4[q + 1u];
-        let bit = vec4<u32>(1u, 2u, 4u, 8u);
-        let zero = vec4<u32>(0u);
-        let i0 = select(zero, bit, t0 < vec4<f32>(0.0));
-        let i1 = select(zero, bit, t1 < vec4<f32>(0.0));
-        let s0 = select(zero, bit, w0 > vec4<f32>(0.0));
-        let s1 = select(zero, bit, w1 > vec4<f32>(0.0));
-        inside = (i0.x | i0.y | i0.z | i0.w) | ((i1.x | i1.y | i1.z | i1.w) << 4u);
-        seen = (s0.x | s0.y | s0.z | s0.w) | ((s1.x | s1.y | s1.z | s1.w) << 4u);
+// The slot of quad `q` at o (each 0 or 1: offset from the quad's `lo`).
+fn pick(q: vec4<u32>, o: vec2<i32>) -> u32 {
+    return select(select(q.x, q.y, o.x != 0), select(q.z, q.w, o.x != 0), o.y != 0);
+}
+
+fn or_lanes(v: vec4<u32>) -> u32 {
+    return v.x | v.y | v.z | v.w;
+}
+
+// Per column: its bits z = 0..8 (z = 8 in the brick above, 0 where that brick is
+// missing): inside (tsdf < 0) in bits 0..8, observed (weight > 0) in bits 16..24. Each
+// voxel's TSDF and weight are loaded once here; classify then reads a corner column as
+// one word.
+@compute @workgroup_size(64)
+fn column_bits(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
+               @builtin(local_invocation_index) local: u32) {
+    let slot = group_index(wg, num_wg);
+    if (slot >= mc_state[0]) {
+        return;
     }
-    let hi = col_hi[k];
-    if (hi != NO_SLOT) {
-        let v = hi * BRICK_VOXELS + col_l[k];
+    own_slot = slot;
+    let q = (slot * BRICK_VOXELS + local * 8u) / 4u;
+    let bit = vec4<u32>(1u, 2u, 4u, 8u);
+    let zero = vec4<u32>(0u);
+    var inside = or_lanes(select(zero, bit, tsdf4[q] < vec4<f32>(0.0))) | (or_lanes(select(zero, bit, tsdf4[q + 1u] < vec4<f32>(0.0))) << 4u);
+    var seen = or_lanes(select(zero, bit, weight4[q] > vec4<f32>(0.0))) | (or_lanes(select(zero, bit, weight4[q + 1u] > vec4<f32>(0.0))) << 4u);
+    let above = neighbour_slot(vec3<i32>(0, 0, 1));
+    if (above != NO_SLOT) {
+        let v = above * BRICK_VOXELS + local * 8u;
         inside |= select(0u, 256u, tsdf[v] < 0.0);
         seen |= select(0u, 256u, weight[v] > 0.0);
     }
-    return vec2<u32>(inside, seen);
+    bits_out[slot * 64u + local] = inside | (seen << 16u);
+}
+
+// The bits of the column at (x, y) + d (d each 0 or 1; `q`: the quad from own brick), 0
+// where its brick is missing.
+fn corner_bits(q: vec4<u32>, x: i32, y: i32, d: vec2<i32>) -> u32 {
+    let s = vec2<i32>(x, y) + d;
+    let slot = pick(q, s >> vec2<u32>(3u));
+    if (slot == NO_SLOT) {
+        return 0u;
+    }
+    let l = vec2<u32>(s & vec2<i32>(7));
+    return bits[slot * 64u + l.x * 8u + l.y];
 }
 
 // Corner columns' bits at height z as a plane's 4 corner bits (corners 0..3).
@@ -192,6 +209,20 @@ fn plane_of(m: vec4<u32>, z: u32) -> u32 {
     return b.x | (b.y << 1u) | (b.z << 2u) | (b.w << 3u);
 }
 
+// The case of the cube at height z from its corner columns' bits (0: emits nothing).
+fn case_of(inside: vec4<u32>, seen: vec4<u32>, z: u32) -> u32 {
+    let c = plane_of(inside, z) | (plane_of(inside, z + 1u) << 4u);
+    let observed = (plane_of(seen, z) & plane_of(seen, z + 1u)) == 15u;
+    return select(0u, c, c != 0u && c != 255u && observed);
+}
+
+// The cases of heights z0..z0+3, a byte each.
+fn four_cases(inside: vec4<u32>, seen: vec4<u32>, z0: u32) -> u32 {
+    return case_of(inside, seen, z0) | (case_of(inside, seen, z0 + 1u) << 8u) | (case_of(inside, seen, z0 + 2u) << 16u) | (case_of(inside, seen, z0 + 3u) << 24u);
+}
+
+// Per column: its 8 cubes' cases from the four corner columns' bits, as two words of
+// four bytes (`cases` word v / 4 holds voxel v's case in byte v % 4).
 @compute @workgroup_size(64)
 fn classify(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
             @builtin(local_invocation_index) local: u32) {
@@ -202,49 +233,37 @@ fn classify(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_w
     own_slot = slot;
     let x = i32(local >> 3u);
     let y = i32(local & 7u);
-    column_setup(x, y);
-    let base = slot * BRICK_VOXELS + local * 8u;
-    let b0 = column_bits(0u);
-    let b1 = column_bits(1u);
-    let b2 = column_bits(2u);
-    let b3 = column_bits(3u);
-    let inside = vec4<u32>(b0.x, b1.x, b2.x, b3.x);
-    let seen = vec4<u32>(b0.y, b1.y, b2.y, b3.y);
-    for (var z = 0u; z < 8u; z++) {
-        let below = plane_of(inside, z);
-        let above = plane_of(inside, z + 1u);
-        let c = below | (above << 4u);
-        var case_index = 0u;
-        if (c != 0u && c != 255u && (plane_of(seen, z) & plane_of(seen, z + 1u)) == 15u) {
-            case_index = c;
-        }
-        cases_out[base + z] = case_index;
-    }
+    let q = quad(vec3<i32>(0, 0, 0));
+    // Corner columns in Bourke's order of corners 0..3: (0,0) (1,0) (1,1) (0,1).
+    let b = vec4<u32>(corner_bits(q, x, y, vec2<i32>(0, 0)), corner_bits(q, x, y, vec2<i32>(1, 0)), corner_bits(q, x, y, vec2<i32>(1, 1)), corner_bits(q, x, y, vec2<i32>(0, 1)));
+    let inside = b & vec4<u32>(0x1FFu);
+    let seen = b >> vec4<u32>(16u);
+    cases_out[slot * 64u + local] = vec2<u32>(four_cases(inside, seen, 0u), four_cases(inside, seen, 4u));
 }
 
-// Cases of the column at (x, y) + d (d each -1 or 0): z = 0..7 as two vec4s, z = -1
-// (in the brick below) apart; 0 where a brick is missing (it emits nothing).
+// Cases of the column at (x, y) + d (d each -1 or 0): z = 0..7 as two words of bytes,
+// z = -1 (in the brick below) apart; 0 where a brick is missing (it emits nothing).
 struct ColumnCases {
-    lo: vec4<u32>,
-    hi: vec4<u32>,
+    lo: u32,
+    hi: u32,
     below: u32,
 }
 
-fn column_cases(x: i32, y: i32, d: vec2<i32>) -> ColumnCases {
+fn column_cases(x: i32, y: i32, d: vec2<i32>, own_quad: vec4<u32>, under_quad: vec4<u32>) -> ColumnCases {
     let s = vec2<i32>(x, y) + d;
-    let o = s >> vec2<u32>(3u);
+    let o = (s >> vec2<u32>(3u)) + vec2<i32>(1); // the quads start at -1
     let l = vec2<u32>(s & vec2<i32>(7));
-    let at = (l.x * 8u + l.y) * 8u;
-    var out = ColumnCases(vec4<u32>(0u), vec4<u32>(0u), 0u);
-    let own = neighbour_slot(vec3<i32>(o, 0));
+    let column = l.x * 8u + l.y;
+    var out = ColumnCases(0u, 0u, 0u);
+    let own = pick(own_quad, o);
     if (own != NO_SLOT) {
-        let q = (own * BRICK_VOXELS + at) / 4u;
-        out.lo = cases4[q];
-        out.hi = cases4[q + 1u];
+        let w = cases2[own * 64u + column];
+        out.lo = w.x;
+        out.hi = w.y;
     }
-    let under = neighbour_slot(vec3<i32>(o, -1));
+    let under = pick(under_quad, o);
     if (under != NO_SLOT) {
-        out.below = cases[under * BRICK_VOXELS + at + 7u];
+        out.below = cases[2u * (under * 64u + column) + 1u] >> 24u;
     }
     return out;
 }
@@ -254,7 +273,7 @@ fn case_at(c: ColumnCases, z: i32) -> u32 {
         return c.below;
     }
     let u = u32(z);
-    return select(c.lo[u & 3u], c.hi[u & 3u], u >= 4u);
+    return (select(c.lo, c.hi, u >= 4u) >> (8u * (u & 3u))) & 255u;
 }
 
 // Whether case c (0 for a cube that emits nothing) has corners a and b on either side.
@@ -262,7 +281,8 @@ fn cut(c: u32, a: u32, b: u32) -> u32 {
     return ((c >> a) ^ (c >> b)) & 1u;
 }
 
-// Per column: each voxel's edge flags, gathered from the cases of the (up to four)
+// Per column: each voxel's edge flags (x, y, z: bits 0..2 of a nibble; `edge_flags` word
+// v / 8 holds voxel v's in nibble v % 8), gathered from the cases of the (up to four)
 // emitting cubes around each of its edges (the twin's OR of every emitting cube's cut
 // edges into their owners, without atomics), and the column's vertex and triangle
 // counts.
@@ -276,46 +296,41 @@ fn count(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: 
     own_slot = slot;
     let x = i32(local >> 3u);
     let y = i32(local & 7u);
-    let c00 = column_cases(x, y, vec2<i32>(0, 0));
-    let cm0 = column_cases(x, y, vec2<i32>(-1, 0));
-    let c0m = column_cases(x, y, vec2<i32>(0, -1));
-    let cmm = column_cases(x, y, vec2<i32>(-1, -1));
-    let q = (slot * BRICK_VOXELS + local * 8u) / 4u;
+    let own_quad = quad(vec3<i32>(-1, -1, 0));
+    let under_quad = quad(vec3<i32>(-1, -1, -1));
+    let c00 = column_cases(x, y, vec2<i32>(0, 0), own_quad, under_quad);
+    let cm0 = column_cases(x, y, vec2<i32>(-1, 0), own_quad, under_quad);
+    let c0m = column_cases(x, y, vec2<i32>(0, -1), own_quad, under_quad);
+    let cmm = column_cases(x, y, vec2<i32>(-1, -1), own_quad, under_quad);
     let col = slot * 64u + local;
-    // No emitting cube around the column (most columns): zeros without the loop.
-    let any_case = c00.lo | c00.hi | cm0.lo | cm0.hi | c0m.lo | c0m.hi | cmm.lo | cmm.hi;
-    if (all(any_case == vec4<u32>(0u)) && (c00.below | cm0.below | c0m.below) == 0u) {
-        edges_out[q] = vec4<u32>(0u);
-        edges_out[q + 1u] = vec4<u32>(0u);
-        column_counts[2u * col] = 0u;
-        column_counts[2u * col + 1u] = 0u;
-        return;
-    }
-    var flags: array<u32, 8>;
+    var edges = 0u;
     var vertices = 0u;
     var tris = 0u;
-    for (var z = 0; z < 8; z++) {
-        let a = case_at(c00, z);
-        let a_down = case_at(c00, z - 1);
-        let m0 = case_at(cm0, z);
-        let m0_down = case_at(cm0, z - 1);
-        let zm = case_at(c0m, z);
-        let zm_down = case_at(c0m, z - 1);
-        let mm = case_at(cmm, z);
-        // Edge numbers of EDGE_CORNERS: the edge along +x from this voxel is edge 0 of
-        // its own cube, 2 of the cube at -y, 4 of the cube below, 6 of the one at -y, -z.
-        let fx = cut(a, 0u, 1u) | cut(zm, 3u, 2u) | cut(a_down, 4u, 5u) | cut(zm_down, 7u, 6u);
-        let fy = cut(a, 0u, 3u) | cut(m0, 1u, 2u) | cut(a_down, 4u, 7u) | cut(m0_down, 5u, 6u);
-        let fz = cut(a, 0u, 4u) | cut(m0, 1u, 5u) | cut(zm, 3u, 7u) | cut(mm, 2u, 6u);
-        let f = fx | (fy << 1u) | (fz << 2u);
-        flags[z] = f;
-        vertices += countOneBits(f);
-        if (a != 0u) {
-            tris += mc_tables[256u + a];
+    // No emitting cube around the column (most columns): zeros without the loop.
+    let any_case = c00.lo | c00.hi | cm0.lo | cm0.hi | c0m.lo | c0m.hi | cmm.lo | cmm.hi | c00.below | cm0.below | c0m.below;
+    if (any_case != 0u) {
+        for (var z = 0; z < 8; z++) {
+            let a = case_at(c00, z);
+            let a_down = case_at(c00, z - 1);
+            let m0 = case_at(cm0, z);
+            let m0_down = case_at(cm0, z - 1);
+            let zm = case_at(c0m, z);
+            let zm_down = case_at(c0m, z - 1);
+            let mm = case_at(cmm, z);
+            // Edge numbers of EDGE_CORNERS: the edge along +x from this voxel is edge 0 of
+            // its own cube, 2 of the cube at -y, 4 of the cube below, 6 of the one at -y, -z.
+            let fx = cut(a, 0u, 1u) | cut(zm, 3u, 2u) | cut(a_down, 4u, 5u) | cut(zm_down, 7u, 6u);
+            let fy = cut(a, 0u, 3u) | cut(m0, 1u, 2u) | cut(a_down, 4u, 7u) | cut(m0_down, 5u, 6u);
+            let fz = cut(a, 0u, 4u) | cut(m0, 1u, 5u) | cut(zm, 3u, 7u) | cut(mm, 2u, 6u);
+            let f = fx | (fy << 1u) | (fz << 2u);
+            edges |= f << (4u * u32(z));
+            vertices += countOneBits(f);
+            if (a != 0u) {
+                tris += mc_tables[256u + a];
+            }
         }
     }
-    edges_out[q] = vec4<u32>(flags[0], flags[1], flags[2], flags[3]);
-    edges_out[q + 1u] = vec4<u32>(flags[4], flags[5], flags[6], flags[7]);
+    edges_out[col] = edges;
     column_counts[2u * col] = vertices;
     column_counts[2u * col + 1u] = tris;
 }
@@ -381,12 +396,10 @@ fn list(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     let base = slot * BRICK_VOXELS + local * 8u;
-    let f0 = edge_flags4[base / 4u];
-    let f1 = edge_flags4[base / 4u + 1u];
-    let c0 = cases4[base / 4u];
-    let c1 = cases4[base / 4u + 1u];
+    let f = edge_flags[slot * 64u + local];
+    let cs = cases2[slot * 64u + local];
     // Most columns hold no vertex and no triangle: out before the divergent loop.
-    if (all((f0 | f1 | c0 | c1) == vec4<u32>(0u))) {
+    if ((f | cs.x | cs.y) == 0u) {
         return;
     }
     let col = 2u * (slot * 64u + local);
@@ -394,8 +407,8 @@ fn list(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     var next_tri = offsets[2u * slot + 1u] + column_offsets[col + 1u];
     for (var z = 0u; z < 8u; z++) {
         let v = base + z;
-        let flags = select(f0[z & 3u], f1[z & 3u], z >= 4u);
-        let c = select(c0[z & 3u], c1[z & 3u], z >= 4u);
+        let flags = (f >> (4u * z)) & 7u;
+        let c = (select(cs.x, cs.y, z >= 4u) >> (8u * (z & 3u))) & 255u;
         if (flags == 0u && c == 0u) {
             continue;
         }
@@ -428,9 +441,9 @@ fn observed(r: vec3<i32>) -> vec2<f32> {
     return vec2<f32>(tsdf[v], 1.0);
 }
 
-fn gradient_axis(r: vec3<i32>, axis: vec3<i32>, f0: f32) -> f32 {
-    let u = observed(r + axis);
-    let d = observed(r - axis);
+// The twin's central difference (one-sided where a neighbour is unobserved) from the
+// neighbours up (u) and down (d) one axis, each (tsdf, observed).
+fn central_difference(u: vec2<f32>, d: vec2<f32>, f0: f32) -> f32 {
     if (u.y > 0.0 && d.y > 0.0) {
         return (u.x - d.x) * 0.5;
     }
@@ -443,8 +456,32 @@ fn gradient_axis(r: vec3<i32>, axis: vec3<i32>, f0: f32) -> f32 {
     return 0.0;
 }
 
-fn gradient(r: vec3<i32>, f0: f32) -> vec3<f32> {
-    return vec3<f32>(gradient_axis(r, vec3<i32>(1, 0, 0), f0), gradient_axis(r, vec3<i32>(0, 1, 0), f0), gradient_axis(r, vec3<i32>(0, 0, 1), f0));
+fn gradient_axis(r: vec3<i32>, axis: vec3<i32>, f0: f32) -> f32 {
+    return central_difference(observed(r + axis), observed(r - axis), f0);
+}
+
+// The gradients at an edge's ends a (voxel r) and b (r + step, step a unit along the
+// edge): along the edge each end is the other's neighbour, observed (every corner of an
+// emitting cube is), so 10 lookups instead of 12.
+struct EdgeGradients {
+    a: vec3<f32>,
+    b: vec3<f32>,
+}
+
+fn edge_gradients(r: vec3<i32>, step: vec3<i32>, fa: f32, fb: f32) -> EdgeGradients {
+    var out = EdgeGradients(vec3<f32>(0.0), vec3<f32>(0.0));
+    let rb = r + step;
+    for (var k = 0u; k < 3u; k++) {
+        let e = vec3<i32>(select(vec3<u32>(0u), vec3<u32>(1u), vec3<u32>(0u, 1u, 2u) == vec3<u32>(k)));
+        if (all(e == step)) {
+            out.a[k] = central_difference(vec2<f32>(fb, 1.0), observed(r - e), fa);
+            out.b[k] = central_difference(observed(rb + e), vec2<f32>(fa, 1.0), fb);
+        } else {
+            out.a[k] = gradient_axis(r, e, fa);
+            out.b[k] = gradient_axis(rb, e, fb);
+        }
+    }
+    return out;
 }
 
 @compute @workgroup_size(WG)
@@ -471,9 +508,8 @@ fn emit_vertices(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     let fb = tsdf[w];
     let s = fa / (fa - fb);
     let pos = base + (vec3<f32>(l) + 0.5) * voxel + vec3<f32>(step) * (s * voxel);
-    let ga = gradient(l, fa);
-    let gb = gradient(rb, fb);
-    let g = ga + s * (gb - ga);
+    let gs = edge_gradients(l, step, fa, fb);
+    let g = gs.a + s * (gs.b - gs.a);
     let len = sqrt(g.x * g.x + g.y * g.y + g.z * g.z);
     var normal = vec3<f32>(0.0);
     if (len > 0.0) {
@@ -511,10 +547,11 @@ fn emit_triangles(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
     let i = item & 7u;
     own_slot = v / BRICK_VOXELS;
     let l = local_of(v % BRICK_VOXELS);
-    let row = 512u + cases[v] * 16u + 3u * i;
+    let row = 512u + ((cases[v >> 2u] >> (8u * (v & 3u))) & 255u) * 16u + 3u * i;
     for (var k = 0u; k < 3u; k++) {
         let owner = edge_owner(mc_tables[row + k]);
         let o = voxel_at(l + corner(owner & 7u));
-        triangles[3u * t + k] = vertex_offsets[o] + countOneBits(edge_flags[o] & ((1u << (owner >> 3u)) - 1u));
+        let flags = edge_flags[o >> 3u] >> (4u * (o & 7u));
+        triangles[3u * t + k] = vertex_offsets[o] + countOneBits(flags & ((1u << (owner >> 3u)) - 1u));
     }
 }

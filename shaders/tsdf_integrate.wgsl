@@ -1,8 +1,9 @@
 // TSDF + colour integration (CPU twin: memocc_core::cpu::tsdf_integrate): one workgroup
 // per INTEGRATE_BRICKS bricks of the frame's active list (dispatched indirectly from the
-// count the allocation left), one invocation per lz plane of a brick: it walks
-// the 64 voxels (lx, ly) of its lz plane. Same arithmetic per voxel as the twin (each
-// voxel is updated once per frame, so the order of voxels does not matter).
+// count the allocation left), eight invocations per brick: invocation `lane` walks the
+// 64 voxels (x, y, z) of its brick with (x + y + z) % 8 == lane, one per (x, y). Same
+// arithmetic per voxel as the twin (each voxel is updated once per frame, so the order
+// of voxels does not matter).
 // Shaped for lavapipe, which runs 8 invocations as the lanes of one SIMD instruction
 // stream: it pays ~20 ns per invocation even when it does nothing (500 empty bricks of
 // 512 invocations took 5-7 ms; of 64, about 1 ms), it runs both sides of every `if` under
@@ -12,9 +13,11 @@
 // another iteration. So each invocation first marks, in two 32-bit masks, which of its
 // 64 voxels this frame updates (projection and one depth load, without a branch, two
 // voxels per iteration), then loops over the marked voxels only (the update with its
-// storage accesses): the loop runs as often as the busiest lane of the 8 needs, about
-// half of 64 on a surface. The colour is one word per voxel (memocc_core::bricks::
-// blend_color), so an update is six single-word storage accesses.
+// storage accesses): the loop runs as often as the busiest of the brick's 8 lanes needs.
+// The diagonal split gives every lane an eighth of any axis-aligned plane of the brick,
+// so a floor or a wall is shared evenly (a lane per z plane left a floor's band to one
+// or two lanes: the loop ran ~64 times where ~8 do). The colour is one word per voxel
+// (memocc_core::bricks::blend_color), so an update is six single-word storage accesses.
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
 @group(0) @binding(2) var depth_image: texture_2d<f32>;       // r32float, raw depth
@@ -36,36 +39,55 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     if (a >= state[STATE_ACTIVE]) {
         return;
     }
-    let lz = local & 7u;
+    let lane = local & 7u;
     let slot = table[2u * active_list[a] + 1u];
     let b = coords[slot];
     let brick = tp.voxel.z;
     let base = vec3<f32>(f32(b.x) * brick, f32(b.y) * brick, f32(b.z) * brick);
-    // Phase 1: which voxels of this plane the frame updates (two per iteration: half the
+    // Phase 1: which of this lane's voxels the frame updates (two per iteration: half the
     // loop's overhead).
-    // Voxel (x, y, lz) in the depth camera: its plane's first voxel plus x and y steps
+    // Voxel (x, y, z) in the depth camera: the brick's first voxel plus z, x and y steps
     // along the camera's view of the brick axes (memocc_core::cpu::tsdf_integrate::
-    // plane_steps): three multiply-adds a voxel instead of a full transform.
-    let c0 = apply_rows(tp.camera_from_scene, brick_voxel_centre(base, lz));
+    // voxel_steps): three multiply-adds a voxel instead of a full transform.
     let r = tp.camera_from_scene;
-    let ax = vec3<f32>(r[0].x, r[1].x, r[2].x) * tp.voxel.x;
-    let ay = vec3<f32>(r[0].y, r[1].y, r[2].y) * tp.voxel.x;
+    let steps = VoxelSteps(apply_rows(r, brick_voxel_centre(base, 0u)), vec3<f32>(r[0].x, r[1].x, r[2].x) * tp.voxel.x,
+                           vec3<f32>(r[0].y, r[1].y, r[2].y) * tp.voxel.x, vec3<f32>(r[0].z, r[1].z, r[2].z) * tp.voxel.x);
     var todo = vec2<u32>(0u);
     for (var xy = 0u; xy < 32u; xy++) {
         let bit = 1u << xy;
-        todo.x |= select(0u, bit, depth_sample(c0 + f32(xy >> 3u) * ax + f32(xy & 7u) * ay).ok);
-        todo.y |= select(0u, bit, depth_sample(c0 + f32((xy >> 3u) + 4u) * ax + f32(xy & 7u) * ay).ok);
+        todo.x |= select(0u, bit, depth_sample(voxel_camera(steps, xy, lane)).ok);
+        todo.y |= select(0u, bit, depth_sample(voxel_camera(steps, xy + 32u, lane)).ok);
     }
     // Phase 2: the marked voxels.
     loop {
         if (any(todo != vec2<u32>(0u))) {
             let xy = next_voxel(&todo);
-            fuse_voxel(slot * BRICK_VOXELS + xy * 8u + lz, c0 + f32(xy >> 3u) * ax + f32(xy & 7u) * ay);
+            fuse_voxel(slot * BRICK_VOXELS + xy * 8u + diagonal_z(xy, lane), voxel_camera(steps, xy, lane));
         }
         continuing {
             break if all(todo == vec2<u32>(0u));
         }
     }
+}
+
+// The brick's first voxel centre in the depth camera and one voxel step along each brick
+// axis.
+struct VoxelSteps {
+    first: vec3<f32>,
+    ax: vec3<f32>,
+    ay: vec3<f32>,
+    az: vec3<f32>,
+}
+
+// z of lane's voxel in column xy = x * 8 + y: (x + y + z) % 8 == lane.
+fn diagonal_z(xy: u32, lane: u32) -> u32 {
+    return (lane + 16u - (xy >> 3u) - (xy & 7u)) & 7u;
+}
+
+// Lane's voxel of column xy in the depth camera: ((first + z az) + x ax) + y ay, the
+// twin's order.
+fn voxel_camera(s: VoxelSteps, xy: u32, lane: u32) -> vec3<f32> {
+    return s.first + f32(diagonal_z(xy, lane)) * s.az + f32(xy >> 3u) * s.ax + f32(xy & 7u) * s.ay;
 }
 
 // A voxel centre `c` in the depth camera: its depth pixel, computed without a branch

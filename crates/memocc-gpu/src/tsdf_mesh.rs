@@ -1,7 +1,7 @@
 //! Marching cubes of a [`GpuTsdf`] on the device (shaders/marching_cubes.wgsl; twin
 //! `memocc_core::cpu::marching_cubes`), counted before it is written and never
 //! truncated:
-//! 1. one submission runs every pass (neighbour slots, classify, counts, the scans on
+//! 1. one submission runs every pass (neighbour slots, column bits, classify, counts, the scans on
 //!    the device, compact item lists, vertices and triangles dispatched indirectly from
 //!    the totals) into outputs sized from an estimate per brick;
 //! 2. the host reads the totals (a few words); where they exceed the estimate (or a
@@ -112,8 +112,9 @@ pub(crate) fn extract(volume: &GpuTsdf) -> Result<Option<DeviceMesh>> {
     let state = [bricks as u32, out.vertices as u32, out.triangles as u32, 0];
     let mc_state = storage_init(ctx, "marching cubes state", bytemuck::cast_slice(&state));
     let neighbour = storage(ctx, "marching cubes neighbour slots", 27 * bricks)?;
-    let cases = storage(ctx, "marching cubes cases", voxels)?;
-    let edges = storage(ctx, "marching cubes edge flags", voxels)?;
+    let bits = storage(ctx, "marching cubes column bits", 64 * bricks)?;
+    let cases = storage(ctx, "marching cubes cases", voxels / 4)?;
+    let edges = storage(ctx, "marching cubes edge flags", voxels / 8)?;
     let column_counts = storage(ctx, "marching cubes column counts", 2 * 64 * bricks)?;
     let brick_totals = storage(ctx, "marching cubes brick totals", 2 * bricks)?;
     let brick_offsets = storage(ctx, "marching cubes brick offsets", 2 * bricks)?;
@@ -130,23 +131,26 @@ pub(crate) fn extract(volume: &GpuTsdf) -> Result<Option<DeviceMesh>> {
 
     let p = |id| ctx.pipeline(id);
     let neighbours = p(PassId::MarchingCubesNeighbours);
+    let column_bits = p(PassId::MarchingCubesColumnBits);
     let classify = p(PassId::MarchingCubesClassify);
     let count = p(PassId::MarchingCubesCount);
     let brick_scan = p(PassId::MarchingCubesBrickScan);
     let dev = &ctx.device;
     let g_neighbours = neighbours.bind(dev, &mc::neighbours::Bindings { tp, table, coords, mc_state: &mc_state, neighbour_out: &neighbour }.in_order());
-    let g_classify = classify.bind(
+    let g_column_bits = column_bits.bind(
         dev,
-        &mc::classify::Bindings { tsdf, weight, tsdf4: tsdf, weight4: weight, cases_out: &cases, mc_state: &mc_state, neighbour: &neighbour }.in_order(),
+        &mc::column_bits::Bindings { tsdf, weight, tsdf4: tsdf, weight4: weight, bits_out: &bits, mc_state: &mc_state, neighbour: &neighbour }.in_order(),
     );
+    let g_classify = classify.bind(dev, &mc::classify::Bindings { bits: &bits, cases_out: &cases, mc_state: &mc_state, neighbour: &neighbour }.in_order());
     let g_count = count.bind(
         dev,
-        &mc::count::Bindings { mc_tables: &mc_tables, cases: &cases, cases4: &cases, edges_out: &edges, mc_state: &mc_state, neighbour: &neighbour, column_counts: &column_counts }.in_order(),
+        &mc::count::Bindings { mc_tables: &mc_tables, cases: &cases, cases2: &cases, edges_out: &edges, mc_state: &mc_state, neighbour: &neighbour, column_counts: &column_counts }.in_order(),
     );
     let g_brick_scan = brick_scan.bind(dev, &mc::brick_scan::Bindings { mc_state: &mc_state, column_counts: &column_counts, brick_totals: &brick_totals }.in_order());
 
     let mut encoder = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("marching cubes") });
     neighbours.dispatch(&mut encoder, &g_neighbours, 27 * bricks, None);
+    column_bits.dispatch(&mut encoder, &g_column_bits, 64 * bricks, None);
     classify.dispatch(&mut encoder, &g_classify, 64 * bricks, None);
     count.dispatch(&mut encoder, &g_count, 64 * bricks, None);
     brick_scan.dispatch(&mut encoder, &g_brick_scan, bricks, None);
@@ -209,8 +213,8 @@ impl Shared<'_> {
             dev,
             &mc::list::Bindings {
                 mc_tables: self.mc_tables,
-                cases4: self.cases,
-                edge_flags4: self.edges,
+                cases2: self.cases,
+                edge_flags: self.edges,
                 mc_state: self.mc_state,
                 column_offsets: t.column_counts,
                 offsets: t.brick_offsets,

@@ -81,17 +81,17 @@ pub fn tsdf_integrate(
     });
 }
 
-/// One brick at `b` (its 512 voxels of each layer), as one workgroup of the shader.
-/// The brick's voxels in the depth camera, as the shader computes them: voxel (x, y, z)
-/// is `planes[z] + x * ax + y * ay` (left to right), where `planes[z]` is voxel (0, 0, z)
-/// through `camera_from_scene` and `ax`, `ay` are the camera's view of one voxel step
-/// along the brick's x and y axes (three multiply-adds a voxel, not a full transform).
-fn plane_steps(p: &TsdfParams, base: [f32; 3]) -> ([[f32; 3]; 8], [[f32; 3]; 2]) {
+/// One brick at `b` (its 512 voxels of each layer), as the shader's eight invocations of
+/// it. The brick's voxels in the depth camera, as the shader computes them: voxel
+/// (x, y, z) is `((first + z * az) + x * ax) + y * ay`, where `first` is voxel (0, 0, 0)
+/// through `camera_from_scene` and `ax`, `ay`, `az` are the camera's view of one voxel
+/// step along the brick's axes (three multiply-adds a voxel, not a full transform).
+fn voxel_steps(p: &TsdfParams, base: [f32; 3]) -> ([f32; 3], [[f32; 3]; 3]) {
     let voxel = p.voxel[0];
     let r = &p.camera_from_scene;
-    let planes = std::array::from_fn(|z| Pose::apply_rows(r, [base[0] + 0.5 * voxel, base[1] + 0.5 * voxel, base[2] + (z as f32 + 0.5) * voxel]));
+    let first = Pose::apply_rows(r, base.map(|c| c + 0.5 * voxel));
     let column = |j: usize| [r[0][j] * voxel, r[1][j] * voxel, r[2][j] * voxel];
-    (planes, [column(0), column(1)])
+    (first, [column(0), column(1), column(2)])
 }
 
 fn integrate_brick(p: &TsdfParams, depth: &[f32], color: &[u32], b: [i32; 4], tsdf: &mut [f32], weight: &mut [f32], rgb_mean: &mut [u32]) {
@@ -102,11 +102,10 @@ fn integrate_brick(p: &TsdfParams, depth: &[f32], color: &[u32], b: [i32; 4], ts
     let [width, height, cwidth, cheight] = p.image;
     let color_cap = color_count_cap(w_max);
     let base = [b[0] as f32 * brick, b[1] as f32 * brick, b[2] as f32 * brick];
-    let (planes, [ax, ay]) = plane_steps(p, base);
+    let (first, [ax, ay, az]) = voxel_steps(p, base);
     for v in 0..BRICK_VOXELS {
-        let l = local_coords(v);
-        let (x, y, c0) = (l[0] as f32, l[1] as f32, planes[l[2] as usize]);
-        let c: [f32; 3] = std::array::from_fn(|i| c0[i] + x * ax[i] + y * ay[i]);
+        let [x, y, z] = local_coords(v).map(|c| c as f32);
+        let c: [f32; 3] = std::array::from_fn(|i| first[i] + z * az[i] + x * ax[i] + y * ay[i]);
         let z = c[2];
         if !(z >= depth_min) {
             continue;
