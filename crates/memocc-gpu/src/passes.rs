@@ -203,6 +203,28 @@ fn params_as_storage(device: &wgpu::Device, software: bool, def: &PassDef) -> bo
     software && params && storage < device.limits().max_storage_buffers_per_shader_stage
 }
 
+/// A compute pass's source for `entry`, with `Params` bound as read-only storage when
+/// `as_storage` and copied into a private `params` as the entry point's first statement.
+/// lavapipe loads a storage word at a uniform offset once for all lanes only where
+/// every lane is known active; inside a branch or a loop that some lanes left (most of
+/// a pass) each load is a loop over the lanes again, and a load after a store or an
+/// atomic is not merged with an earlier one. The copy is made before any branch, once.
+/// (splat: 55 -> 14 ms a frame on one machine; the uniform cost the same.)
+fn compute_source(source: &'static str, as_storage: bool, entry: &str) -> std::borrow::Cow<'static, str> {
+    if !as_storage {
+        return source.into();
+    }
+    debug_assert!(source.contains(PARAMS_DECLARATION), "prelude.wgsl declares Params as PARAMS_DECLARATION says");
+    let mut s = source.replacen(PARAMS_DECLARATION, PARAMS_COPIED, 1);
+    let at = s.find(&format!("fn {entry}(")).unwrap_or_else(|| panic!("entry point {entry} in its shader"));
+    let body = at + s[at..].find('{').expect("an entry point has a body") + 1;
+    s.insert_str(body, "\n    params = params_storage;");
+    s.into()
+}
+
+/// The storage binding and the private copy every function reads (compute_source).
+const PARAMS_COPIED: &str = "@group(0) @binding(0) var<storage, read> params_storage: Params;\nvar<private> params: Params;";
+
 /// A shader's source with `Params` declared as read-only storage when `as_storage`.
 pub(crate) fn shader_source(source: &'static str, as_storage: bool) -> std::borrow::Cow<'static, str> {
     if as_storage {
@@ -230,7 +252,7 @@ impl Pipeline {
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label, entries: &entries });
         let pipeline_layout =
             device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label, bind_group_layouts: &[Some(&layout)], immediate_size: 0 });
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor { label, source: wgpu::ShaderSource::Wgsl(shader_source(def.source, as_storage)) });
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor { label, source: wgpu::ShaderSource::Wgsl(compute_source(def.source, as_storage, def.entry)) });
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label,
             layout: Some(&pipeline_layout),
