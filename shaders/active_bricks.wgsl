@@ -234,9 +234,10 @@ fn allocate(@builtin(local_invocation_index) local: u32) {
     }
 }
 
-// Workgroups for `bricks` bricks of BRICK_VOXELS invocations, split in 2-D past 65535.
-fn write_args(at: u32, bricks: u32) {
-    let groups = bricks * (BRICK_VOXELS / WG);
+// Workgroups for `bricks` bricks of `per_brick` invocations (a multiple of WG), split
+// in 2-D past 65535.
+fn write_args(at: u32, bricks: u32, per_brick: u32) {
+    let groups = bricks * (per_brick / WG);
     let x = max(min(groups, 65535u), 1u);
     atomicStore(&lists[at], x);
     atomicStore(&lists[at + 1u], (groups + x - 1u) / x);
@@ -245,6 +246,8 @@ fn write_args(at: u32, bricks: u32) {
 
 @compute @workgroup_size(1)
 fn finish() {
-    write_args(LISTS_ACTIVE_ARGS, atomicLoad(&lists[LISTS_ACTIVE_COUNT]));
-    write_args(LISTS_DILATED_ARGS, atomicLoad(&lists[LISTS_DILATED_COUNT]));
+    let active_count = atomicLoad(&lists[LISTS_ACTIVE_COUNT]);
+    write_args(LISTS_ACTIVE_ARGS, active_count, BRICK_VOXELS);
+    write_args(LISTS_ACTIVE_CONV_ARGS, active_count, BRICK_VOXELS / CONV_VOXELS);
+    write_args(LISTS_DILATED_ARGS, atomicLoad(&lists[LISTS_DILATED_COUNT]), BRICK_VOXELS);
 }

@@ -33,9 +33,9 @@ fn rho(voxel: u32) -> f32 {
 // a neighbour's id in conv costs no table lookup (the twin: brick_slots::Halo).
 var<workgroup> near_slots: array<u32, 27>;
 
-// Before any invocation returns: the barrier needs them all.
-fn load_near_slots(list_start: u32, count: u32, t: u32, local: u32) {
-    let a = t / BRICK_VOXELS;
+// Before any invocation returns: the barrier needs them all. `a`: the workgroup's entry
+// of the list.
+fn load_near_slots(list_start: u32, count: u32, a: u32, local: u32) {
     if (local < 27u && a < count) {
         let n = unpack_brick(lists[list_start + a]) + vec3<u32>(local / 9u, (local / 3u) % 3u, local % 3u) - vec3<u32>(1u);
         var slot = NO_SLOT;
@@ -168,26 +168,44 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     }
 }
 
-// The 3x3x3 layer of gate g: PyTorch cross-correlation, zero padding (also where a
-// neighbour's brick has no slot), (kd, kh, kw) = (x, y, z).
-fn conv_at(g: u32, at: vec3<u32>, origin: vec3<u32>) -> f32 {
+// kw's share of the three dot products of a tap row (0 past the kernel).
+fn pick_tap(kw: i32, d0: f32, d1: f32, d2: f32) -> f32 {
+    return select(select(select(0.0, d2, kw == 2), d1, kw == 1), d0, kw == 0);
+}
+
+// The 3x3x3 layer of gate g at CONV_VOXELS voxels from `at` along z: PyTorch
+// cross-correlation, zero padding (also where a neighbour's brick has no slot), (kd, kh,
+// kw) = (x, y, z). The voxels' 3 x 3 x (CONV_VOXELS + 2) neighbours are read once each
+// and every weight once for all of them (per voxel: a quarter of the weight loads and
+// half of the units' of one voxel at a time; lavapipe loads a word lane by lane inside
+// any branch or loop). The sums run in another order than the twin's (unit, then tap),
+// as before this layout: floats agree within the parity tests' tolerance.
+fn conv_column(g: u32, at: vec3<u32>, origin: vec3<u32>) -> vec4<f32> {
     let n = voxel_count();
     let groups = hidden_groups();
     // w2 is the block after w1 and b1; b2 the vec4 after it.
     let base = (g * gate_stride()) / 4u + (gate_inputs() + 1u) * groups;
     let dims = params.grid_dims.xyz;
-    var acc = weights[base + 27u * groups].x;
-    for (var kd = 0u; kd < 3u; kd++) {
-        for (var kh = 0u; kh < 3u; kh++) {
-            for (var kw = 0u; kw < 3u; kw++) {
-                // u32 wrap-around turns "-1" into a huge index that fails the bound.
-                let nb = at + vec3<u32>(kd, kh, kw) - vec3<u32>(1u);
-                let id = select(NO_VOXEL, near_voxel(nb, origin), all(nb < dims));
-                if (id != NO_VOXEL) {
-                    let tap = (kd * 3u + kh) * 3u + kw;
-                    let units = g * groups * n + id;
-                    for (var q = 0u; q < groups; q++) {
-                        acc += dot(weights[base + tap * groups + q], hidden_units[units + q * n]);
+    var acc = vec4<f32>(weights[base + 27u * groups].x);
+    for (var q = 0u; q < groups; q++) {
+        let units = (g * groups + q) * n;
+        for (var kd = 0u; kd < 3u; kd++) {
+            for (var kh = 0u; kh < 3u; kh++) {
+                let row = base + (kd * 3u + kh) * 3u * groups + q;
+                let w0 = weights[row];
+                let w1 = weights[row + groups];
+                let w2 = weights[row + 2u * groups];
+                for (var p = 0u; p < CONV_VOXELS + 2u; p++) {
+                    // u32 wrap-around turns "-1" into a huge index that fails the bound.
+                    let nb = at + vec3<u32>(kd, kh, p) - vec3<u32>(1u);
+                    let id = select(NO_VOXEL, near_voxel(nb, origin), all(nb < dims));
+                    if (id != NO_VOXEL) {
+                        let h = hidden_units[units + id];
+                        let d0 = dot(w0, h);
+                        let d1 = dot(w1, h);
+                        let d2 = dot(w2, h);
+                        let k = i32(p);
+                        acc += vec4<f32>(pick_tap(k, d0, d1, d2), pick_tap(k - 1, d0, d1, d2), pick_tap(k - 2, d0, d1, d2), pick_tap(k - 3, d0, d1, d2));
                     }
                 }
             }
@@ -196,32 +214,44 @@ fn conv_at(g: u32, at: vec3<u32>, origin: vec3<u32>) -> f32 {
     return acc;
 }
 
-// Over the active bricks; writes the seen voxels only (fuse reads no others).
+// Over the active bricks, CONV_VOXELS voxels of a column an invocation (dispatched from
+// the list's quarter arguments); writes the seen voxels only (fuse reads no others).
 @compute @workgroup_size(WG)
 fn conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
     let t = thread_index(wg, num_wg, local);
-    load_near_slots(LISTS_HEADER, lists[LISTS_ACTIVE_COUNT], t, local);
-    if (t / BRICK_VOXELS >= lists[LISTS_ACTIVE_COUNT]) {
+    let a = t / (BRICK_VOXELS / CONV_VOXELS);
+    load_near_slots(LISTS_HEADER, lists[LISTS_ACTIVE_COUNT], a, local);
+    if (a >= lists[LISTS_ACTIVE_COUNT]) {
         return;
     }
-    let entry = lists[LISTS_HEADER + t / BRICK_VOXELS];
-    let voxel = brick_voxel(entry, near_slots[13], t % BRICK_VOXELS);
-    if (voxel == NO_VOXEL) {
-        return;
-    }
-    let at = brick_cell(entry, t % BRICK_VOXELS);
-    let origin = brick_cell(entry, 0u);
+    let entry = lists[LISTS_HEADER + a];
+    let first = (t % (BRICK_VOXELS / CONV_VOXELS)) * CONV_VOXELS;
+    let slot = near_slots[13];
     let n = voxel_count();
-    let v = obs[channel_count() * n + voxel];
-    if (v == 0.0) {
+    let c = channel_count();
+    var voxels = vec4<u32>(NO_VOXEL);
+    var v = vec4<f32>(0.0);
+    for (var j = 0u; j < CONV_VOXELS; j++) {
+        voxels[j] = brick_voxel(entry, slot, first + j);
+        if (voxels[j] != NO_VOXEL) {
+            v[j] = obs[c * n + voxels[j]];
+        }
+    }
+    if (all(v == vec4<f32>(0.0))) {
         return;
     }
-    let alpha = sigmoid(conv_at(0u, at, origin)) * v;
+    let at = brick_cell(entry, first);
+    let origin = brick_cell(entry, 0u);
+    let alpha = (vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-conv_column(0u, at, origin)))) * v;
     var beta = params.depth.w * v;
     if (params.channels.w != MODE_FIXED_BETA) {
-        beta = sigmoid(conv_at(1u, at, origin)) * v;
+        beta = (vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-conv_column(1u, at, origin)))) * v;
     }
-    gates[voxel] = alpha;
-    gates[n + voxel] = beta;
+    for (var j = 0u; j < CONV_VOXELS; j++) {
+        if (v[j] != 0.0) {
+            gates[voxels[j]] = alpha[j];
+            gates[n + voxels[j]] = beta[j];
+        }
+    }
 }

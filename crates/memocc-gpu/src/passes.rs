@@ -68,6 +68,8 @@ pub enum Threads {
     ActiveVoxels,
     /// The same over the dilated list (the active bricks and their neighbours).
     DilatedVoxels,
+    /// BRICK_VOXELS / `active_bricks::CONV_VOXELS` per entry of the active list.
+    ActiveVoxelColumns,
     /// One per brick of the semantic grid.
     GridBricks,
     /// Given by the caller (the bank passes: channels x cells or voxels).
@@ -130,7 +132,7 @@ pub const PASSES: &[PassDef] = &[
     pass!(Splat, "splat", splat::main, PixelRuns, memocc_core::cpu::splat::splat),
     pass!(Lift, "lift", lift::main, ActiveVoxels, memocc_core::cpu::lift::lift),
     pass!(GatesHidden, "gates.hidden", gates::hidden, DilatedVoxels, memocc_core::cpu::gates::hidden),
-    pass!(GatesConv, "gates.conv", gates::conv, ActiveVoxels, memocc_core::cpu::gates::conv),
+    pass!(GatesConv, "gates.conv", gates::conv, ActiveVoxelColumns, memocc_core::cpu::gates::conv),
     pass!(Fuse, "fuse", fuse::main, ActiveVoxels, memocc_core::cpu::fuse::fuse),
     pass!(Decode, "decode", decode::main, ActiveVoxels, memocc_core::cpu::decode::decode),
     pass!(Pool, "pool", pool::main, Given, memocc_core::cpu::pool::pool),

@@ -43,6 +43,11 @@ use crate::{GridSpec, Pose};
 /// arguments of the active and the dilated list (x, y, z, pad), their counts, the slot
 /// counts, then the lists, the active one from [`lists::HEADER`], the dilated one a
 /// grid's bricks later, then the brick pool's slot table (`brick_slots`).
+/// Voxels of a brick column one invocation of gates.conv takes (`CONV_VOXELS` in
+/// shaders/gates.wgsl): the neighbours of consecutive voxels along z overlap, so it
+/// reads each neighbour's units and each weight once for all of them.
+pub const CONV_VOXELS: u32 = 4;
+
 pub mod lists {
     pub const ACTIVE_ARGS: u32 = 0;
     pub const DILATED_ARGS: u32 = 4;
@@ -54,6 +59,9 @@ pub mod lists {
     /// The previous frame's active count, kept by the GPU's `mark` before it zeroes the
     /// counts, for `decode.settle` and `reset`, which run after it over that list.
     pub const PREVIOUS_ACTIVE_COUNT: u32 = 12;
+    /// The active list's dispatch arguments (x, y, z) for [`super::CONV_VOXELS`] voxels an
+    /// invocation (gates.conv), written with the others.
+    pub const ACTIVE_CONV_ARGS: u32 = 13;
     pub const HEADER: u32 = 16;
 
     /// Where the slot table starts (`SlotTable::words`: a slot per brick of the grid,
