@@ -4,18 +4,25 @@
 // hash) with both ends observed and a sign change, the crossing point (marching cubes'
 // vertex) counts one crossing on that axis for the semantic voxel containing it; an observed voxel
 // with tsdf < 0 that holds a semantic voxel's centre sets that voxel's CENTRE_INSIDE
-// (the twin's module comment says why both). Laid out as tsdf_integrate.wgsl and
-// dispatched from the same indirect counts: one workgroup per INTEGRATE_BRICKS bricks,
-// one invocation per lz plane of a brick walking its 64 voxels. `surface` is cleared by
-// the host before the pass; counts are atomic adds, the flag an atomic or.
+// (the twin's module comment says why both). Dispatched from tsdf_integrate's indirect
+// counts: one workgroup per INTEGRATE_BRICKS bricks, eight invocations per brick, the
+// invocation `lane` taking the brick's columns (x = lane, y) along z: a column's TSDF
+// and weights are two vec4 loads each, turned into sign and observed bits, and its
+// crossings come from the bits of the column, its +x and +y neighbours and the voxel
+// above, by bit operations; only crossings and centres then take a loop iteration
+// (lavapipe loads storage lane by lane inside loops, and a loop runs as often as its
+// busiest lane: a walk over the 64 voxels of a plane with five loads each cost ~20 ns a
+// voxel). `surface` is cleared by the host before the pass; counts are atomic adds, the
+// flag an atomic or.
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
 @group(0) @binding(2) var<storage, read> table: array<u32>;
 @group(0) @binding(3) var<storage, read> coords: array<vec4<i32>>;
 @group(0) @binding(4) var<storage, read> state: array<u32>;
 @group(0) @binding(5) var<storage, read> active_list: array<u32>;
-@group(0) @binding(6) var<storage, read> tsdf: array<f32>;
-@group(0) @binding(7) var<storage, read> weight: array<f32>;
+// The TSDF layers four voxels at a time: a column's 8 voxels are two aligned vec4s.
+@group(0) @binding(6) var<storage, read> tsdf4: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read> weight4: array<vec4<f32>>;
 @group(0) @binding(8) var<storage, read_write> surface: array<atomic<u32>>;
 @group(0) @binding(9) var<storage, read> lists: array<u32>; // the semantic brick pool's slot table
 
@@ -48,35 +55,6 @@ fn next_brick_slot(b: vec3<i32>, axis: vec3<i32>) -> u32 {
     return find_slot(key);
 }
 
-// The edge from the voxel at local l of `slot` (TSDF fa) along `axis` (number
-// `axis_index`): count a crossing for the semantic voxel of its zero crossing.
-fn edge(fa: f32, centre: vec3<f32>, slot: u32, l: vec3<u32>, axis: vec3<u32>, axis_index: u32, next_slot: u32, cache: ptr<function, vec2<u32>>) {
-    var m = l + axis;
-    var far_slot = slot;
-    if (any(m == vec3<u32>(8u))) {
-        m = select(m, vec3<u32>(0u), m == vec3<u32>(8u));
-        far_slot = next_slot;
-    }
-    if (far_slot == NO_SLOT) {
-        return;
-    }
-    let w = far_slot * BRICK_VOXELS + (m.x * 8u + m.y) * 8u + m.z;
-    // The sign first: lavapipe loads a storage word lane by lane, skipping the lanes
-    // that left, and few edges change sign.
-    let fb = tsdf[w];
-    if ((fa < 0.0) == (fb < 0.0)) {
-        return;
-    }
-    if (!(weight[w] > 0.0)) {
-        return;
-    }
-    let s = fa / (fa - fb);
-    let found = semantic_voxel(voxel_cell_of_point(centre + vec3<f32>(axis) * (s * tp.voxel.x)), cache);
-    if (found != NO_VOXEL) {
-        atomicAdd(&surface[found], 1u << (CROSSING_BITS * axis_index));
-    }
-}
-
 // The id of the semantic voxel at `cell` (x < 0: outside the grid), NO_VOXEL outside the
 // grid or where its brick has no slot. `cache` holds the last (brick index, slot) this
 // invocation looked up: a TSDF brick's crossings mostly fall in one semantic brick.
@@ -92,6 +70,81 @@ fn semantic_voxel(cell: vec3<i32>, cache: ptr<function, vec2<u32>>) -> u32 {
     return voxel_id(c, (*cache).y);
 }
 
+// A column of 8 TSDF voxels along z: values, and sign (tsdf < 0) bits 0..7 with
+// observed (weight > 0) bits 16..23; all zero for a missing brick (NO_SLOT).
+struct Column {
+    lo: vec4<f32>,
+    hi: vec4<f32>,
+    bits: u32,
+}
+
+fn lane_bits(v: vec4<bool>) -> u32 {
+    let b = select(vec4<u32>(0u), vec4<u32>(1u, 2u, 4u, 8u), v);
+    return b.x | b.y | b.z | b.w;
+}
+
+// Column `column` (x * 8 + y) of the brick in `slot`; only its first voxel (z = 0) when
+// `bottom_only` (the voxel above a column of the brick below).
+fn load_column(slot: u32, column: u32, bottom_only: bool) -> Column {
+    var out = Column(vec4<f32>(0.0), vec4<f32>(0.0), 0u);
+    if (slot == NO_SLOT) {
+        return out;
+    }
+    let q = (slot * BRICK_VOXELS + column * 8u) / 4u;
+    out.lo = tsdf4[q];
+    var seen = lane_bits(weight4[q] > vec4<f32>(0.0));
+    if (!bottom_only) {
+        out.hi = tsdf4[q + 1u];
+        seen |= lane_bits(weight4[q + 1u] > vec4<f32>(0.0)) << 4u;
+    }
+    out.bits = lane_bits(out.lo < vec4<f32>(0.0)) | (lane_bits(out.hi < vec4<f32>(0.0)) << 4u) | (seen << 16u);
+    if (bottom_only) {
+        out.bits &= 0x10001u;
+    }
+    return out;
+}
+
+// The centre of voxel l of the brick whose corner is `base` (the twin's arithmetic).
+fn voxel_centre_at(base: vec3<f32>, l: vec3<u32>) -> vec3<f32> {
+    return base + (vec3<f32>(l) + 0.5) * tp.voxel.x;
+}
+
+fn value_at(c: Column, z: u32) -> f32 {
+    return select(c.lo[z & 3u], c.hi[z & 3u], z >= 4u);
+}
+
+// The edges of column `own` along `axis` (number `axis_index`) whose ends cross zero
+// (`cut`: a bit per z; far ends in `far`, or for z = 7 along z in `top`): one crossing
+// each for the semantic voxel holding its crossing point.
+fn crossings(cut_bits: u32, own: Column, far: Column, top: Column, base: vec3<f32>, xy: vec2<u32>, axis: vec3<f32>, axis_index: u32, cache: ptr<function, vec2<u32>>) {
+    var cut = cut_bits;
+    while (cut != 0u) {
+        let z = firstTrailingBit(cut);
+        cut &= cut - 1u;
+        let fa = value_at(own, z);
+        var fb = value_at(far, z);
+        if (axis_index == 2u) {
+            fb = select(value_at(own, z + 1u), top.lo.x, z == 7u);
+        }
+        let s = fa / (fa - fb);
+        let centre = voxel_centre_at(base, vec3<u32>(xy, z));
+        let found = semantic_voxel(voxel_cell_of_point(centre + axis * (s * tp.voxel.x)), cache);
+        if (found != NO_VOXEL) {
+            atomicAdd(&surface[found], 1u << (CROSSING_BITS * axis_index));
+        }
+    }
+}
+
+// Along one axis: whether the TSDF voxel `index` (centre coordinate p) holds the centre of
+// the semantic voxel containing p, inside the grid (voxel_cell_of_point and voxel_centre,
+// per axis).
+fn holds_centre(p: f32, index: i32, axis: u32) -> bool {
+    let f = floor((p - params.grid_min[axis]) * params.inv_voxel.x);
+    let inside = f >= 0.0 && f < f32(params.grid_dims[axis]);
+    let centre = params.grid_min[axis] + (f + 0.5) * params.grid_min.w;
+    return inside && i32(floor(centre * tp.voxel.y)) == index;
+}
+
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
@@ -99,29 +152,44 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     if (a >= state[STATE_ACTIVE]) {
         return;
     }
-    let lz = local & 7u;
+    let x = local & 7u;
     let slot = table[2u * active_list[a] + 1u];
     let b = coords[slot].xyz;
     let next = vec3<u32>(next_brick_slot(b, vec3<i32>(1, 0, 0)), next_brick_slot(b, vec3<i32>(0, 1, 0)), next_brick_slot(b, vec3<i32>(0, 0, 1)));
     let base = vec3<f32>(b) * tp.voxel.z;
     var cache = vec2<u32>(0xFFFFFFFFu, NO_SLOT);
-    for (var xy = 0u; xy < 64u; xy++) {
-        let l = vec3<u32>(xy >> 3u, xy & 7u, lz);
-        let v = slot * BRICK_VOXELS + (l.x * 8u + l.y) * 8u + l.z;
-        if (!(weight[v] > 0.0)) {
-            continue;
-        }
-        let fa = tsdf[v];
-        let centre = base + (vec3<f32>(l) + 0.5) * tp.voxel.x;
-        if (fa < 0.0) {
-            let cell = voxel_cell_of_point(centre);
-            let id = semantic_voxel(cell, &cache);
-            if (id != NO_VOXEL && all(vec3<i32>(floor(voxel_centre(vec3<u32>(cell)) * tp.voxel.y)) == 8 * b + vec3<i32>(l))) {
-                atomicOr(&surface[id], CENTRE_INSIDE);
+    // y from 7 down, so that the +y neighbour of column y is the column before it.
+    var after = load_column(next.y, x * 8u, false);
+    for (var i = 0u; i < 8u; i++) {
+        let y = 7u - i;
+        let column = x * 8u + y;
+        let own = load_column(slot, column, false);
+        let beside = load_column(select(slot, next.x, x == 7u), select(column + 8u, y, x == 7u), false);
+        let top = load_column(next.z, column, true);
+        let sign = own.bits & 0xFFu;
+        let seen = (own.bits >> 16u) & 0xFFu;
+        let sign9 = sign | ((top.bits & 1u) << 8u);
+        let seen9 = seen | ((top.bits >> 8u) & 256u);
+        let centre0 = voxel_centre_at(base, vec3<u32>(x, y, 0u));
+        crossings((sign ^ beside.bits) & seen & (beside.bits >> 16u) & 0xFFu, own, beside, top, base, vec2<u32>(x, y), vec3<f32>(1.0, 0.0, 0.0), 0u, &cache);
+        crossings((sign ^ after.bits) & seen & (after.bits >> 16u) & 0xFFu, own, after, top, base, vec2<u32>(x, y), vec3<f32>(0.0, 1.0, 0.0), 1u, &cache);
+        crossings((sign9 ^ (sign9 >> 1u)) & seen9 & (seen9 >> 1u) & 0xFFu, own, own, top, base, vec2<u32>(x, y), vec3<f32>(0.0, 0.0, 1.0), 2u, &cache);
+        // Observed voxels behind the surface that hold a semantic voxel's centre.
+        let at = 8 * b + vec3<i32>(vec3<u32>(x, y, 0u));
+        if (holds_centre(centre0.x, at.x, 0u) && holds_centre(centre0.y, at.y, 1u)) {
+            var inside = sign & seen;
+            while (inside != 0u) {
+                let z = firstTrailingBit(inside);
+                inside &= inside - 1u;
+                let centre = voxel_centre_at(base, vec3<u32>(x, y, z));
+                if (holds_centre(centre.z, at.z + i32(z), 2u)) {
+                    let id = semantic_voxel(voxel_cell_of_point(centre), &cache);
+                    if (id != NO_VOXEL) {
+                        atomicOr(&surface[id], CENTRE_INSIDE);
+                    }
+                }
             }
         }
-        edge(fa, centre, slot, l, vec3<u32>(1u, 0u, 0u), 0u, next.x, &cache);
-        edge(fa, centre, slot, l, vec3<u32>(0u, 1u, 0u), 1u, next.y, &cache);
-        edge(fa, centre, slot, l, vec3<u32>(0u, 0u, 1u), 2u, next.z, &cache);
+        after = own;
     }
 }

@@ -352,8 +352,8 @@ impl GpuTsdf {
             coords: &self.coords,
             state: &self.state,
             active_list: &self.active,
-            tsdf: &self.layers.tsdf,
-            weight: &self.layers.weight,
+            tsdf4: &self.layers.tsdf,
+            weight4: &self.layers.weight,
             surface,
             lists,
         };
