@@ -114,13 +114,7 @@ fn neighbour_slot(o: vec3<i32>) -> u32 {
 // Layer index of the voxel at r (relative to own brick's corner, -8..16), or NO_SLOT
 // where its brick is missing or beyond the key range (voxel_at of the twin).
 fn voxel_at(r: vec3<i32>) -> u32 {
-    // Most lookups stay in the own brick: only the lanes that leave it load a slot (a
-    // load costs only its active lanes).
-    let o = r >> vec3<u32>(3u);
-    var slot = own_slot;
-    if (any(o != vec3<i32>(0))) {
-        slot = neighbour_slot(o);
-    }
+    let slot = neighbour_slot(r >> vec3<u32>(3u));
     if (slot == NO_SLOT) {
         return NO_SLOT;
     }
@@ -161,10 +155,6 @@ fn pick(q: vec4<u32>, o: vec2<i32>) -> u32 {
     return select(select(q.x, q.y, o.x != 0), select(q.z, q.w, o.x != 0), o.y != 0);
 }
 
-fn or_lanes(v: vec4<u32>) -> u32 {
-    return v.x | v.y | v.z | v.w;
-}
-
 // Per column: its bits z = 0..8 (z = 8 in the brick above, 0 where that brick is
 // missing): inside (tsdf < 0) in bits 0..8, observed (weight > 0) in bits 16..24. Each
 // voxel's TSDF and weight are loaded once here; classify then reads a corner column as
@@ -178,10 +168,8 @@ fn column_bits(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nu
     }
     own_slot = slot;
     let q = (slot * BRICK_VOXELS + local * 8u) / 4u;
-    let bit = vec4<u32>(1u, 2u, 4u, 8u);
-    let zero = vec4<u32>(0u);
-    var inside = or_lanes(select(zero, bit, tsdf4[q] < vec4<f32>(0.0))) | (or_lanes(select(zero, bit, tsdf4[q + 1u] < vec4<f32>(0.0))) << 4u);
-    var seen = or_lanes(select(zero, bit, weight4[q] > vec4<f32>(0.0))) | (or_lanes(select(zero, bit, weight4[q + 1u] > vec4<f32>(0.0))) << 4u);
+    var inside = lane_bits(tsdf4[q] < vec4<f32>(0.0)) | (lane_bits(tsdf4[q + 1u] < vec4<f32>(0.0)) << 4u);
+    var seen = lane_bits(weight4[q] > vec4<f32>(0.0)) | (lane_bits(weight4[q + 1u] > vec4<f32>(0.0)) << 4u);
     let above = neighbour_slot(vec3<i32>(0, 0, 1));
     if (above != NO_SLOT) {
         let v = above * BRICK_VOXELS + local * 8u;
@@ -441,9 +429,9 @@ fn observed(r: vec3<i32>) -> vec2<f32> {
     return vec2<f32>(tsdf[v], 1.0);
 }
 
-// The twin's central difference (one-sided where a neighbour is unobserved) from the
-// neighbours up (u) and down (d) one axis, each (tsdf, observed).
-fn central_difference(u: vec2<f32>, d: vec2<f32>, f0: f32) -> f32 {
+fn gradient_axis(r: vec3<i32>, axis: vec3<i32>, f0: f32) -> f32 {
+    let u = observed(r + axis);
+    let d = observed(r - axis);
     if (u.y > 0.0 && d.y > 0.0) {
         return (u.x - d.x) * 0.5;
     }
@@ -456,32 +444,8 @@ fn central_difference(u: vec2<f32>, d: vec2<f32>, f0: f32) -> f32 {
     return 0.0;
 }
 
-fn gradient_axis(r: vec3<i32>, axis: vec3<i32>, f0: f32) -> f32 {
-    return central_difference(observed(r + axis), observed(r - axis), f0);
-}
-
-// The gradients at an edge's ends a (voxel r) and b (r + step, step a unit along the
-// edge): along the edge each end is the other's neighbour, observed (every corner of an
-// emitting cube is), so 10 lookups instead of 12.
-struct EdgeGradients {
-    a: vec3<f32>,
-    b: vec3<f32>,
-}
-
-fn edge_gradients(r: vec3<i32>, step: vec3<i32>, fa: f32, fb: f32) -> EdgeGradients {
-    var out = EdgeGradients(vec3<f32>(0.0), vec3<f32>(0.0));
-    let rb = r + step;
-    for (var k = 0u; k < 3u; k++) {
-        let e = vec3<i32>(select(vec3<u32>(0u), vec3<u32>(1u), vec3<u32>(0u, 1u, 2u) == vec3<u32>(k)));
-        if (all(e == step)) {
-            out.a[k] = central_difference(vec2<f32>(fb, 1.0), observed(r - e), fa);
-            out.b[k] = central_difference(observed(rb + e), vec2<f32>(fa, 1.0), fb);
-        } else {
-            out.a[k] = gradient_axis(r, e, fa);
-            out.b[k] = gradient_axis(rb, e, fb);
-        }
-    }
-    return out;
+fn gradient(r: vec3<i32>, f0: f32) -> vec3<f32> {
+    return vec3<f32>(gradient_axis(r, vec3<i32>(1, 0, 0), f0), gradient_axis(r, vec3<i32>(0, 1, 0), f0), gradient_axis(r, vec3<i32>(0, 0, 1), f0));
 }
 
 @compute @workgroup_size(WG)
@@ -508,8 +472,9 @@ fn emit_vertices(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     let fb = tsdf[w];
     let s = fa / (fa - fb);
     let pos = base + (vec3<f32>(l) + 0.5) * voxel + vec3<f32>(step) * (s * voxel);
-    let gs = edge_gradients(l, step, fa, fb);
-    let g = gs.a + s * (gs.b - gs.a);
+    let ga = gradient(l, fa);
+    let gb = gradient(rb, fb);
+    let g = ga + s * (gb - ga);
     let len = sqrt(g.x * g.x + g.y * g.y + g.z * g.z);
     var normal = vec3<f32>(0.0);
     if (len > 0.0) {

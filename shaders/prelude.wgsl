@@ -384,6 +384,12 @@ fn brick_cell(entry: u32, local: u32) -> vec3<u32> {
     return 8u * unpack_brick(entry) + vec3<u32>(local >> 6u, (local >> 3u) & 7u, local & 7u);
 }
 
+// Bits 0..3 set where v is true (four voxels of a TSDF column as four bits).
+fn lane_bits(v: vec4<bool>) -> u32 {
+    let b = select(vec4<u32>(0u), vec4<u32>(1u, 2u, 4u, 8u), v);
+    return b.x | b.y | b.z | b.w;
+}
+
 // A workgroup per brick over a 1-D list split in 2-D past 65535 workgroups.
 fn group_index(wg: vec3<u32>, num_wg: vec3<u32>) -> u32 {
     return wg.y * num_wg.x + wg.x;

@@ -78,11 +78,6 @@ struct Column {
     bits: u32,
 }
 
-fn lane_bits(v: vec4<bool>) -> u32 {
-    let b = select(vec4<u32>(0u), vec4<u32>(1u, 2u, 4u, 8u), v);
-    return b.x | b.y | b.z | b.w;
-}
-
 // Column `column` (x * 8 + y) of the brick in `slot`; only its first voxel (z = 0) when
 // `bottom_only` (the voxel above a column of the brick below).
 fn load_column(slot: u32, column: u32, bottom_only: bool) -> Column {
