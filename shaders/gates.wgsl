@@ -173,13 +173,14 @@ fn pick_tap(kw: i32, d0: f32, d1: f32, d2: f32) -> f32 {
     return select(select(select(0.0, d2, kw == 2), d1, kw == 1), d0, kw == 0);
 }
 
-// The 3x3x3 layer of gate g at CONV_VOXELS voxels from `at` along z: PyTorch
-// cross-correlation, zero padding (also where a neighbour's brick has no slot), (kd, kh,
-// kw) = (x, y, z). The voxels' 3 x 3 x (CONV_VOXELS + 2) neighbours are read once each
-// and every weight once for all of them (per voxel: a quarter of the weight loads and
-// half of the units' of one voxel at a time; lavapipe loads a word lane by lane inside
-// any branch or loop). The sums run in another order than the twin's (unit, then tap),
-// as before this layout: floats agree within the parity tests' tolerance.
+// The 3x3x3 layer of gate g at the CONV_VOXELS (= 4, a vec4 of sums) voxels from `at`
+// along z: PyTorch cross-correlation, zero padding (also where a neighbour's brick has
+// no slot), (kd, kh, kw) = (x, y, z). The voxels' 3 x 3 x (CONV_VOXELS + 2) neighbours
+// are read once each and every weight once for all of them (per voxel: a quarter of the
+// weight loads and half of the units' of one voxel at a time; lavapipe loads a word
+// lane by lane inside any branch or loop). The sums run in another order than the
+// twin's (unit, then tap), as before this layout: floats agree within the parity
+// tests' tolerance.
 fn conv_column(g: u32, at: vec3<u32>, origin: vec3<u32>) -> vec4<f32> {
     let n = voxel_count();
     let groups = hidden_groups();
@@ -215,7 +216,7 @@ fn conv_column(g: u32, at: vec3<u32>, origin: vec3<u32>) -> vec4<f32> {
 }
 
 // Over the active bricks, CONV_VOXELS voxels of a column an invocation (dispatched from
-// the list's quarter arguments); writes the seen voxels only (fuse reads no others).
+// LISTS_ACTIVE_CONV_ARGS); writes the seen voxels only (fuse reads no others).
 @compute @workgroup_size(WG)
 fn conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
@@ -243,10 +244,10 @@ fn conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     }
     let at = brick_cell(entry, first);
     let origin = brick_cell(entry, 0u);
-    let alpha = (vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-conv_column(0u, at, origin)))) * v;
+    let alpha = sigmoid4(conv_column(0u, at, origin)) * v;
     var beta = params.depth.w * v;
     if (params.channels.w != MODE_FIXED_BETA) {
-        beta = (vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-conv_column(1u, at, origin)))) * v;
+        beta = sigmoid4(conv_column(1u, at, origin)) * v;
     }
     for (var j = 0u; j < CONV_VOXELS; j++) {
         if (v[j] != 0.0) {

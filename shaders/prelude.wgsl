@@ -197,6 +197,10 @@ fn sigmoid(x: f32) -> f32 {
     return 1.0 / (1.0 + exp(-x));
 }
 
+fn sigmoid4(x: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-x));
+}
+
 struct Projection {
     pixel: i32, // -1: not in the image (or too near / too far)
     z: f32,

@@ -16,7 +16,7 @@
 // storage accesses): the loop runs as often as the busiest of the brick's 8 lanes needs.
 // The diagonal split gives every lane an eighth of any axis-aligned plane of the brick,
 // so a floor or a wall is shared evenly (a lane per z plane left a floor's band to one
-// or two lanes: the loop ran ~64 times where ~8 do). The colour is one word per voxel
+// or two lanes; 8.85 -> 8.3-8.6 ms at 2 cm on redkitchen). The colour is one word per voxel
 // (memocc_core::bricks::blend_color), so an update is six single-word storage accesses.
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;

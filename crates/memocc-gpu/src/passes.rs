@@ -211,7 +211,7 @@ fn params_as_storage(device: &wgpu::Device, software: bool, def: &PassDef) -> bo
 /// every lane is known active; inside a branch or a loop that some lanes left (most of
 /// a pass) each load is a loop over the lanes again, and a load after a store or an
 /// atomic is not merged with an earlier one. The copy is made before any branch, once.
-/// (splat: 55 -> 14 ms a frame on one machine; the uniform cost the same.)
+/// (splat: 55 -> 8 ms a frame on one machine; binding the uniform instead gave 14.)
 fn compute_source(source: &'static str, as_storage: bool, entry: &str) -> std::borrow::Cow<'static, str> {
     if !as_storage {
         return source.into();

@@ -39,15 +39,15 @@ use crate::brick_slots::SlotTable;
 use crate::params::PassParams;
 use crate::{GridSpec, Pose};
 
+/// Voxels of a brick column one invocation of gates.conv takes (`CONV_VOXELS` in
+/// shaders/prelude.wgsl): the neighbours of consecutive voxels along z overlap, so it
+/// reads each neighbour's units and each weight once for all of them.
+pub const CONV_VOXELS: u32 = 4;
+
 /// Words of the GPU's lists buffer (`LISTS_*` in prelude.wgsl): the indirect dispatch
 /// arguments of the active and the dilated list (x, y, z, pad), their counts, the slot
 /// counts, then the lists, the active one from [`lists::HEADER`], the dilated one a
 /// grid's bricks later, then the brick pool's slot table (`brick_slots`).
-/// Voxels of a brick column one invocation of gates.conv takes (`CONV_VOXELS` in
-/// shaders/gates.wgsl): the neighbours of consecutive voxels along z overlap, so it
-/// reads each neighbour's units and each weight once for all of them.
-pub const CONV_VOXELS: u32 = 4;
-
 pub mod lists {
     pub const ACTIVE_ARGS: u32 = 0;
     pub const DILATED_ARGS: u32 = 4;
