@@ -76,8 +76,8 @@ pub enum Threads {
     Given,
     /// One workgroup (of the entry point's size) per allocated brick (slot).
     Bricks,
-    /// One workgroup per 8 bricks of the frame's active list (an invocation per brick
-    /// plane), dispatched indirectly from the count the allocation left on the device.
+    /// One workgroup per 8 bricks of the frame's active list (eight invocations a
+    /// brick), dispatched indirectly from the count the allocation left on the device.
     ActiveBricks,
     /// One per hash-table entry.
     TableEntries,
