@@ -26,11 +26,8 @@
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
 @group(0) @binding(2) var<storage, read> table: array<u32>;
 @group(0) @binding(3) var<storage, read> coords: array<vec4<i32>>;
-@group(0) @binding(4) var<storage, read> tsdf: array<f32>;
-@group(0) @binding(5) var<storage, read> weight: array<f32>;
-// The same layers four voxels at a time: a column's 8 voxels are two aligned vec4s.
-@group(0) @binding(36) var<storage, read> tsdf4: array<vec4<f32>>;
-@group(0) @binding(37) var<storage, read> weight4: array<vec4<f32>>;
+@group(0) @binding(4) var tsdf_layer: texture_2d<f32>;
+@group(0) @binding(5) var weight_layer: texture_2d<f32>;
 // edge_mask[256], triangle_count[256], triangles[256][16] (edge numbers, EMPTY_KEY ends).
 @group(0) @binding(6) var<storage, read> mc_tables: array<u32>;
 // Per column (slot * 64 + x * 8 + y): column_bits' word.
@@ -64,7 +61,7 @@
 @group(0) @binding(23) var<storage, read_write> triangle_items_out: array<u32>;
 @group(0) @binding(24) var<storage, read> triangle_items: array<u32>; // voxel << 3 | i
 @group(0) @binding(25) var<storage, read> output_totals: array<u32>; // `totals`, after scan
-@group(0) @binding(26) var<storage, read> color: array<u32>;          // memocc_core::bricks::TsdfLayers::color
+@group(0) @binding(26) var color_layer: texture_2d<u32>;              // memocc_core::bricks::TsdfLayers::color
 @group(0) @binding(30) var<storage, read_write> positions: array<f32>;
 @group(0) @binding(31) var<storage, read_write> normals: array<f32>;
 @group(0) @binding(32) var<storage, read_write> colors: array<u32>;
@@ -167,14 +164,14 @@ fn column_bits(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nu
         return;
     }
     own_slot = slot;
-    let q = (slot * BRICK_VOXELS + local * 8u) / 4u;
-    var inside = lane_bits(tsdf4[q] < vec4<f32>(0.0)) | (lane_bits(tsdf4[q + 1u] < vec4<f32>(0.0)) << 4u);
-    var seen = lane_bits(weight4[q] > vec4<f32>(0.0)) | (lane_bits(weight4[q + 1u] > vec4<f32>(0.0)) << 4u);
+    let q = slot * BRICK_VOXELS + local * 8u;
+    var inside = lane_bits(layer4(tsdf_layer, q) < vec4<f32>(0.0)) | (lane_bits(layer4(tsdf_layer, q + 4u) < vec4<f32>(0.0)) << 4u);
+    var seen = lane_bits(layer4(weight_layer, q) > vec4<f32>(0.0)) | (lane_bits(layer4(weight_layer, q + 4u) > vec4<f32>(0.0)) << 4u);
     let above = neighbour_slot(vec3<i32>(0, 0, 1));
     if (above != NO_SLOT) {
         let v = above * BRICK_VOXELS + local * 8u;
-        inside |= select(0u, 256u, tsdf[v] < 0.0);
-        seen |= select(0u, 256u, weight[v] > 0.0);
+        inside |= select(0u, 256u, layer(tsdf_layer, v) < 0.0);
+        seen |= select(0u, 256u, layer(weight_layer, v) > 0.0);
     }
     bits_out[slot * 64u + local] = inside | (seen << 16u);
 }
@@ -423,10 +420,10 @@ fn list(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
 
 fn observed(r: vec3<i32>) -> vec2<f32> {
     let v = voxel_at(r);
-    if (v == NO_SLOT || !(weight[v] > 0.0)) {
+    if (v == NO_SLOT || !(layer(weight_layer, v) > 0.0)) {
         return vec2<f32>(0.0, 0.0);
     }
-    return vec2<f32>(tsdf[v], 1.0);
+    return vec2<f32>(layer(tsdf_layer, v), 1.0);
 }
 
 fn gradient_axis(r: vec3<i32>, axis: vec3<i32>, f0: f32) -> f32 {
@@ -468,8 +465,8 @@ fn emit_vertices(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     let step = vec3<i32>(select(vec3<u32>(0u), vec3<u32>(1u), vec3<u32>(0u, 1u, 2u) == vec3<u32>(axis)));
     let rb = l + step;
     let w = voxel_at(rb);
-    let fa = tsdf[v];
-    let fb = tsdf[w];
+    let fa = layer(tsdf_layer, v);
+    let fb = layer(tsdf_layer, w);
     let s = fa / (fa - fb);
     let pos = base + (vec3<f32>(l) + 0.5) * voxel + vec3<f32>(step) * (s * voxel);
     let ga = gradient(l, fa);
@@ -480,8 +477,8 @@ fn emit_vertices(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     if (len > 0.0) {
         normal = g / len;
     }
-    let ca = unpack_color(color[v]);
-    let cb = unpack_color(color[w]);
+    let ca = unpack_color(textureLoad(color_layer, layer_texel(v), 0).x);
+    let cb = unpack_color(textureLoad(color_layer, layer_texel(w), 0).x);
     var c = vec3<f32>(0.0);
     if (ca.w > 0.0 && cb.w > 0.0) {
         c = ca.xyz + s * (cb.xyz - ca.xyz);

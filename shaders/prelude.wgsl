@@ -244,6 +244,22 @@ struct TsdfParams {
 }
 
 const BRICK_VOXELS: u32 = 512u;             // memocc_core::bricks::BRICK_VOXELS
+// The TSDF layers are 2-D textures of LAYER_WIDTH texels (8 bricks) a row (memocc_gpu::
+// tsdf_layers): voxel v = slot * BRICK_VOXELS + local is texel (v % LAYER_WIDTH,
+// v / LAYER_WIDTH), so a layer is the twin's slot-major array row by row.
+const LAYER_WIDTH: u32 = 4096u;
+fn layer_texel(v: u32) -> vec2<u32> {
+    return vec2<u32>(v & (LAYER_WIDTH - 1u), v >> 12u);
+}
+// Voxel v of a float layer, and voxels v..v + 3 (v % 4 == 0, so one row).
+fn layer(image: texture_2d<f32>, v: u32) -> f32 {
+    return textureLoad(image, layer_texel(v), 0).x;
+}
+fn layer4(image: texture_2d<f32>, v: u32) -> vec4<f32> {
+    let t = layer_texel(v);
+    return vec4<f32>(textureLoad(image, t, 0).x, textureLoad(image, t + vec2<u32>(1u, 0u), 0).x,
+                     textureLoad(image, t + vec2<u32>(2u, 0u), 0).x, textureLoad(image, t + vec2<u32>(3u, 0u), 0).x);
+}
 const EMPTY_KEY: u32 = 0xFFFFFFFFu;         // memocc_core::bricks::EMPTY_KEY
 const NO_SLOT: u32 = 0xFFFFFFFFu;           // memocc_core::bricks::NO_SLOT
 const KEY_LIMIT: i32 = 511;                 // memocc_core::bricks::KEY_LIMIT

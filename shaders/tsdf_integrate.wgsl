@@ -17,7 +17,10 @@
 // The diagonal split gives every lane an eighth of any axis-aligned plane of the brick,
 // so a floor or a wall is shared evenly (a lane per z plane left a floor's band to one
 // or two lanes; 8.85 -> 8.3-8.6 ms at 2 cm on redkitchen). The colour is one word per voxel
-// (memocc_core::bricks::blend_color), so an update is six single-word storage accesses.
+// (memocc_core::bricks::blend_color). The layers are read-write storage textures, not
+// buffers: lavapipe loads a texel for 8 lanes with one gather, a storage word with a
+// loop over the lanes that round-trips each lane through the stack (perf: three such
+// loops took a quarter of the pass; 2 cm redkitchen total 11.3-11.8 -> 9.9-10.9 ms).
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
 @group(0) @binding(2) var depth_image: texture_2d<f32>;       // r32float, raw depth
@@ -26,9 +29,9 @@
 @group(0) @binding(5) var<storage, read> coords: array<vec4<i32>>;
 @group(0) @binding(6) var<storage, read> state: array<u32>;
 @group(0) @binding(7) var<storage, read> active_list: array<u32>;
-@group(0) @binding(8) var<storage, read_write> tsdf: array<f32>;
-@group(0) @binding(9) var<storage, read_write> weight: array<f32>;
-@group(0) @binding(10) var<storage, read_write> color: array<u32>;
+@group(0) @binding(8) var tsdf: texture_storage_2d<r32float, read_write>;
+@group(0) @binding(9) var weight: texture_storage_2d<r32float, read_write>;
+@group(0) @binding(10) var color: texture_storage_2d<r32uint, read_write>;
 
 const INTEGRATE_BRICKS: u32 = 8u;
 
@@ -164,17 +167,18 @@ fn next_voxel(todo: ptr<function, vec2<u32>>) -> u32 {
     return 32u + firstTrailingBit(t.y);
 }
 
-// The update of a marked voxel (`camera`: its centre in the depth camera): TSDF, weight and
-// colour.
+// The update of marked voxel `v` (`camera`: its centre in the depth camera): TSDF,
+// weight and colour.
 fn fuse_voxel(v: u32, camera: vec3<f32>) {
     let s = depth_sample(camera);
     let obs = min(s.sdf / tp.tsdf.x, 1.0);
-    let w = weight[v];
-    tsdf[v] = (w * tsdf[v] + obs) / (w + 1.0);
-    weight[v] = min(w + 1.0, tp.tsdf.w);
+    let t = layer_texel(v);
+    let w = textureLoad(weight, t).x;
+    textureStore(tsdf, t, vec4<f32>((w * textureLoad(tsdf, t).x + obs) / (w + 1.0)));
+    textureStore(weight, t, vec4<f32>(min(w + 1.0, tp.tsdf.w)));
     let q = color_pixel(s);
     if (q.ok) {
-        color[v] = blend_color(color[v], textureLoad(color_image, q.pixel, 0).xyz);
+        textureStore(color, t, vec4<u32>(blend_color(textureLoad(color, t).x, textureLoad(color_image, q.pixel, 0).xyz)));
     }
 }
 

@@ -20,9 +20,8 @@
 @group(0) @binding(3) var<storage, read> coords: array<vec4<i32>>;
 @group(0) @binding(4) var<storage, read> state: array<u32>;
 @group(0) @binding(5) var<storage, read> active_list: array<u32>;
-// The TSDF layers four voxels at a time: a column's 8 voxels are two aligned vec4s.
-@group(0) @binding(6) var<storage, read> tsdf4: array<vec4<f32>>;
-@group(0) @binding(7) var<storage, read> weight4: array<vec4<f32>>;
+@group(0) @binding(6) var tsdf_layer: texture_2d<f32>;
+@group(0) @binding(7) var weight_layer: texture_2d<f32>;
 @group(0) @binding(8) var<storage, read_write> surface: array<atomic<u32>>;
 @group(0) @binding(9) var<storage, read> lists: array<u32>; // the semantic brick pool's slot table
 
@@ -85,12 +84,12 @@ fn load_column(slot: u32, column: u32, bottom_only: bool) -> Column {
     if (slot == NO_SLOT) {
         return out;
     }
-    let q = (slot * BRICK_VOXELS + column * 8u) / 4u;
-    out.lo = tsdf4[q];
-    var seen = lane_bits(weight4[q] > vec4<f32>(0.0));
+    let v = slot * BRICK_VOXELS + column * 8u;
+    out.lo = layer4(tsdf_layer, v);
+    var seen = lane_bits(layer4(weight_layer, v) > vec4<f32>(0.0));
     if (!bottom_only) {
-        out.hi = tsdf4[q + 1u];
-        seen |= lane_bits(weight4[q + 1u] > vec4<f32>(0.0)) << 4u;
+        out.hi = layer4(tsdf_layer, v + 4u);
+        seen |= lane_bits(layer4(weight_layer, v + 4u) > vec4<f32>(0.0)) << 4u;
     }
     out.bits = lane_bits(out.lo < vec4<f32>(0.0)) | (lane_bits(out.hi < vec4<f32>(0.0)) << 4u) | (seen << 16u);
     if (bottom_only) {

@@ -9,7 +9,7 @@ pub enum Error {
         #[source]
         source: wgpu::RequestDeviceError,
     },
-    #[error("the GPU device cannot hold {what}: {needed} bytes, its limit is {limit} bytes per storage binding ({})", fix_for(what))]
+    #[error("the GPU device cannot hold {what}: {needed} bytes, its limit is {limit} bytes per binding ({})", fix_for(what))]
     TooLarge { what: &'static str, needed: u64, limit: u64 },
     #[error("GPU wait failed: {0}")]
     Poll(#[from] wgpu::PollError),

@@ -16,6 +16,7 @@ pub mod render;
 mod timer;
 mod frame_upload;
 mod tsdf;
+mod tsdf_layers;
 mod tsdf_mesh;
 
 pub use backend::{Backend, Mapper};

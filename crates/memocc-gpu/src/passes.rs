@@ -179,12 +179,15 @@ pub struct Pipeline {
 fn binding_type(access: Access) -> wgpu::BindingType {
     let buffer = |ty| wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None };
     let texture = |sample_type| wgpu::BindingType::Texture { sample_type, view_dimension: wgpu::TextureViewDimension::D2, multisampled: false };
+    let storage_texture = |format| wgpu::BindingType::StorageTexture { access: wgpu::StorageTextureAccess::ReadWrite, format, view_dimension: wgpu::TextureViewDimension::D2 };
     match access {
         Access::Uniform => buffer(wgpu::BufferBindingType::Uniform),
         Access::Read => buffer(wgpu::BufferBindingType::Storage { read_only: true }),
         Access::ReadWrite => buffer(wgpu::BufferBindingType::Storage { read_only: false }),
         Access::TextureFloat => texture(wgpu::TextureSampleType::Float { filterable: false }),
         Access::TextureUint => texture(wgpu::TextureSampleType::Uint),
+        Access::StorageTextureFloat => storage_texture(wgpu::TextureFormat::R32Float),
+        Access::StorageTextureUint => storage_texture(wgpu::TextureFormat::R32Uint),
     }
 }
 

@@ -5,11 +5,10 @@
 //! Buffers (the words of `memocc_core::bricks`):
 //! - `table` (2 u32 per entry: key, slot), `stamps` (u32 per entry), `active` (u32 per
 //!   entry: a frame lists each entry at most once, so it can never overflow), `coords`
-//!   (vec4<i32> per slot), `tsdf`, `weight` and `color` (one 4-byte word per voxel,
-//!   slot-major). The pool holds at most [`MAX_BRICKS`] (65,536 bricks, 33.5 M voxels),
-//!   where each layer fills one 128 MiB binding, lavapipe's storage-binding limit. A
-//!   scene that needs more is refused with an error naming that capacity, never
-//!   truncated.
+//!   (vec4<i32> per slot); the layers `tsdf`, `weight` and `color` (one 4-byte texel per
+//!   voxel, slot-major, in 2-D textures: tsdf_layers.rs). The pool holds at most
+//!   [`MAX_BRICKS`] (65,536 bricks, 33.5 M voxels, 128 MiB a layer). A scene that needs
+//!   more is refused with an error naming that capacity, never truncated.
 //! - `state` ([`state`] words): slot counter (kept across frames), flags, active count,
 //!   the first brick refused for the key range. `indirect`: the integration's workgroup
 //!   counts, written on the device by `tsdf_allocate.finish`.
@@ -40,10 +39,12 @@ use crate::frame_upload::{FrameUpload, Layout};
 use crate::passes::{shaders, PassId};
 use crate::readback::{read, wait_mapped};
 use crate::timer::PassTimer;
+use crate::tsdf_layers::Layers;
 use crate::{Context, Error, Result};
 
-/// The most bricks a [`GpuTsdf`] holds: a layer of 4-byte words over these is 128 MiB,
-/// the storage-binding limit of lavapipe (and a common one of real GPUs' drivers).
+/// The most bricks a [`GpuTsdf`] holds: a layer of these is 8,192 rows of 8 bricks, the
+/// largest 2-D texture every WebGPU device makes (and 128 MiB, the storage-binding
+/// limit of lavapipe that the semantic layers and the mesh buffers still meet).
 pub const MAX_BRICKS: u32 = 65536;
 
 /// Words of the state buffer (`STATE_*` in shaders/prelude.wgsl).
@@ -58,12 +59,6 @@ pub mod state {
 
 pub use memocc_core::tsdf::TsdfTiming;
 pub use crate::tsdf_mesh::DeviceMesh;
-
-pub(crate) struct Layers {
-    pub tsdf: wgpu::Buffer,
-    pub weight: wgpu::Buffer,
-    pub color: wgpu::Buffer,
-}
 
 /// A TSDF + colour volume on sparse bricks, on the GPU.
 pub struct GpuTsdf {
@@ -118,11 +113,7 @@ impl GpuTsdf {
         let pool = shape.pool_capacity;
         let table = storage_init(ctx, "tsdf hash table", bytemuck::cast_slice(&shape.table));
         shape.table = vec![EMPTY_KEY; 2 * capacity];
-        let layers = Layers {
-            tsdf: storage(ctx, "tsdf layer", pool as usize * BRICK_VOXELS)?,
-            weight: storage(ctx, "tsdf weight layer", pool as usize * BRICK_VOXELS)?,
-            color: storage(ctx, "tsdf colour layer", pool as usize * BRICK_VOXELS)?,
-        };
+        let layers = Layers::new(ctx, pool)?;
         let volume = GpuTsdf {
             ctx: ctx.clone(),
             params: uniform(ctx, "tsdf params", &TsdfParams::default()),
@@ -240,9 +231,9 @@ impl GpuTsdf {
                 coords: buffer(coords),
                 state: buffer(state),
                 active_list: buffer(active),
-                tsdf: buffer(&self.layers.tsdf),
-                weight: buffer(&self.layers.weight),
-                color: buffer(&self.layers.color),
+                tsdf: self.layers.tsdf.binding(),
+                weight: self.layers.weight.binding(),
+                color: self.layers.color.binding(),
             }
             .in_order()
             .into(),
@@ -345,19 +336,20 @@ impl GpuTsdf {
     pub fn record_surface(&self, encoder: &mut wgpu::CommandEncoder, pass_params: &wgpu::Buffer, lists: &wgpu::Buffer, surface: &wgpu::Buffer, timestamps: Option<wgpu::ComputePassTimestampWrites>) {
         let ctx = &self.ctx;
         let pipeline = ctx.pipeline(PassId::TsdfSurface);
+        let buffer = wgpu::Buffer::as_entire_binding;
         let bindings = shaders::tsdf_surface::main::Bindings {
-            params: pass_params,
-            tp: &self.params,
-            table: &self.table,
-            coords: &self.coords,
-            state: &self.state,
-            active_list: &self.active,
-            tsdf4: &self.layers.tsdf,
-            weight4: &self.layers.weight,
-            surface,
-            lists,
+            params: buffer(pass_params),
+            tp: buffer(&self.params),
+            table: buffer(&self.table),
+            coords: buffer(&self.coords),
+            state: buffer(&self.state),
+            active_list: buffer(&self.active),
+            tsdf_layer: self.layers.tsdf.binding(),
+            weight_layer: self.layers.weight.binding(),
+            surface: buffer(surface),
+            lists: buffer(lists),
         };
-        let group = pipeline.bind(&ctx.device, &bindings.in_order());
+        let group = pipeline.bind_resources(&ctx.device, bindings.in_order().into());
         encoder.clear_buffer(surface, 0, None);
         pipeline.dispatch_indirect(encoder, &group, &self.indirect, 0, timestamps);
     }
@@ -396,14 +388,11 @@ impl GpuTsdf {
             *buffer = bigger;
             Ok(())
         };
-        let voxels = pool as usize * BRICK_VOXELS;
-        grow(&mut self.layers.tsdf, "tsdf layer", voxels)?;
-        grow(&mut self.layers.weight, "tsdf weight layer", voxels)?;
-        grow(&mut self.layers.color, "tsdf colour layer", voxels)?;
         grow(&mut self.coords, "tsdf brick coords", pool as usize * 4)?;
         self.shape.pool_capacity = pool;
         let params = TsdfParams { table: [self.shape.capacity(), pool, params.table[2], params.table[3]], ..*params };
         ctx.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+        self.layers = self.layers.grown(&ctx, &mut encoder, pool)?;
         let rebuild = ctx.pipeline(PassId::TsdfRebuildCoords);
         let group = rebuild.bind(&ctx.device, &shaders::tsdf_allocate::rebuild_coords::Bindings { tp: &self.params, table: &self.table, coords: &self.coords }.in_order());
         rebuild.dispatch(&mut encoder, &group, self.shape.capacity() as usize, None);
@@ -431,12 +420,7 @@ impl GpuTsdf {
     /// The layers of the allocated bricks, slot-major as on the device (and as
     /// `TsdfVolume::layers`, over this volume's slots).
     pub fn read_layers(&self) -> Result<TsdfLayers> {
-        let voxels = self.bricks() as usize * BRICK_VOXELS;
-        Ok(TsdfLayers {
-            tsdf: read(&self.ctx, "tsdf layer", &self.layers.tsdf, voxels)?,
-            weight: read(&self.ctx, "tsdf weight layer", &self.layers.weight, voxels)?,
-            color: read(&self.ctx, "tsdf colour layer", &self.layers.color, voxels)?,
-        })
+        self.layers.read(&self.ctx, self.bricks() as usize * BRICK_VOXELS)
     }
 
     /// Every buffer the next frame reads into `s`, under `gpu.tsdf.` (the layers of the
@@ -451,9 +435,10 @@ impl GpuTsdf {
         s.put("gpu.tsdf.coords", words("tsdf brick coords", &self.coords, 4 * pool)?);
         s.put("gpu.tsdf.state", words("tsdf state", &self.state, state::WORDS)?);
         s.put("gpu.tsdf.indirect", words("tsdf integrate indirect", &self.indirect, 4)?);
-        s.put("gpu.tsdf.layers.tsdf", Array::F32(read(ctx, "tsdf layer", &self.layers.tsdf, voxels)?));
-        s.put("gpu.tsdf.layers.weight", Array::F32(read(ctx, "tsdf weight layer", &self.layers.weight, voxels)?));
-        s.put("gpu.tsdf.layers.color", words("tsdf colour layer", &self.layers.color, voxels)?);
+        let layers = self.layers.read(ctx, voxels)?;
+        s.put("gpu.tsdf.layers.tsdf", Array::F32(layers.tsdf));
+        s.put("gpu.tsdf.layers.weight", Array::F32(layers.weight));
+        s.put("gpu.tsdf.layers.color", Array::U32(layers.color));
         s.set("gpu.tsdf.count", self.count);
         s.set("gpu.tsdf.pool_capacity", self.shape.pool_capacity);
         s.set("gpu.tsdf.passes", self.passes);
@@ -479,13 +464,13 @@ impl GpuTsdf {
             ctx.queue.write_buffer(&buffer, 0, data);
             Ok(buffer)
         };
-        let pool_voxels = pool as usize * BRICK_VOXELS;
         volume.coords = grown("tsdf brick coords", bytemuck::cast_slice(&s.take_u32("gpu.tsdf.coords", Some(4 * pool as usize))?), 4 * pool as usize)?;
-        volume.layers = Layers {
-            tsdf: grown("tsdf layer", bytemuck::cast_slice(&s.take_f32("gpu.tsdf.layers.tsdf", Some(voxels))?), pool_voxels)?,
-            weight: grown("tsdf weight layer", bytemuck::cast_slice(&s.take_f32("gpu.tsdf.layers.weight", Some(voxels))?), pool_voxels)?,
-            color: grown("tsdf colour layer", bytemuck::cast_slice(&s.take_u32("gpu.tsdf.layers.color", Some(voxels))?), pool_voxels)?,
+        let layers = TsdfLayers {
+            tsdf: s.take_f32("gpu.tsdf.layers.tsdf", Some(voxels))?,
+            weight: s.take_f32("gpu.tsdf.layers.weight", Some(voxels))?,
+            color: s.take_u32("gpu.tsdf.layers.color", Some(voxels))?,
         };
+        volume.layers = Layers::upload(ctx, pool, &layers)?;
         ctx.queue.write_buffer(&volume.state, 0, bytemuck::cast_slice(&s.take_u32("gpu.tsdf.state", Some(state::WORDS))?));
         ctx.queue.write_buffer(&volume.indirect, 0, bytemuck::cast_slice(&s.take_u32("gpu.tsdf.indirect", Some(4))?));
         volume.shape.table = vec![EMPTY_KEY; 2 * entries];

@@ -126,7 +126,6 @@ pub(crate) fn extract(volume: &GpuTsdf) -> Result<Option<DeviceMesh>> {
         mapped_at_creation: false,
     });
     let (tp, table, coords) = (&params, &volume.table, &volume.coords);
-    let (tsdf, weight) = (&volume.layers.tsdf, &volume.layers.weight);
     use shaders::marching_cubes as mc;
 
     let p = |id| ctx.pipeline(id);
@@ -137,9 +136,18 @@ pub(crate) fn extract(volume: &GpuTsdf) -> Result<Option<DeviceMesh>> {
     let brick_scan = p(PassId::MarchingCubesBrickScan);
     let dev = &ctx.device;
     let g_neighbours = neighbours.bind(dev, &mc::neighbours::Bindings { tp, table, coords, mc_state: &mc_state, neighbour_out: &neighbour }.in_order());
-    let g_column_bits = column_bits.bind(
+    let buffer = wgpu::Buffer::as_entire_binding;
+    let g_column_bits = column_bits.bind_resources(
         dev,
-        &mc::column_bits::Bindings { tsdf, weight, tsdf4: tsdf, weight4: weight, bits_out: &bits, mc_state: &mc_state, neighbour: &neighbour }.in_order(),
+        mc::column_bits::Bindings {
+            tsdf_layer: volume.layers.tsdf.binding(),
+            weight_layer: volume.layers.weight.binding(),
+            bits_out: buffer(&bits),
+            mc_state: buffer(&mc_state),
+            neighbour: buffer(&neighbour),
+        }
+        .in_order()
+        .into(),
     );
     let g_classify = classify.bind(dev, &mc::classify::Bindings { bits: &bits, cases_out: &cases, mc_state: &mc_state, neighbour: &neighbour }.in_order());
     let g_count = count.bind(
@@ -224,23 +232,25 @@ impl Shared<'_> {
             }
             .in_order(),
         );
-        let g_vertices = vertices.bind(
+        let buffer = wgpu::Buffer::as_entire_binding;
+        let g_vertices = vertices.bind_resources(
             dev,
-            &mc::emit_vertices::Bindings {
-                tp: self.params,
-                coords: &v.coords,
-                tsdf: &v.layers.tsdf,
-                weight: &v.layers.weight,
-                mc_state: self.mc_state,
-                neighbour: self.neighbour,
-                vertex_items: &out.vertex_items,
-                output_totals: t.totals,
-                color: &v.layers.color,
-                positions: &out.positions,
-                normals: &out.normals,
-                colors: &out.colors,
+            mc::emit_vertices::Bindings {
+                tp: buffer(self.params),
+                coords: buffer(&v.coords),
+                tsdf_layer: v.layers.tsdf.binding(),
+                weight_layer: v.layers.weight.binding(),
+                mc_state: buffer(self.mc_state),
+                neighbour: buffer(self.neighbour),
+                vertex_items: buffer(&out.vertex_items),
+                output_totals: buffer(t.totals),
+                color_layer: v.layers.color.binding(),
+                positions: buffer(&out.positions),
+                normals: buffer(&out.normals),
+                colors: buffer(&out.colors),
             }
-            .in_order(),
+            .in_order()
+            .into(),
         );
         let g_triangles = triangles.bind(
             dev,
