@@ -26,8 +26,8 @@
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
 @group(0) @binding(2) var<storage, read> table: array<u32>;
 @group(0) @binding(3) var<storage, read> coords: array<vec4<i32>>;
-@group(0) @binding(4) var tsdf_layer: texture_2d<f32>;
-@group(0) @binding(5) var weight_layer: texture_2d<f32>;
+@group(0) @binding(4) var tsdf_layer: texture_storage_2d<r32float, read>;
+@group(0) @binding(5) var weight_layer: texture_storage_2d<r32float, read>;
 // edge_mask[256], triangle_count[256], triangles[256][16] (edge numbers, EMPTY_KEY ends).
 @group(0) @binding(6) var<storage, read> mc_tables: array<u32>;
 // Per column (slot * 64 + x * 8 + y): column_bits' word.
@@ -61,7 +61,7 @@
 @group(0) @binding(23) var<storage, read_write> triangle_items_out: array<u32>;
 @group(0) @binding(24) var<storage, read> triangle_items: array<u32>; // voxel << 3 | i
 @group(0) @binding(25) var<storage, read> output_totals: array<u32>; // `totals`, after scan
-@group(0) @binding(26) var color_layer: texture_2d<u32>;              // memocc_core::bricks::TsdfLayers::color
+@group(0) @binding(26) var color_layer: texture_storage_2d<r32uint, read>; // memocc_core::bricks::TsdfLayers::color
 @group(0) @binding(30) var<storage, read_write> positions: array<f32>;
 @group(0) @binding(31) var<storage, read_write> normals: array<f32>;
 @group(0) @binding(32) var<storage, read_write> colors: array<u32>;
@@ -477,8 +477,8 @@ fn emit_vertices(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     if (len > 0.0) {
         normal = g / len;
     }
-    let ca = unpack_color(textureLoad(color_layer, layer_texel(v), 0).x);
-    let cb = unpack_color(textureLoad(color_layer, layer_texel(w), 0).x);
+    let ca = unpack_color(textureLoad(color_layer, layer_texel(v)).x);
+    let cb = unpack_color(textureLoad(color_layer, layer_texel(w)).x);
     var c = vec3<f32>(0.0);
     if (ca.w > 0.0 && cb.w > 0.0) {
         c = ca.xyz + s * (cb.xyz - ca.xyz);

@@ -252,13 +252,13 @@ fn layer_texel(v: u32) -> vec2<u32> {
     return vec2<u32>(v & (LAYER_WIDTH - 1u), v >> 12u);
 }
 // Voxel v of a float layer, and voxels v..v + 3 (v % 4 == 0, so one row).
-fn layer(image: texture_2d<f32>, v: u32) -> f32 {
-    return textureLoad(image, layer_texel(v), 0).x;
+fn layer(image: texture_storage_2d<r32float, read>, v: u32) -> f32 {
+    return textureLoad(image, layer_texel(v)).x;
 }
-fn layer4(image: texture_2d<f32>, v: u32) -> vec4<f32> {
+fn layer4(image: texture_storage_2d<r32float, read>, v: u32) -> vec4<f32> {
     let t = layer_texel(v);
-    return vec4<f32>(textureLoad(image, t, 0).x, textureLoad(image, t + vec2<u32>(1u, 0u), 0).x,
-                     textureLoad(image, t + vec2<u32>(2u, 0u), 0).x, textureLoad(image, t + vec2<u32>(3u, 0u), 0).x);
+    return vec4<f32>(textureLoad(image, t).x, textureLoad(image, t + vec2<u32>(1u, 0u)).x,
+                     textureLoad(image, t + vec2<u32>(2u, 0u)).x, textureLoad(image, t + vec2<u32>(3u, 0u)).x);
 }
 const EMPTY_KEY: u32 = 0xFFFFFFFFu;         // memocc_core::bricks::EMPTY_KEY
 const NO_SLOT: u32 = 0xFFFFFFFFu;           // memocc_core::bricks::NO_SLOT

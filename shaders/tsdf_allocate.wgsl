@@ -8,7 +8,7 @@
 // dispatch, and `rebuild_coords` (per table entry) rewrites coords after the pool grew.
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
-@group(0) @binding(2) var depth_image: texture_2d<f32>;       // r32float, raw depth
+@group(0) @binding(2) var depth_image: texture_storage_2d<r32float, read>; // raw depth
 @group(0) @binding(3) var<storage, read_write> table: array<atomic<u32>>;
 @group(0) @binding(4) var<storage, read_write> stamps: array<atomic<u32>>;
 @group(0) @binding(5) var<storage, read_write> coords: array<vec4<i32>>;
@@ -171,7 +171,7 @@ fn allocate_sample(sample: u32) {
     let sx = (sample % tp.sampling.y) * stride;
     let sy = (sample / tp.sampling.y) * stride;
     // Raw depth: valid when 0 < d <= depth_max (NaN and infinities fail).
-    let d = textureLoad(depth_image, vec2<u32>(sx, sy), 0).x;
+    let d = textureLoad(depth_image, vec2<u32>(sx, sy)).x;
     if (!(d > 0.0 && d <= tp.tsdf.z)) {
         return;
     }

@@ -20,11 +20,14 @@
 // (memocc_core::bricks::blend_color). The layers are read-write storage textures, not
 // buffers: lavapipe loads a texel for 8 lanes with one gather, a storage word with a
 // loop over the lanes that round-trips each lane through the stack (perf: three such
-// loops took a quarter of the pass; 2 cm redkitchen total 11.3-11.8 -> 9.9-10.9 ms).
+// loops took a quarter of the pass; 2 cm redkitchen 8.4 -> 7.1 ms). The frame's images
+// are read-only storage textures too: a sampled texture's textureLoad takes a mip level
+// per lane, and lavapipe looks up that level's size, stride and offset lane by lane
+// before its gather (7.35 -> 6.4 ms).
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
-@group(0) @binding(2) var depth_image: texture_2d<f32>;       // r32float, raw depth
-@group(0) @binding(3) var color_image: texture_2d<u32>;       // rgba8uint
+@group(0) @binding(2) var depth_image: texture_storage_2d<r32float, read>;  // raw depth
+@group(0) @binding(3) var color_image: texture_storage_2d<rgba8uint, read>;
 @group(0) @binding(4) var<storage, read> table: array<u32>;
 @group(0) @binding(5) var<storage, read> coords: array<vec4<i32>>;
 @group(0) @binding(6) var<storage, read> state: array<u32>;
@@ -113,7 +116,7 @@ fn depth_sample(c: vec3<f32>) -> DepthSample {
     let size = vec2<f32>(tp.image.xy);
     let inside = (z >= tp.tsdf.y) & (px >= 0.0) & (px < size.x) & (py >= 0.0) & (py < size.y);
     let pixel = vec2<u32>(clamp(select(vec2<f32>(0.0), vec2<f32>(px, py), inside), vec2<f32>(0.0), size - 1.0));
-    let d = textureLoad(depth_image, pixel, 0).x;
+    let d = textureLoad(depth_image, pixel).x;
     let sdf = d - z;
     let ok = inside & (d > 0.0) & (d <= tp.tsdf.z) & !(sdf < -tp.tsdf.x);
     return DepthSample(c, pixel, sdf, ok);
@@ -178,7 +181,7 @@ fn fuse_voxel(v: u32, camera: vec3<f32>) {
     textureStore(weight, t, vec4<f32>(min(w + 1.0, tp.tsdf.w)));
     let q = color_pixel(s);
     if (q.ok) {
-        textureStore(color, t, vec4<u32>(blend_color(textureLoad(color, t).x, textureLoad(color_image, q.pixel, 0).xyz)));
+        textureStore(color, t, vec4<u32>(blend_color(textureLoad(color, t).x, textureLoad(color_image, q.pixel).xyz)));
     }
 }
 

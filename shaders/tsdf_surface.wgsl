@@ -20,8 +20,8 @@
 @group(0) @binding(3) var<storage, read> coords: array<vec4<i32>>;
 @group(0) @binding(4) var<storage, read> state: array<u32>;
 @group(0) @binding(5) var<storage, read> active_list: array<u32>;
-@group(0) @binding(6) var tsdf_layer: texture_2d<f32>;
-@group(0) @binding(7) var weight_layer: texture_2d<f32>;
+@group(0) @binding(6) var tsdf_layer: texture_storage_2d<r32float, read>;
+@group(0) @binding(7) var weight_layer: texture_storage_2d<r32float, read>;
 @group(0) @binding(8) var<storage, read_write> surface: array<atomic<u32>>;
 @group(0) @binding(9) var<storage, read> lists: array<u32>; // the semantic brick pool's slot table
 

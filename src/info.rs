@@ -29,6 +29,7 @@ pub fn run() -> Result<()> {
     println!("  max storage binding:         {:.0} MiB", mib(limits.max_storage_buffer_binding_size));
     println!("  max buffer:                  {:.0} MiB", mib(limits.max_buffer_size));
     println!("  storage buffers per stage:   {}", limits.max_storage_buffers_per_shader_stage);
+    println!("  storage textures per stage:  {}", limits.max_storage_textures_per_shader_stage);
     println!("  workgroups per dimension:    {}", limits.max_compute_workgroups_per_dimension);
     println!("  invocations per workgroup:   {}", limits.max_compute_invocations_per_workgroup);
     println!("  workgroup memory:            {} KiB", limits.max_compute_workgroup_storage_size / 1024);

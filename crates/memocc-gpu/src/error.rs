@@ -15,8 +15,10 @@ pub enum Error {
     Poll(#[from] wgpu::PollError),
     #[error("GPU readback of {what} failed: {detail}")]
     Readback { what: &'static str, detail: String },
-    #[error("the TSDF needs {needed} bricks; this engine holds at most {limit} (each layer one 128 MiB storage binding): use a larger --voxel than {voxel} m or fewer frames")]
+    #[error("the TSDF needs {needed} bricks; this engine holds at most {limit} (a layer is at most 8,192 texture rows of 8 bricks): use a larger --voxel than {voxel} m or fewer frames")]
     BrickCapacity { needed: u32, limit: u32, voxel: f32 },
+    #[error("the GPU device binds {limit} storage textures per shader stage; {pass} needs {needed}")]
+    TooFewStorageTextures { pass: &'static str, needed: u32, limit: u32 },
     #[error("the GPU device stopped working: {0}")]
     DeviceLost(String),
     #[error(transparent)]

@@ -179,15 +179,17 @@ pub struct Pipeline {
 fn binding_type(access: Access) -> wgpu::BindingType {
     let buffer = |ty| wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None };
     let texture = |sample_type| wgpu::BindingType::Texture { sample_type, view_dimension: wgpu::TextureViewDimension::D2, multisampled: false };
-    let storage_texture = |format| wgpu::BindingType::StorageTexture { access: wgpu::StorageTextureAccess::ReadWrite, format, view_dimension: wgpu::TextureViewDimension::D2 };
     match access {
         Access::Uniform => buffer(wgpu::BufferBindingType::Uniform),
         Access::Read => buffer(wgpu::BufferBindingType::Storage { read_only: true }),
         Access::ReadWrite => buffer(wgpu::BufferBindingType::Storage { read_only: false }),
         Access::TextureFloat => texture(wgpu::TextureSampleType::Float { filterable: false }),
         Access::TextureUint => texture(wgpu::TextureSampleType::Uint),
-        Access::StorageTextureFloat => storage_texture(wgpu::TextureFormat::R32Float),
-        Access::StorageTextureUint => storage_texture(wgpu::TextureFormat::R32Uint),
+        Access::StorageTexture { format, write } => wgpu::BindingType::StorageTexture {
+            access: if write { wgpu::StorageTextureAccess::ReadWrite } else { wgpu::StorageTextureAccess::ReadOnly },
+            format,
+            view_dimension: wgpu::TextureViewDimension::D2,
+        },
     }
 }
 
@@ -362,6 +364,21 @@ impl Context {
     /// The pipeline of a pass on this context's device, built on first use.
     pub fn pipeline(&self, id: PassId) -> Arc<Pipeline> {
         self.pipelines.get(&self.device, self.is_software(), id)
+    }
+
+    /// Refuse, naming the pass, when one of `ids` binds more storage textures than this
+    /// device offers a shader stage (WebGPU guarantees 4; the TSDF integration binds 5,
+    /// which every Vulkan, Metal and DX12 GPU and lavapipe offer).
+    pub fn check_storage_textures(&self, ids: &[PassId]) -> crate::Result<()> {
+        let limit = self.device.limits().max_storage_textures_per_shader_stage;
+        for &id in ids {
+            let def = id.def();
+            let needed = def.layout.iter().filter(|b| matches!(b.access, Access::StorageTexture { .. })).count() as u32;
+            if needed > limit {
+                return Err(crate::Error::TooFewStorageTextures { pass: def.label, needed, limit });
+            }
+        }
+        Ok(())
     }
 
     /// Pipelines built on this context so far (each pass at most once).

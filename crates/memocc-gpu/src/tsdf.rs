@@ -106,6 +106,7 @@ fn read_state(ctx: &Context, staging: &wgpu::Buffer, submission: wgpu::Submissio
 impl GpuTsdf {
     pub fn new(ctx: &Context, config: TsdfConfig) -> Result<GpuTsdf> {
         config.validate()?;
+        ctx.check_storage_textures(&[PassId::TsdfIntegrate, PassId::MarchingCubesVertices])?;
         let mut shape = BrickIndex::new(config.origin_brick, config.table_capacity, config.pool_capacity.min(MAX_BRICKS))?;
         shape.coords = Vec::new();
         shape.stamps = Vec::new();
