@@ -22,7 +22,7 @@
 @group(0) @binding(4) var<storage, read_write> obs: array<f32>;
 // The same lists buffer, read-only for `reset`, which is dispatched from it.
 @group(0) @binding(5) var<storage, read> previous: array<u32>;
-@group(0) @binding(6) var depth_image: texture_2d<f32>; // r32float, sanitised depth
+@group(0) @binding(6) var depth_image: texture_storage_2d<r32float, read>; // sanitised depth
 @group(0) @binding(7) var<storage, read_write> tiles: array<f32>;
 
 const TILE: u32 = 16u; // memocc_core::cpu::active_bricks::TILE
@@ -67,7 +67,7 @@ fn tiles_of_depth(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
     var deepest = 0.0;
     for (var y = first.y; y < last.y; y++) {
         for (var x = first.x; x < last.x; x++) {
-            deepest = max(deepest, textureLoad(depth_image, vec2<u32>(x, y), 0).x);
+            deepest = max(deepest, textureLoad(depth_image, vec2<u32>(x, y)).x);
         }
     }
     tiles[t] = deepest;

@@ -15,7 +15,7 @@
 // ch's weights of labels 4q..4q+3, texel (C, q) their biases (a 1 x 1 placeholder without
 // a head). A texel load is one gather on lavapipe, where a storage load is a loop over
 // the lanes: the head's 81 x |support| weights per voxel were most of decode's time.
-@group(0) @binding(1) var head: texture_2d<f32>;
+@group(0) @binding(1) var head: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(2) var<storage, read> readout: array<f32>;
 @group(0) @binding(3) var<storage, read> confidence: array<f32>;
 @group(0) @binding(5) var<storage, read_write> labels: array<atomic<u32>>; // packed, see above
@@ -63,12 +63,12 @@ fn decode_head(voxel: u32) -> u32 {
     // (Holding the support's first channels and their r in registers as well gained
     // under 10 %: the texel loads are what is left.)
     for (var q = 0u; 4u * q <= k; q++) {
-        var logit = textureLoad(head, vec2<u32>(c, q), 0);
+        var logit = textureLoad(head, vec2<u32>(c, q));
         for (var w = 0u; w < support_words(); w++) {
             var bits = supports[support_at(w, voxel)];
             while (bits != 0u) {
                 let ch = next_channel(&bits, w);
-                logit += textureLoad(head, vec2<u32>(ch, q), 0) * r_at(ch, voxel);
+                logit += textureLoad(head, vec2<u32>(ch, q)) * r_at(ch, voxel);
             }
         }
         consider(4u * q, logit.x);

@@ -15,8 +15,8 @@
 // never a surface, and free wherever its centre is in front of the depth.
 // Ray mode: the frustum sees its pixel's labels, probs or features.
 
-@group(0) @binding(1) var depth_image: texture_2d<f32>; // r32float, sanitised depth
-@group(0) @binding(2) var label_image: texture_2d<u32>; // r32uint, label ids
+@group(0) @binding(1) var depth_image: texture_storage_2d<r32float, read>; // sanitised depth
+@group(0) @binding(2) var label_image: texture_storage_2d<r32uint, read>; // label ids
 @group(0) @binding(3) var<storage, read> values: array<f32>;
 @group(0) @binding(4) var<storage, read> hits: array<u32>;
 @group(0) @binding(5) var<storage, read_write> obs: array<f32>;
@@ -26,11 +26,11 @@
 @group(0) @binding(8) var<storage, read_write> supports: array<u32>; // writes lift's half
 
 fn depth_at(pixel: u32) -> f32 {
-    return textureLoad(depth_image, pixel_texel(pixel), 0).x;
+    return textureLoad(depth_image, pixel_texel(pixel)).x;
 }
 
 fn label_at(pixel: u32) -> u32 {
-    return textureLoad(label_image, pixel_texel(pixel), 0).x;
+    return textureLoad(label_image, pixel_texel(pixel)).x;
 }
 
 // x[ch] of a seen voxel, and its bit in the support (cleared by `seen_x` first); a zero

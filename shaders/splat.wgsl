@@ -5,19 +5,19 @@
 // A point whose brick has no slot (the pool was full) is dropped. Counters are zeroed
 // by active_bricks.wgsl's reset where the previous frame left points.
 
-@group(0) @binding(1) var depth_image: texture_2d<f32>; // r32float, sanitised depth
-@group(0) @binding(2) var label_image: texture_2d<u32>; // r32uint, label ids
+@group(0) @binding(1) var depth_image: texture_storage_2d<r32float, read>; // sanitised depth
+@group(0) @binding(2) var label_image: texture_storage_2d<r32uint, read>; // label ids
 
 @group(0) @binding(3) var<storage, read> values: array<f32>;
 @group(0) @binding(4) var<storage, read_write> hits: array<atomic<u32>>;
 @group(0) @binding(5) var<storage, read> lists: array<u32>; // the brick pool's slot table
 
 fn depth_at(pixel: u32) -> f32 {
-    return textureLoad(depth_image, pixel_texel(pixel), 0).x;
+    return textureLoad(depth_image, pixel_texel(pixel)).x;
 }
 
 fn label_at(pixel: u32) -> u32 {
-    return textureLoad(label_image, pixel_texel(pixel), 0).x;
+    return textureLoad(label_image, pixel_texel(pixel)).x;
 }
 
 fn add(channel: u32, voxel: u32, units: u32) {

@@ -51,7 +51,10 @@ pub(crate) fn uniform<T: bytemuck::Pod>(ctx: &Context, label: &'static str, valu
 /// A 2-D texture and its view, of one frame's image: shaders read per-pixel inputs as
 /// texels (`textureLoad`), which lavapipe fetches with one gather where a storage load
 /// is a loop over the lanes (the mapper's depth and labels as textures: 100 kitchen
-/// frames at 5 cm took 4 % less CPU time).
+/// frames at 5 cm took 4 % less CPU time). The passes bind them as read-only storage
+/// textures, not sampled ones: a sampled `textureLoad` takes a mip level per lane, whose
+/// size, stride and offset lavapipe looks up lane by lane (`memocc bench`, EmbodiedScan
+/// grid: tsdf_surface 3.4 -> 1.4 ms, decode 8.6 -> 7.0, whole step 44.6 -> 38.5).
 pub(crate) struct FrameImage {
     pub(crate) texture: wgpu::Texture,
     pub(crate) view: wgpu::TextureView,

@@ -106,7 +106,8 @@ fn emit_module(out: &mut String, shader: &Shader, module: &naga::Module, info: &
                             naga::StorageFormat::R32Float => "R32Float",
                             naga::StorageFormat::R32Uint => "R32Uint",
                             naga::StorageFormat::Rgba8Uint => "Rgba8Uint",
-                            other => return Err(format!("shader {}: binding {} is a storage texture of {other:?}; memocc binds r32float, r32uint and rgba8uint", shader.name, rb.binding)),
+                            naga::StorageFormat::Rgba32Float => "Rgba32Float",
+                            other => return Err(format!("shader {}: binding {} is a storage texture of {other:?}; memocc binds r32float, r32uint, rgba8uint and rgba32float", shader.name, rb.binding)),
                         };
                         let write = access.contains(naga::StorageAccess::STORE);
                         storage_texture = format!("StorageTexture {{ format: wgpu::TextureFormat::{format}, write: {write} }}");
