@@ -8,7 +8,15 @@
 // of a dynamically indexed private array, which spills. `hidden_units` holds group q of
 // gate g at (g * groups + q) * N + voxel.
 
-@group(0) @binding(1) var<storage, read> weights: array<vec4<f32>>;
+// The packed weights (memocc_core::weights), vec4 i at texel (i % WEIGHT_ROW, i / WEIGHT_ROW):
+// an image, because every lane reads the same weight inside branches and loops, where
+// lavapipe loads a storage word lane by lane and a storage texel with one gather.
+@group(0) @binding(1) var weights: texture_storage_2d<rgba32float, read>;
+const WEIGHT_ROW: u32 = 2048u;
+
+fn weight(i: u32) -> vec4<f32> {
+    return textureLoad(weights, vec2<u32>(i % WEIGHT_ROW, i / WEIGHT_ROW));
+}
 @group(0) @binding(2) var<storage, read> obs: array<f32>;
 @group(0) @binding(3) var<storage, read> memory: array<f32>;
 @group(0) @binding(4) var<storage, read> confidence: array<f32>;
@@ -74,19 +82,19 @@ fn accumulate_row(block: u32, row: u32, zj: f32) {
     let groups = hidden_groups();
     let w = block + row * groups;
     let r = w + gate_stride() / 4u;
-    write0 += weights[w] * zj;
-    read0 += weights[r] * zj;
+    write0 += weight(w) * zj;
+    read0 += weight(r) * zj;
     if (groups > 1u) {
-        write1 += weights[w + 1u] * zj;
-        read1 += weights[r + 1u] * zj;
+        write1 += weight(w + 1u) * zj;
+        read1 += weight(r + 1u) * zj;
     }
     if (groups > 2u) {
-        write2 += weights[w + 2u] * zj;
-        read2 += weights[r + 2u] * zj;
+        write2 += weight(w + 2u) * zj;
+        read2 += weight(r + 2u) * zj;
     }
     if (groups > 3u) {
-        write3 += weights[w + 3u] * zj;
-        read3 += weights[r + 3u] * zj;
+        write3 += weight(w + 3u) * zj;
+        read3 += weight(r + 3u) * zj;
     }
 }
 
@@ -187,15 +195,15 @@ fn conv_column(g: u32, at: vec3<u32>, origin: vec3<u32>) -> vec4<f32> {
     // w2 is the block after w1 and b1; b2 the vec4 after it.
     let base = (g * gate_stride()) / 4u + (gate_inputs() + 1u) * groups;
     let dims = params.grid_dims.xyz;
-    var acc = vec4<f32>(weights[base + 27u * groups].x);
+    var acc = vec4<f32>(weight(base + 27u * groups).x);
     for (var q = 0u; q < groups; q++) {
         let units = (g * groups + q) * n;
         for (var kd = 0u; kd < 3u; kd++) {
             for (var kh = 0u; kh < 3u; kh++) {
                 let row = base + (kd * 3u + kh) * 3u * groups + q;
-                let w0 = weights[row];
-                let w1 = weights[row + groups];
-                let w2 = weights[row + 2u * groups];
+                let w0 = weight(row);
+                let w1 = weight(row + groups);
+                let w2 = weight(row + 2u * groups);
                 for (var p = 0u; p < CONV_VOXELS + 2u; p++) {
                     // u32 wrap-around turns "-1" into a huge index that fails the bound.
                     let nb = at + vec3<u32>(kd, kh, p) - vec3<u32>(1u);

@@ -74,7 +74,7 @@ pub struct GpuMapper {
     /// A word per voxel: its label is its readout's, not yet decoded from its memory
     /// (decode.wgsl's `main` and `settle`).
     from_readout: wgpu::Buffer,
-    weights: wgpu::Buffer,
+    weights: FrameImage,
     /// The head as decode.wgsl reads it (`Head::texels`; 1 x 1 without a head).
     head: FrameImage,
     /// The geometry layer (`Geometry::Tsdf`) and the marks of its zero crossings per
@@ -111,10 +111,14 @@ impl GpuMapper {
         let h = config.weights.padded_hidden();
         let window = config.fusion.window_len() as usize;
         let params = buffers::uniform(&ctx, "params", &PassParams::default());
-        // gates.wgsl reads the weights as vec4s: whole ones.
+        // gates.wgsl reads the weights as vec4 texels, WEIGHT_ROW a row.
+        let row = shaders::constants::WEIGHT_ROW as usize;
         let mut packed = config.weights.packed();
-        packed.resize(packed.len().div_ceil(4) * 4, 0.0);
-        let weights = buffers::storage_init(&ctx, "weights", bytemuck::cast_slice(&packed));
+        let texels = packed.len().div_ceil(4).max(1);
+        let (width, height) = (texels.min(row), texels.div_ceil(row));
+        packed.resize(4 * width * height, 0.0);
+        let weights = FrameImage::new(&ctx, "weights", wgpu::TextureFormat::Rgba32Float, (width as u32, height as u32));
+        weights.write(&ctx.queue, bytemuck::cast_slice(&packed));
         let head = match &config.weights.head {
             Some(h) => {
                 let widest = ctx.device.limits().max_texture_dimension_2d;
@@ -409,12 +413,29 @@ impl GpuMapper {
                 return with_images(PassId::ProjectVote, bindings.in_order().into());
             }
             Stage::GatesHidden => {
-                let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_units: &self.hidden, lists, supports, hidden_fresh: &self.hidden_fresh };
-                (PassId::GatesHidden, bindings.in_order().to_vec())
+                let bindings = gates::hidden::Bindings {
+                    params: buffer(params),
+                    weights: weights.binding(),
+                    obs: buffer(obs),
+                    memory: buffer(memory),
+                    confidence: buffer(confidence),
+                    hidden_units: buffer(&self.hidden),
+                    lists: buffer(lists),
+                    supports: buffer(supports),
+                    hidden_fresh: buffer(&self.hidden_fresh),
+                };
+                return with_images(PassId::GatesHidden, bindings.in_order().into());
             }
             Stage::GatesConv => {
-                let bindings = gates::conv::Bindings { params, weights, obs, hidden_units: &self.hidden, gates: &self.gates, lists };
-                (PassId::GatesConv, bindings.in_order().to_vec())
+                let bindings = gates::conv::Bindings {
+                    params: buffer(params),
+                    weights: weights.binding(),
+                    obs: buffer(obs),
+                    hidden_units: buffer(&self.hidden),
+                    gates: buffer(&self.gates),
+                    lists: buffer(lists),
+                };
+                return with_images(PassId::GatesConv, bindings.in_order().into());
             }
             Stage::Fuse => {
                 let (gates, ring, readout) = (&self.gates, &self.ring, &self.readout);
