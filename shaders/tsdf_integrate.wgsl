@@ -27,7 +27,7 @@
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
 @group(0) @binding(2) var depth_image: texture_storage_2d<r32float, read>;  // raw depth
-@group(0) @binding(3) var color_image: texture_storage_2d<rgba8uint, read>;
+@group(0) @binding(3) var color_image: texture_storage_2d<r32uint, read>;   // r | g << 8 | b << 16
 @group(0) @binding(4) var<storage, read> table: array<u32>;
 @group(0) @binding(5) var<storage, read> coords: array<vec4<i32>>;
 @group(0) @binding(6) var<storage, read> state: array<u32>;
@@ -50,8 +50,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let b = coords[slot];
     let brick = tp.voxel.z;
     let base = vec3<f32>(f32(b.x) * brick, f32(b.y) * brick, f32(b.z) * brick);
-    // Phase 1: which of this lane's voxels the frame updates (two per iteration: half the
-    // loop's overhead).
+    // Phase 1: which of this lane's voxels the frame updates (four per iteration: a
+    // quarter of the loop's overhead, and four depth gathers in flight).
     // Voxel (x, y, z) in the depth camera: the brick's first voxel plus z, x and y steps
     // along the camera's view of the brick axes (memocc_core::cpu::tsdf_integrate::
     // voxel_steps): three multiply-adds a voxel instead of a full transform.
@@ -59,10 +59,12 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let steps = VoxelSteps(apply_rows(r, brick_voxel_centre(base, 0u)), vec3<f32>(r[0].x, r[1].x, r[2].x) * tp.voxel.x,
                            vec3<f32>(r[0].y, r[1].y, r[2].y) * tp.voxel.x, vec3<f32>(r[0].z, r[1].z, r[2].z) * tp.voxel.x);
     var todo = vec2<u32>(0u);
-    for (var xy = 0u; xy < 32u; xy++) {
+    for (var xy = 0u; xy < 16u; xy++) {
         let bit = 1u << xy;
         todo.x |= select(0u, bit, depth_sample(voxel_camera(steps, xy, lane)).ok);
         todo.y |= select(0u, bit, depth_sample(voxel_camera(steps, xy + 32u, lane)).ok);
+        todo.x |= select(0u, bit << 16u, depth_sample(voxel_camera(steps, xy + 16u, lane)).ok);
+        todo.y |= select(0u, bit << 16u, depth_sample(voxel_camera(steps, xy + 48u, lane)).ok);
     }
     // Phase 2: the marked voxels.
     loop {
@@ -159,6 +161,12 @@ fn blend_color(word: u32, sample: vec3<u32>) -> u32 {
     return mean.x | (mean.y << 8u) | (mean.z << 16u) | (min(n + 1u, cap) << 24u);
 }
 
+// A colour texel's (r, g, b): one r32uint word, not an rgba8uint texel, because lavapipe
+// copies a frame into an rgba8uint texture at under half the speed of a 4-byte format.
+fn unpack_rgb(word: u32) -> vec3<u32> {
+    return vec3<u32>(word, word >> 8u, word >> 16u) & vec3<u32>(0xFFu);
+}
+
 // The next marked voxel (xy) of `todo`, cleared from it.
 fn next_voxel(todo: ptr<function, vec2<u32>>) -> u32 {
     let t = *todo;
@@ -181,7 +189,7 @@ fn fuse_voxel(v: u32, camera: vec3<f32>) {
     textureStore(weight, t, vec4<f32>(min(w + 1.0, tp.tsdf.w)));
     let q = color_pixel(s);
     if (q.ok) {
-        textureStore(color, t, vec4<u32>(blend_color(textureLoad(color, t).x, textureLoad(color_image, q.pixel).xyz)));
+        textureStore(color, t, vec4<u32>(blend_color(textureLoad(color, t).x, unpack_rgb(textureLoad(color_image, q.pixel).x))));
     }
 }
 

@@ -1,6 +1,6 @@
 //! How a frame's depth and colour reach [`crate::GpuTsdf`]: written by the host into one
 //! of two persistently reused staging buffers (depth as it is, colour packed to one
-//! rgba8uint texel per pixel, rows at the texture copy's pitch) and copied into the
+//! r32uint texel per pixel, rows at the texture copy's pitch) and copied into the
 //! frame's textures by the frame's own submission. A buffer is mapped again right after
 //! that submission; the map completes in the frame's own wait. (`write_buffer` took ~0.7
 //! ms a frame on lavapipe, mostly fresh staging memory each frame.)
@@ -190,7 +190,7 @@ impl FrameUpload {
         {
             let mut view = s.buffer.slice(..need).get_mapped_range_mut().map_err(|e| Error::Readback { what: "tsdf frame upload", detail: e.to_string() })?;
             // Row by row at the copy's pitch (the mapping is write-only: colour is packed
-            // on the host first, r | g << 8 | b << 16, the bytes of an rgba8uint texel).
+            // on the host first, r | g << 8 | b << 16, one r32uint texel).
             let w = frame.width as usize;
             for (y, row) in depth.chunks_exact(w).enumerate() {
                 let at = y * layout.depth_pitch as usize;

@@ -70,7 +70,7 @@ pub struct GpuTsdf {
     pub(crate) count: u32,
     passes: u32,
     params: wgpu::Buffer,
-    /// The frame's raw depth (r32float) and colour (rgba8uint); recreated when the
+    /// The frame's raw depth (r32float) and packed colour (r32uint); recreated when the
     /// frame size changes. Textures, not storage buffers: lavapipe loads a texel for 8
     /// lanes with one gather, a storage word with a loop over the lanes.
     depth_image: FrameImage,
@@ -119,7 +119,7 @@ impl GpuTsdf {
             ctx: ctx.clone(),
             params: uniform(ctx, "tsdf params", &TsdfParams::default()),
             depth_image: FrameImage::new(ctx, "tsdf depth image", wgpu::TextureFormat::R32Float, (1, 1)),
-            color_image: FrameImage::new(ctx, "tsdf colour image", wgpu::TextureFormat::Rgba8Uint, (1, 1)),
+            color_image: FrameImage::new(ctx, "tsdf colour image", wgpu::TextureFormat::R32Uint, (1, 1)),
             table,
             stamps: storage(ctx, "tsdf stamps", capacity)?,
             active: storage(ctx, "tsdf active list", capacity)?,
@@ -194,7 +194,7 @@ impl GpuTsdf {
             self.groups = None;
         }
         if layout.color_pitch > 0 && self.color_image.size() != layout.color_size {
-            self.color_image = FrameImage::new(&self.ctx, "tsdf colour image", wgpu::TextureFormat::Rgba8Uint, layout.color_size);
+            self.color_image = FrameImage::new(&self.ctx, "tsdf colour image", wgpu::TextureFormat::R32Uint, layout.color_size);
             self.groups = None;
         }
     }
