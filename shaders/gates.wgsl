@@ -20,7 +20,11 @@ fn weight(i: u32) -> vec4<f32> {
 @group(0) @binding(2) var<storage, read> obs: array<f32>;
 @group(0) @binding(3) var<storage, read> memory: array<f32>;
 @group(0) @binding(4) var<storage, read> confidence: array<f32>;
-@group(0) @binding(5) var<storage, read_write> hidden_units: array<vec4<f32>>;
+// Both gates' hidden units, vec4 group q of gate g at texel (g * groups + q) * N + voxel
+// (`layer_texel`): written by `hidden`, read by `conv` (an image: conv reads each
+// voxel's 3 x 3 x 6 neighbours at per-lane places, a gather on lavapipe).
+@group(0) @binding(5) var hidden_out: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(10) var hidden_units: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(6) var<storage, read_write> gates: array<f32>;
 @group(0) @binding(7) var<storage, read> lists: array<u32>;
 @group(0) @binding(8) var<storage, read> supports: array<u32>; // the memory's, lift's
@@ -105,7 +109,7 @@ fn accumulate(j: u32, zj: f32) {
 
 // Group q of gate g's hidden units after the ReLU.
 fn store_group(g: u32, q: u32, voxel: u32, units: vec4<f32>) {
-    hidden_units[(g * hidden_groups() + q) * voxel_count() + voxel] = max(units, vec4<f32>(0.0));
+    textureStore(hidden_out, layer_texel((g * hidden_groups() + q) * voxel_count() + voxel), max(units, vec4<f32>(0.0)));
 }
 
 // Every voxel of the dilated bricks (the active ones and their neighbours): a seen
@@ -209,7 +213,7 @@ fn conv_column(g: u32, at: vec3<u32>, origin: vec3<u32>) -> vec4<f32> {
                     let nb = at + vec3<u32>(kd, kh, p) - vec3<u32>(1u);
                     let id = select(NO_VOXEL, near_voxel(nb, origin), all(nb < dims));
                     if (id != NO_VOXEL) {
-                        let h = hidden_units[units + id];
+                        let h = textureLoad(hidden_units, layer_texel(units + id));
                         let d0 = dot(w0, h);
                         let d1 = dot(w1, h);
                         let d2 = dot(w2, h);

@@ -106,3 +106,93 @@ impl FrameImage {
         );
     }
 }
+
+/// Texels a row of a [`VoxelImage`] (prelude.wgsl's LAYER_WIDTH).
+pub(crate) const IMAGE_ROW: u32 = 4096;
+
+/// A per-voxel array kept as a 2-D texture, texel `i` at `(i % IMAGE_ROW, i / IMAGE_ROW)`
+/// (prelude.wgsl's `layer_texel`), so read row by row it is the array: for data that
+/// passes read at per-lane places, which lavapipe gathers from a storage texture and
+/// loads lane by lane from a storage buffer. Rows past the data are zero (wgpu clears a
+/// texture before its first use).
+pub(crate) struct VoxelImage {
+    pub(crate) texture: wgpu::Texture,
+    pub(crate) view: wgpu::TextureView,
+}
+
+impl VoxelImage {
+    /// A zero image of at least `texels` texels, refused past the device's texture height.
+    pub(crate) fn new(ctx: &Context, label: &'static str, format: wgpu::TextureFormat, texels: usize) -> Result<VoxelImage> {
+        let rows = Self::rows_for(texels);
+        let limit = ctx.device.limits().max_texture_dimension_2d;
+        let texel = format.block_copy_size(None).expect("a colour format") as u64;
+        if rows > limit {
+            let bytes = |rows: u32| rows as u64 * IMAGE_ROW as u64 * texel;
+            return Err(Error::TooLarge { what: label, needed: bytes(rows), limit: bytes(limit) });
+        }
+        let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some(label),
+            size: wgpu::Extent3d { width: IMAGE_ROW, height: rows, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format,
+            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        let view = texture.create_view(&Default::default());
+        Ok(VoxelImage { texture, view })
+    }
+
+    fn rows_for(texels: usize) -> u32 {
+        (texels as u32).div_ceil(IMAGE_ROW).max(1)
+    }
+
+    fn texel_bytes(&self) -> u32 {
+        self.texture.format().block_copy_size(None).expect("a colour format")
+    }
+
+    pub(crate) fn binding(&self) -> wgpu::BindingResource<'_> {
+        wgpu::BindingResource::TextureView(&self.view)
+    }
+
+    fn extent(rows: u32) -> wgpu::Extent3d {
+        wgpu::Extent3d { width: IMAGE_ROW, height: rows, depth_or_array_layers: 1 }
+    }
+
+    /// Record a copy of this image's rows into the first rows of `bigger`.
+    pub(crate) fn copy_into(&self, encoder: &mut wgpu::CommandEncoder, bigger: &VoxelImage) {
+        let rows = self.texture.height().min(bigger.texture.height());
+        encoder.copy_texture_to_texture(self.texture.as_image_copy(), bigger.texture.as_image_copy(), Self::extent(rows));
+    }
+
+    /// The first `texels` texels, row by row, as `T`s.
+    pub(crate) fn read<T: bytemuck::Pod>(&self, ctx: &Context, what: &'static str, texels: usize) -> Result<Vec<T>> {
+        if texels == 0 {
+            return Ok(Vec::new());
+        }
+        let rows = Self::rows_for(texels);
+        let row_bytes = IMAGE_ROW * self.texel_bytes();
+        let staging = storage(ctx, what, (rows * row_bytes / 4) as usize)?;
+        let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(what) });
+        encoder.copy_texture_to_buffer(
+            self.texture.as_image_copy(),
+            wgpu::TexelCopyBufferInfo { buffer: &staging, layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(row_bytes), rows_per_image: None } },
+            Self::extent(rows),
+        );
+        ctx.queue.submit([encoder.finish()]);
+        crate::readback::read(ctx, what, &staging, texels * self.texel_bytes() as usize / std::mem::size_of::<T>())
+    }
+
+    /// Write `data` (whole texels) from texel 0, the last row padded with zeros.
+    pub(crate) fn write(&self, ctx: &Context, data: &[u8]) {
+        if data.is_empty() {
+            return;
+        }
+        let row_bytes = IMAGE_ROW * self.texel_bytes();
+        let rows = (data.len() as u32).div_ceil(row_bytes);
+        let mut padded = data.to_vec();
+        padded.resize((rows * row_bytes) as usize, 0);
+        ctx.queue.write_texture(self.texture.as_image_copy(), &padded, wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(row_bytes), rows_per_image: None }, Self::extent(rows));
+    }
+}

@@ -185,11 +185,7 @@ fn binding_type(access: Access) -> wgpu::BindingType {
         Access::ReadWrite => buffer(wgpu::BufferBindingType::Storage { read_only: false }),
         Access::TextureFloat => texture(wgpu::TextureSampleType::Float { filterable: false }),
         Access::TextureUint => texture(wgpu::TextureSampleType::Uint),
-        Access::StorageTexture { format, write } => wgpu::BindingType::StorageTexture {
-            access: if write { wgpu::StorageTextureAccess::ReadWrite } else { wgpu::StorageTextureAccess::ReadOnly },
-            format,
-            view_dimension: wgpu::TextureViewDimension::D2,
-        },
+        Access::StorageTexture { format, access } => wgpu::BindingType::StorageTexture { access, format, view_dimension: wgpu::TextureViewDimension::D2 },
     }
 }
 

@@ -13,7 +13,7 @@ use memocc_core::params::{self, label_words, PassParams, UNOBSERVED};
 use memocc_core::{schedule, Frame, Geometry, MapperConfig, Stage, StageTimes, Timing};
 
 use crate::bank_passes::GpuBank;
-use crate::buffers::{self, storage, FrameImage};
+use crate::buffers::{self, storage, FrameImage, VoxelImage};
 use crate::passes::{shaders, PassId, Threads, Workgroups};
 use crate::readback::read;
 use crate::timer::PassTimer;
@@ -55,7 +55,7 @@ pub struct GpuMapper {
     params: wgpu::Buffer,
     hits: wgpu::Buffer,
     obs: wgpu::Buffer,
-    hidden: wgpu::Buffer,
+    hidden: VoxelImage,
     /// A word per voxel: its hidden units are those of an unseen voxel with its present
     /// state (gates.wgsl's `hidden`); zeroed wherever the host replaces the state.
     hidden_fresh: wgpu::Buffer,
@@ -133,7 +133,7 @@ impl GpuMapper {
         };
         let hits = storage(&ctx, "hits", (c + 1) * n)?;
         let obs = storage(&ctx, "observation", (c + 2) * n)?;
-        let hidden = storage(&ctx, "gate hidden units", if config.fusion.uses_gates() { 2 * h * n } else { 1 })?;
+        let hidden = VoxelImage::new(&ctx, "gate hidden units", wgpu::TextureFormat::Rgba32Float, if config.fusion.uses_gates() { 2 * h / 4 * n } else { 1 })?;
         let hidden_fresh = storage(&ctx, "gate hidden units fresh", if config.fusion.uses_gates() { n } else { 1 })?;
         let gates = storage(&ctx, "gates", 2 * n)?;
         let memory = storage(&ctx, "memory", c * n)?;
@@ -419,7 +419,7 @@ impl GpuMapper {
                     obs: buffer(obs),
                     memory: buffer(memory),
                     confidence: buffer(confidence),
-                    hidden_units: buffer(&self.hidden),
+                    hidden_out: self.hidden.binding(),
                     lists: buffer(lists),
                     supports: buffer(supports),
                     hidden_fresh: buffer(&self.hidden_fresh),
@@ -431,7 +431,7 @@ impl GpuMapper {
                     params: buffer(params),
                     weights: weights.binding(),
                     obs: buffer(obs),
-                    hidden_units: buffer(&self.hidden),
+                    hidden_units: self.hidden.binding(),
                     gates: buffer(&self.gates),
                     lists: buffer(lists),
                 };

@@ -10,13 +10,12 @@ use crate::{GpuTsdf, Result};
 impl GpuMapper {
     /// The buffers a frame leaves for the next, by name (the per-frame inputs and the
     /// uniform are written anew by every frame, the weights by the configuration; the
-    /// hidden units' fresh marks are not kept: a restore has every voxel's units
-    /// computed again, to the same values).
-    fn persistent(&self) -> [(&'static str, &wgpu::Buffer); 14] {
+    /// gates' hidden units and their fresh marks are not kept: a restore has every
+    /// voxel's units computed again, to the same values, before any is read).
+    fn persistent(&self) -> [(&'static str, &wgpu::Buffer); 13] {
         [
             ("gpu.hits", &self.hits),
             ("gpu.obs", &self.obs),
-            ("gpu.hidden", &self.hidden),
             ("gpu.gates", &self.gates),
             ("gpu.memory", &self.memory),
             ("gpu.confidence", &self.confidence),

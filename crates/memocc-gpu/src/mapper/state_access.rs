@@ -198,7 +198,7 @@ impl GpuMapper {
             hits: read(&self.ctx, "hits", &self.hits, if ray { 0 } else { (c + 1) * n })?,
             obs: read(&self.ctx, "observation", &self.obs, (c + 2) * n)?,
             xsupport: read::<u32>(&self.ctx, "channel supports", &self.supports, 2 * support_words(c) * n)?.split_off(support_words(c) * n),
-            hidden: read(&self.ctx, "gate hidden units", &self.hidden, if gated { 2 * h * n } else { 0 })?,
+            hidden: self.hidden.read(&self.ctx, "gate hidden units", if gated { 2 * h / 4 * n } else { 0 })?,
             gates: read(&self.ctx, "gates", &self.gates, if gated { 2 * n } else { 0 })?,
             readout: read(&self.ctx, "readout", &self.readout, c * n)?,
             bricks,
