@@ -16,7 +16,7 @@
 // a head). A texel load is one gather on lavapipe, where a storage load is a loop over
 // the lanes: the head's 81 x |support| weights per voxel were most of decode's time.
 @group(0) @binding(1) var head: texture_storage_2d<rgba32float, read>;
-@group(0) @binding(2) var<storage, read> readout: array<f32>;
+@group(0) @binding(2) var readout: texture_storage_2d<r32float, read>; // fuse.wgsl's
 @group(0) @binding(3) var<storage, read> confidence: array<f32>;
 @group(0) @binding(5) var<storage, read_write> labels: array<atomic<u32>>; // packed, see above
 @group(0) @binding(6) var<storage, read> memory: array<f32>;
@@ -38,7 +38,7 @@ fn r_at(k: u32, voxel: u32) -> f32 {
     if (from_memory) {
         return memory[k * voxel_count() + voxel];
     }
-    return readout[k * voxel_count() + voxel];
+    return textureLoad(readout, layer_texel(k * voxel_count() + voxel)).x;
 }
 
 // The argmax so far of decode_head.

@@ -10,7 +10,13 @@
 @group(0) @binding(3) var<storage, read_write> memory: array<f32>;
 @group(0) @binding(4) var<storage, read_write> confidence: array<f32>;
 @group(0) @binding(6) var<storage, read_write> ring: array<f32>;
-@group(0) @binding(7) var<storage, read_write> readout: array<f32>;
+// r, channel k of a voxel at texel k * N + voxel (`layer_texel`): an image, which decode
+// gathers (it reads r at per-lane places, a storage load lane by lane on lavapipe).
+@group(0) @binding(7) var readout: texture_storage_2d<r32float, write>;
+
+fn write_readout(i: u32, r: f32) {
+    textureStore(readout, layer_texel(i), vec4<f32>(r));
+}
 @group(0) @binding(8) var<storage, read> lists: array<u32>;
 @group(0) @binding(9) var<storage, read_write> supports: array<u32>; // the memory's, lift's
 
@@ -73,7 +79,7 @@ fn fuse_gated(voxel: u32, v: f32, c_prev: f32) {
             let h = v * (alpha * x + (1.0 - alpha) * h_prev) + (1.0 - v) * h_prev;
             let y = (1.0 - beta) * x + beta * h_prev;
             memory[i] = h;
-            readout[i] = select(v * y + (1.0 - v) * h, h, memory_readout);
+            write_readout(i, select(v * y + (1.0 - v) * h, h, memory_readout));
         }
     }
 }
@@ -103,7 +109,7 @@ fn fuse_window(voxel: u32) {
             h = sum / seen;
         }
         memory[k * n + voxel] = h;
-        readout[k * n + voxel] = h;
+        write_readout(k * n + voxel, h);
     }
 }
 
@@ -127,7 +133,7 @@ fn fuse_counts(voxel: u32, v: f32) {
             }
             let h = memory[k * n + voxel] + v * w * add;
             memory[k * n + voxel] = h;
-            readout[k * n + voxel] = h;
+            write_readout(k * n + voxel, h);
             if (k >= 1u) {
                 occupied += x;
             } else {
@@ -175,7 +181,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         case MODE_NO_MEMORY: {
             for (var k = 0u; k < c; k++) {
                 memory[k * n + voxel] = 0.0;
-                readout[k * n + voxel] = v * x_at(k, voxel);
+                write_readout(k * n + voxel, v * x_at(k, voxel));
             }
         }
         case MODE_WINDOW: {

@@ -68,7 +68,7 @@ pub struct GpuMapper {
     /// WebGPU's default limits, as `confidence` holds the log-odds after its N values.
     supports: wgpu::Buffer,
     ring: wgpu::Buffer,
-    readout: wgpu::Buffer,
+    readout: VoxelImage,
     /// Packed four to a word ([`Element::LabelU8Packed`]).
     labels: wgpu::Buffer,
     /// A word per voxel: its label is its readout's, not yet decoded from its memory
@@ -141,7 +141,7 @@ impl GpuMapper {
         let supports = storage(&ctx, "channel supports", 2 * support_words(c) * n)?;
         ctx.queue.write_buffer(&supports, 0, bytemuck::cast_slice(&full_support(n, c, !config.sparse_support())));
         let ring = storage(&ctx, "window ring", window * (c + 1) * n)?;
-        let readout = storage(&ctx, "readout", c * n)?;
+        let readout = VoxelImage::new(&ctx, "readout", wgpu::TextureFormat::R32Float, c * n)?;
         let labels = storage(&ctx, "labels", label_words(n))?;
         let from_readout = storage(&ctx, "labels from readout", n)?;
         // Unobserved until the first frame says otherwise.
@@ -387,79 +387,42 @@ impl GpuMapper {
         Ok(())
     }
 
-    /// The pass of a stage and its bind group over this mapper's buffers: the one place
-    /// that says which buffer each binding of each pass gets.
+    /// The pass of a stage and its bind group over this mapper's buffers and images: the
+    /// one place that says which resource each binding of each pass gets.
     fn bind(&self, stage: Stage, i: &FrameInputs) -> (PassId, wgpu::BindGroup) {
         use shaders::*;
-        let (params, weights, obs, hits, memory, confidence) = (&self.params, &self.weights, &self.obs, &self.hits, &self.memory, &self.confidence);
-        let (values, lists) = (&i.values, &self.lists);
-        let supports = &self.supports;
-        // The per-pixel passes read depth and labels as textures.
         let buffer = wgpu::Buffer::as_entire_binding;
-        let with_images = |pass: PassId, resources: Vec<wgpu::BindingResource<'_>>| (pass, self.ctx.pipeline(pass).bind_resources(&self.ctx.device, resources));
+        let (params, obs, hits, memory, confidence) = (buffer(&self.params), buffer(&self.obs), buffer(&self.hits), buffer(&self.memory), buffer(&self.confidence));
+        let (values, lists, supports) = (buffer(&i.values), buffer(&self.lists), buffer(&self.supports));
         let (depth_image, label_image) = (i.depth.binding(), i.labels.binding());
-        let (pass, buffers) = match stage {
-            Stage::Splat => {
-                let bindings = splat::main::Bindings { params: buffer(params), depth_image, label_image, values: buffer(values), hits: buffer(hits), lists: buffer(lists) };
-                return with_images(PassId::Splat, bindings.in_order().into());
-            }
+        let (pass, resources): (PassId, Vec<wgpu::BindingResource<'_>>) = match stage {
+            Stage::Splat => (PassId::Splat, splat::main::Bindings { params, depth_image, label_image, values, hits, lists }.in_order().into()),
             Stage::Lift => {
-                let (obs, surface, supports) = (buffer(obs), buffer(&self.surface), buffer(supports));
-                let bindings = lift::main::Bindings { params: buffer(params), depth_image, label_image, values: buffer(values), hits: buffer(hits), obs, surface, lists: buffer(lists), supports };
-                return with_images(PassId::Lift, bindings.in_order().into());
+                let surface = buffer(&self.surface);
+                (PassId::Lift, lift::main::Bindings { params, depth_image, label_image, values, hits, obs, surface, lists, supports }.in_order().into())
             }
-            Stage::ProjectVote => {
-                let bindings = project_vote::main::Bindings { params: buffer(params), depth_image, label_image, values: buffer(values), obs: buffer(obs), lists: buffer(lists) };
-                return with_images(PassId::ProjectVote, bindings.in_order().into());
-            }
+            Stage::ProjectVote => (PassId::ProjectVote, project_vote::main::Bindings { params, depth_image, label_image, values, obs, lists }.in_order().into()),
             Stage::GatesHidden => {
-                let bindings = gates::hidden::Bindings {
-                    params: buffer(params),
-                    weights: weights.binding(),
-                    obs: buffer(obs),
-                    memory: buffer(memory),
-                    confidence: buffer(confidence),
-                    hidden_out: self.hidden.binding(),
-                    lists: buffer(lists),
-                    supports: buffer(supports),
-                    hidden_fresh: buffer(&self.hidden_fresh),
-                };
-                return with_images(PassId::GatesHidden, bindings.in_order().into());
+                let (weights, hidden_out, hidden_fresh) = (self.weights.binding(), self.hidden.binding(), buffer(&self.hidden_fresh));
+                let bindings = gates::hidden::Bindings { params, weights, obs, memory, confidence, hidden_out, lists, supports, hidden_fresh };
+                (PassId::GatesHidden, bindings.in_order().into())
             }
             Stage::GatesConv => {
-                let bindings = gates::conv::Bindings {
-                    params: buffer(params),
-                    weights: weights.binding(),
-                    obs: buffer(obs),
-                    hidden_units: self.hidden.binding(),
-                    gates: buffer(&self.gates),
-                    lists: buffer(lists),
-                };
-                return with_images(PassId::GatesConv, bindings.in_order().into());
+                let (weights, hidden_units, gates) = (self.weights.binding(), self.hidden.binding(), buffer(&self.gates));
+                (PassId::GatesConv, gates::conv::Bindings { params, weights, obs, hidden_units, gates, lists }.in_order().into())
             }
             Stage::Fuse => {
-                let (gates, ring, readout) = (&self.gates, &self.ring, &self.readout);
-                (PassId::Fuse, fuse::main::Bindings { params, obs, gates, memory, confidence, ring, readout, lists, supports }.in_order().to_vec())
+                let (gates, ring, readout) = (buffer(&self.gates), buffer(&self.ring), self.readout.binding());
+                (PassId::Fuse, fuse::main::Bindings { params, obs, gates, memory, confidence, ring, readout, lists, supports }.in_order().into())
             }
             Stage::Decode => {
-                let (params, head, readout, confidence, labels) = (buffer(params), self.head.binding(), buffer(&self.readout), buffer(confidence), buffer(&self.labels));
-                let bindings = decode::main::Bindings {
-                    params,
-                    head,
-                    readout,
-                    confidence,
-                    labels,
-                    memory: buffer(memory),
-                    obs: buffer(obs),
-                    lists: buffer(lists),
-                    supports: buffer(supports),
-                    from_readout: buffer(&self.from_readout),
-                };
-                return with_images(PassId::Decode, bindings.in_order().into());
+                let (head, readout, labels, from_readout) = (self.head.binding(), self.readout.binding(), buffer(&self.labels), buffer(&self.from_readout));
+                let bindings = decode::main::Bindings { params, head, readout, confidence, labels, memory, obs, lists, supports, from_readout };
+                (PassId::Decode, bindings.in_order().into())
             }
             Stage::Bank | Stage::Tsdf | Stage::Surface | Stage::Bricks => unreachable!("bound by bank_passes, GpuTsdf and record_bricks"),
         };
-        (pass, self.ctx.pipeline(pass).bind(&self.ctx.device, &buffers))
+        (pass, self.ctx.pipeline(pass).bind_resources(&self.ctx.device, resources))
     }
 
     /// Record one stage's pass (the bank stage is `record_bank`, the geometry layer's
@@ -504,7 +467,7 @@ impl GpuMapper {
         let settle = shaders::decode::settle::Bindings {
             params: buffer(params),
             head: self.head.binding(),
-            readout: buffer(readout),
+            readout: readout.binding(),
             confidence: buffer(confidence),
             labels: buffer(labels),
             memory: buffer(memory),

@@ -11,8 +11,9 @@ impl GpuMapper {
     /// The buffers a frame leaves for the next, by name (the per-frame inputs and the
     /// uniform are written anew by every frame, the weights by the configuration; the
     /// gates' hidden units and their fresh marks are not kept: a restore has every
-    /// voxel's units computed again, to the same values, before any is read).
-    fn persistent(&self) -> [(&'static str, &wgpu::Buffer); 13] {
+    /// voxel's units computed again, to the same values, before any is read; nor is the
+    /// readout, which decode reads only where the same frame's fuse wrote it).
+    fn persistent(&self) -> [(&'static str, &wgpu::Buffer); 12] {
         [
             ("gpu.hits", &self.hits),
             ("gpu.obs", &self.obs),
@@ -21,7 +22,6 @@ impl GpuMapper {
             ("gpu.confidence", &self.confidence),
             ("gpu.supports", &self.supports),
             ("gpu.ring", &self.ring),
-            ("gpu.readout", &self.readout),
             ("gpu.labels", &self.labels),
             ("gpu.from_readout", &self.from_readout),
             ("gpu.surface", &self.surface),

@@ -200,7 +200,7 @@ impl GpuMapper {
             xsupport: read::<u32>(&self.ctx, "channel supports", &self.supports, 2 * support_words(c) * n)?.split_off(support_words(c) * n),
             hidden: self.hidden.read(&self.ctx, "gate hidden units", if gated { 2 * h / 4 * n } else { 0 })?,
             gates: read(&self.ctx, "gates", &self.gates, if gated { 2 * n } else { 0 })?,
-            readout: read(&self.ctx, "readout", &self.readout, c * n)?,
+            readout: self.readout.read(&self.ctx, "readout", c * n)?,
             bricks,
         })
     }
