@@ -110,6 +110,11 @@ impl FrameImage {
 /// Texels a row of a [`VoxelImage`] (prelude.wgsl's LAYER_WIDTH).
 pub(crate) const IMAGE_ROW: u32 = 4096;
 
+/// Bytes of the largest [`VoxelImage`] of 4-byte texels this device makes.
+pub(crate) fn largest_voxel_image(ctx: &Context) -> u64 {
+    ctx.device.limits().max_texture_dimension_2d as u64 * IMAGE_ROW as u64 * 4
+}
+
 /// A per-voxel array kept as a 2-D texture, texel `i` at `(i % IMAGE_ROW, i / IMAGE_ROW)`
 /// (prelude.wgsl's `layer_texel`), so read row by row it is the array: for data that
 /// passes read at per-lane places, which lavapipe gathers from a storage texture and

@@ -101,9 +101,12 @@ pub const MAX_FRAMES_IN_FLIGHT: usize = 2;
 
 impl GpuMapper {
     /// A mapper for `config`; without `pool_bricks`, the pool holds what the device's
-    /// largest storage binding allows (`MapperConfig::with_pool_for`).
+    /// largest storage binding and its largest per-voxel image allow
+    /// (`MapperConfig::with_pool_for`: the readout, an image of C 4-byte texels a voxel,
+    /// is smaller than the observation buffer, and the hidden units' image takes the
+    /// bytes their buffer did).
     pub fn new(ctx: &Context, config: MapperConfig) -> Result<GpuMapper> {
-        let config = config.with_pool_for(buffers::largest_binding(ctx) as usize);
+        let config = config.with_pool_for(buffers::largest_binding(ctx).min(buffers::largest_voxel_image(ctx)) as usize);
         config.validate()?;
         let ctx = ctx.clone();
         let n = config.pool_voxels();
