@@ -48,6 +48,23 @@ pub(crate) fn uniform<T: bytemuck::Pod>(ctx: &Context, label: &'static str, valu
     })
 }
 
+/// A 2-D storage texture of one mip level that copies can write, and its view (`extra`:
+/// further usages).
+fn texture_2d(ctx: &Context, label: &'static str, format: wgpu::TextureFormat, (width, height): (u32, u32), extra: wgpu::TextureUsages) -> (wgpu::Texture, wgpu::TextureView) {
+    let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST | extra,
+        view_formats: &[],
+    });
+    let view = texture.create_view(&Default::default());
+    (texture, view)
+}
+
 /// A 2-D texture and its view, of one frame's image: shaders read per-pixel inputs as
 /// texels (`textureLoad`), which lavapipe fetches with one gather where a storage load
 /// is a loop over the lanes (the mapper's depth and labels as textures: 100 kitchen
@@ -62,17 +79,7 @@ pub(crate) struct FrameImage {
 
 impl FrameImage {
     pub(crate) fn new(ctx: &Context, label: &'static str, format: wgpu::TextureFormat, (width, height): (u32, u32)) -> FrameImage {
-        let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
-            label: Some(label),
-            size: wgpu::Extent3d { width: width.max(1), height: height.max(1), depth_or_array_layers: 1 },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        });
-        let view = texture.create_view(&Default::default());
+        let (texture, view) = texture_2d(ctx, label, format, (width.max(1), height.max(1)), wgpu::TextureUsages::COPY_DST);
         FrameImage { texture, view }
     }
 
@@ -135,17 +142,7 @@ impl VoxelImage {
             let bytes = |rows: u32| rows as u64 * IMAGE_ROW as u64 * texel;
             return Err(Error::TooLarge { what: label, needed: bytes(rows), limit: bytes(limit) });
         }
-        let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
-            label: Some(label),
-            size: wgpu::Extent3d { width: IMAGE_ROW, height: rows, depth_or_array_layers: 1 },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format,
-            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        });
-        let view = texture.create_view(&Default::default());
+        let (texture, view) = texture_2d(ctx, label, format, (IMAGE_ROW, rows), wgpu::TextureUsages::COPY_SRC);
         Ok(VoxelImage { texture, view })
     }
 

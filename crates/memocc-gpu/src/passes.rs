@@ -19,7 +19,7 @@ use crate::Context;
 pub mod shaders {
     include!(concat!(env!("OUT_DIR"), "/shaders.rs"));
 }
-use shaders::{Access, BindingInfo};
+use shaders::{Access, BindingInfo, TexelFormat, TextureAccess};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum PassId {
@@ -178,14 +178,23 @@ pub struct Pipeline {
 
 fn binding_type(access: Access) -> wgpu::BindingType {
     let buffer = |ty| wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None };
-    let texture = |sample_type| wgpu::BindingType::Texture { sample_type, view_dimension: wgpu::TextureViewDimension::D2, multisampled: false };
     match access {
         Access::Uniform => buffer(wgpu::BufferBindingType::Uniform),
         Access::Read => buffer(wgpu::BufferBindingType::Storage { read_only: true }),
         Access::ReadWrite => buffer(wgpu::BufferBindingType::Storage { read_only: false }),
-        Access::TextureFloat => texture(wgpu::TextureSampleType::Float { filterable: false }),
-        Access::TextureUint => texture(wgpu::TextureSampleType::Uint),
-        Access::StorageTexture { format, access } => wgpu::BindingType::StorageTexture { access, format, view_dimension: wgpu::TextureViewDimension::D2 },
+        Access::StorageTexture { format, access } => wgpu::BindingType::StorageTexture {
+            access: match access {
+                TextureAccess::ReadOnly => wgpu::StorageTextureAccess::ReadOnly,
+                TextureAccess::WriteOnly => wgpu::StorageTextureAccess::WriteOnly,
+                TextureAccess::ReadWrite => wgpu::StorageTextureAccess::ReadWrite,
+            },
+            format: match format {
+                TexelFormat::R32Float => wgpu::TextureFormat::R32Float,
+                TexelFormat::R32Uint => wgpu::TextureFormat::R32Uint,
+                TexelFormat::Rgba32Float => wgpu::TextureFormat::Rgba32Float,
+            },
+            view_dimension: wgpu::TextureViewDimension::D2,
+        },
     }
 }
 

@@ -100,16 +100,19 @@ fn reflect_invalid_shader_is_refused_with_its_name() {
 }
 
 #[test]
-fn reflect_textures_get_their_sample_kind_and_other_handles_are_refused() {
+fn reflect_storage_textures_get_their_format_and_access_and_other_handles_are_refused() {
     let wgsl = "
 struct Params { grid_min: vec4<f32>, grid_dims: vec4<u32> }
 const WG: u32 = 64u;
-@group(0) @binding(0) var depth_image: texture_2d<f32>;
-@group(0) @binding(1) var color_image: texture_2d<u32>;
-@group(0) @binding(2) var<storage, read_write> out: array<f32>;
+@group(0) @binding(0) var depth_image: texture_storage_2d<r32float, read>;
+@group(0) @binding(1) var labels: texture_storage_2d<r32uint, read_write>;
+@group(0) @binding(2) var units: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(3) var<storage, read_write> out: array<f32>;
 @compute @workgroup_size(8)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
-    out[id.x] = textureLoad(depth_image, id.xy, 0).x + f32(textureLoad(color_image, id.xy, 0).x);
+    out[id.x] = textureLoad(depth_image, id.xy).x + f32(textureLoad(labels, id.xy).x);
+    textureStore(labels, id.xy, vec4<u32>(1u));
+    textureStore(units, id.xy, vec4<f32>(0.0));
 }
 ";
     let rust = r#"
@@ -117,22 +120,36 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
 pub struct Params { pub grid_min: [f32; 4], pub grid_dims: [u32; 4] }
 pub const WORKGROUP: u32 = 64;
 fn main() {
+    use shaders::{Access, TexelFormat, TextureAccess};
     let layout = shaders::pass::main::LAYOUT;
-    assert_eq!(layout[0].access, shaders::Access::TextureFloat);
-    assert_eq!(layout[1].access, shaders::Access::TextureUint);
-    assert_eq!(shaders::pass::main::Bindings { depth_image: 0, color_image: 1, out: 2 }.in_order(), [0, 1, 2]);
+    assert_eq!(layout[0].access, Access::StorageTexture { format: TexelFormat::R32Float, access: TextureAccess::ReadOnly });
+    assert_eq!(layout[1].access, Access::StorageTexture { format: TexelFormat::R32Uint, access: TextureAccess::ReadWrite });
+    assert_eq!(layout[2].access, Access::StorageTexture { format: TexelFormat::Rgba32Float, access: TextureAccess::WriteOnly });
+    assert_eq!(shaders::pass::main::Bindings { depth_image: 0, labels: 1, units: 2, out: 3 }.in_order(), [0, 1, 2, 3]);
 }
 "#;
     build_and_run("textures", wgsl, rust).unwrap();
+    // A sampled texture (whose textureLoad lavapipe makes slow) and a sampler are refused.
+    let sampled = "
+@group(0) @binding(0) var t: texture_2d<f32>;
+@group(0) @binding(1) var<storage, read_write> out: array<f32>;
+@compute @workgroup_size(8)
+fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+    out[id.x] = textureLoad(t, id.xy, 0).x;
+}
+";
+    let err = generate(&[Shader { name: "sampled", source: sampled }], &Twins::default()).unwrap_err();
+    assert!(err.contains("binding 0") && err.contains("texture_storage_2d<FORMAT, read>"), "{err}");
     let sampler = "
 @group(0) @binding(0) var s: sampler;
 @group(0) @binding(1) var<storage, read_write> out: array<f32>;
-@group(0) @binding(2) var t: texture_2d<f32>;
+@group(0) @binding(2) var t: texture_storage_2d<r32float, read>;
 @compute @workgroup_size(8)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
-    out[id.x] = textureSampleLevel(t, s, vec2<f32>(0.5), 0.0).x;
+    out[id.x] = textureLoad(t, id.xy).x;
+    let unused = s;
 }
 ";
-    let err = generate(&[Shader { name: "sampled", source: sampler }], &Twins::default()).unwrap_err();
-    assert!(err.contains("binding 0") && err.contains("memocc binds buffers and 2-D sampled textures"), "{err}");
+    let err = generate(&[Shader { name: "with_sampler", source: sampler }], &Twins::default()).unwrap_err();
+    assert!(err.contains("binding 0") && err.contains("memocc binds buffers and 2-D storage textures"), "{err}");
 }
