@@ -244,9 +244,10 @@ struct TsdfParams {
 }
 
 const BRICK_VOXELS: u32 = 512u;             // memocc_core::bricks::BRICK_VOXELS
-// The TSDF layers are 2-D textures of LAYER_WIDTH texels (8 bricks) a row (memocc_gpu::
-// tsdf_layers): voxel v = slot * BRICK_VOXELS + local is texel (v % LAYER_WIDTH,
-// v / LAYER_WIDTH), so a layer is the twin's slot-major array row by row.
+// Per-voxel images (memocc_gpu::buffers::VoxelImage: the TSDF layers, the gates' hidden
+// units, the readout) are 2-D textures of LAYER_WIDTH texels a row, element i at texel
+// (i % LAYER_WIDTH, i / LAYER_WIDTH), so an image read row by row is the twin's array (a
+// TSDF layer's voxel v = slot * BRICK_VOXELS + local: eight bricks a row).
 const LAYER_WIDTH: u32 = 4096u;
 fn layer_texel(v: u32) -> vec2<u32> {
     return vec2<u32>(v & (LAYER_WIDTH - 1u), v >> 12u);
