@@ -13,12 +13,12 @@
 // r, channel k of a voxel at texel k * N + voxel (`layer_texel`): an image, which decode
 // gathers (it reads r at per-lane places, a storage load lane by lane on lavapipe).
 @group(0) @binding(7) var readout: texture_storage_2d<r32float, write>;
+@group(0) @binding(8) var<storage, read> lists: array<u32>;
+@group(0) @binding(9) var<storage, read_write> supports: array<u32>; // the memory's, lift's
 
 fn write_readout(i: u32, r: f32) {
     textureStore(readout, layer_texel(i), vec4<f32>(r));
 }
-@group(0) @binding(8) var<storage, read> lists: array<u32>;
-@group(0) @binding(9) var<storage, read_write> supports: array<u32>; // the memory's, lift's
 
 // fuse_gated and fuse_counts walk the memory's support (every channel in the modes
 // without a sparse one), which main has already joined with x's: h and x are zero
