@@ -239,7 +239,7 @@ struct TsdfParams {
     color_from_depth: array<vec4<f32>, 3>,
     image: vec4<u32>,                       // depth w, h, colour w, h (0 x 0: none)
     table: vec4<u32>,                       // hash capacity, pool capacity, stamp, max probes
-    origin: vec4<i32>,                      // origin brick xyz, -
+    origin: vec4<i32>,                      // origin brick xyz, allocation filter tag
     sampling: vec4<u32>,                    // allocation stride, samples per row, sample rows, colour registered
 }
 

@@ -1,11 +1,19 @@
 // TSDF brick allocation (CPU twin: memocc_core::cpu::tsdf_allocate), one invocation per
 // ALLOCATE_PIXELS sampled depth pixels (every tp.sampling.x-th pixel in x and y; samples
-// row-major, sample (sx, sy) at pixel (sx, sy) * stride): walk the truncation band of its ray over the brick grid (3D DDA), insert
-// every brick into the hash table, and append each table entry this frame touches for
-// the first time to the active list (stamp dedupe). Overflows only raise flags: the
-// host grows table or pool and reruns the pass, which is idempotent.
+// row-major, sample (sx, sy) at pixel (sx, sy) * stride): walk the truncation band of
+// each sample's ray over the brick grid (3D DDA), insert every brick into the hash
+// table, and append each table entry this frame touches for the first time to the
+// active list (stamp dedupe). Overflows only raise flags: the host grows table or pool
+// and reruns the pass, which is idempotent.
 // Also: `finish` (one thread) turns the active count into the integration's indirect
 // dispatch, and `rebuild_coords` (per table entry) rewrites coords after the pool grew.
+//
+// Shape: lavapipe runs both sides of every branch for all 8 lanes (only a loop stops
+// early, when no lane goes on), so code inside the per-sample walk is paid by every
+// sample. The walk therefore only gathers the invocation's distinct bricks into a set
+// of CELL_SET keys; the costly insert runs after it, once per distinct brick (a loop of
+// as many rounds as the lane with the most), and most of those find their brick in
+// `recent_bricks` with one texel load.
 
 @group(0) @binding(1) var<uniform> tp: TsdfParams;
 @group(0) @binding(2) var depth_image: texture_storage_2d<r32float, read>; // raw depth
@@ -15,36 +23,60 @@
 @group(0) @binding(6) var<storage, read_write> state: array<atomic<u32>>;
 @group(0) @binding(7) var<storage, read_write> active_list: array<u32>;
 @group(0) @binding(8) var<storage, read_write> indirect: array<u32>;
+// A filter before the hash table: texel (h & 0xFFFF) of a brick key's hash h holds
+// (h & 0xFFFF0000) | tag once this pass inserted and stamped that brick (tag: the pass's
+// stamp mod 65535, plus 1; the host makes the image anew before a tag repeats). The
+// hash is a bijection, so a match names the brick exactly; two lanes writing one texel
+// only cost a later probe. A texel load is a gather on lavapipe, where each probe of
+// the table is a loop over the lanes.
+@group(0) @binding(9) var recent_bricks: texture_storage_2d<r32uint, read_write>;
 
 fn raise(flag: u32) {
     atomicOr(&state[STATE_FLAGS], flag);
 }
 
-// Pixels per invocation: consecutive pixels of a row, whose bands cross nearly the same
-// bricks, so `seen` (the last cells this invocation visited) skips most hash probes and
-// atomics. Exact: inserting or stamping a brick twice changes nothing.
+// Consecutive samples of a row per invocation: their bands cross nearly the same bricks.
 const ALLOCATE_PIXELS: u32 = 8u;
-const NOT_A_CELL: vec3<i32> = vec3<i32>(2147483647);
-var<private> seen0: vec3<i32> = NOT_A_CELL;
-var<private> seen1: vec3<i32> = NOT_A_CELL;
-var<private> seen2: vec3<i32> = NOT_A_CELL;
-var<private> seen3: vec3<i32> = NOT_A_CELL;
 
-fn visit(cell: vec3<i32>) {
-    if (all(cell == seen0) || all(cell == seen1) || all(cell == seen2) || all(cell == seen3)) {
-        return;
-    }
-    seen3 = seen2;
-    seen2 = seen1;
-    seen1 = seen0;
-    seen0 = cell;
-    insert_brick(cell);
+// The invocation's distinct brick keys so far (EMPTY_KEY: free), in two vectors and
+// selects: lavapipe spills indexed private arrays to memory.
+const CELL_SET: u32 = 8u;
+var<private> set_low: vec4<u32>;
+var<private> set_high: vec4<u32>;
+var<private> set_count: u32;
+// Cells of the current sample's walk that an earlier round already took.
+var<private> walk_skip: u32;
+
+fn set_clear() {
+    set_low = vec4<u32>(EMPTY_KEY);
+    set_high = vec4<u32>(EMPTY_KEY);
+    set_count = 0u;
 }
 
-// memocc_core::bricks::BrickIndex::insert_key + the stamp dedupe of tsdf_allocate.
-fn insert_brick(cell: vec3<i32>) {
-    let origin = tp.origin.xyz;
-    let key = pack_brick_key(cell, origin);
+// Add `key`; false when it is new and the set is full.
+fn set_add(key: u32) -> bool {
+    if (any(set_low == vec4<u32>(key)) || any(set_high == vec4<u32>(key))) {
+        return true;
+    }
+    if (set_count == CELL_SET) {
+        return false;
+    }
+    set_low = select(set_low, vec4<u32>(key), vec4<u32>(set_count) == vec4<u32>(0u, 1u, 2u, 3u));
+    set_high = select(set_high, vec4<u32>(key), vec4<u32>(set_count) == vec4<u32>(4u, 5u, 6u, 7u));
+    set_count++;
+    return true;
+}
+
+fn set_key(i: u32) -> u32 {
+    let v = select(set_high, set_low, i < 4u);
+    let j = i & 3u;
+    return select(select(v.w, v.z, j == 2u), select(v.y, v.x, j == 0u), j < 2u);
+}
+
+// A brick of the walk: refused when beyond the key range, else into the set. False when
+// the set is full (the walk stops; the next round starts again from this cell).
+fn visit(cell: vec3<i32>) -> bool {
+    let key = pack_brick_key(cell, tp.origin.xyz);
     if (key == EMPTY_KEY) {
         raise(FLAG_OUT_OF_RANGE);
         if (atomicExchange(&state[STATE_REFUSED], 1u) == 0u) {
@@ -52,10 +84,26 @@ fn insert_brick(cell: vec3<i32>) {
             atomicStore(&state[STATE_REFUSED + 2u], bitcast<u32>(cell.y));
             atomicStore(&state[STATE_REFUSED + 3u], bitcast<u32>(cell.z));
         }
-        return;
+        return true;
     }
+    return set_add(key);
+}
+
+// Insert a key of the set unless `recent_bricks` says this pass already did.
+fn insert_recent(key: u32) {
+    let hash = hash_brick_key(key);
+    let texel = vec2<u32>(hash & 4095u, (hash >> 12u) & 15u);
+    let mark = (hash & 0xFFFF0000u) | u32(tp.origin.w);
+    if (textureLoad(recent_bricks, texel).x != mark && insert_brick(key, hash)) {
+        textureStore(recent_bricks, texel, vec4<u32>(mark));
+    }
+}
+
+// memocc_core::bricks::BrickIndex::insert_key + the stamp dedupe of tsdf_allocate; true
+// when the brick is in the table and stamped.
+fn insert_brick(key: u32, hash: u32) -> bool {
     let mask = tp.table.x - 1u;
-    let start = hash_brick_key(key) & mask;
+    let start = hash & mask;
     let probes = min(tp.table.w, mask + 1u);
     var probe = 0u;
     var entry = EMPTY_KEY;
@@ -75,7 +123,7 @@ fn insert_brick(cell: vec3<i32>) {
                 let slot = atomicAdd(&state[STATE_COUNT], 1u);
                 atomicStore(&table[2u * e + 1u], slot);
                 if (slot < tp.table.y) {
-                    coords[slot] = vec4<i32>(cell, 0);
+                    coords[slot] = vec4<i32>(unpack_brick_key(key, tp.origin.xyz), 0);
                 } else {
                     raise(FLAG_POOL_FULL);
                 }
@@ -95,13 +143,14 @@ fn insert_brick(cell: vec3<i32>) {
     }
     if (entry == EMPTY_KEY) {
         raise(FLAG_TABLE_FULL);
-        return;
+        return false;
     }
     // A plain load first: nearly every visit finds the entry already stamped, and an
     // uncontended load is far cheaper than a read-modify-write on a shared word.
     if (atomicLoad(&stamps[entry]) != tp.table.z && atomicExchange(&stamps[entry], tp.table.z) != tp.table.z) {
         active_list[atomicAdd(&state[STATE_ACTIVE], 1u)] = entry;
     }
+    return true;
 }
 
 // The axis whose next boundary comes first, ties to the lower axis.
@@ -113,11 +162,13 @@ fn first_axis(t: vec3<f32>) -> u32 {
     return k;
 }
 
-// memocc_core::cpu::tsdf_allocate::walk_bricks (1e30 stands for infinity). Vectors and
-// selects instead of indexed private arrays, which lavapipe spills to memory.
-fn walk_bricks(a: vec3<f32>, b: vec3<f32>) {
+// memocc_core::cpu::tsdf_allocate::walk_bricks (1e30 stands for infinity), visiting cells
+// from the walk_skip-th on; false when the set filled (walk_skip then names the cell the
+// next round starts from). Vectors and selects instead of indexed private arrays, which
+// lavapipe spills to memory.
+fn walk_bricks(a: vec3<f32>, b: vec3<f32>) -> bool {
     if (!(all(abs(a) < vec3<f32>(1e30)) && all(abs(b) < vec3<f32>(1e30)))) {
-        return;
+        return true;
     }
     var cell = vec3<i32>(floor(a));
     let last = vec3<i32>(floor(b));
@@ -131,7 +182,10 @@ fn walk_bricks(a: vec3<f32>, b: vec3<f32>) {
     let span = abs(last - cell);
     let steps = 1u + u32(span.x + span.y + span.z);
     for (var i = 0u; i < steps; i++) {
-        visit(cell);
+        if (i >= walk_skip && !visit(cell)) {
+            walk_skip = i;
+            return false;
+        }
         if (i + 1u == steps) {
             break;
         }
@@ -147,43 +201,63 @@ fn walk_bricks(a: vec3<f32>, b: vec3<f32>) {
             t_max.z = select(t_max.z + t_delta.z, 1e30, cell.z == last.z);
         }
     }
+    return true;
 }
 
 // One invocation per ALLOCATE_PIXELS samples (the host dispatches samples / ALLOCATE_PIXELS
-// rounded up; the last run may cross into the next row, which only costs cache hits).
+// rounded up; the last run may cross into the next row, which only costs set entries).
 // Large workgroups: lavapipe pays a fixed cost per workgroup that dwarfs a pixel's work.
+// Rounds: walk samples into the set until it fills, insert the set; a round that filled
+// starts the next at the cell that did not fit (each round takes at least one cell).
 const ALLOCATE_WG: u32 = 256u;
 
 @compute @workgroup_size(ALLOCATE_WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
     let first = (group_index(wg, num_wg) * ALLOCATE_WG + local) * ALLOCATE_PIXELS;
-    let samples = tp.sampling.y * tp.sampling.z;
-    for (var i = 0u; i < ALLOCATE_PIXELS; i++) {
-        if (first + i < samples) {
-            allocate_sample(first + i);
+    let end = min(first + ALLOCATE_PIXELS, tp.sampling.y * tp.sampling.z);
+    var next = first;
+    walk_skip = 0u;
+    loop {
+        if (next >= end) {
+            break;
+        }
+        set_clear();
+        // One division per round, not per sample: lavapipe divides integers lane by lane.
+        var sample = vec2<u32>(next % tp.sampling.y, next / tp.sampling.y);
+        loop {
+            if (next >= end || !allocate_sample(sample * tp.sampling.x)) {
+                break;
+            }
+            next++;
+            walk_skip = 0u;
+            sample.x += 1u;
+            if (sample.x == tp.sampling.y) {
+                sample = vec2<u32>(0u, sample.y + 1u);
+            }
+        }
+        for (var i = 0u; i < set_count; i++) {
+            insert_recent(set_key(i));
         }
     }
 }
 
-fn allocate_sample(sample: u32) {
-    let stride = tp.sampling.x;
-    let sx = (sample % tp.sampling.y) * stride;
-    let sy = (sample / tp.sampling.y) * stride;
+// The sample at pixel `pixel`: false when the set filled during its walk.
+fn allocate_sample(pixel: vec2<u32>) -> bool {
     // Raw depth: valid when 0 < d <= depth_max (NaN and infinities fail).
-    let d = textureLoad(depth_image, vec2<u32>(sx, sy)).x;
+    let d = textureLoad(depth_image, pixel).x;
     if (!(d > 0.0 && d <= tp.tsdf.z)) {
-        return;
+        return true;
     }
     let k = tp.depth_intrinsics;
-    let px = f32(sx);
-    let py = f32(sy);
+    let px = f32(pixel.x);
+    let py = f32(pixel.y);
     let trunc = tp.tsdf.x;
     let near_d = d - trunc;
     let far_d = d + trunc;
     let near = apply_rows(tp.scene_from_camera, back_project(k, px, py, near_d));
     let far = apply_rows(tp.scene_from_camera, back_project(k, px, py, far_d));
-    walk_bricks(near * tp.voxel.w, far * tp.voxel.w);
+    return walk_bricks(near * tp.voxel.w, far * tp.voxel.w);
 }
 
 // One thread: the indirect dispatch of the integration, one workgroup per 8 active bricks

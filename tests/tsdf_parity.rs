@@ -206,6 +206,19 @@ fn tsdf_allocate_gpu_brick_sets_match_the_twin() {
 }
 
 #[test]
+fn tsdf_allocate_gpu_bands_longer_than_an_invocations_cell_set_match_the_twin() {
+    let Some(ctx) = support::gpu() else { return };
+    // 4 cm bricks and a 32 cm band: a sample's walk crosses 9-20 bricks, more than the
+    // shader's set of 8 distinct bricks an invocation gathers before inserting them, so
+    // walks stop and restart mid-sample (every pixel: 8 neighbouring bands per set).
+    let long = TsdfConfig { voxel: 0.005, trunc: 0.16, alloc_stride: 1, ..TsdfConfig::default() };
+    let (gpu, cpu) = fuse_both(&ctx, long, &frames()[..2]);
+    let g: Vec<_> = gpu.brick_map().unwrap().into_keys().collect();
+    assert_eq!(g, cpu.index.brick_map().into_keys().collect::<Vec<_>>());
+    println!("{} bricks", g.len());
+}
+
+#[test]
 fn tsdf_allocate_gpu_frame_that_sees_nothing_allocates_nothing() {
     let Some(ctx) = support::gpu() else { return };
     let invalid = [0.0, f32::NAN, f32::INFINITY, -1.0, 65.535, 5.001];

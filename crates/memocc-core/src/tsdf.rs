@@ -114,7 +114,8 @@ pub struct TsdfParams {
     pub image: [u32; 4],
     /// hash capacity (a power of two), pool capacity (bricks), frame stamp, max probes.
     pub table: [u32; 4],
-    /// origin brick x, y, z; unused.
+    /// origin brick x, y, z; the tag of the GPU allocation's filter (the stamp mod
+    /// 65,535, plus 1: tsdf_allocate.wgsl's `recent_bricks`).
     pub origin: [i32; 4],
     /// Allocation sampling: stride (pixels), samples per row `ceil(width / stride)`,
     /// sample rows `ceil(height / stride)`; then 1 where colour is registered to depth
@@ -151,7 +152,7 @@ impl TsdfParams {
             color_from_depth,
             image: [frame.width, frame.height, cw, ch],
             table: [index.capacity(), index.pool_capacity, stamp, crate::bricks::MAX_PROBES],
-            origin: [index.origin[0], index.origin[1], index.origin[2], 0],
+            origin: [index.origin[0], index.origin[1], index.origin[2], (stamp % 65535 + 1) as i32],
             sampling: [stride, frame.width.div_ceil(stride), frame.height.div_ceil(stride), registered as u32],
         }
     }

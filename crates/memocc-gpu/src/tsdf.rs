@@ -75,6 +75,9 @@ pub struct GpuTsdf {
     /// lanes with one gather, a storage word with a loop over the lanes.
     depth_image: FrameImage,
     color_image: FrameImage,
+    /// tsdf_allocate's filter of the bricks the pass already inserted (r32uint, 4096 x
+    /// 16), made anew before its tags repeat.
+    recent_bricks: FrameImage,
     pub(crate) table: wgpu::Buffer,
     stamps: wgpu::Buffer,
     active: wgpu::Buffer,
@@ -96,6 +99,10 @@ fn indirect_buffer(ctx: &Context) -> wgpu::Buffer {
         usage: STORAGE | wgpu::BufferUsages::INDIRECT,
         mapped_at_creation: false,
     })
+}
+
+fn recent_bricks(ctx: &Context) -> FrameImage {
+    FrameImage::new(ctx, "tsdf recent bricks", wgpu::TextureFormat::R32Uint, (4096, 16))
 }
 
 /// Map the state's staging copy once `submission` is done and take its words.
@@ -120,6 +127,7 @@ impl GpuTsdf {
             params: uniform(ctx, "tsdf params", &TsdfParams::default()),
             depth_image: FrameImage::new(ctx, "tsdf depth image", wgpu::TextureFormat::R32Float, (1, 1)),
             color_image: FrameImage::new(ctx, "tsdf colour image", wgpu::TextureFormat::R32Uint, (1, 1)),
+            recent_bricks: recent_bricks(ctx),
             table,
             stamps: storage(ctx, "tsdf stamps", capacity)?,
             active: storage(ctx, "tsdf active list", capacity)?,
@@ -217,6 +225,7 @@ impl GpuTsdf {
                 coords: buffer(coords),
                 state: buffer(state),
                 active_list: buffer(active),
+                recent_bricks: self.recent_bricks.binding(),
             }
             .in_order()
             .into(),
@@ -264,6 +273,11 @@ impl GpuTsdf {
         loop {
             self.passes += 1;
             let params = self.params(frame, scene_from_world);
+            if params.table[2] % 65535 == 0 {
+                // The filter's tags would repeat: a fresh (zero) image holds none.
+                self.recent_bricks = recent_bricks(&self.ctx);
+                self.groups = None;
+            }
             let q = &self.ctx.queue;
             q.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
             q.write_buffer(&self.state, 4, bytemuck::cast_slice(&[0u32; state::WORDS - 1]));
