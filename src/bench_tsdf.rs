@@ -2,7 +2,10 @@
 //! whole step, and mesh milliseconds, for memocc's backends and, when it imports, for
 //! Open3D's VoxelBlockGrid (../shared/bench/open3d_tsdf.py) on the same frames, in one
 //! run, with ratios. Frames are decoded before any clock starts; both sides average
-//! the frames after the first two (the script's "warm" frames).
+//! the frames after the first two (the script's "warm" frames). The systems take turns
+//! for `--rounds` rounds, so a change in the machine's load (it is shared) falls on all
+//! of them, and each system's best round is reported: what its code costs when nothing
+//! else runs; every round's totals are printed too.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -43,6 +46,9 @@ pub struct Args {
     python: Option<PathBuf>,
     #[arg(long, default_value = "../shared/bench/open3d_tsdf.py")]
     script: PathBuf,
+    /// Rounds of all systems in turn; each system's best round is reported.
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
     /// Write the numbers as JSON too.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -168,8 +174,8 @@ fn open3d(args: &Args, python: &Path, voxel: f32) -> Result<Column> {
 pub fn run(args: Args) -> Result<()> {
     let source = FrameFolder::open(&args.data, &SourceOptions::default())
         .with_context(|| format!("bench tsdf needs RGB-D frames (--data {})", args.data.display()))?;
-    if args.frames == 0 {
-        bail!("--frames must be at least 1");
+    if args.frames == 0 || args.rounds == 0 {
+        bail!("--frames and --rounds must be at least 1");
     }
     let n = args.frames.min(source.len());
     let progress = bar(n, "decoding");
@@ -201,28 +207,82 @@ pub fn run(args: Args) -> Result<()> {
     for &voxel in &args.voxel {
         let config = TsdfConfig { voxel, trunc: args.trunc, depth_max: args.depth_max, alloc_stride: args.alloc_stride, ..TsdfConfig::default() };
         config.validate()?;
-        let mut columns = Vec::new();
-        match measure("gpu", &config, &frames) {
-            Ok(c) => columns.push(c),
-            Err(e) => println!("memocc GPU at {voxel} m: {e:#}"),
-        }
-        columns.push(measure("cpu", &config, &frames)?);
-        if open3d_ok {
-            match open3d(&args, &python, voxel) {
-                Ok(c) => columns.push(c),
-                Err(e) => println!("Open3D at {voxel} m: {e:#}"),
+        // Round by round, each system in turn; a system that fails is left out.
+        let mut rounds: Vec<Vec<Column>> = Vec::new();
+        let (mut gpu_ok, mut o3d_ok) = (true, open3d_ok);
+        for _ in 0..args.rounds {
+            let mut round = Vec::new();
+            if gpu_ok {
+                match measure("gpu", &config, &frames) {
+                    Ok(c) => round.push(c),
+                    Err(e) => {
+                        println!("memocc GPU at {voxel} m: {e:#}");
+                        gpu_ok = false;
+                    }
+                }
             }
+            round.push(measure("cpu", &config, &frames)?);
+            if o3d_ok {
+                match open3d(&args, &python, voxel) {
+                    Ok(c) => round.push(c),
+                    Err(e) => {
+                        println!("Open3D at {voxel} m: {e:#}");
+                        o3d_ok = false;
+                    }
+                }
+            }
+            rounds.push(round);
         }
+        let columns = best_rounds(&rounds);
         print_table(voxel, &columns);
-        report.push(json!({ "voxel": voxel, "columns": columns }));
+        print_rounds(&columns, &rounds);
+        report.push(json!({ "voxel": voxel, "columns": columns, "rounds": rounds }));
     }
-    println!("(ms per frame: mean over the frames after the first two; Open3D's total is its compute_unique_block_coordinates + integrate; ratio = Open3D / memocc, above 1 = memocc faster)");
+    println!("(each system's best of {} rounds, the systems in turn; ms per frame: mean over the frames after the first two;", args.rounds);
+    println!("  Open3D's total is its compute_unique_block_coordinates + integrate; ratio = Open3D / memocc, above 1 = memocc faster)");
     println!("(mesh ms: memocc's median of {MESH_REPEATS} extractions after the first, whose time, with the GPU's one-off pipeline builds, is the next row; Open3D extracts once)");
     if let Some(path) = &args.json {
         let j = json!({ "data": args.data, "frames": n, "trunc": args.trunc, "depth_max": args.depth_max, "results": report });
         memocc_io::write_bytes(path, serde_json::to_string_pretty(&j)?.as_bytes())?;
     }
     Ok(())
+}
+
+/// Each system's best round: per row, its smallest milliseconds over the rounds (counts
+/// are the same every round).
+fn best_rounds(rounds: &[Vec<Column>]) -> Vec<Column> {
+    let mut best: Vec<Column> = Vec::new();
+    let min = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    };
+    for c in rounds.iter().flatten() {
+        match best.iter_mut().find(|b| b.system == c.system) {
+            None => best.push(c.clone()),
+            Some(b) => {
+                b.allocate_ms = min(b.allocate_ms, c.allocate_ms);
+                b.integrate_ms = min(b.integrate_ms, c.integrate_ms);
+                b.total_ms = min(b.total_ms, c.total_ms);
+                b.mesh_ms = min(b.mesh_ms, c.mesh_ms);
+                b.first_mesh_ms = min(b.first_mesh_ms, c.first_mesh_ms);
+            }
+        }
+    }
+    best
+}
+
+fn print_rounds(systems: &[Column], rounds: &[Vec<Column>]) {
+    if rounds.len() < 2 {
+        return;
+    }
+    let per_system: Vec<String> = systems
+        .iter()
+        .map(|s| {
+            let totals: Vec<String> = rounds.iter().flatten().filter(|c| c.system == s.system).map(|c| c.total_ms.map_or("-".into(), |t| format!("{t:.2}"))).collect();
+            format!("{} {}", s.system, totals.join(" "))
+        })
+        .collect();
+    println!("total ms/frame by round: {}", per_system.join("; "));
 }
 
 fn print_table(voxel: f32, columns: &[Column]) {
