@@ -161,15 +161,13 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     }
     let seen = obs[channel_count() * voxel_count() + voxel] != 0.0;
     let skips = skips_unseen(params.channels.w);
-    if (params.flags.x == 0u && !seen) {
-        if (skips && from_readout[voxel] != 0u) {
-            write_label(voxel, decode_voxel(voxel, true));
-            from_readout[voxel] = 0u;
-        }
-        return;
+    // One call of decode_voxel for both cases: lavapipe runs a branch's code for every
+    // lane, so two calls would cost two decodes wherever a group of lanes has both.
+    let decode = params.flags.x != 0u || seen || (skips && from_readout[voxel] != 0u);
+    if (decode) {
+        write_label(voxel, decode_voxel(voxel, skips && !seen));
+        from_readout[voxel] = u32(skips && seen);
     }
-    write_label(voxel, decode_voxel(voxel, skips && !seen));
-    from_readout[voxel] = u32(skips && seen);
 }
 
 // Over the previous frame's active bricks (their list is still here; mark has run):

@@ -30,6 +30,21 @@ fn add(channel: u32, voxel: u32, units: u32) {
 // pays a fixed cost per invocation that was most of a pixel's.
 const SPLAT_PIXELS: u32 = 16u; // memocc_core::cpu::splat::SPLAT_PIXELS
 
+// The slot of the brick of grid cell c, remembered from the invocation's last lookup:
+// its pixels mostly fall in one brick, and lavapipe loads a storage word lane by lane
+// for the lanes that need it (a quarter of the pass when every pixel loaded it).
+var<private> last_brick: u32 = 0xFFFFFFFFu;
+var<private> last_slot: u32;
+
+fn slot_of(c: vec3<u32>) -> u32 {
+    let brick = brick_index(c / 8u);
+    if (brick != last_brick) {
+        last_brick = brick;
+        last_slot = lists[slot_table_start() + brick];
+    }
+    return last_slot;
+}
+
 // The voxel id of a pixel's depth point, NO_VOXEL where it has none (invalid depth,
 // outside the grid, a brick with no slot).
 fn pixel_voxel(pixel: u32) -> u32 {
@@ -44,7 +59,7 @@ fn pixel_voxel(pixel: u32) -> u32 {
         return NO_VOXEL;
     }
     let at = vec3<u32>(cell);
-    return voxel_id(at, lists[slot_entry(at)]);
+    return voxel_id(at, slot_of(at));
 }
 
 @compute @workgroup_size(WG)
