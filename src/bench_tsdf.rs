@@ -331,3 +331,25 @@ fn print_table(voxel: f32, columns: &[Column]) {
         println!("{line}");
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn column(system: &str, total: f64, mesh: Option<f64>) -> Column {
+        Column { system: system.into(), total_ms: Some(total), mesh_ms: mesh, bricks: Some(7), ..Column::default() }
+    }
+
+    #[test]
+    fn each_system_keeps_its_own_best_round() {
+        let rounds = vec![
+            vec![column("memocc gpu", 5.0, Some(9.0)), column("open3d", 6.0, Some(20.0))],
+            vec![column("memocc gpu", 4.0, Some(11.0)), column("open3d", 7.0, None)],
+            vec![column("memocc gpu", 4.5, Some(10.0))],
+        ];
+        let best = best_rounds(&rounds);
+        assert_eq!(best.iter().map(|c| c.system.as_str()).collect::<Vec<_>>(), ["memocc gpu", "open3d"]);
+        assert_eq!((best[0].total_ms, best[0].mesh_ms, best[0].bricks), (Some(4.0), Some(9.0), Some(7)));
+        assert_eq!((best[1].total_ms, best[1].mesh_ms), (Some(6.0), Some(20.0)));
+    }
+}
