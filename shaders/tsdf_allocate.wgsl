@@ -23,13 +23,14 @@
 @group(0) @binding(6) var<storage, read_write> state: array<atomic<u32>>;
 @group(0) @binding(7) var<storage, read_write> active_list: array<u32>;
 @group(0) @binding(8) var<storage, read_write> indirect: array<u32>;
-// A filter before the hash table: texel (h & 0xFFFF) of a brick key's hash h holds
-// (h & 0xFFFF0000) | tag once this pass inserted and stamped that brick (tag: the pass's
-// stamp mod 65535, plus 1; the host makes the image anew before a tag repeats). The
-// hash is a bijection, so a match names the brick exactly; two lanes writing one texel
-// only cost a later probe. A texel load is a gather on lavapipe, where each probe of
-// the table is a loop over the lanes.
+// A filter before the hash table: texel (h & 0xFFFF) of a brick key's hash h (RECENT_ROWS
+// rows of LAYER_WIDTH texels) holds (h & 0xFFFF0000) | tag once this pass inserted and
+// stamped that brick (tag: the pass's stamp mod 65535, plus 1; the host makes the image
+// anew before a tag repeats). The hash is a bijection, so a match names the brick
+// exactly; two lanes writing one texel only cost a later probe. A texel load is a
+// gather on lavapipe, where each probe of the table is a loop over the lanes.
 @group(0) @binding(9) var recent_bricks: texture_storage_2d<r32uint, read_write>;
+const RECENT_ROWS: u32 = 16u; // 65536 texels: the hash's low 16 bits
 
 fn raise(flag: u32) {
     atomicOr(&state[STATE_FLAGS], flag);
@@ -92,7 +93,8 @@ fn visit(cell: vec3<i32>) -> bool {
 // Insert a key of the set unless `recent_bricks` says this pass already did.
 fn insert_recent(key: u32) {
     let hash = hash_brick_key(key);
-    let texel = vec2<u32>(hash & 4095u, (hash >> 12u) & 15u);
+    let index = hash & 0xFFFFu;
+    let texel = vec2<u32>(index % LAYER_WIDTH, index / LAYER_WIDTH);
     let mark = (hash & 0xFFFF0000u) | u32(tp.origin.w);
     if (textureLoad(recent_bricks, texel).x != mark && insert_brick(key, hash)) {
         textureStore(recent_bricks, texel, vec4<u32>(mark));

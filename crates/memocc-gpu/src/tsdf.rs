@@ -75,8 +75,8 @@ pub struct GpuTsdf {
     /// lanes with one gather, a storage word with a loop over the lanes.
     depth_image: FrameImage,
     color_image: FrameImage,
-    /// tsdf_allocate's filter of the bricks the pass already inserted (r32uint, 4096 x
-    /// 16), made anew before its tags repeat.
+    /// tsdf_allocate's filter of the bricks the pass already inserted (r32uint, 65,536
+    /// texels), made anew before its tags repeat.
     recent_bricks: FrameImage,
     pub(crate) table: wgpu::Buffer,
     stamps: wgpu::Buffer,
@@ -102,7 +102,7 @@ fn indirect_buffer(ctx: &Context) -> wgpu::Buffer {
 }
 
 fn recent_bricks(ctx: &Context) -> FrameImage {
-    FrameImage::new(ctx, "tsdf recent bricks", wgpu::TextureFormat::R32Uint, (4096, 16))
+    FrameImage::new(ctx, "tsdf recent bricks", wgpu::TextureFormat::R32Uint, (shaders::constants::LAYER_WIDTH, shaders::constants::RECENT_ROWS))
 }
 
 /// Map the state's staging copy once `submission` is done and take its words.
