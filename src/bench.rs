@@ -1,6 +1,8 @@
 //! `memocc bench`: per-pass and whole-step milliseconds per frame, GPU against the CPU
 //! twins, on the same decoded frames in the same run. Absolute times on a shared
 //! machine (and on lavapipe, which is CPU time) are noisy; the ratios are the figure.
+//! The backends take turns for `--rounds` rounds and each row is its best round (what
+//! the code costs when nothing else runs); every round's whole steps are printed.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -58,6 +60,9 @@ pub struct Args {
     grid: String,
     #[command(flatten)]
     geometry: crate::engine::GeometryArgs,
+    /// Rounds of both backends in turn; each row reports its best round.
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
     /// Write the numbers as JSON too.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -84,6 +89,18 @@ fn scene_alignment(source: &FrameFolder, first: &Pose) -> Pose {
     shift.mul(&rotation)
 }
 
+/// Per stage, the fastest round's sum.
+fn fastest<'a>(mut rounds: impl Iterator<Item = &'a StageTimes>) -> StageTimes {
+    let mut best = rounds.next().expect("one round at least").clone();
+    for round in rounds {
+        best.upload = best.upload.min(round.upload);
+        for (stage, d) in &mut best.stages {
+            *d = (*d).min(round.get(*stage));
+        }
+    }
+    best
+}
+
 fn ms(d: Duration, frames: usize) -> f64 {
     d.as_secs_f64() * 1e3 / frames as f64
 }
@@ -91,8 +108,8 @@ fn ms(d: Duration, frames: usize) -> f64 {
 pub fn run(args: Args) -> Result<()> {
     let source = FrameFolder::open(&args.data, &SourceOptions::default())
         .with_context(|| format!("bench needs RGB-D frames (--data {})", args.data.display()))?;
-    if args.frames == 0 {
-        bail!("--frames must be at least 1");
+    if args.frames == 0 || args.rounds == 0 {
+        bail!("--frames and --rounds must be at least 1");
     }
     let stride = (source.len() / args.frames).max(1);
     let ids: Vec<usize> = (0..source.len()).step_by(stride).take(args.frames).collect();
@@ -113,47 +130,59 @@ pub fn run(args: Args) -> Result<()> {
     let n = frames.len();
 
     let ctx = memocc_gpu::Context::headless()?;
-    let gpu_stages = {
-        let mut mapper = memocc_gpu::GpuMapper::new(&ctx, config.clone())?;
-        mapper.integrate_profiled(&frames[0])?; // warm-up: first submissions compile pipelines on some drivers
-        let bar = progress(n, "GPU per pass");
-        let mut sum = StageTimes::default();
-        for f in &frames {
-            sum.add(&mapper.integrate_profiled(f)?);
-            bar.inc(1);
-        }
-        bar.finish_and_clear();
-        sum
-    };
-    let (gpu_step, observed) = {
-        let mut mapper = memocc_gpu::GpuMapper::new(&ctx, config.clone())?;
-        mapper.integrate(&frames[0])?;
-        ctx.wait()?;
-        let bar = progress(n, "GPU step");
-        let start = Instant::now();
-        for f in &frames {
-            mapper.integrate(f)?;
-            ctx.wait()?; // a frame is done when the GPU is, not when it is queued
-            bar.inc(1);
-        }
-        let elapsed = start.elapsed();
-        bar.finish_and_clear();
-        (elapsed, mapper.read_confidence()?.iter().filter(|&&c| c > 0.0).count())
-    };
-    let (cpu_stages, cpu_step) = {
-        let mut mapper = CpuMapper::new(config.clone())?;
-        let bar = progress(n, "CPU twins");
-        let mut sum = StageTimes::default();
-        let start = Instant::now();
-        for f in &frames {
-            mapper.integrate(f)?;
-            sum.add(mapper.stage_times());
-            bar.inc(1);
-        }
-        let elapsed = start.elapsed();
-        bar.finish_and_clear();
-        (sum, elapsed)
-    };
+    // Per round: GPU passes and step, CPU twins' passes and step.
+    let mut rounds: Vec<(StageTimes, Duration, StageTimes, Duration)> = Vec::new();
+    let mut observed = 0;
+    for _ in 0..args.rounds {
+        let gpu_stages = {
+            let mut mapper = memocc_gpu::GpuMapper::new(&ctx, config.clone())?;
+            mapper.integrate_profiled(&frames[0])?; // warm-up: first submissions compile pipelines on some drivers
+            let bar = progress(n, "GPU per pass");
+            let mut sum = StageTimes::default();
+            for f in &frames {
+                sum.add(&mapper.integrate_profiled(f)?);
+                bar.inc(1);
+            }
+            bar.finish_and_clear();
+            sum
+        };
+        let (gpu_step, seen) = {
+            let mut mapper = memocc_gpu::GpuMapper::new(&ctx, config.clone())?;
+            mapper.integrate(&frames[0])?;
+            ctx.wait()?;
+            let bar = progress(n, "GPU step");
+            let start = Instant::now();
+            for f in &frames {
+                mapper.integrate(f)?;
+                ctx.wait()?; // a frame is done when the GPU is, not when it is queued
+                bar.inc(1);
+            }
+            let elapsed = start.elapsed();
+            bar.finish_and_clear();
+            (elapsed, mapper.read_confidence()?.iter().filter(|&&c| c > 0.0).count())
+        };
+        let (cpu_stages, cpu_step) = {
+            let mut mapper = CpuMapper::new(config.clone())?;
+            let bar = progress(n, "CPU twins");
+            let mut sum = StageTimes::default();
+            let start = Instant::now();
+            for f in &frames {
+                mapper.integrate(f)?;
+                sum.add(mapper.stage_times());
+                bar.inc(1);
+            }
+            let elapsed = start.elapsed();
+            bar.finish_and_clear();
+            (sum, elapsed)
+        };
+
+        observed = seen;
+        rounds.push((gpu_stages, gpu_step, cpu_stages, cpu_step));
+    }
+    let gpu_stages = fastest(rounds.iter().map(|r| &r.0));
+    let cpu_stages = fastest(rounds.iter().map(|r| &r.2));
+    let gpu_step = rounds.iter().map(|r| r.1).min().expect("one round at least");
+    let cpu_step = rounds.iter().map(|r| r.3).min().expect("one round at least");
 
     let g = &config.grid;
     println!(
@@ -184,6 +213,10 @@ pub fn run(args: Args) -> Result<()> {
         json_rows.push(serde_json::json!({ "stage": name, "gpu_ms": gm, "cpu_ms": cm }));
     }
     println!("\nframes per second: GPU {:.1}, CPU {:.1}", n as f64 / gpu_step.as_secs_f64(), n as f64 / cpu_step.as_secs_f64());
+    if rounds.len() > 1 {
+        let steps = |step: fn(&(StageTimes, Duration, StageTimes, Duration)) -> Duration| rounds.iter().map(|r| format!("{:.2}", ms(step(r), n))).collect::<Vec<_>>().join(" ");
+        println!("(each row: the best of {} rounds, the backends in turn; whole step ms by round: GPU {}, CPU {})", rounds.len(), steps(|r| r.1), steps(|r| r.3));
+    }
     match gpu_stages.timing {
         Timing::GpuTimestamps => println!("(per-pass GPU times: timestamp queries around each pass, one submission per frame; the whole step is wall time)"),
         _ => println!("(per-pass GPU times: each pass submitted and waited for on its own, the adapter has no timestamp queries; the whole step submits once)"),
