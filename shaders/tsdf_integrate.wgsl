@@ -38,10 +38,25 @@
 
 const INTEGRATE_BRICKS: u32 = 8u;
 
+// Two entry points: `main` for any frame, `main_registered` for frames whose colour is
+// registered to depth (TsdfParams::sampling.w, which the host checks). The compiler
+// drops the colour projection from the second; lavapipe would otherwise run it under
+// the lane mask for every updated voxel (2 cm redkitchen integration 5.6-6.2 -> 4.6-5.5
+// ms). Both give the same values for a registered frame.
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
-    let a = group_index(wg, num_wg) * INTEGRATE_BRICKS + (local >> 3u);
+    integrate(group_index(wg, num_wg), local, false);
+}
+
+@compute @workgroup_size(64)
+fn main_registered(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
+                   @builtin(local_invocation_index) local: u32) {
+    integrate(group_index(wg, num_wg), local, true);
+}
+
+fn integrate(group: u32, local: u32, registered: bool) {
+    let a = group * INTEGRATE_BRICKS + (local >> 3u);
     if (a >= state[STATE_ACTIVE]) {
         return;
     }
@@ -70,7 +85,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     loop {
         if (any(todo != vec2<u32>(0u))) {
             let xy = next_voxel(&todo);
-            fuse_voxel(slot * BRICK_VOXELS + xy * 8u + diagonal_z(xy, lane), voxel_camera(steps, xy, lane));
+            fuse_voxel(slot * BRICK_VOXELS + xy * 8u + diagonal_z(xy, lane), voxel_camera(steps, xy, lane), registered);
         }
         continuing {
             break if all(todo == vec2<u32>(0u));
@@ -131,11 +146,11 @@ struct ColorPixel {
     ok: bool,
 }
 
-fn color_pixel(s: DepthSample) -> ColorPixel {
-    // Colour registered to depth (TsdfParams::sampling.w): the colour pixel is the depth
+fn color_pixel(s: DepthSample, registered: bool) -> ColorPixel {
+    // Colour registered to depth (`main_registered`): the colour pixel is the depth
     // pixel (the general path below computes exactly that for identity extrinsics and
     // the same intrinsics and size).
-    if (tp.sampling.w != 0u) {
+    if (registered) {
         return ColorPixel(s.pixel, true);
     }
     let q = apply_rows(tp.color_from_depth, s.camera);
@@ -180,14 +195,14 @@ fn next_voxel(todo: ptr<function, vec2<u32>>) -> u32 {
 
 // The update of marked voxel `v` (`camera`: its centre in the depth camera): TSDF,
 // weight and colour.
-fn fuse_voxel(v: u32, camera: vec3<f32>) {
+fn fuse_voxel(v: u32, camera: vec3<f32>, registered: bool) {
     let s = depth_sample(camera);
     let obs = min(s.sdf / tp.tsdf.x, 1.0);
     let t = layer_texel(v);
     let w = textureLoad(weight, t).x;
     textureStore(tsdf, t, vec4<f32>((w * textureLoad(tsdf, t).x + obs) / (w + 1.0)));
     textureStore(weight, t, vec4<f32>(min(w + 1.0, tp.tsdf.w)));
-    let q = color_pixel(s);
+    let q = color_pixel(s, registered);
     if (q.ok) {
         textureStore(color, t, vec4<u32>(blend_color(textureLoad(color, t).x, unpack_rgb(textureLoad(color_image, q.pixel).x))));
     }

@@ -87,7 +87,9 @@ pub struct GpuTsdf {
     /// Mappable copy of `state`, filled by the frame's own submission (no second one).
     state_staging: wgpu::Buffer,
     pub(crate) layers: Layers,
-    groups: Option<[wgpu::BindGroup; 3]>,
+    /// Allocation and finish; the integration's two entry points (general, registered).
+    groups: Option<[wgpu::BindGroup; 2]>,
+    integrate_groups: [Option<wgpu::BindGroup>; 2],
     timer: Option<PassTimer>,
     upload: FrameUpload,
 }
@@ -142,6 +144,7 @@ impl GpuTsdf {
             }),
             layers,
             groups: None,
+            integrate_groups: [None, None],
             timer: None,
             upload: FrameUpload::default(),
             config,
@@ -231,24 +234,33 @@ impl GpuTsdf {
             .into(),
         );
         let finish = ctx.pipeline(PassId::TsdfAllocateFinish).bind(&ctx.device, &shaders::tsdf_allocate::finish::Bindings { state, indirect: &self.indirect }.in_order());
-        let integrate = ctx.pipeline(PassId::TsdfIntegrate).bind_resources(
-            &ctx.device,
-            shaders::tsdf_integrate::main::Bindings {
-                tp: buffer(tp),
-                depth_image,
+        self.groups = Some([allocate, finish]);
+        self.integrate_groups = [None, None];
+    }
+
+    /// The integration's pass for a frame whose colour is registered to depth or not,
+    /// and its bind group (made on first use, so a run builds only the pipelines its
+    /// frames need).
+    fn integrate_pass(&mut self, registered: bool) -> PassId {
+        let pass = if registered { PassId::TsdfIntegrateRegistered } else { PassId::TsdfIntegrate };
+        if self.integrate_groups[registered as usize].is_none() {
+            let buffer = wgpu::Buffer::as_entire_binding;
+            let bindings = shaders::tsdf_integrate::main::Bindings {
+                tp: buffer(&self.params),
+                depth_image: self.depth_image.binding(),
                 color_image: self.color_image.binding(),
-                table: buffer(table),
-                coords: buffer(coords),
-                state: buffer(state),
-                active_list: buffer(active),
+                table: buffer(&self.table),
+                coords: buffer(&self.coords),
+                state: buffer(&self.state),
+                active_list: buffer(&self.active),
                 tsdf: self.layers.tsdf.binding(),
                 weight: self.layers.weight.binding(),
                 color: self.layers.color.binding(),
-            }
-            .in_order()
-            .into(),
-        );
-        self.groups = Some([allocate, finish, integrate]);
+            };
+            let group = self.ctx.pipeline(pass).bind_resources(&self.ctx.device, bindings.in_order().into());
+            self.integrate_groups[registered as usize] = Some(group);
+        }
+        pass
     }
 
     fn params(&self, frame: &Frame, scene_from_world: &Pose) -> TsdfParams {
@@ -282,7 +294,9 @@ impl GpuTsdf {
             q.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
             q.write_buffer(&self.state, 4, bytemuck::cast_slice(&[0u32; state::WORDS - 1]));
             self.bind_frame();
-            let [allocate, finish, integrate] = self.groups.as_ref().expect("bound above");
+            let pass = self.integrate_pass(params.sampling[3] != 0);
+            let [allocate, finish] = self.groups.as_ref().expect("bound above");
+            let integrate = self.integrate_groups[(pass == PassId::TsdfIntegrateRegistered) as usize].as_ref().expect("bound above");
             let mut encoder = self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("tsdf frame") });
             let mut timer = if profiled { self.timer.take() } else { None };
             if let Some(t) = timer.as_mut() {
@@ -298,7 +312,7 @@ impl GpuTsdf {
             }
             ctx.pipeline(PassId::TsdfAllocate).dispatch(&mut encoder, allocate, allocate_threads, timer.as_mut().map(|t| t.next("tsdf_allocate")));
             ctx.pipeline(PassId::TsdfAllocateFinish).dispatch(&mut encoder, finish, 1, None);
-            ctx.pipeline(PassId::TsdfIntegrate).dispatch_indirect(&mut encoder, integrate, &self.indirect, 0, timer.as_mut().map(|t| t.next("tsdf_integrate")));
+            ctx.pipeline(pass).dispatch_indirect(&mut encoder, integrate, &self.indirect, 0, timer.as_mut().map(|t| t.next("tsdf_integrate")));
             if let Some(t) = timer.as_ref() {
                 t.resolve(&mut encoder);
             }
