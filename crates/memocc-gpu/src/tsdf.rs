@@ -294,9 +294,10 @@ impl GpuTsdf {
             q.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
             q.write_buffer(&self.state, 4, bytemuck::cast_slice(&[0u32; state::WORDS - 1]));
             self.bind_frame();
-            let pass = self.integrate_pass(params.sampling[3] != 0);
+            let registered = params.sampling[3] != 0;
+            let pass = self.integrate_pass(registered);
             let [allocate, finish] = self.groups.as_ref().expect("bound above");
-            let integrate = self.integrate_groups[(pass == PassId::TsdfIntegrateRegistered) as usize].as_ref().expect("bound above");
+            let integrate = self.integrate_groups[registered as usize].as_ref().expect("bound above");
             let mut encoder = self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("tsdf frame") });
             let mut timer = if profiled { self.timer.take() } else { None };
             if let Some(t) = timer.as_mut() {
