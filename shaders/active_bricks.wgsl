@@ -125,7 +125,7 @@ fn maybe_seen(b: vec3<u32>) -> bool {
     if (!(all(uv_max >= vec2<f32>(-1.5)) && all(uv_min <= size + 0.5))) {
         return false;
     }
-    if (params.image.w != 0u) {
+    if (ray_lift()) {
         return true; // ray mode sees the frustum, with no depth
     }
     let td = tile_dims();

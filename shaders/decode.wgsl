@@ -81,7 +81,7 @@ fn decode_head(voxel: u32) -> u32 {
 
 fn decode_evidence(voxel: u32) -> u32 {
     let k = params.channels.y;
-    let mode = params.channels.w;
+    let mode = fusion_mode();
     // One walk over the support's channels (r is zero elsewhere): each is a load per lane
     // on lavapipe.
     var best_score = -0x1.fffffep+127f; // bayes: the plain argmax
@@ -126,7 +126,7 @@ fn decode_voxel(voxel: u32, memory_source: bool) -> u32 {
         return UNOBSERVED;
     }
     from_memory = memory_source;
-    if (params.memory.z != 0.0) {
+    if (has_head()) {
         return decode_head(voxel);
     }
     return decode_evidence(voxel);
@@ -160,7 +160,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         return;
     }
     let seen = obs[channel_count() * voxel_count() + voxel] != 0.0;
-    let skips = skips_unseen(params.channels.w);
+    let skips = skips_unseen(fusion_mode());
     // One call of decode_voxel for both cases: lavapipe runs a branch's code for every
     // lane, so two calls would cost two decodes wherever a group of lanes has both.
     let decode = params.flags.x != 0u || seen || (skips && from_readout[voxel] != 0u);
@@ -179,7 +179,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
 @compute @workgroup_size(WG)
 fn settle(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
           @builtin(local_invocation_index) local: u32) {
-    if (params.flags.x != 0u || !skips_unseen(params.channels.w)) {
+    if (params.flags.x != 0u || !skips_unseen(fusion_mode())) {
         return;
     }
     let t = thread_index(wg, num_wg, local);

@@ -57,7 +57,7 @@ fn x_at(k: u32, voxel: u32) -> f32 {
 
 fn fuse_gated(voxel: u32, v: f32, c_prev: f32) {
     let n = voxel_count();
-    let mode = params.channels.w;
+    let mode = fusion_mode();
     var alpha = gates[voxel];
     var beta = gates[n + voxel];
     if (mode == MODE_MEAN) {
@@ -116,7 +116,7 @@ fn fuse_window(voxel: u32) {
 fn fuse_counts(voxel: u32, v: f32) {
     let n = voxel_count();
     let c = channel_count();
-    let mode = params.channels.w;
+    let mode = fusion_mode();
     // Per point: w points (1 for a free view) with class shares x.
     let w = obs[(c + 1u) * n + voxel];
     var occupied = 0.0; // logodds: the occupied and the free share of x
@@ -162,7 +162,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     }
     let n = voxel_count();
     let c = channel_count();
-    let mode = params.channels.w;
+    let mode = fusion_mode();
     let v = obs[c * n + voxel];
     seen_now = v != 0.0;
     // memocc_core::cpu::fuse::skips_unseen: an unseen voxel keeps its state and reads its

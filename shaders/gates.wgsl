@@ -34,7 +34,7 @@ fn weight(i: u32) -> vec4<f32> {
 
 // rho = clamp(c / tau, 0, 1), the last input of z (0 in smec-no-confidence).
 fn rho(voxel: u32) -> f32 {
-    if (params.channels.w == MODE_NO_CONFIDENCE) {
+    if (fusion_mode() == MODE_NO_CONFIDENCE) {
         return 0.0;
     }
     return clamp(confidence[voxel] / params.memory.x, 0.0, 1.0);
@@ -135,7 +135,7 @@ fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
     // last frame that computed them left still hold, unless the voxel was seen since
     // (its x went in, and fuse changed its state) or the host replaced the state (it
     // clears `hidden_fresh`). Most voxels of the dilated bricks are unseen.
-    let idle = v == 0.0 && skips_unseen(params.channels.w) && params.flags.x == 0u;
+    let idle = v == 0.0 && skips_unseen(fusion_mode()) && params.flags.x == 0u;
     if (idle && hidden_fresh[voxel] != 0u) {
         return;
     }
@@ -258,7 +258,7 @@ fn conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let origin = brick_cell(entry, 0u);
     let alpha = sigmoid4(conv_column(0u, at, origin)) * v;
     var beta = params.depth.w * v;
-    if (params.channels.w != MODE_FIXED_BETA) {
+    if (fusion_mode() != MODE_FIXED_BETA) {
         beta = sigmoid4(conv_column(1u, at, origin)) * v;
     }
     for (var j = 0u; j < CONV_VOXELS; j++) {

@@ -65,7 +65,7 @@ fn seen_x(voxel: u32) {
 fn pixel_evidence(voxel: u32, pixel: u32) {
     let n = voxel_count();
     let c = channel_count();
-    let kind = params.image.z;
+    let kind = semantics_kind();
     seen_x(voxel);
     if (kind == SEM_PROBS) {
         let classes = params.channels.y;
@@ -143,8 +143,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let at = brick_cell(entry, t % BRICK_VOXELS);
     let n = voxel_count();
     let c = channel_count();
-    let kind = params.image.z;
-    if (params.image.w != 0u) {
+    let kind = semantics_kind();
+    if (ray_lift()) {
         let proj = project_cell(at, true);
         if (proj.pixel >= 0) {
             pixel_evidence(voxel, u32(proj.pixel));

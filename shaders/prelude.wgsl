@@ -1,5 +1,5 @@
 // Shared by every pass: prepended to each shaders/NAME.wgsl when it is compiled
-// (crates/memocc-gpu/build.rs validates the pair; src/pipelines.rs loads it).
+// (crates/memocc-gpu/build.rs validates the pair; passes.rs builds the pipelines).
 
 // Twin of memocc_core::params::PassParams (crates/memocc-core/src/params.rs); the
 // build checks that size and offsets agree. Every field is a 16-byte row.
@@ -78,6 +78,21 @@ const MODE_BAYES: u32 = 9u;
 const MODE_LOGODDS: u32 = 10u;
 
 const WG: u32 = 64u; // memocc_core::params::WORKGROUP_SIZE
+
+// Pipeline-overridable settings (passes.rs, `Specialisation`): a mapper builds each
+// pass for its fusion mode, semantics and head, so the compiler drops the paths that
+// setting never takes; lavapipe otherwise runs both sides of every branch for every
+// lane. ANY, the default (standalone passes, tests), reads the setting from Params.
+const ANY: u32 = 0xFFFFFFFFu;
+override FUSION_MODE: u32 = ANY; // MODE_*
+override SEMANTICS: u32 = ANY; // SEM_*, 0 none
+override HEAD: u32 = ANY; // 1 with a decode head, 0 without
+override RAY_LIFT: u32 = ANY; // 1 when lift projects voxel centres (ray mode), 0 depth mode
+
+fn fusion_mode() -> u32 { return select(params.channels.w, FUSION_MODE, FUSION_MODE != ANY); }
+fn semantics_kind() -> u32 { return select(params.image.z, SEMANTICS, SEMANTICS != ANY); }
+fn has_head() -> bool { return select(params.memory.z != 0.0, HEAD != 0u, HEAD != ANY); }
+fn ray_lift() -> bool { return select(params.image.w != 0u, RAY_LIFT != 0u, RAY_LIFT != ANY); }
 
 // memocc_core::cpu::fuse::skips_unseen: modes that leave an unseen voxel alone.
 fn skips_unseen(mode: u32) -> bool {

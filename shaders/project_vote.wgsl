@@ -54,7 +54,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let mu = params.depth.z;
     if (abs(s) <= mu) {
         let classes = params.channels.y;
-        if (params.image.z == SEM_PROBS) {
+        if (semantics_kind() == SEM_PROBS) {
             for (var class_index = 0u; class_index < classes; class_index++) {
                 obs[(1u + class_index) * n + voxel] = values[pixel * classes + class_index];
             }

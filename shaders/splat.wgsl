@@ -67,7 +67,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         @builtin(local_invocation_index) local: u32) {
     let first = thread_index(wg, num_wg, local) * SPLAT_PIXELS;
     let pixels = params.image.x * params.image.y;
-    let kind = params.image.z;
+    let kind = semantics_kind();
     if (kind == SEM_PROBS || kind == SEM_FEATURES) {
         for (var i = 0u; i < SPLAT_PIXELS; i++) {
             if (first + i < pixels) {
@@ -115,7 +115,7 @@ fn splat_values(pixel: u32) {
     }
     let c = channel_count();
     let classes = params.channels.y;
-    if (params.image.z == SEM_PROBS) {
+    if (semantics_kind() == SEM_PROBS) {
         var any = false;
         for (var class_index = 0u; class_index < classes; class_index++) {
             let q = quantise_prob(values[pixel * classes + class_index]);

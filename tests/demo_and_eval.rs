@@ -183,8 +183,8 @@ fn compare_puts_both_geometries_in_one_table_and_the_tsdf_wins() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// Pipelines are built once per device: ten modes over two scenes on the GPU build each
-/// per-frame pass once.
+/// Pipelines are built once per device and setting: ten modes over two scenes on the
+/// GPU build each per-frame pass once per fusion mode it reads, and nothing per scene.
 #[test]
 fn compare_builds_each_gpu_pipeline_once_over_modes_and_scenes() {
     if support::gpu().is_none() {
@@ -199,9 +199,10 @@ fn compare_builds_each_gpu_pipeline_once_over_modes_and_scenes() {
     ok(&["compare", dir.join("scenes.txt").to_str().unwrap(), "--backend", "gpu", "--out", out.to_str().unwrap()]);
     let tables = json(&out.with_extension("json"));
     assert_eq!(tables["tables"][0]["rows"].as_array().unwrap().len(), 10, "the default compares ten modes");
-    // active_bricks' reset, tiles_of_depth, mark, list, allocate and finish, decode.settle, splat, lift,
-    // gates.hidden, gates.conv, fuse, decode; with the TSDF geometry tsdf_allocate, its
-    // finish and rebuild_coords (the pool grows), tsdf_integrate and tsdf_surface.
-    assert_eq!(tables["pipelines_built"], 18, "each per-frame pass built once: {tables}");
+    // Once: active_bricks' reset, tiles_of_depth, mark, list, allocate and finish, splat,
+    // lift; with the TSDF geometry tsdf_allocate, its finish and rebuild_coords (the pool
+    // grows), tsdf_integrate and tsdf_surface (13). Per mode (10): fuse, decode and
+    // decode.settle; per gated mode (smec and three ablations): gates.hidden, gates.conv.
+    assert_eq!(tables["pipelines_built"], 13 + 3 * 10 + 2 * 4, "each per-frame pass built once per mode it reads: {tables}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -418,8 +418,9 @@ fn gpu_and_cpu_mappers_agree_end_to_end_in_every_mode_and_input() {
     check(&ctx, features_config(LiftMode::Depth), 4, PixelInput::Features(5), &[Check::EndToEnd]);
 }
 
-/// Every mapper made from one context shares its pipelines: a second mapper, and
-/// every mode, builds nothing new.
+/// Every mapper made from one context shares its pipelines: a pass is built once per
+/// setting it reads (prelude.wgsl's overrides), and a second mapper of the same
+/// settings builds nothing new.
 #[test]
 fn pipelines_are_built_once_per_context() {
     let Some(ctx) = gpu() else { return };
@@ -429,7 +430,12 @@ fn pipelines_are_built_once_per_context() {
         mapper.integrate(&frame).unwrap();
     }
     let built = ctx.pipelines_built();
-    assert_eq!(built, 13, "active_bricks (6 entry points), splat, lift, gates.hidden, gates.conv, fuse, decode (2): each once");
+    let gated = ALL_MODES.iter().filter(|m| m.uses_gates()).count();
+    assert_eq!(
+        built,
+        8 + 3 * ALL_MODES.len() + 2 * gated,
+        "active_bricks (6 entry points), splat and lift once; fuse and decode (2) per mode; gates.hidden and gates.conv per gated mode"
+    );
     let mut again = GpuMapper::new(&ctx, config(FusionMode::Smec, LiftMode::Depth, Weights::prior(C))).unwrap();
     again.integrate(&frame).unwrap();
     memocc_gpu::bank_passes::pool(&ctx, &memocc_core::cpu::pool::ResampleParams::new([4, 4, 4], [2, 2, 2], 1), &[1.0; 64]).unwrap();

@@ -134,6 +134,8 @@ fn emit_module(out: &mut String, shader: &Shader, module: &naga::Module, info: &
         writeln!(out, "        #[allow(unused_imports)]\n        use super::{{Access, BindingInfo, TexelFormat, TextureAccess}};").unwrap();
         writeln!(out, "        pub const ENTRY: &str = {:?};", entry.name).unwrap();
         writeln!(out, "        pub const WORKGROUP_SIZE: [u32; 3] = [{x}, {y}, {z}];").unwrap();
+        writeln!(out, "        /// The pipeline-overridable constants this entry point reads.").unwrap();
+        writeln!(out, "        pub const OVERRIDES: &[&str] = &{:?};", overrides_used(module, index)).unwrap();
         writeln!(out, "        pub const LAYOUT: &[BindingInfo] = &[").unwrap();
         for (binding, name, access) in &bindings {
             writeln!(out, "            BindingInfo {{ binding: {binding}, name: {name:?}, access: Access::{access} }},").unwrap();
@@ -155,6 +157,16 @@ fn emit_module(out: &mut String, shader: &Shader, module: &naga::Module, info: &
     }
     out.push_str("}\n");
     Ok(())
+}
+
+/// The names of the `override` constants that entry point `index` reaches: naga's
+/// compaction keeps what the entry point uses, as when a pipeline is built.
+fn overrides_used(module: &naga::Module, index: usize) -> Vec<String> {
+    let mut only = module.clone();
+    let entry = only.entry_points.swap_remove(index);
+    only.entry_points = vec![entry];
+    naga::compact::compact(&mut only, naga::compact::KeepUnused::No);
+    only.overrides.iter().filter_map(|(_, o)| o.name.clone()).collect()
 }
 
 fn collect_constants(module: &naga::Module, constants: &mut Vec<(String, String, String)>, shader: &str) -> Result<(), String> {

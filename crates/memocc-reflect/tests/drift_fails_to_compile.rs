@@ -15,9 +15,12 @@ struct Params { grid_min: vec4<f32>, grid_dims: vec4<u32> }
 @group(0) @binding(3) var<storage, read> unused_here: array<f32>;
 const WG: u32 = 64u;
 const LIMIT: f32 = 2.5;
+override SCALE: u32 = 1u;
+override NOT_READ_BY_MAIN: u32 = 0u;
+fn scale() -> u32 { return SCALE; }
 @compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
-    atomicAdd(&hits[id.x], u32(depth[id.x] * params.grid_min.w) + params.grid_dims.x);
+    atomicAdd(&hits[id.x], u32(depth[id.x] * params.grid_min.w) + params.grid_dims.x * scale());
 }
 ";
 
@@ -36,6 +39,7 @@ fn main() {
     assert_eq!(layout[2].access, shaders::Access::ReadWrite);
     assert_eq!(layout[1].access, shaders::Access::Read);
     assert_eq!(layout[0].access, shaders::Access::Uniform);
+    assert_eq!(shaders::pass::main::OVERRIDES, ["SCALE"], "the overrides main reaches, through the functions it calls");
 }
 "#;
 

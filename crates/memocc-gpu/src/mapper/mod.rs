@@ -14,7 +14,7 @@ use memocc_core::{schedule, Frame, Geometry, MapperConfig, Stage, StageTimes, Ti
 
 use crate::bank_passes::GpuBank;
 use crate::buffers::{self, storage, FrameImage, VoxelImage};
-use crate::passes::{shaders, PassId, Threads, Workgroups};
+use crate::passes::{shaders, PassId, Specialisation, Threads, Workgroups};
 use crate::readback::read;
 use crate::timer::PassTimer;
 use crate::{Context, GpuTsdf, Result};
@@ -88,6 +88,8 @@ pub struct GpuMapper {
     /// The state was replaced (`load_state`): the next frame decodes every voxel.
     state_replaced: bool,
     inputs: Option<FrameInputs>,
+    /// The settings this frame's passes are built for (the mode, the frame's semantics).
+    specialisation: Specialisation,
     frames: u32,
     in_flight: VecDeque<wgpu::SubmissionIndex>,
     label_reads: VecDeque<LabelRead>,
@@ -185,6 +187,7 @@ impl GpuMapper {
             marks,
             state_replaced: false,
             inputs: None,
+            specialisation: Specialisation::default(),
             frames: 0,
             in_flight: Default::default(),
             label_reads: Default::default(),
@@ -363,6 +366,7 @@ impl GpuMapper {
     /// when the image size changes. Callers check the frame first.
     fn upload(&mut self, frame: &Frame) -> Result<()> {
         let params = PassParams::new(&self.config, frame, self.frames).with_mapper_state(std::mem::take(&mut self.state_replaced), self.bank.is_some());
+        self.specialisation = Specialisation::of(&params);
         let pixels = frame.pixel_count();
         let values_len = frame.pixel_values().len();
         let [tw, th] = active_bricks::tile_dims(&params);
@@ -425,7 +429,7 @@ impl GpuMapper {
             }
             Stage::Bank | Stage::Tsdf | Stage::Surface | Stage::Bricks => unreachable!("bound by bank_passes, GpuTsdf and record_bricks"),
         };
-        (pass, self.ctx.pipeline(pass).bind_resources(&self.ctx.device, resources))
+        (pass, self.ctx.specialised_pipeline(pass, self.specialisation).bind_resources(&self.ctx.device, resources))
     }
 
     /// Record one stage's pass (the bank stage is `record_bank`, the geometry layer's
@@ -442,7 +446,7 @@ impl GpuMapper {
         }
         let inputs = self.inputs.as_ref().expect("upload() runs before record()");
         let (_, pass, group) = inputs.groups.iter().find(|g| g.0 == stage).expect("every scheduled stage is bound");
-        let pipeline = self.ctx.pipeline(*pass);
+        let pipeline = self.ctx.specialised_pipeline(*pass, self.specialisation);
         let bytes = |word: u32| 4 * word as u64;
         match pipeline.def.threads {
             Threads::Pixels => pipeline.dispatch(encoder, group, inputs.pixels, timestamps),
@@ -488,7 +492,7 @@ impl GpuMapper {
         vec![
             (PassId::ActiveBricksTiles, tiles_group, BrickWork::Threads(tiles.size() as usize / 4)),
             (PassId::ActiveBricksMark, bind(PassId::ActiveBricksMark, mark::Bindings { params, lists, marks, tiles }.in_order().to_vec()), BrickWork::Threads(bricks)),
-            (PassId::DecodeSettle, ctx.pipeline(PassId::DecodeSettle).bind_resources(&ctx.device, settle.in_order().into()), BrickWork::PreviousList),
+            (PassId::DecodeSettle, ctx.specialised_pipeline(PassId::DecodeSettle, self.specialisation).bind_resources(&ctx.device, settle.in_order().into()), BrickWork::PreviousList),
             (PassId::ActiveBricksReset, bind(PassId::ActiveBricksReset, reset::Bindings { params, hits: &self.hits, obs, previous: lists }.in_order().to_vec()), BrickWork::PreviousList),
             (PassId::ActiveBricksList, bind(PassId::ActiveBricksList, list::Bindings { params, lists, marks }.in_order().to_vec()), BrickWork::Threads(bricks)),
             (PassId::ActiveBricksAllocate, bind(PassId::ActiveBricksAllocate, allocate::Bindings { params, lists, marks }.in_order().to_vec()), BrickWork::Threads(wg)),
@@ -505,7 +509,7 @@ impl GpuMapper {
                 BrickWork::PreviousList => Workgroups::Indirect(&self.lists, 4 * active_bricks::lists::ACTIVE_ARGS as u64),
                 BrickWork::Threads(threads) => Workgroups::Threads(threads),
             };
-            self.ctx.pipeline(*id).record(&mut pass, group, workgroups);
+            self.ctx.specialised_pipeline(*id, self.specialisation).record(&mut pass, group, workgroups);
         }
     }
 }
