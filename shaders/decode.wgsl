@@ -54,27 +54,42 @@ fn consider(label: u32, logit: f32) {
     }
 }
 
+// Texels of labels (four each) that one walk of the support sums: the walk's loads of
+// support words and r are shared by HEAD_ROWS texels instead of one (two walks for
+// EmbodiedScan's K = 80; decode 5.5-6.1 -> 3.1 ms at its grid, against 3.4 with 8
+// rows and 3.2 with 21 in one walk).
+const HEAD_ROWS: u32 = 11u;
+
 fn decode_head(voxel: u32) -> u32 {
     let c = channel_count();
     let k = params.channels.y;
     best = 0u;
     best_logit = -0x1.fffffep+127f;
-    // Four labels at a time: one texel holds a channel's weights of labels 4q..4q+3.
-    // (Holding the support's first channels and their r in registers as well gained
-    // under 10 %: the texel loads are what is left.)
-    for (var q = 0u; 4u * q <= k; q++) {
-        var logit = textureLoad(head, vec2<u32>(c, q));
+    // Texel q holds a channel's weights of labels 4q..4q+3; each label's logit sums its
+    // bias, then the support's channels in order, as the twin's does. Rows past K's
+    // (in the last walk) read whatever the image gives and are never considered.
+    for (var q0 = 0u; 4u * q0 <= k; q0 += HEAD_ROWS) {
+        var logits: array<vec4<f32>, HEAD_ROWS>;
+        for (var j = 0u; j < HEAD_ROWS; j++) {
+            logits[j] = textureLoad(head, vec2<u32>(c, q0 + j));
+        }
         for (var w = 0u; w < support_words(); w++) {
             var bits = supports[support_at(w, voxel)];
             while (bits != 0u) {
                 let ch = next_channel(&bits, w);
-                logit += textureLoad(head, vec2<u32>(ch, q)) * r_at(ch, voxel);
+                let r = r_at(ch, voxel);
+                for (var j = 0u; j < HEAD_ROWS; j++) {
+                    logits[j] += textureLoad(head, vec2<u32>(ch, q0 + j)) * r;
+                }
             }
         }
-        consider(4u * q, logit.x);
-        consider(4u * q + 1u, logit.y);
-        consider(4u * q + 2u, logit.z);
-        consider(4u * q + 3u, logit.w);
+        for (var j = 0u; j < HEAD_ROWS; j++) {
+            let label = 4u * (q0 + j);
+            consider(label, logits[j].x);
+            consider(label + 1u, logits[j].y);
+            consider(label + 2u, logits[j].z);
+            consider(label + 3u, logits[j].w);
+        }
     }
     return best;
 }

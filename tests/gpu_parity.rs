@@ -404,6 +404,10 @@ fn decode_matches_its_cpu_twin_in_every_mode_and_with_a_head() {
         check(&ctx, config(mode, LiftMode::Depth, random_weights(C, 5, K, false, 100 + i as u64)), 5, PixelInput::Labels, &[Check::Decode]);
     }
     check(&ctx, config(FusionMode::Smec, LiftMode::Depth, random_weights(C, 16, K, true, 9)), 4, PixelInput::Labels, &[Check::Decode]);
+    // EmbodiedScan's K = 80: the head's 81 logits take two walks of the support
+    // (decode.wgsl's HEAD_ROWS), the second one past the image's last row.
+    let embodiedscan = MapperConfig::new(Room::grid(), 80, random_weights(82, 16, 80, true, 10));
+    check(&ctx, embodiedscan, 4, PixelInput::Labels, &[Check::Decode]);
     check(&ctx, features_config(LiftMode::Ray), 3, PixelInput::Features(5), &[Check::Decode]);
 }
 

@@ -484,15 +484,16 @@ impl GpuMapper {
             marks: buffer(marks),
         };
         let wg = params::WORKGROUP_SIZE as usize;
-        let bind = |id: PassId, buffers: Vec<&wgpu::Buffer>| ctx.pipeline(id).bind(&ctx.device, &buffers);
-        let tiles_group = ctx.pipeline(PassId::ActiveBricksTiles).bind_resources(
+        let pipeline = |id: PassId| ctx.specialised_pipeline(id, self.specialisation);
+        let bind = |id: PassId, buffers: Vec<&wgpu::Buffer>| pipeline(id).bind(&ctx.device, &buffers);
+        let tiles_group = pipeline(PassId::ActiveBricksTiles).bind_resources(
             &ctx.device,
             tiles_of_depth::Bindings { params: params.as_entire_binding(), depth_image: inputs.depth.binding(), tiles: tiles.as_entire_binding() }.in_order().into(),
         );
         vec![
             (PassId::ActiveBricksTiles, tiles_group, BrickWork::Threads(tiles.size() as usize / 4)),
             (PassId::ActiveBricksMark, bind(PassId::ActiveBricksMark, mark::Bindings { params, lists, marks, tiles }.in_order().to_vec()), BrickWork::Threads(bricks)),
-            (PassId::DecodeSettle, ctx.specialised_pipeline(PassId::DecodeSettle, self.specialisation).bind_resources(&ctx.device, settle.in_order().into()), BrickWork::PreviousList),
+            (PassId::DecodeSettle, pipeline(PassId::DecodeSettle).bind_resources(&ctx.device, settle.in_order().into()), BrickWork::PreviousList),
             (PassId::ActiveBricksReset, bind(PassId::ActiveBricksReset, reset::Bindings { params, hits: &self.hits, obs, previous: lists }.in_order().to_vec()), BrickWork::PreviousList),
             (PassId::ActiveBricksList, bind(PassId::ActiveBricksList, list::Bindings { params, lists, marks }.in_order().to_vec()), BrickWork::Threads(bricks)),
             (PassId::ActiveBricksAllocate, bind(PassId::ActiveBricksAllocate, allocate::Bindings { params, lists, marks }.in_order().to_vec()), BrickWork::Threads(wg)),
