@@ -117,5 +117,36 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (what, ms) in rows {
         println!("{what:46} {ms:7.2} ms");
     }
+    // What a dispatch costs with nearly nothing in it: one workgroup writing a word, 40
+    // times in one submission, as one compute pass each (a mapper's frame records ~20).
+    let tiny = "@group(0) @binding(0) var<storage, read_write> a: array<f32>;\n@compute @workgroup_size(64)\nfn main(@builtin(global_invocation_id) g: vec3<u32>) { a[g.x] = 1.0; }";
+    let module = d.create_shader_module(wgpu::ShaderModuleDescriptor { label: None, source: wgpu::ShaderSource::Wgsl(tiny.into()) });
+    let pipeline = d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor { label: None, layout: None, module: &module, entry_point: Some("main"), compilation_options: Default::default(), cache: None });
+    let group = d.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &pipeline.get_bind_group_layout(0), entries: &[wgpu::BindGroupEntry { binding: 0, resource: buffers[0].as_entire_binding() }] });
+    for (what, passes) in [("a nearly empty dispatch, one pass each", true), ("a nearly empty dispatch, all in one pass", false)] {
+        let per_dispatch = (0..6)
+            .map(|_| {
+                let start = Instant::now();
+                let mut encoder = d.create_command_encoder(&Default::default());
+                let dispatch = |p: &mut wgpu::ComputePass<'_>| {
+                    p.set_pipeline(&pipeline);
+                    p.set_bind_group(0, &group, &[]);
+                    p.dispatch_workgroups(1, 1, 1);
+                };
+                if passes {
+                    for _ in 0..40 {
+                        dispatch(&mut encoder.begin_compute_pass(&Default::default()));
+                    }
+                } else {
+                    let mut pass = encoder.begin_compute_pass(&Default::default());
+                    (0..40).for_each(|_| dispatch(&mut pass));
+                }
+                ctx.queue.submit([encoder.finish()]);
+                d.poll(wgpu::PollType::wait_indefinitely()).expect("the device waits");
+                start.elapsed().as_secs_f64() * 1e3 / 40.0
+            })
+            .fold(f64::INFINITY, f64::min);
+        println!("{what:46} {per_dispatch:7.3} ms");
+    }
     Ok(())
 }

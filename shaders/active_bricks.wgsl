@@ -249,5 +249,5 @@ fn finish() {
     let active_count = atomicLoad(&lists[LISTS_ACTIVE_COUNT]);
     write_args(LISTS_ACTIVE_ARGS, active_count, BRICK_VOXELS);
     write_args(LISTS_ACTIVE_CONV_ARGS, active_count, BRICK_VOXELS / CONV_VOXELS);
-    write_args(LISTS_DILATED_ARGS, atomicLoad(&lists[LISTS_DILATED_COUNT]), BRICK_VOXELS);
+    write_args(LISTS_DILATED_ARGS, atomicLoad(&lists[LISTS_DILATED_COUNT]), BRICK_VOXELS / HIDDEN_VOXELS);
 }

@@ -115,31 +115,55 @@ fn store_group(g: u32, q: u32, voxel: u32, units: vec4<f32>) {
 // Every voxel of the dilated bricks (the active ones and their neighbours): a seen
 // voxel's 3x3x3 layer reads its neighbours' units, and testing each voxel for a seen one
 // among its 27 cost more than computing them (cpu::gates::hidden, which computes them
-// all; here an unseen voxel's units are kept while they hold, below).
+// all; here an unseen voxel's units are kept while they hold, `needs_units`).
+// HIDDEN_VOXELS voxels of a brick column an invocation: the loop over those that need
+// their units runs as often as its busiest lane needs, so a column whose units all
+// hold costs one masked pass of `compute_units`, not one per voxel.
 @compute @workgroup_size(WG)
 fn hidden(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
           @builtin(local_invocation_index) local: u32) {
     let t = thread_index(wg, num_wg, local);
-    if (t / BRICK_VOXELS >= lists[LISTS_DILATED_COUNT]) {
+    let a = t / (BRICK_VOXELS / HIDDEN_VOXELS);
+    if (a >= lists[LISTS_DILATED_COUNT]) {
         return;
     }
-    let entry = lists[dilated_list_start() + t / BRICK_VOXELS];
-    let voxel = brick_voxel(entry, lists[entry_slot_entry(entry)], t % BRICK_VOXELS);
-    if (voxel == NO_VOXEL) {
-        return;
+    let entry = lists[dilated_list_start() + a];
+    let slot = lists[entry_slot_entry(entry)];
+    let first = (t % (BRICK_VOXELS / HIDDEN_VOXELS)) * HIDDEN_VOXELS;
+    var pending = 0u;
+    for (var j = 0u; j < HIDDEN_VOXELS; j++) {
+        let voxel = brick_voxel(entry, slot, first + j);
+        if (voxel != NO_VOXEL && needs_units(voxel)) {
+            pending |= 1u << j;
+        }
     }
-    let n = voxel_count();
-    let v = obs[channel_count() * n + voxel];
-    // An unseen voxel's units depend only on its memory and confidence, which only a
-    // frame that sees it changes (in the modes that skip unseen voxels): the units the
-    // last frame that computed them left still hold, unless the voxel was seen since
-    // (its x went in, and fuse changed its state) or the host replaced the state (it
-    // clears `hidden_fresh`). Most voxels of the dilated bricks are unseen.
+    while (pending != 0u) {
+        let j = firstTrailingBit(pending);
+        pending &= pending - 1u;
+        compute_units(brick_voxel(entry, slot, first + j));
+    }
+}
+
+// Whether the units of `voxel` are computed this frame, and its `hidden_fresh` then.
+// An unseen voxel's units depend only on its memory and confidence, which only a frame
+// that sees it changes (in the modes that skip unseen voxels): the units the last frame
+// that computed them left still hold, unless the voxel was seen since (its x went in,
+// and fuse changed its state) or the host replaced the state (it clears
+// `hidden_fresh`). Most voxels of the dilated bricks are unseen.
+fn needs_units(voxel: u32) -> bool {
+    let v = obs[channel_count() * voxel_count() + voxel];
     let idle = v == 0.0 && skips_unseen(fusion_mode()) && params.flags.x == 0u;
     if (idle && hidden_fresh[voxel] != 0u) {
-        return;
+        return false;
     }
     hidden_fresh[voxel] = select(0u, 1u, idle);
+    return true;
+}
+
+// Both gates' units of `voxel` from its z.
+fn compute_units(voxel: u32) {
+    let n = voxel_count();
+    let v = obs[channel_count() * n + voxel];
     // The biases b1 (the block after w1) start the sums.
     write0 = vec4<f32>(0.0); write1 = write0; write2 = write0; write3 = write0;
     read0 = write0; read1 = write0; read2 = write0; read3 = write0;

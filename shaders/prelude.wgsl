@@ -337,6 +337,9 @@ const LISTS_ACTIVE_CONV_ARGS: u32 = 13u; // x, y, z for CONV_VOXELS voxels an in
 // Voxels of a brick column an invocation of gates.conv takes (memocc_core::cpu::
 // active_bricks::CONV_VOXELS): neighbours along z share their taps.
 const CONV_VOXELS: u32 = 4u;
+// Voxels of a brick column an invocation of gates.hidden takes (memocc_core::cpu::
+// active_bricks::HIDDEN_VOXELS; LISTS_DILATED_ARGS dispatch that many fewer).
+const HIDDEN_VOXELS: u32 = 8u;
 const LISTS_HEADER: u32 = 16u;
 const NO_VOXEL: u32 = 0xFFFFFFFFu;
 

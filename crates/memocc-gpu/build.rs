@@ -53,6 +53,7 @@ const CONSTANTS: &[(&str, &str)] = &[
     ("LISTS_PREVIOUS_ACTIVE_COUNT", "memocc_core::cpu::active_bricks::lists::PREVIOUS_ACTIVE_COUNT"),
     ("LISTS_ACTIVE_CONV_ARGS", "memocc_core::cpu::active_bricks::lists::ACTIVE_CONV_ARGS"),
     ("CONV_VOXELS", "memocc_core::cpu::active_bricks::CONV_VOXELS"),
+    ("HIDDEN_VOXELS", "memocc_core::cpu::active_bricks::HIDDEN_VOXELS"),
     ("OUTLINE_WIDTH", "memocc_core::render::OUTLINE_WIDTH"),
     ("OUTLINE_SHADE", "memocc_core::render::OUTLINE_SHADE"),
     ("SPLAT_PIXELS", "(memocc_core::cpu::splat::SPLAT_PIXELS as u32)"),

@@ -69,8 +69,9 @@ pub enum Threads {
     /// BRICK_VOXELS per entry of the frame's active brick list (dispatched indirectly
     /// from the count `active_bricks.wgsl` left on the device).
     ActiveVoxels,
-    /// The same over the dilated list (the active bricks and their neighbours).
-    DilatedVoxels,
+    /// BRICK_VOXELS / `active_bricks::HIDDEN_VOXELS` per entry of the dilated list (the
+    /// active bricks and their neighbours).
+    DilatedVoxelColumns,
     /// BRICK_VOXELS / `active_bricks::CONV_VOXELS` per entry of the active list.
     ActiveVoxelColumns,
     /// One per brick of the semantic grid.
@@ -137,7 +138,7 @@ pub const PASSES: &[PassDef] = &[
     pass!(ActiveBricksFinish, "active_bricks.finish", active_bricks::finish, Single, memocc_core::cpu::active_bricks::lists),
     pass!(Splat, "splat", splat::main, PixelRuns, memocc_core::cpu::splat::splat),
     pass!(Lift, "lift", lift::main, ActiveVoxels, memocc_core::cpu::lift::lift),
-    pass!(GatesHidden, "gates.hidden", gates::hidden, DilatedVoxels, memocc_core::cpu::gates::hidden),
+    pass!(GatesHidden, "gates.hidden", gates::hidden, DilatedVoxelColumns, memocc_core::cpu::gates::hidden),
     pass!(GatesConv, "gates.conv", gates::conv, ActiveVoxelColumns, memocc_core::cpu::gates::conv),
     pass!(Fuse, "fuse", fuse::main, ActiveVoxels, memocc_core::cpu::fuse::fuse),
     pass!(Decode, "decode", decode::main, ActiveVoxels, memocc_core::cpu::decode::decode),

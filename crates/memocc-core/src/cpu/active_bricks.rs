@@ -44,6 +44,12 @@ use crate::{GridSpec, Pose};
 /// reads each neighbour's units and each weight once for all of them.
 pub const CONV_VOXELS: u32 = 4;
 
+/// Voxels of a brick column one invocation of gates.hidden takes (`HIDDEN_VOXELS` in
+/// shaders/prelude.wgsl): it computes the units of those of them that need it in a loop,
+/// so a column whose units all hold costs one pass of that loop's code instead of one
+/// per voxel (lavapipe runs straight-line code for every lane, taken or not).
+pub const HIDDEN_VOXELS: u32 = 8;
+
 /// Words of the GPU's lists buffer (`LISTS_*` in prelude.wgsl): the indirect dispatch
 /// arguments of the active and the dilated list (x, y, z, pad), their counts, the slot
 /// counts, then the lists, the active one from [`lists::HEADER`], the dilated one a

@@ -453,7 +453,7 @@ impl GpuMapper {
             Threads::PixelRuns => pipeline.dispatch(encoder, group, inputs.pixels.div_ceil(shaders::constants::SPLAT_PIXELS as usize), timestamps),
             Threads::Voxels => pipeline.dispatch(encoder, group, self.config.pool_voxels(), timestamps),
             Threads::ActiveVoxels => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::ACTIVE_ARGS), timestamps),
-            Threads::DilatedVoxels => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::DILATED_ARGS), timestamps),
+            Threads::DilatedVoxelColumns => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::DILATED_ARGS), timestamps),
             Threads::ActiveVoxelColumns => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::ACTIVE_CONV_ARGS), timestamps),
             _ => unreachable!("per-frame passes run over pixels, voxels or brick lists"),
         }
