@@ -248,6 +248,6 @@ fn write_args(at: u32, bricks: u32, per_brick: u32) {
 fn finish() {
     let active_count = atomicLoad(&lists[LISTS_ACTIVE_COUNT]);
     write_args(LISTS_ACTIVE_ARGS, active_count, BRICK_VOXELS);
-    write_args(LISTS_ACTIVE_CONV_ARGS, active_count, BRICK_VOXELS / CONV_VOXELS);
+    write_args(LISTS_ACTIVE_COLUMN_ARGS, active_count, BRICK_VOXELS / COLUMN_VOXELS);
     write_args(LISTS_DILATED_ARGS, atomicLoad(&lists[LISTS_DILATED_COUNT]), BRICK_VOXELS / HIDDEN_VOXELS);
 }

@@ -185,12 +185,16 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     }
 }
 
-// Over the previous frame's active bricks (their list is still here; mark has run):
-// a voxel that frame saw has the label of its readout; unless this frame sees it again
-// its label is its memory's, as the dense schedule decodes it. For the bricks this frame
-// does not mark nothing later decodes it, so decode it from memory now (this frame
-// leaves its memory alone); the bricks it marks are `main`'s. Not needed when every voxel
-// is decoded anyway.
+// Over the previous frame's active bricks (their list is still here; mark has run),
+// COLUMN_VOXELS voxels of a brick column an invocation (their dispatch arguments are
+// still the previous frame's too): a voxel that frame saw has the label of its readout;
+// unless this frame sees it again its label is its memory's, as the dense schedule
+// decodes it. For the bricks this frame does not mark nothing later decodes it, so
+// decode it from memory now (this frame leaves its memory alone); the bricks it marks
+// are `main`'s. Not needed when every voxel is decoded anyway. The voxels to decode are
+// collected first and decoded in a loop, which runs as often as its busiest lane
+// needs: a column with nothing to decode (most, and every one of a marked brick) costs
+// one masked decode, not one per voxel.
 @compute @workgroup_size(WG)
 fn settle(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
           @builtin(local_invocation_index) local: u32) {
@@ -198,16 +202,26 @@ fn settle(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg:
         return;
     }
     let t = thread_index(wg, num_wg, local);
-    if (t / BRICK_VOXELS >= lists[LISTS_PREVIOUS_ACTIVE_COUNT]) {
+    let a = t / (BRICK_VOXELS / COLUMN_VOXELS);
+    if (a >= lists[LISTS_PREVIOUS_ACTIVE_COUNT]) {
         return;
     }
-    let entry = lists[LISTS_HEADER + t / BRICK_VOXELS];
+    let entry = lists[LISTS_HEADER + a];
     if (marks[brick_index(unpack_brick(entry))] != 0u) {
         return;
     }
-    let voxel = brick_voxel(entry, lists[entry_slot_entry(entry)], t % BRICK_VOXELS);
-    if (voxel == NO_VOXEL || obs[channel_count() * voxel_count() + voxel] == 0.0) {
-        return;
+    let slot = lists[entry_slot_entry(entry)];
+    let first = (t % (BRICK_VOXELS / COLUMN_VOXELS)) * COLUMN_VOXELS;
+    var pending = 0u;
+    for (var j = 0u; j < COLUMN_VOXELS; j++) {
+        let voxel = brick_voxel(entry, slot, first + j);
+        if (voxel != NO_VOXEL && obs[channel_count() * voxel_count() + voxel] != 0.0) {
+            pending |= 1u << j;
+        }
     }
-    write_label(voxel, decode_voxel(voxel, true));
+    while (pending != 0u) {
+        let voxel = brick_voxel(entry, slot, first + firstTrailingBit(pending));
+        pending &= pending - 1u;
+        write_label(voxel, decode_voxel(voxel, true));
+    }
 }

@@ -209,9 +209,9 @@ fn pick_tap(kw: i32, d0: f32, d1: f32, d2: f32) -> f32 {
     return select(select(select(0.0, d2, kw == 2), d1, kw == 1), d0, kw == 0);
 }
 
-// The 3x3x3 layer of gate g at the CONV_VOXELS (= 4, a vec4 of sums) voxels from `at`
+// The 3x3x3 layer of gate g at the COLUMN_VOXELS (= 4, a vec4 of sums) voxels from `at`
 // along z: PyTorch cross-correlation, zero padding (also where a neighbour's brick has
-// no slot), (kd, kh, kw) = (x, y, z). The voxels' 3 x 3 x (CONV_VOXELS + 2) neighbours
+// no slot), (kd, kh, kw) = (x, y, z). The voxels' 3 x 3 x (COLUMN_VOXELS + 2) neighbours
 // are read once each and every weight once for all of them (per voxel: a quarter of the
 // weight loads and half of the units' of one voxel at a time; lavapipe loads a word
 // lane by lane inside any branch or loop). The sums run in another order than the
@@ -232,7 +232,7 @@ fn conv_column(g: u32, at: vec3<u32>, origin: vec3<u32>) -> vec4<f32> {
                 let w0 = weight(row);
                 let w1 = weight(row + groups);
                 let w2 = weight(row + 2u * groups);
-                for (var p = 0u; p < CONV_VOXELS + 2u; p++) {
+                for (var p = 0u; p < COLUMN_VOXELS + 2u; p++) {
                     // u32 wrap-around turns "-1" into a huge index that fails the bound.
                     let nb = at + vec3<u32>(kd, kh, p) - vec3<u32>(1u);
                     let id = select(NO_VOXEL, near_voxel(nb, origin), all(nb < dims));
@@ -251,25 +251,25 @@ fn conv_column(g: u32, at: vec3<u32>, origin: vec3<u32>) -> vec4<f32> {
     return acc;
 }
 
-// Over the active bricks, CONV_VOXELS voxels of a column an invocation (dispatched from
-// LISTS_ACTIVE_CONV_ARGS); writes the seen voxels only (fuse reads no others).
+// Over the active bricks, COLUMN_VOXELS voxels of a column an invocation (dispatched from
+// LISTS_ACTIVE_COLUMN_ARGS); writes the seen voxels only (fuse reads no others).
 @compute @workgroup_size(WG)
 fn conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: vec3<u32>,
         @builtin(local_invocation_index) local: u32) {
     let t = thread_index(wg, num_wg, local);
-    let a = t / (BRICK_VOXELS / CONV_VOXELS);
+    let a = t / (BRICK_VOXELS / COLUMN_VOXELS);
     load_near_slots(LISTS_HEADER, lists[LISTS_ACTIVE_COUNT], a, local);
     if (a >= lists[LISTS_ACTIVE_COUNT]) {
         return;
     }
     let entry = lists[LISTS_HEADER + a];
-    let first = (t % (BRICK_VOXELS / CONV_VOXELS)) * CONV_VOXELS;
+    let first = (t % (BRICK_VOXELS / COLUMN_VOXELS)) * COLUMN_VOXELS;
     let slot = near_slots[13];
     let n = voxel_count();
     let c = channel_count();
     var voxels = vec4<u32>(NO_VOXEL);
     var v = vec4<f32>(0.0);
-    for (var j = 0u; j < CONV_VOXELS; j++) {
+    for (var j = 0u; j < COLUMN_VOXELS; j++) {
         voxels[j] = brick_voxel(entry, slot, first + j);
         if (voxels[j] != NO_VOXEL) {
             v[j] = obs[c * n + voxels[j]];
@@ -285,7 +285,7 @@ fn conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     if (fusion_mode() != MODE_FIXED_BETA) {
         beta = sigmoid4(conv_column(1u, at, origin)) * v;
     }
-    for (var j = 0u; j < CONV_VOXELS; j++) {
+    for (var j = 0u; j < COLUMN_VOXELS; j++) {
         if (v[j] != 0.0) {
             gates[voxels[j]] = alpha[j];
             gates[n + voxels[j]] = beta[j];

@@ -333,10 +333,10 @@ const LISTS_DILATED_COUNT: u32 = 9u;
 const LISTS_SLOT_COUNT: u32 = 10u;
 const LISTS_REFUSED: u32 = 11u;
 const LISTS_PREVIOUS_ACTIVE_COUNT: u32 = 12u;
-const LISTS_ACTIVE_CONV_ARGS: u32 = 13u; // x, y, z for CONV_VOXELS voxels an invocation
-// Voxels of a brick column an invocation of gates.conv takes (memocc_core::cpu::
-// active_bricks::CONV_VOXELS): neighbours along z share their taps.
-const CONV_VOXELS: u32 = 4u;
+const LISTS_ACTIVE_COLUMN_ARGS: u32 = 13u; // x, y, z for COLUMN_VOXELS voxels an invocation
+// Voxels of a brick column an invocation of gates.conv and decode.settle takes
+// (memocc_core::cpu::active_bricks::COLUMN_VOXELS): neighbours along z share their taps.
+const COLUMN_VOXELS: u32 = 4u;
 // Voxels of a brick column an invocation of gates.hidden takes (memocc_core::cpu::
 // active_bricks::HIDDEN_VOXELS; LISTS_DILATED_ARGS dispatch that many fewer).
 const HIDDEN_VOXELS: u32 = 8u;

@@ -72,7 +72,7 @@ pub enum Threads {
     /// BRICK_VOXELS / `active_bricks::HIDDEN_VOXELS` per entry of the dilated list (the
     /// active bricks and their neighbours).
     DilatedVoxelColumns,
-    /// BRICK_VOXELS / `active_bricks::CONV_VOXELS` per entry of the active list.
+    /// BRICK_VOXELS / `active_bricks::COLUMN_VOXELS` per entry of the active list.
     ActiveVoxelColumns,
     /// One per brick of the semantic grid.
     GridBricks,
@@ -129,7 +129,7 @@ macro_rules! pass {
 
 /// Every pass, in [`PassId`] order.
 pub const PASSES: &[PassDef] = &[
-    pass!(DecodeSettle, "decode.settle", decode::settle, ActiveVoxels, memocc_core::cpu::decode::settle),
+    pass!(DecodeSettle, "decode.settle", decode::settle, ActiveVoxelColumns, memocc_core::cpu::decode::settle),
     pass!(ActiveBricksReset, "active_bricks.reset", active_bricks::reset, ActiveVoxels, memocc_core::cpu::active_bricks::reset),
     pass!(ActiveBricksTiles, "active_bricks.tiles_of_depth", active_bricks::tiles_of_depth, Given, memocc_core::cpu::active_bricks::depth_tiles),
     pass!(ActiveBricksMark, "active_bricks.mark", active_bricks::mark, GridBricks, memocc_core::cpu::active_bricks::maybe_seen),

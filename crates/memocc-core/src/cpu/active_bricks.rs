@@ -39,10 +39,11 @@ use crate::brick_slots::SlotTable;
 use crate::params::PassParams;
 use crate::{GridSpec, Pose};
 
-/// Voxels of a brick column one invocation of gates.conv takes (`CONV_VOXELS` in
-/// shaders/prelude.wgsl): the neighbours of consecutive voxels along z overlap, so it
-/// reads each neighbour's units and each weight once for all of them.
-pub const CONV_VOXELS: u32 = 4;
+/// Voxels of a brick column one invocation of gates.conv and of decode.settle takes
+/// (`COLUMN_VOXELS` in shaders/prelude.wgsl): the neighbours of consecutive voxels along
+/// z overlap, so conv reads each neighbour's units and each weight once for all of them;
+/// settle decodes the few that need it in a loop.
+pub const COLUMN_VOXELS: u32 = 4;
 
 /// Voxels of a brick column one invocation of gates.hidden takes (`HIDDEN_VOXELS` in
 /// shaders/prelude.wgsl): it computes the units of those of them that need it in a loop,
@@ -65,9 +66,10 @@ pub mod lists {
     /// The previous frame's active count, kept by the GPU's `mark` before it zeroes the
     /// counts, for `decode.settle` and `reset`, which run after it over that list.
     pub const PREVIOUS_ACTIVE_COUNT: u32 = 12;
-    /// The active list's dispatch arguments (x, y, z) for [`super::CONV_VOXELS`] voxels an
-    /// invocation (gates.conv), written with the others.
-    pub const ACTIVE_CONV_ARGS: u32 = 13;
+    /// The active list's dispatch arguments (x, y, z) for [`super::COLUMN_VOXELS`] voxels an
+    /// invocation (gates.conv; decode.settle reads the previous frame's), written with
+    /// the others.
+    pub const ACTIVE_COLUMN_ARGS: u32 = 13;
     pub const HEADER: u32 = 16;
 
     /// Where the slot table starts (`SlotTable::words`: a slot per brick of the grid,

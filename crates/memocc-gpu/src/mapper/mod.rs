@@ -46,6 +46,8 @@ struct FrameInputs {
 enum BrickWork {
     /// The previous frame's active bricks (the lists before this frame rewrites them).
     PreviousList,
+    /// The same, `active_bricks::COLUMN_VOXELS` voxels an invocation.
+    PreviousListColumns,
     Threads(usize),
 }
 
@@ -454,7 +456,7 @@ impl GpuMapper {
             Threads::Voxels => pipeline.dispatch(encoder, group, self.config.pool_voxels(), timestamps),
             Threads::ActiveVoxels => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::ACTIVE_ARGS), timestamps),
             Threads::DilatedVoxelColumns => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::DILATED_ARGS), timestamps),
-            Threads::ActiveVoxelColumns => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::ACTIVE_CONV_ARGS), timestamps),
+            Threads::ActiveVoxelColumns => pipeline.dispatch_indirect(encoder, group, &self.lists, bytes(active_bricks::lists::ACTIVE_COLUMN_ARGS), timestamps),
             _ => unreachable!("per-frame passes run over pixels, voxels or brick lists"),
         }
     }
@@ -493,7 +495,7 @@ impl GpuMapper {
         vec![
             (PassId::ActiveBricksTiles, tiles_group, BrickWork::Threads(tiles.size() as usize / 4)),
             (PassId::ActiveBricksMark, bind(PassId::ActiveBricksMark, mark::Bindings { params, lists, marks, tiles }.in_order().to_vec()), BrickWork::Threads(bricks)),
-            (PassId::DecodeSettle, pipeline(PassId::DecodeSettle).bind_resources(&ctx.device, settle.in_order().into()), BrickWork::PreviousList),
+            (PassId::DecodeSettle, pipeline(PassId::DecodeSettle).bind_resources(&ctx.device, settle.in_order().into()), BrickWork::PreviousListColumns),
             (PassId::ActiveBricksReset, bind(PassId::ActiveBricksReset, reset::Bindings { params, hits: &self.hits, obs, previous: lists }.in_order().to_vec()), BrickWork::PreviousList),
             (PassId::ActiveBricksList, bind(PassId::ActiveBricksList, list::Bindings { params, lists, marks }.in_order().to_vec()), BrickWork::Threads(bricks)),
             (PassId::ActiveBricksAllocate, bind(PassId::ActiveBricksAllocate, allocate::Bindings { params, lists, marks }.in_order().to_vec()), BrickWork::Threads(wg)),
@@ -508,6 +510,7 @@ impl GpuMapper {
         for (id, group, work) in &inputs.bricks {
             let workgroups = match *work {
                 BrickWork::PreviousList => Workgroups::Indirect(&self.lists, 4 * active_bricks::lists::ACTIVE_ARGS as u64),
+                BrickWork::PreviousListColumns => Workgroups::Indirect(&self.lists, 4 * active_bricks::lists::ACTIVE_COLUMN_ARGS as u64),
                 BrickWork::Threads(threads) => Workgroups::Threads(threads),
             };
             self.ctx.specialised_pipeline(*id, self.specialisation).record(&mut pass, group, workgroups);
