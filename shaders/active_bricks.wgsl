@@ -234,10 +234,9 @@ fn allocate(@builtin(local_invocation_index) local: u32) {
     }
 }
 
-// Workgroups for `bricks` bricks of `per_brick` invocations (a multiple of WG), split
-// in 2-D past 65535.
+// Workgroups for `bricks` bricks of `per_brick` invocations, split in 2-D past 65535.
 fn write_args(at: u32, bricks: u32, per_brick: u32) {
-    let groups = bricks * (per_brick / WG);
+    let groups = (bricks * per_brick + WG - 1u) / WG;
     let x = max(min(groups, 65535u), 1u);
     atomicStore(&lists[at], x);
     atomicStore(&lists[at + 1u], (groups + x - 1u) / x);

@@ -339,7 +339,7 @@ const LISTS_ACTIVE_COLUMN_ARGS: u32 = 13u; // x, y, z for COLUMN_VOXELS voxels a
 const COLUMN_VOXELS: u32 = 4u;
 // Voxels of a brick column an invocation of gates.hidden takes (memocc_core::cpu::
 // active_bricks::HIDDEN_VOXELS; LISTS_DILATED_ARGS dispatch that many fewer).
-const HIDDEN_VOXELS: u32 = 8u;
+const HIDDEN_VOXELS: u32 = 16u;
 const LISTS_HEADER: u32 = 16u;
 const NO_VOXEL: u32 = 0xFFFFFFFFu;
 

@@ -49,7 +49,7 @@ pub const COLUMN_VOXELS: u32 = 4;
 /// shaders/prelude.wgsl): it computes the units of those of them that need it in a loop,
 /// so a column whose units all hold costs one pass of that loop's code instead of one
 /// per voxel (lavapipe runs straight-line code for every lane, taken or not).
-pub const HIDDEN_VOXELS: u32 = 8;
+pub const HIDDEN_VOXELS: u32 = 16;
 
 /// Words of the GPU's lists buffer (`LISTS_*` in prelude.wgsl): the indirect dispatch
 /// arguments of the active and the dilated list (x, y, z, pad), their counts, the slot
