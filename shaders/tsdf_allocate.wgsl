@@ -94,7 +94,7 @@ fn visit(cell: vec3<i32>) -> bool {
 fn insert_recent(key: u32) {
     let hash = hash_brick_key(key);
     let index = hash & 0xFFFFu;
-    let texel = vec2<u32>(index % LAYER_WIDTH, index / LAYER_WIDTH);
+    let texel = layer_texel(index);
     let mark = (hash & 0xFFFF0000u) | u32(tp.origin.w);
     if (textureLoad(recent_bricks, texel).x != mark && insert_brick(key, hash)) {
         textureStore(recent_bricks, texel, vec4<u32>(mark));

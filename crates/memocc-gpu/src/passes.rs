@@ -261,41 +261,26 @@ pub(crate) fn shader_source(source: &'static str, as_storage: bool) -> std::borr
 /// takes; lavapipe would run them for every lane. `None` leaves the constant at ANY,
 /// where the pass reads the setting from `Params` every frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-pub struct Specialisation {
-    /// `FUSION_MODE`: `FusionMode::code`.
-    pub fusion_mode: Option<u32>,
-    /// `SEMANTICS`: `Semantics::code`.
-    pub semantics: Option<u32>,
-    /// `HEAD`: whether the weights carry a decode head.
-    pub head: Option<bool>,
-    /// `RAY_LIFT`: whether lift projects voxel centres (`LiftMode::Ray`).
-    pub ray_lift: Option<bool>,
-}
+pub struct Specialisation([Option<u32>; 4]);
+
+/// The overrides, in the order of [`Specialisation`]'s values: `FusionMode::code`,
+/// `Semantics::code`, 1 with a decode head, 1 for `LiftMode::Ray`.
+const OVERRIDES: [&str; 4] = ["FUSION_MODE", "SEMANTICS", "HEAD", "RAY_LIFT"];
 
 impl Specialisation {
     /// The settings of a frame's passes.
     pub fn of(params: &PassParams) -> Specialisation {
-        Specialisation {
-            fusion_mode: Some(params.mode()),
-            semantics: Some(params.image[2]),
-            head: Some(params.memory[2] != 0.0),
-            ray_lift: Some(params.image[3] != 0),
-        }
-    }
-
-    fn constants(&self) -> [(&'static str, Option<u32>); 4] {
-        [("FUSION_MODE", self.fusion_mode), ("SEMANTICS", self.semantics), ("HEAD", self.head.map(u32::from)), ("RAY_LIFT", self.ray_lift.map(u32::from))]
+        Specialisation([Some(params.mode()), Some(params.image[2]), Some((params.memory[2] != 0.0) as u32), Some((params.image[3] != 0) as u32)])
     }
 
     /// Only the settings `def` reads, so that a pass that reads none is built once.
     fn for_pass(self, def: &PassDef) -> Specialisation {
-        let reads = |name: &str| def.overrides.contains(&name);
-        Specialisation {
-            fusion_mode: self.fusion_mode.filter(|_| reads("FUSION_MODE")),
-            semantics: self.semantics.filter(|_| reads("SEMANTICS")),
-            head: self.head.filter(|_| reads("HEAD")),
-            ray_lift: self.ray_lift.filter(|_| reads("RAY_LIFT")),
-        }
+        Specialisation(std::array::from_fn(|i| self.0[i].filter(|_| def.overrides.contains(&OVERRIDES[i]))))
+    }
+
+    /// The pipeline constants: the settings given, by name.
+    fn constants(&self) -> Vec<(&'static str, f64)> {
+        OVERRIDES.iter().zip(self.0).filter_map(|(&name, value)| Some((name, f64::from(value?)))).collect()
     }
 }
 
@@ -317,7 +302,7 @@ impl Pipeline {
         let pipeline_layout =
             device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label, bind_group_layouts: &[Some(&layout)], immediate_size: 0 });
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor { label, source: wgpu::ShaderSource::Wgsl(compute_source(def.source, as_storage, def.entry)) });
-        let constants: Vec<(&str, f64)> = specialisation.constants().into_iter().filter_map(|(name, value)| Some((name, f64::from(value?)))).collect();
+        let constants = specialisation.constants();
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label,
             layout: Some(&pipeline_layout),
@@ -454,6 +439,20 @@ impl Context {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An override a shader reads that the host does not know would stay at ANY for
+    /// ever; one named here that no shader declares would fail every pipeline build.
+    #[test]
+    fn every_override_a_pass_reads_is_one_the_host_sets() {
+        for def in PASSES {
+            for name in def.overrides {
+                assert!(OVERRIDES.contains(name), "{}: reads override {name}, which Specialisation does not set", def.label);
+            }
+        }
+        for name in OVERRIDES {
+            assert!(PASSES.iter().any(|def| def.overrides.contains(&name)), "no pass reads {name}");
+        }
+    }
 
     #[test]
     fn every_pass_binding_params_declares_them_as_the_substitution_expects() {
