@@ -459,9 +459,7 @@ fn emit_vertices(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     own_slot = slot;
     let l = local_of(v % BRICK_VOXELS);
     let voxel = tp.voxel.x;
-    let brick = tp.voxel.z;
-    let b = coords[slot];
-    let base = vec3<f32>(f32(b.x) * brick, f32(b.y) * brick, f32(b.z) * brick);
+    let base = tp.lattice.xyz + vec3<f32>(coords[slot].xyz) * tp.voxel.z; // TsdfParams::brick_corner
     let step = vec3<i32>(select(vec3<u32>(0u), vec3<u32>(1u), vec3<u32>(0u, 1u, 2u) == vec3<u32>(axis)));
     let rb = l + step;
     let w = voxel_at(rb);

@@ -256,6 +256,7 @@ struct TsdfParams {
     table: vec4<u32>,                       // hash capacity, pool capacity, stamp, max probes
     origin: vec4<i32>,                      // origin brick xyz, allocation filter tag
     sampling: vec4<u32>,                    // allocation stride, samples per row, sample rows, colour registered
+    lattice: vec4<f32>,                     // xyz: scene-frame corner of TSDF voxel (0, 0, 0)
 }
 
 const BRICK_VOXELS: u32 = 512u;             // memocc_core::bricks::BRICK_VOXELS

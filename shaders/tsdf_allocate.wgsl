@@ -259,7 +259,7 @@ fn allocate_sample(pixel: vec2<u32>) -> bool {
     let far_d = d + trunc;
     let near = apply_rows(tp.scene_from_camera, back_project(k, px, py, near_d));
     let far = apply_rows(tp.scene_from_camera, back_project(k, px, py, far_d));
-    return walk_bricks(near * tp.voxel.w, far * tp.voxel.w);
+    return walk_bricks((near - tp.lattice.xyz) * tp.voxel.w, (far - tp.lattice.xyz) * tp.voxel.w);
 }
 
 // One thread: the indirect dispatch of the integration, one workgroup per 8 active bricks

@@ -63,8 +63,7 @@ fn integrate(group: u32, local: u32, registered: bool) {
     let lane = local & 7u;
     let slot = table[2u * active_list[a] + 1u];
     let b = coords[slot];
-    let brick = tp.voxel.z;
-    let base = vec3<f32>(f32(b.x) * brick, f32(b.y) * brick, f32(b.z) * brick);
+    let base = tp.lattice.xyz + vec3<f32>(b.xyz) * tp.voxel.z; // TsdfParams::brick_corner
     // Phase 1: which of this lane's voxels the frame updates (four per iteration: a
     // quarter of the loop's overhead, and four depth gathers in flight).
     // Voxel (x, y, z) in the depth camera: the brick's first voxel plus z, x and y steps

@@ -3,7 +3,7 @@
 // and each of its forward edges (+x, +y, +z; the far end in the next brick through the
 // hash) with both ends observed and a sign change, the crossing point (marching cubes'
 // vertex) counts one crossing on that axis for the semantic voxel containing it; an observed voxel
-// with tsdf < 0 that holds a semantic voxel's centre sets that voxel's CENTRE_INSIDE
+// with tsdf < 0 that touches a semantic voxel's centre sets that voxel's CENTRE_INSIDE
 // (the twin's module comment says why both). Dispatched from tsdf_integrate's indirect
 // counts: one workgroup per INTEGRATE_BRICKS bricks, eight invocations per brick, the
 // invocation `lane` taking the brick's columns (x = lane, y) along z: a column's TSDF
@@ -129,14 +129,16 @@ fn crossings(cut_bits: u32, own: Column, far: Column, top: Column, base: vec3<f3
     }
 }
 
-// Along one axis: whether the TSDF voxel `index` (centre coordinate p) holds the centre of
-// the semantic voxel containing p, inside the grid (voxel_cell_of_point and voxel_centre,
-// per axis).
-fn holds_centre(p: f32, index: i32, axis: u32) -> bool {
+// Along one axis: whether the TSDF voxel centred at p touches the centre of the semantic
+// voxel containing p (within TOUCH of its edge: on a lattice anchored at the grid's
+// corner that centre lies on a face of TSDF voxels, and each voxel of the face counts),
+// inside the grid (voxel_cell_of_point and voxel_centre, per axis).
+const TOUCH: f32 = 0.5005; // memocc_core::cpu::tsdf_surface::TOUCH
+fn touches_centre(p: f32, axis: u32) -> bool {
     let f = floor((p - params.grid_min[axis]) * params.inv_voxel.x);
     let inside = f >= 0.0 && f < f32(params.grid_dims[axis]);
     let centre = params.grid_min[axis] + (f + 0.5) * params.grid_min.w;
-    return inside && i32(floor(centre * tp.voxel.y)) == index;
+    return inside && abs(centre - p) <= TOUCH * tp.voxel.x;
 }
 
 @compute @workgroup_size(64)
@@ -150,7 +152,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let slot = table[2u * active_list[a] + 1u];
     let b = coords[slot].xyz;
     let next = vec3<u32>(next_brick_slot(b, vec3<i32>(1, 0, 0)), next_brick_slot(b, vec3<i32>(0, 1, 0)), next_brick_slot(b, vec3<i32>(0, 0, 1)));
-    let base = vec3<f32>(b) * tp.voxel.z;
+    let base = tp.lattice.xyz + vec3<f32>(b) * tp.voxel.z; // TsdfParams::brick_corner
     var cache = vec2<u32>(0xFFFFFFFFu, NO_SLOT);
     // y from 7 down, so that the +y neighbour of column y is the column before it.
     var after = load_column(next.y, x * 8u, false);
@@ -169,14 +171,13 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
         crossings((sign ^ after.bits) & seen & (after.bits >> 16u) & 0xFFu, own, after, top, base, vec2<u32>(x, y), vec3<f32>(0.0, 1.0, 0.0), 1u, &cache);
         crossings((sign9 ^ (sign9 >> 1u)) & seen9 & (seen9 >> 1u) & 0xFFu, own, own, top, base, vec2<u32>(x, y), vec3<f32>(0.0, 0.0, 1.0), 2u, &cache);
         // Observed voxels behind the surface that hold a semantic voxel's centre.
-        let at = 8 * b + vec3<i32>(vec3<u32>(x, y, 0u));
-        if (holds_centre(centre0.x, at.x, 0u) && holds_centre(centre0.y, at.y, 1u)) {
+        if (touches_centre(centre0.x, 0u) && touches_centre(centre0.y, 1u)) {
             var inside = sign & seen;
             while (inside != 0u) {
                 let z = firstTrailingBit(inside);
                 inside &= inside - 1u;
                 let centre = voxel_centre_at(base, vec3<u32>(x, y, z));
-                if (holds_centre(centre.z, at.z + i32(z), 2u)) {
+                if (touches_centre(centre.z, 2u)) {
                     let id = semantic_voxel(voxel_cell_of_point(centre), &cache);
                     if (id != NO_VOXEL) {
                         atomicOr(&surface[id], CENTRE_INSIDE);

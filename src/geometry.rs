@@ -127,6 +127,8 @@ impl Tsdf {
 
 /// Allocated bricks, compacted: brick `i` is `coords[i]`, its voxel `l` (x-major local
 /// order, `(lx * 8 + ly) * 8 + lz`) is entry `i * 512 + l` of each layer.
+/// Positions assume the lattice at the scene origin (`TsdfConfig::lattice_origin` 0, as
+/// `memocc tsdf` and `export-volume` integrate).
 pub struct Bricks {
     pub voxel: f32,
     pub coords: Vec<[i32; 3]>,

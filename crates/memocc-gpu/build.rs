@@ -54,6 +54,7 @@ const CONSTANTS: &[(&str, &str)] = &[
     ("LISTS_ACTIVE_COLUMN_ARGS", "memocc_core::cpu::active_bricks::lists::ACTIVE_COLUMN_ARGS"),
     ("COLUMN_VOXELS", "memocc_core::cpu::active_bricks::COLUMN_VOXELS"),
     ("HIDDEN_VOXELS", "memocc_core::cpu::active_bricks::HIDDEN_VOXELS"),
+    ("TOUCH", "memocc_core::cpu::tsdf_surface::TOUCH"),
     ("OUTLINE_WIDTH", "memocc_core::render::OUTLINE_WIDTH"),
     ("OUTLINE_SHADE", "memocc_core::render::OUTLINE_SHADE"),
     ("SPLAT_PIXELS", "(memocc_core::cpu::splat::SPLAT_PIXELS as u32)"),

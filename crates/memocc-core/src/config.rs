@@ -294,9 +294,19 @@ impl MapperConfig {
     }
 
     /// The geometry layer's configuration for `Geometry::Tsdf { voxel, trunc }`: this
-    /// mapper's depth range, the layer's other defaults.
+    /// mapper's depth range, its TSDF lattice on the grid's corner (a semantic voxel
+    /// then holds whole TSDF voxels: the crossings of a surface near one of its faces
+    /// are counted in the voxel that holds the surface, not split by the face), the
+    /// layer's other defaults.
     pub fn tsdf_config(&self, voxel: f32, trunc: f32) -> crate::tsdf::TsdfConfig {
-        crate::tsdf::TsdfConfig { voxel, trunc, depth_min: self.depth_min, depth_max: self.depth_max, ..Default::default() }
+        crate::tsdf::TsdfConfig {
+            voxel,
+            trunc,
+            depth_min: self.depth_min,
+            depth_max: self.depth_max,
+            lattice_origin: self.grid.min,
+            ..Default::default()
+        }
     }
 
     /// Channels C: K + 2 of class evidence, or the feature width D.

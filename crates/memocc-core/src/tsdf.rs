@@ -42,6 +42,11 @@ pub struct TsdfConfig {
     pub pool_capacity: u32,
     /// The brick keys are relative to (keys reach +-511 bricks from it).
     pub origin_brick: [i32; 3],
+    /// Scene-frame corner of TSDF voxel (0, 0, 0): voxel `i` spans `lattice_origin + i *
+    /// voxel ..` per axis. 0 as Open3D and nvblox; the mapper puts it on its semantic
+    /// grid's corner (`MapperConfig::tsdf_config`), so that a semantic voxel a whole
+    /// number of TSDF voxels wide holds whole TSDF voxels and none straddles its faces.
+    pub lattice_origin: [f32; 3],
     /// Allocation reads every `alloc_stride`-th depth pixel in x and y (`--alloc-stride`,
     /// default 4 as Open3D; 1 = every pixel, every band point's brick allocated).
     pub alloc_stride: u32,
@@ -58,6 +63,7 @@ impl Default for TsdfConfig {
             table_capacity: 1 << 12,
             pool_capacity: 1 << 10,
             origin_brick: [0, 0, 0],
+            lattice_origin: [0.0; 3],
             alloc_stride: 4,
         }
     }
@@ -83,6 +89,9 @@ impl TsdfConfig {
         }
         if !(self.weight_max >= 1.0 && self.weight_max.is_finite()) {
             return Err(Error::Config(format!("weight cap {} must be at least 1", self.weight_max)));
+        }
+        if !self.lattice_origin.iter().all(|c| c.is_finite()) {
+            return Err(Error::Config(format!("the TSDF lattice origin {:?} is not finite", self.lattice_origin)));
         }
         if !(1..=64).contains(&self.alloc_stride) {
             return Err(Error::Config(format!("--alloc-stride {} is outside 1..64", self.alloc_stride)));
@@ -122,6 +131,8 @@ pub struct TsdfParams {
     /// (identity extrinsics, the same intrinsics and image size: integration reads the
     /// colour at the depth pixel, which is exactly what the general projection gives).
     pub sampling: [u32; 4],
+    /// xyz: `TsdfConfig::lattice_origin`; w unused.
+    pub lattice: [f32; 4],
 }
 
 impl TsdfParams {
@@ -154,6 +165,7 @@ impl TsdfParams {
             table: [index.capacity(), index.pool_capacity, stamp, crate::bricks::MAX_PROBES],
             origin: [index.origin[0], index.origin[1], index.origin[2], (stamp % 65535 + 1) as i32],
             sampling: [stride, frame.width.div_ceil(stride), frame.height.div_ceil(stride), registered as u32],
+            lattice: lattice(config),
         }
     }
 
@@ -165,9 +177,20 @@ impl TsdfParams {
             tsdf: [config.trunc, config.depth_min, config.depth_max, config.weight_max],
             table: [index.capacity(), index.pool_capacity, 0, crate::bricks::MAX_PROBES],
             origin: [index.origin[0], index.origin[1], index.origin[2], 0],
+            lattice: lattice(config),
             ..TsdfParams::default()
         }
     }
+
+    /// Scene-frame corner of brick `b` (brick coordinates).
+    pub fn brick_corner(&self, b: [i32; 4]) -> [f32; 3] {
+        std::array::from_fn(|a| self.lattice[a] + b[a] as f32 * self.voxel[2])
+    }
+}
+
+fn lattice(config: &TsdfConfig) -> [f32; 4] {
+    let [x, y, z] = config.lattice_origin;
+    [x, y, z, 0.0]
 }
 
 /// A triangle mesh in the scene frame: per-vertex position, unit normal (toward free

@@ -151,3 +151,67 @@ fn is_surface_gives_a_partly_seen_surface_to_the_voxel_with_more_of_its_crossing
     assert!(surface([0, word(0, 2), word(0, 1) | word(1, 3), 0, 0], 2));
     assert!(!surface([0, word(0, 2), word(0, 1), 0, 0], 2));
 }
+
+/// The surface words (grid order) of a 4 x 2 x 2 grid of 0.16 m voxels with its corner
+/// at `grid_min`, from the TSDF of the plane x = PLANE_X on a lattice anchored at
+/// `lattice`, observed where the TSDF voxel's extent overlaps z in `seen_z`.
+fn strip_surface(grid_min: [f32; 3], lattice: [f32; 3], seen_z: [f32; 2]) -> Vec<u32> {
+    let mut p = pass_params();
+    p.grid_min = [grid_min[0], grid_min[1], grid_min[2], 0.16];
+    let config = TsdfConfig { voxel: TSDF_VOXEL, trunc: 0.16, lattice_origin: lattice, ..Default::default() };
+    let mut index = BrickIndex::new([0; 3], 64, 8).unwrap();
+    let mut layers = TsdfLayers::new(8);
+    let bricks: Vec<[i32; 3]> = (0..3).flat_map(|x| (0..2).flat_map(move |y| (0..2).map(move |z| [x, y, z]))).collect();
+    let tp = TsdfParams::for_mesh(&config, &index);
+    for &b in &bricks {
+        let slot = index.insert(b).unwrap() as usize;
+        layers.grow(index.pool_capacity);
+        let corner = tp.brick_corner([b[0], b[1], b[2], 0]);
+        for local in 0..BRICK_VOXELS {
+            let l = local_coords(local);
+            let centre: [f32; 3] = std::array::from_fn(|a| corner[a] + (l[a] as f32 + 0.5) * TSDF_VOXEL);
+            let v = slot * BRICK_VOXELS + local;
+            layers.tsdf[v] = ((PLANE_X - centre[0]) / config.trunc).clamp(-1.0, 1.0);
+            let (lo, hi) = (centre[2] - 0.5 * TSDF_VOXEL, centre[2] + 0.5 * TSDF_VOXEL);
+            layers.weight[v] = if lo < seen_z[1] && hi > seen_z[0] { 3.0 } else { 0.0 };
+        }
+    }
+    let tp = TsdfParams::for_mesh(&config, &index);
+    let slots = every_slot(p.grid());
+    let words = tsdf_surface(&tp, &p, &slots, &index.table, &index.coords, &layers.tsdf, &layers.weight, &entries(&index, &bricks));
+    slots.gather(&words, 0, 0)
+}
+
+#[test]
+fn a_lattice_on_the_grid_corner_counts_a_strip_along_a_face_in_the_voxel_that_holds_it() {
+    // The wall is seen only in z 0.165..0.175 (above a couch, say), near the top of the
+    // semantic voxels z = 0 (z 0.02..0.18).
+    let grid_min = [0.0, 0.0, 0.02];
+    let seen = [0.165, 0.175];
+    let anchored = strip_surface(grid_min, grid_min, seen);
+    for y in 0..2 {
+        // One row of TSDF voxels (z 0.14..0.18), four x-edge crossings, all in z = 0.
+        assert_eq!(crossings(at(&anchored, 2, y, 0)), [4, 0, 0], "y {y}");
+        assert_eq!(crossings(at(&anchored, 2, y, 1)), [0, 0, 0], "y {y}");
+    }
+    // On a lattice at the scene origin the row that sees the strip is centred on the
+    // face (z 0.16..0.20) and its crossings go to the voxel above, which holds none of it.
+    let origin = strip_surface(grid_min, [0.0; 3], seen);
+    assert_eq!(crossings(at(&origin, 2, 0, 0)), [0, 0, 0]);
+    assert_eq!(crossings(at(&origin, 2, 0, 1)), [4, 0, 0]);
+}
+
+#[test]
+fn a_centre_on_a_corner_of_tsdf_voxels_is_inside_when_a_voxel_touching_it_is_behind() {
+    // Grid and lattice at the origin: the centre of semantic voxel (2, 0, 0) is at
+    // (0.40, 0.08, 0.08), a corner of eight TSDF voxels. Seen only in z 0.08..0.12, the
+    // four above it; they lie behind the plane and flag it, whichever side rounding
+    // puts the centre on.
+    let words = strip_surface([0.0; 3], [0.0; 3], [0.09, 0.11]);
+    assert_ne!(at(&words, 2, 0, 0) & CENTRE_INSIDE, 0);
+    let below = strip_surface([0.0; 3], [0.0; 3], [0.05, 0.07]);
+    assert_ne!(at(&below, 2, 0, 0) & CENTRE_INSIDE, 0);
+    // Seen only away from the centre (z 0.13..0.15): not flagged.
+    let away = strip_surface([0.0; 3], [0.0; 3], [0.13, 0.15]);
+    assert_eq!(at(&away, 2, 0, 0) & CENTRE_INSIDE, 0);
+}

@@ -157,11 +157,11 @@ pub fn marching_cubes_emit(
     mesh: &mut Mesh,
 ) {
     let t = tables();
-    let (voxel, brick) = (p.voxel[0], p.voxel[2]);
+    let voxel = p.voxel[0];
     let (tsdf, weight, rgb_mean) = (&layers.tsdf, &layers.weight, &layers.color);
     for (slot, &b) in coords.iter().enumerate().take(cases.len() / BRICK_VOXELS) {
         let nb = neighbour_slots(p, table, b);
-        let base = [b[0] as f32 * brick, b[1] as f32 * brick, b[2] as f32 * brick];
+        let base = p.brick_corner(b);
         for local in 0..BRICK_VOXELS {
             let v = slot * BRICK_VOXELS + local;
             let l = local_coords(local);

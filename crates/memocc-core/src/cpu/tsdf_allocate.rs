@@ -68,8 +68,8 @@ pub fn tsdf_allocate(p: &TsdfParams, depth: &[f32], index: &mut BrickIndex) -> A
         let far_d = d + trunc;
         let near = Pose::apply_rows(&p.scene_from_camera, back_project(p.depth_intrinsics, px, py, near_d));
         let far = Pose::apply_rows(&p.scene_from_camera, back_project(p.depth_intrinsics, px, py, far_d));
-        let a = near.map(|c| c * inv_brick);
-        let b = far.map(|c| c * inv_brick);
+        let a: [f32; 3] = std::array::from_fn(|i| (near[i] - p.lattice[i]) * inv_brick);
+        let b: [f32; 3] = std::array::from_fn(|i| (far[i] - p.lattice[i]) * inv_brick);
         walk_bricks(a, b, |brick| {
             let Some(key) = pack_key(brick, origin) else {
                 out.flags |= FLAG_OUT_OF_RANGE;

@@ -95,13 +95,12 @@ fn voxel_steps(p: &TsdfParams, base: [f32; 3]) -> ([f32; 3], [[f32; 3]; 3]) {
 }
 
 fn integrate_brick(p: &TsdfParams, depth: &[f32], color: &[u32], b: [i32; 4], tsdf: &mut [f32], weight: &mut [f32], rgb_mean: &mut [u32]) {
-    let brick = p.voxel[2];
     let [trunc, depth_min, depth_max, w_max] = p.tsdf;
     let [fx, fy, cx, cy] = p.depth_intrinsics;
     let [cfx, cfy, ccx, ccy] = p.color_intrinsics;
     let [width, height, cwidth, cheight] = p.image;
     let color_cap = color_count_cap(w_max);
-    let base = [b[0] as f32 * brick, b[1] as f32 * brick, b[2] as f32 * brick];
+    let base = p.brick_corner(b);
     let (first, [ax, ay, az]) = voxel_steps(p, base);
     for v in 0..BRICK_VOXELS {
         let [x, y, z] = local_coords(v).map(|c| c as f32);

@@ -6,9 +6,11 @@
 //! (weight > 0) and the sign changes (`tsdf < 0` on one side only, marching cubes'
 //! rule), the crossing point `a + s (b - a)` with `s = f_a / (f_a - f_b)` is where the
 //! mesh has its vertex; the semantic voxel that contains it counts one crossing. And
-//! the TSDF voxel that contains a semantic voxel's centre, when observed with
+//! a TSDF voxel that touches a semantic voxel's centre ([`TOUCH`]), when observed with
 //! `tsdf < 0`, says that centre lies behind the surface: the voxel gets
-//! [`CENTRE_INSIDE`]. One u32 per semantic voxel: the crossings on x-, y- and z-edges in
+//! [`CENTRE_INSIDE`]. The mapper's lattice is anchored at its grid's corner
+//! (`MapperConfig::tsdf_config`), so TSDF voxels nest in semantic voxels and a centre
+//! lies on a corner of eight of them; any of the eight may flag it. One u32 per semantic voxel: the crossings on x-, y- and z-edges in
 //! [`CROSSING_BITS`] bits each (x lowest) | CENTRE_INSIDE.
 //!
 //! The lift calls a voxel a surface ([`is_surface`]) when its centre is inside, when it
@@ -32,6 +34,13 @@ use crate::brick_slots::{SlotTable, NO_CACHE};
 use crate::bricks::{find_slot, local_coords, pack_key, BRICK_VOXELS, NO_SLOT};
 use crate::params::PassParams;
 use crate::tsdf::TsdfParams;
+
+/// A TSDF voxel touches a point within TOUCH of its edge from its centre on each axis:
+/// half the edge, and room for rounding, since on a lattice anchored at the grid's
+/// corner (`TsdfConfig::lattice_origin`) a semantic voxel's centre lies on a face or
+/// corner of TSDF voxels, where which side holds it is up to rounding. Every voxel
+/// touching it counts. The shader's `TOUCH` (build.rs checks they agree).
+pub const TOUCH: f32 = 0.5005;
 
 /// The flag of a voxel whose centre the TSDF puts behind the surface.
 pub const CENTRE_INSIDE: u32 = 1 << 31;
@@ -93,12 +102,12 @@ fn next_brick_slot(tp: &TsdfParams, table: &[u32], b: [i32; 4], axis: usize) -> 
 pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, slots: &SlotTable, table: &[u32], coords: &[[i32; 4]], tsdf: &[f32], weight: &[f32], active: &[u32]) -> Vec<u32> {
     let grid = p.grid();
     let surface: Vec<AtomicU32> = (0..p.voxel_count()).map(|_| AtomicU32::new(0)).collect();
-    let (voxel, brick) = (tp.voxel[0], tp.voxel[2]);
+    let voxel = tp.voxel[0];
     active.par_iter().for_each(|&entry| {
         let slot = table[2 * entry as usize + 1] as usize;
         let b = coords[slot];
         let next = [0, 1, 2].map(|axis| next_brick_slot(tp, table, b, axis));
-        let base = [b[0] as f32 * brick, b[1] as f32 * brick, b[2] as f32 * brick];
+        let base = tp.brick_corner(b);
         let mut cache = NO_CACHE;
         for local in 0..BRICK_VOXELS {
             let v = slot * BRICK_VOXELS + local;
@@ -109,11 +118,10 @@ pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, slots: &SlotTable, table: &
             let fa = tsdf[v];
             let centre = [0, 1, 2].map(|a| base[a] + (l[a] as f32 + 0.5) * voxel);
             if fa < 0.0 {
-                // Does the semantic voxel of this centre have its own centre in this voxel?
+                // Does this voxel touch the centre of the semantic voxel it lies in?
                 if let Some(c) = grid.voxel_of_point(centre) {
                     let semantic_centre = grid.voxel_centre(c);
-                    let own = [0, 1, 2].map(|a| 8 * b[a] + l[a] as i32);
-                    if (0..3).all(|a| (semantic_centre[a] * tp.voxel[1]).floor() as i32 == own[a]) {
+                    if (0..3).all(|a| (semantic_centre[a] - centre[a]).abs() <= TOUCH * voxel) {
                         if let Some(id) = slots.voxel_cached(c, &mut cache) {
                             surface[id].fetch_or(CENTRE_INSIDE, Ordering::Relaxed);
                         }
