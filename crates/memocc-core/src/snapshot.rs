@@ -21,7 +21,9 @@ use serde_json::{Map, Value};
 use crate::{Error, Result};
 
 const FORMAT: &str = "memocc-run-checkpoint";
-const VERSION: u32 = 1;
+/// 2 (2026-12-25): the mapper's TSDF bricks sit on a lattice at its grid's corner
+/// (`TsdfConfig::lattice_origin`); a version-1 file's bricks would be misplaced.
+const VERSION: u32 = 2;
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum Array {

@@ -10,8 +10,9 @@
 //! `tsdf < 0`, says that centre lies behind the surface: the voxel gets
 //! [`CENTRE_INSIDE`]. The mapper's lattice is anchored at its grid's corner
 //! (`MapperConfig::tsdf_config`), so TSDF voxels nest in semantic voxels and a centre
-//! lies on a corner of eight of them; any of the eight may flag it. One u32 per semantic voxel: the crossings on x-, y- and z-edges in
-//! [`CROSSING_BITS`] bits each (x lowest) | CENTRE_INSIDE.
+//! lies on a corner of eight of them; any of the eight may flag it. One u32 per
+//! semantic voxel: the crossings on x-, y- and z-edges in [`CROSSING_BITS`] bits each
+//! (x lowest) | CENTRE_INSIDE.
 //!
 //! The lift calls a voxel a surface ([`is_surface`]) when its centre is inside, when it
 //! holds at least `PassParams::geometry[1]` crossings (half of the (voxel / TSDF
