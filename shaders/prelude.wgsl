@@ -224,7 +224,12 @@ struct Projection {
 // memocc_core::cpu::project_voxel: where the centre of the voxel at grid coordinates
 // `at` lands in the image.
 fn project_cell(at: vec3<u32>, limit_far: bool) -> Projection {
-    let c = apply_rows(params.camera_from_scene, voxel_centre(at));
+    return project_point(voxel_centre(at), limit_far);
+}
+
+// memocc_core::cpu::project_point: project_cell for any scene point.
+fn project_point(scene: vec3<f32>, limit_far: bool) -> Projection {
+    let c = apply_rows(params.camera_from_scene, scene);
     let z = c.z;
     if (!(z >= params.depth.x) || (limit_far && z > params.depth.y)) {
         return Projection(-1, z);

@@ -11,6 +11,11 @@
 @group(0) @binding(3) var<storage, read> values: array<f32>;
 @group(0) @binding(4) var<storage, read_write> hits: array<atomic<u32>>;
 @group(0) @binding(5) var<storage, read> lists: array<u32>; // the brick pool's slot table
+// tsdf_surface.wgsl's words (zero for the hits geometry): a voxel with SEEN_CROSSING took
+// its evidence from the crossings this frame and gets no points.
+@group(0) @binding(6) var<storage, read> surface: array<u32>;
+
+const SEEN_CROSSING: u32 = 0x40000000u; // memocc_core::cpu::tsdf_surface::SEEN_CROSSING
 
 fn depth_at(pixel: u32) -> f32 {
     return textureLoad(depth_image, pixel_texel(pixel)).x;
@@ -59,7 +64,11 @@ fn pixel_voxel(pixel: u32) -> u32 {
         return NO_VOXEL;
     }
     let at = vec3<u32>(cell);
-    return voxel_id(at, slot_of(at));
+    let voxel = voxel_id(at, slot_of(at));
+    if (voxel != NO_VOXEL && (surface[voxel] & SEEN_CROSSING) != 0u) {
+        return NO_VOXEL;
+    }
+    return voxel;
 }
 
 @compute @workgroup_size(WG)

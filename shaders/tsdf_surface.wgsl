@@ -24,6 +24,56 @@
 @group(0) @binding(7) var weight_layer: texture_storage_2d<r32float, read>;
 @group(0) @binding(8) var<storage, read_write> surface: array<atomic<u32>>;
 @group(0) @binding(9) var<storage, read> lists: array<u32>; // the semantic brick pool's slot table
+// The frame's semantics, read at the crossings it sees (splat.wgsl's inputs and counters).
+@group(0) @binding(10) var depth_image: texture_storage_2d<r32float, read>; // sanitised depth
+@group(0) @binding(11) var label_image: texture_storage_2d<r32uint, read>;
+@group(0) @binding(12) var<storage, read> values: array<f32>;
+@group(0) @binding(13) var<storage, read_write> hits: array<atomic<u32>>;
+
+const SEEN_CROSSING: u32 = 0x40000000u; // memocc_core::cpu::tsdf_surface::SEEN_CROSSING
+
+fn add(channel: u32, voxel: u32, units: u32) {
+    atomicAdd(&hits[channel * voxel_count() + voxel], units);
+}
+
+// The twin's Evidence::add: where the frame sees the crossing at `point` (a valid depth
+// within one TSDF voxel of its depth), its pixel's evidence as splat.wgsl adds a depth
+// point's (memocc_core::cpu::pixel_evidence), plane C counting crossings; whether it does.
+fn add_crossing_evidence(point: vec3<f32>, voxel: u32) -> bool {
+    let seen = project_point(point, false);
+    if (seen.pixel < 0) {
+        return false;
+    }
+    let pixel = u32(seen.pixel);
+    let d = textureLoad(depth_image, pixel_texel(pixel)).x;
+    if (!(d > 0.0 && abs(d - seen.z) <= tp.voxel.x)) {
+        return false;
+    }
+    let c = channel_count();
+    let classes = params.channels.y;
+    let kind = semantics_kind();
+    if (kind == SEM_PROBS) {
+        var any = false;
+        for (var class_index = 0u; class_index < classes; class_index++) {
+            let q = quantise_prob(values[pixel * classes + class_index]);
+            if (q > 0u) {
+                add(1u + class_index, voxel, q);
+                any = true;
+            }
+        }
+        if (!any) {
+            add(classes + 1u, voxel, HIT_UNIT);
+        }
+    } else if (kind == SEM_FEATURES) {
+        for (var ch = 0u; ch < c; ch++) {
+            add(ch, voxel, quantise_feature(values[pixel * c + ch]));
+        }
+    } else {
+        add(label_channel(textureLoad(label_image, pixel_texel(pixel)).x), voxel, HIT_UNIT);
+    }
+    add(c, voxel, HIT_UNIT);
+    return true;
+}
 
 const INTEGRATE_BRICKS: u32 = 8u; // tsdf_integrate.wgsl's, whose indirect counts this pass reuses
 
@@ -122,9 +172,13 @@ fn crossings(cut_bits: u32, own: Column, far: Column, top: Column, base: vec3<f3
         }
         let s = fa / (fa - fb);
         let centre = voxel_centre_at(base, vec3<u32>(xy, z));
-        let found = semantic_voxel(voxel_cell_of_point(centre + axis * (s * tp.voxel.x)), cache);
+        let point = centre + axis * (s * tp.voxel.x);
+        let found = semantic_voxel(voxel_cell_of_point(point), cache);
         if (found != NO_VOXEL) {
             atomicAdd(&surface[found], 1u << (CROSSING_BITS * axis_index));
+            if (add_crossing_evidence(point, found)) {
+                atomicOr(&surface[found], SEEN_CROSSING);
+            }
         }
     }
 }

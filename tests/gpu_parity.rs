@@ -223,7 +223,7 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             assert_eq!(config.lift, LiftMode::Depth, "splat runs in depth mode only");
             // The reset left every counter zero: the splat's counts alone.
             let mut want = vec![0; got.hits.len()];
-            cpu::splat::splat(&p, slots, &depth, &labels, values, &mut want);
+            cpu::splat::splat(&p, slots, &depth, &labels, values, &got.surface, &mut want);
             if ctx.is_software() {
                 assert_equal(&pass("splat hits"), &got.hits, &want);
             } else {
@@ -246,6 +246,16 @@ fn check(ctx: &memocc_gpu::Context, config: MapperConfig, frames: usize, input: 
             assert!(marked > 20, "{}: only {marked} voxels hold a crossing", pass("surface words"));
             // A crossing on a voxel face can land next door where a*b+c is fused.
             assert!(differ * 200 <= marked, "{}: {differ} of {marked} words differ", pass("surface words"));
+            // The class evidence at the crossings the frame sees (SEEN_CROSSING; splat
+            // adds the points of the other voxels) is the reference mapper's, counter by
+            // counter, in grid order.
+            let seen = want.iter().filter(|&&w| w & cpu::tsdf_surface::SEEN_CROSSING != 0).count();
+            assert!(seen * 4 >= marked, "{}: only {seen} of {marked} marked voxels see a crossing", pass("surface evidence"));
+            let planes = config.channels() as usize + 1;
+            let (want_hits, got_hits) = (cpu_inter.slots.gather_planes(&cpu_inter.hits, planes, 0), slots.gather_planes(&got.hits, planes, 0));
+            let cells = want_hits.iter().filter(|&&h| h > 0).count();
+            let differ = want_hits.iter().zip(&got_hits).filter(|(a, b)| a != b).count();
+            assert!(differ * 200 <= cells, "{}: {differ} of {cells} hit cells differ", pass("surface evidence"));
             let want = &cpu_inter.surface;
             cov.neighbour_surfaces += cpu_inter
                 .slots

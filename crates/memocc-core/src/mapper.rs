@@ -170,9 +170,10 @@ impl CpuMapper {
                 Stage::Surface => {
                     let v = self.geometry.as_ref().expect("scheduled with a TSDF");
                     let tp = TsdfParams::for_mesh(&v.config, &v.index);
-                    last.surface = cpu::tsdf_surface::tsdf_surface(&tp, &p, &last.slots, &v.index.table, &v.index.coords, &v.layers.tsdf, &v.layers.weight, &v.last_active);
+                    let frame = cpu::tsdf_surface::CrossingFrame { depth: &depth, labels: &labels, values, hits: &mut last.hits };
+                    last.surface = cpu::tsdf_surface::tsdf_surface(&tp, &p, &last.slots, &v.index.table, &v.index.coords, &v.layers.tsdf, &v.layers.weight, &v.last_active, Some(frame));
                 }
-                Stage::Splat => cpu::splat::splat(&p, &last.slots, &depth, &labels, values, &mut last.hits),
+                Stage::Splat => cpu::splat::splat(&p, &last.slots, &depth, &labels, values, &last.surface, &mut last.hits),
                 Stage::Lift => cpu::lift::lift(&p, &last.slots, &last.bricks.active, &depth, &labels, values, &last.hits, &last.surface, &mut last.obs, &mut last.xsupport),
                 Stage::ProjectVote => last.obs = cpu::project_vote::project_vote(&p, &last.slots, &depth, &labels, values),
                 Stage::Bank => {

@@ -60,7 +60,7 @@ fn surface(bricks: &[[i32; 3]], active: &[[i32; 3]], observed: impl Fn([i32; 3])
     let (config, index, layers) = plane_tsdf(bricks, observed);
     let tp = TsdfParams::for_mesh(&config, &index);
     let slots = every_slot(p.grid());
-    let words = tsdf_surface(&tp, &p, &slots, &index.table, &index.coords, &layers.tsdf, &layers.weight, &entries(&index, active));
+    let words = tsdf_surface(&tp, &p, &slots, &index.table, &index.coords, &layers.tsdf, &layers.weight, &entries(&index, active), None);
     slots.gather(&words, 0, 0)
 }
 
@@ -119,7 +119,7 @@ fn tsdf_surface_ignores_crossings_outside_the_grid() {
     let both = [[0, 0, 0], [1, 0, 0]];
     let (config, index, layers) = plane_tsdf(&both, |_| true);
     let tp = TsdfParams::for_mesh(&config, &index);
-    let words = tsdf_surface(&tp, &p, &every_slot(p.grid()), &index.table, &index.coords, &layers.tsdf, &layers.weight, &entries(&index, &both));
+    let words = tsdf_surface(&tp, &p, &every_slot(p.grid()), &index.table, &index.coords, &layers.tsdf, &layers.weight, &entries(&index, &both), None);
     assert!(words.iter().all(|&w| w == 0), "{words:?}");
 }
 
@@ -178,7 +178,7 @@ fn strip_surface(grid_min: [f32; 3], lattice: [f32; 3], seen_z: [f32; 2]) -> Vec
     }
     let tp = TsdfParams::for_mesh(&config, &index);
     let slots = every_slot(p.grid());
-    let words = tsdf_surface(&tp, &p, &slots, &index.table, &index.coords, &layers.tsdf, &layers.weight, &entries(&index, &bricks));
+    let words = tsdf_surface(&tp, &p, &slots, &index.table, &index.coords, &layers.tsdf, &layers.weight, &entries(&index, &bricks), None);
     slots.gather(&words, 0, 0)
 }
 

@@ -36,7 +36,7 @@ use memocc_core::{Frame, Pose};
 
 use crate::buffers::{storage, storage_init, uniform, FrameImage, STORAGE};
 use crate::frame_upload::{FrameUpload, Layout};
-use crate::passes::{shaders, PassId};
+use crate::passes::{shaders, PassId, Specialisation};
 use crate::readback::{read, wait_mapped};
 use crate::timer::PassTimer;
 use crate::tsdf_layers::Layers;
@@ -59,6 +59,14 @@ pub mod state {
 
 pub use memocc_core::tsdf::TsdfTiming;
 pub use crate::tsdf_mesh::DeviceMesh;
+
+/// The frame `record_surface` reads at the crossings, and the splat counters it adds to.
+pub(crate) struct SurfaceFrame<'a> {
+    pub depth: &'a FrameImage,
+    pub labels: &'a FrameImage,
+    pub values: &'a wgpu::Buffer,
+    pub hits: &'a wgpu::Buffer,
+}
 
 /// A TSDF + colour volume on sparse bricks, on the GPU.
 pub struct GpuTsdf {
@@ -363,9 +371,12 @@ impl GpuTsdf {
     /// holds the pool's slot table) where the zero level set crosses a semantic voxel.
     /// Dispatched from the integration's indirect counts, so it follows the last
     /// `integrate` with no readback.
-    pub fn record_surface(&self, encoder: &mut wgpu::CommandEncoder, pass_params: &wgpu::Buffer, lists: &wgpu::Buffer, surface: &wgpu::Buffer, timestamps: Option<wgpu::ComputePassTimestampWrites>) {
+    /// The crossings the frame sees add its evidence to `frame.hits` (the twin's
+    /// `CrossingFrame`). The pass is built for the mapper's `specialisation`.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn record_surface(&self, encoder: &mut wgpu::CommandEncoder, pass_params: &wgpu::Buffer, lists: &wgpu::Buffer, surface: &wgpu::Buffer, frame: SurfaceFrame<'_>, specialisation: Specialisation, timestamps: Option<wgpu::ComputePassTimestampWrites>) {
         let ctx = &self.ctx;
-        let pipeline = ctx.pipeline(PassId::TsdfSurface);
+        let pipeline = ctx.specialised_pipeline(PassId::TsdfSurface, specialisation);
         let buffer = wgpu::Buffer::as_entire_binding;
         let bindings = shaders::tsdf_surface::main::Bindings {
             params: buffer(pass_params),
@@ -378,6 +389,10 @@ impl GpuTsdf {
             weight_layer: self.layers.weight.binding(),
             surface: buffer(surface),
             lists: buffer(lists),
+            depth_image: frame.depth.binding(),
+            label_image: frame.labels.binding(),
+            values: buffer(frame.values),
+            hits: buffer(frame.hits),
         };
         let group = pipeline.bind_resources(&ctx.device, bindings.in_order().into());
         encoder.clear_buffer(surface, 0, None);

@@ -57,6 +57,32 @@ pub fn label_channel(label: u32, has_labels: bool, classes: u32) -> u32 {
     }
 }
 
+/// A pixel's evidence as splat counts it, in 1/256 of a point: `add(channel, units)`
+/// for each channel it adds to (a label: a point to its channel, or to "class unknown";
+/// probabilities: their share to each class, none to "class unknown"; features: their
+/// signed values), not the point count (plane C). splat.wgsl's and tsdf_surface.wgsl's
+/// `add_pixel_evidence`.
+pub fn pixel_evidence(p: &crate::params::PassParams, labels: &[u32], values: &[f32], pixel: usize, mut add: impl FnMut(usize, u32)) {
+    let (c, k) = (p.channels(), p.classes());
+    match p.image[2] {
+        SEM_PROBS => {
+            let mut any = false;
+            for class in 0..k {
+                let q = quantise_prob(values[pixel * k + class]);
+                if q > 0 {
+                    add(1 + class, q);
+                    any = true;
+                }
+            }
+            if !any {
+                add(k + 1, HIT_UNIT);
+            }
+        }
+        SEM_FEATURES => (0..c).for_each(|ch| add(ch, quantise_feature(values[pixel * c + ch]))),
+        kind => add(label_channel(labels[pixel], kind == SEM_LABELS, k as u32) as usize, HIT_UNIT),
+    }
+}
+
 /// Mirrors `sigmoid` in prelude.wgsl.
 #[inline]
 pub fn sigmoid(x: f32) -> f32 {
@@ -69,8 +95,13 @@ pub fn sigmoid(x: f32) -> f32 {
 /// in prelude.wgsl.
 #[inline]
 pub fn project_voxel(p: &crate::params::PassParams, at: [u32; 3], limit_far: bool) -> (Option<usize>, f32) {
-    let centre = p.grid().voxel_centre(at);
-    let c = crate::Pose::apply_rows(&p.camera_from_scene, centre);
+    project_point(p, p.grid().voxel_centre(at), limit_far)
+}
+
+/// [`project_voxel`] for any scene point. Mirrors `project_point` in prelude.wgsl.
+#[inline]
+pub fn project_point(p: &crate::params::PassParams, scene: [f32; 3], limit_far: bool) -> (Option<usize>, f32) {
+    let c = crate::Pose::apply_rows(&p.camera_from_scene, scene);
     let z = c[2];
     if !(z >= p.depth[0]) || (limit_far && z > p.depth[1]) {
         return (None, z);

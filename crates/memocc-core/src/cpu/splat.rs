@@ -4,7 +4,8 @@ use std::sync::atomic::{AtomicU32, Ordering};
 
 use rayon::prelude::*;
 
-use super::{label_channel, quantise_feature, quantise_prob, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
+use super::{label_channel, pixel_evidence, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
+use super::tsdf_surface::SEEN_CROSSING;
 use crate::brick_slots::SlotTable;
 use crate::camera::back_project;
 use crate::params::{PassParams, HIT_UNIT};
@@ -23,7 +24,12 @@ pub const SPLAT_PIXELS: usize = 16;
 /// whose brick has no slot (the pool was full) is dropped. Pixels run in parallel
 /// (rayon) with atomic adds, as on the GPU; integer adds commute, so the counts are
 /// exact whatever the order.
-pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], values: &[f32], hits: &mut [u32]) {
+///
+/// `surface` (the TSDF geometry's words, `cpu::tsdf_surface`; empty for the hits
+/// geometry): a voxel with `SEEN_CROSSING` took its evidence from the crossings and gets
+/// no points.
+#[allow(clippy::too_many_arguments)]
+pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], values: &[f32], surface: &[u32], hits: &mut [u32]) {
     let n = p.voxel_count();
     let (c, k) = (p.channels(), p.classes());
     let grid = p.grid();
@@ -34,6 +40,7 @@ pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], v
     let add = |channel: usize, voxel: usize, units: u32| {
         hits[channel * n + voxel].fetch_add(units, Ordering::Relaxed);
     };
+    let from_crossings = |voxel: usize| surface.get(voxel).is_some_and(|w| w & SEEN_CROSSING != 0);
     let pixel_voxel = |pixel: usize| -> Option<usize> {
         let d = depth[pixel];
         if !(d > 0.0) {
@@ -42,7 +49,7 @@ pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], v
         let px = (pixel % width) as f32;
         let py = (pixel / width) as f32;
         let scene = Pose::apply_rows(&p.scene_from_camera, back_project(p.intrinsics, px, py, d));
-        grid.voxel_of_point(scene).and_then(|c| slots.voxel(c))
+        grid.voxel_of_point(scene).and_then(|c| slots.voxel(c)).filter(|&v| !from_crossings(v))
     };
     // SPLAT_PIXELS pixels a task, as an invocation of the shader.
     depth.par_chunks(SPLAT_PIXELS).enumerate().for_each(|(chunk, run_pixels)| {
@@ -51,23 +58,7 @@ pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], v
         if kind == SEM_PROBS || kind == SEM_FEATURES {
             for pixel in pixels {
                 let Some(voxel) = pixel_voxel(pixel) else { continue };
-                if kind == SEM_PROBS {
-                    let mut any = false;
-                    for class in 0..k {
-                        let q = quantise_prob(values[pixel * k + class]);
-                        if q > 0 {
-                            add(1 + class, voxel, q);
-                            any = true;
-                        }
-                    }
-                    if !any {
-                        add(k + 1, voxel, HIT_UNIT);
-                    }
-                } else {
-                    for ch in 0..c {
-                        add(ch, voxel, quantise_feature(values[pixel * c + ch]));
-                    }
-                }
+                pixel_evidence(p, labels, values, pixel, |channel, units| add(channel, voxel, units));
                 add(c, voxel, HIT_UNIT);
             }
             return;

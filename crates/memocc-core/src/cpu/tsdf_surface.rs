@@ -33,7 +33,7 @@ use rayon::prelude::*;
 
 use crate::brick_slots::{SlotTable, NO_CACHE};
 use crate::bricks::{find_slot, local_coords, pack_key, BRICK_VOXELS, NO_SLOT};
-use crate::params::PassParams;
+use crate::params::{PassParams, HIT_UNIT};
 use crate::tsdf::TsdfParams;
 
 /// A TSDF voxel touches a point within TOUCH of its edge from its centre on each axis:
@@ -45,6 +45,10 @@ pub const TOUCH: f32 = 0.5005;
 
 /// The flag of a voxel whose centre the TSDF puts behind the surface.
 pub const CENTRE_INSIDE: u32 = 1 << 31;
+
+/// The flag of a voxel the frame sees a crossing of: its class evidence this frame is
+/// the crossings' (`tsdf_surface` with a frame), and splat leaves it out.
+pub const SEEN_CROSSING: u32 = 1 << 30;
 
 /// Bits of a surface word per axis's crossing count. A voxel r TSDF voxels wide holds
 /// at most (ceil(r) + 1) ceil(r)^2 crossings on one axis, so r <= [`MAX_TSDF_PER_VOXEL`]
@@ -83,6 +87,49 @@ pub fn is_surface(surface: &[u32], slots: &SlotTable, voxel: usize, at: [u32; 3]
         })
 }
 
+/// The frame whose semantics [`tsdf_surface`] reads at the crossings: sanitised depth,
+/// label ids and per-pixel values (as splat reads them), and the splat counters
+/// ((C + 1) x N, zeroed by `active_bricks::reset`) it adds to.
+pub struct CrossingFrame<'a> {
+    pub depth: &'a [f32],
+    pub labels: &'a [u32],
+    pub values: &'a [f32],
+    pub hits: &'a mut [u32],
+}
+
+struct Evidence<'a> {
+    depth: &'a [f32],
+    labels: &'a [u32],
+    values: &'a [f32],
+    hits: &'a [AtomicU32],
+    n: usize,
+}
+
+impl<'a> Evidence<'a> {
+    fn new(f: CrossingFrame<'a>, n: usize) -> Self {
+        // Safety: AtomicU32 has u32's size and alignment, and `hits` is borrowed exclusively.
+        let hits: &[AtomicU32] = unsafe { std::slice::from_raw_parts(f.hits.as_mut_ptr() as *const AtomicU32, f.hits.len()) };
+        Evidence { depth: f.depth, labels: f.labels, values: f.values, hits, n }
+    }
+
+    /// The evidence of the pixel the crossing at `point` (in semantic voxel `id`) lands
+    /// on, where the frame sees it (a valid depth within `band` of its depth): whether
+    /// it does.
+    fn add(&self, p: &PassParams, point: [f32; 3], id: usize, band: f32) -> bool {
+        let (Some(pixel), z) = super::project_point(p, point, false) else { return false };
+        let d = self.depth[pixel];
+        if !(d > 0.0 && (d - z).abs() <= band) {
+            return false;
+        }
+        let add = |channel: usize, units: u32| {
+            self.hits[channel * self.n + id].fetch_add(units, Ordering::Relaxed);
+        };
+        super::pixel_evidence(p, self.labels, self.values, pixel, add);
+        add(p.channels(), HIT_UNIT);
+        true
+    }
+}
+
 /// The slot of the brick one step along `axis` from `b` (NO_SLOT: not allocated or
 /// beyond the key range). Mirrors `next_brick_slot` in the shader.
 fn next_brick_slot(tp: &TsdfParams, table: &[u32], b: [i32; 4], axis: usize) -> u32 {
@@ -99,8 +146,18 @@ fn next_brick_slot(tp: &TsdfParams, table: &[u32], b: [i32; 4], axis: usize) -> 
 /// (`slots`; a voxel whose brick has no slot gets none). TSDF bricks run in parallel
 /// (rayon) with atomic adds and ors, as on the GPU: the words come out the same in any
 /// order.
+///
+/// With `frame`, each crossing the frame sees (its depth there within one TSDF voxel
+/// of the crossing's) also adds that pixel's evidence to the semantic voxel's counters
+/// in `hits`, as splat adds a depth point's (`cpu::pixel_evidence`, plane C counting
+/// crossings), and sets the voxel's [`SEEN_CROSSING`], so that splat adds no points
+/// there: the class evidence of a surface seen this frame is sampled on the surface at
+/// the TSDF's resolution, at even density per area as the ground truth samples it,
+/// instead of at pixel density, which favours faces seen head-on (module docs). Voxels
+/// with no crossing in view keep their depth points' evidence.
 #[allow(clippy::too_many_arguments)]
-pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, slots: &SlotTable, table: &[u32], coords: &[[i32; 4]], tsdf: &[f32], weight: &[f32], active: &[u32]) -> Vec<u32> {
+pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, slots: &SlotTable, table: &[u32], coords: &[[i32; 4]], tsdf: &[f32], weight: &[f32], active: &[u32], frame: Option<CrossingFrame<'_>>) -> Vec<u32> {
+    let evidence = frame.map(|f| Evidence::new(f, p.voxel_count()));
     let grid = p.grid();
     let surface: Vec<AtomicU32> = (0..p.voxel_count()).map(|_| AtomicU32::new(0)).collect();
     let voxel = tp.voxel[0];
@@ -151,6 +208,9 @@ pub fn tsdf_surface(tp: &TsdfParams, p: &PassParams, slots: &SlotTable, table: &
                 point[axis] += s * voxel;
                 if let Some(id) = grid.voxel_of_point(point).and_then(|c| slots.voxel_cached(c, &mut cache)) {
                     surface[id].fetch_add(1 << (CROSSING_BITS * axis as u32), Ordering::Relaxed);
+                    if evidence.as_ref().is_some_and(|e| e.add(p, point, id, voxel)) {
+                        surface[id].fetch_or(SEEN_CROSSING, Ordering::Relaxed);
+                    }
                 }
             }
         }

@@ -17,6 +17,7 @@ use crate::buffers::{self, storage, FrameImage, VoxelImage};
 use crate::passes::{shaders, PassId, Specialisation, Threads, Workgroups};
 use crate::readback::read;
 use crate::timer::PassTimer;
+use crate::tsdf::SurfaceFrame;
 use crate::{Context, GpuTsdf, Result};
 
 mod snapshot;
@@ -405,7 +406,10 @@ impl GpuMapper {
         let (values, lists, supports) = (buffer(&i.values), buffer(&self.lists), buffer(&self.supports));
         let (depth_image, label_image) = (i.depth.binding(), i.labels.binding());
         let (pass, resources): (PassId, Vec<wgpu::BindingResource<'_>>) = match stage {
-            Stage::Splat => (PassId::Splat, splat::main::Bindings { params, depth_image, label_image, values, hits, lists }.in_order().into()),
+            Stage::Splat => {
+                let surface = buffer(&self.surface);
+                (PassId::Splat, splat::main::Bindings { params, depth_image, label_image, values, hits, lists, surface }.in_order().into())
+            }
             Stage::Lift => {
                 let surface = buffer(&self.surface);
                 (PassId::Lift, lift::main::Bindings { params, depth_image, label_image, values, hits, obs, surface, lists, supports }.in_order().into())
@@ -441,7 +445,9 @@ impl GpuMapper {
         match stage {
             Stage::Surface => {
                 let geometry = self.geometry.as_ref().expect("scheduled with a TSDF");
-                return geometry.record_surface(encoder, &self.params, &self.lists, &self.surface, timestamps);
+                let inputs = self.inputs.as_ref().expect("upload() runs before record()");
+                let frame = SurfaceFrame { depth: &inputs.depth, labels: &inputs.labels, values: &inputs.values, hits: &self.hits };
+                return geometry.record_surface(encoder, &self.params, &self.lists, &self.surface, frame, self.specialisation, timestamps);
             }
             Stage::Bricks => return self.record_bricks(encoder, timestamps),
             _ => {}
