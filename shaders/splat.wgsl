@@ -64,11 +64,12 @@ fn pixel_voxel(pixel: u32) -> u32 {
         return NO_VOXEL;
     }
     let at = vec3<u32>(cell);
-    let voxel = voxel_id(at, slot_of(at));
-    if (voxel != NO_VOXEL && (surface[voxel] & SEEN_CROSSING) != 0u) {
-        return NO_VOXEL;
-    }
-    return voxel;
+    return voxel_id(at, slot_of(at));
+}
+
+// Whether voxel `voxel` (not NO_VOXEL) took this frame's evidence from its crossings.
+fn from_crossings(voxel: u32) -> bool {
+    return (surface[voxel] & SEEN_CROSSING) != 0u;
 }
 
 @compute @workgroup_size(WG)
@@ -107,10 +108,11 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     add_points(run_voxel, run_channel, run_points);
 }
 
-// A run of `points` label points of one voxel (none for NO_VOXEL): to their channel and
-// to the point count.
+// A run of `points` label points of one voxel (none for NO_VOXEL, or for a voxel whose
+// evidence came from its crossings: checked once a run, not per pixel as the twin's
+// filter does, with the same sums): to their channel and to the point count.
 fn add_points(voxel: u32, channel: u32, points: u32) {
-    if (voxel != NO_VOXEL) {
+    if (voxel != NO_VOXEL && !from_crossings(voxel)) {
         add(channel, voxel, points * HIT_UNIT);
         add(channel_count(), voxel, points * HIT_UNIT);
     }
@@ -119,7 +121,7 @@ fn add_points(voxel: u32, channel: u32, points: u32) {
 // A pixel of probabilities or features.
 fn splat_values(pixel: u32) {
     let voxel = pixel_voxel(pixel);
-    if (voxel == NO_VOXEL) {
+    if (voxel == NO_VOXEL || from_crossings(voxel)) {
         return;
     }
     let c = channel_count();
