@@ -4,7 +4,9 @@
 // hash) with both ends observed and a sign change, the crossing point (marching cubes'
 // vertex) counts one crossing on that axis for the semantic voxel containing it; an observed voxel
 // with tsdf < 0 that touches a semantic voxel's centre sets that voxel's CENTRE_INSIDE
-// (the twin's module comment says why both). Dispatched from tsdf_integrate's indirect
+// (the twin's module comment says why both). A crossing the frame sees adds its pixel's
+// class evidence to the splat counters and flags the voxel SEEN_CROSSING (splat then
+// leaves it out: the twin's tsdf_surface says why). Dispatched from tsdf_integrate's indirect
 // counts: one workgroup per INTEGRATE_BRICKS bricks, eight invocations per brick, the
 // invocation `lane` taking the brick's columns (x = lane, y) along z: a column's TSDF
 // and weights are two vec4 loads each, turned into sign and observed bits, and its

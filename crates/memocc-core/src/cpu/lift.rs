@@ -23,7 +23,9 @@ use crate::params::{PassParams, HIT_UNIT};
 /// Depth mode with the TSDF geometry (`surface` from `cpu::tsdf_surface`, a word per
 /// voxel; empty for the hits geometry): surfaces come from the fused TSDF instead of
 /// raw hits. A voxel `is_surface` calls a surface (from its word and its neighbours')
-/// is a surface observation when it has hits (x from them as above), or else when its
+/// is a surface observation when it has hits (x from them as above: with the TSDF the
+/// counters hold the evidence at the crossings this frame sees, `cpu::tsdf_surface`, or
+/// where it sees none the depth points'), or else when its
 /// centre projects onto valid depth within `mu` of it (x: that pixel's label,
 /// probabilities or features, w = 1); a marked voxel seen otherwise is unseen (occluded,
 /// or this frame's ray passes through it). An unmarked voxel is never a surface (points

@@ -60,8 +60,8 @@ pub fn label_channel(label: u32, has_labels: bool, classes: u32) -> u32 {
 /// A pixel's evidence as splat counts it, in 1/256 of a point: `add(channel, units)`
 /// for each channel it adds to (a label: a point to its channel, or to "class unknown";
 /// probabilities: their share to each class, none to "class unknown"; features: their
-/// signed values), not the point count (plane C). splat.wgsl's and tsdf_surface.wgsl's
-/// `add_pixel_evidence`.
+/// signed values), not the point count (plane C). splat.wgsl (`splat_values`, the label
+/// runs) and tsdf_surface.wgsl (`add_crossing_evidence`) add the same.
 pub fn pixel_evidence(p: &crate::params::PassParams, labels: &[u32], values: &[f32], pixel: usize, mut add: impl FnMut(usize, u32)) {
     let (c, k) = (p.channels(), p.classes());
     match p.image[2] {
