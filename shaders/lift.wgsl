@@ -155,7 +155,9 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     let tsdf = params.geometry.x == GEOMETRY_TSDF;
     let marked = tsdf && is_surface(voxel, at);
     let points = hits[c * n + voxel];
-    if (points > 0u && (marked || !tsdf)) {
+    // With the TSDF a seen crossing holds class evidence though no point fell in.
+    let crossed = tsdf && (surface[voxel] & SEEN_CROSSING) != 0u;
+    if ((points > 0u || crossed) && (marked || !tsdf)) {
         seen_x(voxel);
         if (kind == SEM_FEATURES) {
             for (var ch = 0u; ch < c; ch++) {
@@ -170,7 +172,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
                 put_x(voxel, ch, f32(hits[ch * n + voxel]) / f32(total));
             }
         }
-        seen(voxel, f32(points) / f32(HIT_UNIT));
+        seen(voxel, f32(max(points, HIT_UNIT)) / f32(HIT_UNIT));
         return;
     }
     let proj = project_cell(at, false);

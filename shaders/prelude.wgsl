@@ -106,6 +106,9 @@ const GEOMETRY_TSDF: u32 = 1u;
 // (memocc_core::cpu::tsdf_surface::CENTRE_INSIDE); below it the word counts crossings
 // on x-, y- and z-edges in CROSSING_BITS each, x lowest.
 const CENTRE_INSIDE: u32 = 0x80000000u;
+// The frame sees a crossing of the voxel: its class evidence is the crossings'
+// (memocc_core::cpu::tsdf_surface::SEEN_CROSSING).
+const SEEN_CROSSING: u32 = 0x40000000u;
 const CROSSING_BITS: u32 = 10u;
 
 // Semantics codes: memocc_core::Semantics::code.

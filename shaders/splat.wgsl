@@ -12,10 +12,10 @@
 @group(0) @binding(4) var<storage, read_write> hits: array<atomic<u32>>;
 @group(0) @binding(5) var<storage, read> lists: array<u32>; // the brick pool's slot table
 // tsdf_surface.wgsl's words (zero for the hits geometry): a voxel with SEEN_CROSSING took
-// its evidence from the crossings this frame and gets no points.
+// its class evidence from the crossings this frame: its points only count (plane C),
+// and with features not even that.
 @group(0) @binding(6) var<storage, read> surface: array<u32>;
 
-const SEEN_CROSSING: u32 = 0x40000000u; // memocc_core::cpu::tsdf_surface::SEEN_CROSSING
 
 fn depth_at(pixel: u32) -> f32 {
     return textureLoad(depth_image, pixel_texel(pixel)).x;
@@ -108,12 +108,13 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) num_wg: v
     add_points(run_voxel, run_channel, run_points);
 }
 
-// A run of `points` label points of one voxel (none for NO_VOXEL, or for a voxel whose
-// evidence came from its crossings: checked once a run, not per pixel as the twin's
-// filter does, with the same sums): to their channel and to the point count.
+// A run of `points` label points of one voxel (none for NO_VOXEL): to their channel
+// (not for a voxel whose class evidence came from its crossings) and to the point count.
 fn add_points(voxel: u32, channel: u32, points: u32) {
-    if (voxel != NO_VOXEL && !from_crossings(voxel)) {
-        add(channel, voxel, points * HIT_UNIT);
+    if (voxel != NO_VOXEL) {
+        if (!from_crossings(voxel)) {
+            add(channel, voxel, points * HIT_UNIT);
+        }
         add(channel_count(), voxel, points * HIT_UNIT);
     }
 }
@@ -121,12 +122,18 @@ fn add_points(voxel: u32, channel: u32, points: u32) {
 // A pixel of probabilities or features.
 fn splat_values(pixel: u32) {
     let voxel = pixel_voxel(pixel);
-    if (voxel == NO_VOXEL || from_crossings(voxel)) {
+    if (voxel == NO_VOXEL) {
         return;
     }
     let c = channel_count();
     let classes = params.channels.y;
-    if (semantics_kind() == SEM_PROBS) {
+    let crossed = from_crossings(voxel);
+    if (crossed && semantics_kind() == SEM_FEATURES) {
+        return;
+    }
+    if (crossed) {
+        // the crossings hold its class evidence; the point still counts
+    } else if (semantics_kind() == SEM_PROBS) {
         var any = false;
         for (var class_index = 0u; class_index < classes; class_index++) {
             let q = quantise_prob(values[pixel * classes + class_index]);

@@ -32,7 +32,6 @@
 @group(0) @binding(12) var<storage, read> values: array<f32>;
 @group(0) @binding(13) var<storage, read_write> hits: array<atomic<u32>>;
 
-const SEEN_CROSSING: u32 = 0x40000000u; // memocc_core::cpu::tsdf_surface::SEEN_CROSSING
 
 fn add(channel: u32, voxel: u32, units: u32) {
     atomicAdd(&hits[channel * voxel_count() + voxel], units);
@@ -40,7 +39,7 @@ fn add(channel: u32, voxel: u32, units: u32) {
 
 // The twin's Evidence::add: where the frame sees the crossing at `point` (a valid depth
 // within one TSDF voxel of its depth), its pixel's evidence as splat.wgsl adds a depth
-// point's (memocc_core::cpu::pixel_evidence), plane C counting crossings; whether it does.
+// point's (memocc_core::cpu::pixel_evidence), plane C only for features; whether it does.
 fn add_crossing_evidence(point: vec3<f32>, voxel: u32) -> bool {
     let seen = project_point(point, false);
     if (seen.pixel < 0) {
@@ -73,7 +72,11 @@ fn add_crossing_evidence(point: vec3<f32>, voxel: u32) -> bool {
     } else {
         add(label_channel(textureLoad(label_image, pixel_texel(pixel)).x), voxel, HIT_UNIT);
     }
-    add(c, voxel, HIT_UNIT);
+    // Plane C, the weight, keeps counting depth points (splat), but a features mean
+    // needs the crossings' count.
+    if (kind == SEM_FEATURES) {
+        add(c, voxel, HIT_UNIT);
+    }
     return true;
 }
 

@@ -25,6 +25,7 @@ const CONSTANTS: &[(&str, &str)] = &[
     ("GEOMETRY_HITS", "memocc_core::cpu::GEOMETRY_HITS"),
     ("GEOMETRY_TSDF", "memocc_core::cpu::GEOMETRY_TSDF"),
     ("CENTRE_INSIDE", "memocc_core::cpu::tsdf_surface::CENTRE_INSIDE"),
+    ("SEEN_CROSSING", "memocc_core::cpu::tsdf_surface::SEEN_CROSSING"),
     ("CROSSING_BITS", "memocc_core::cpu::tsdf_surface::CROSSING_BITS"),
     ("NO_WEIGHT", "memocc_core::cpu::pool::NO_WEIGHT"),
     ("MODE_SMEC", "memocc_core::params::mode::SMEC"),

@@ -3,7 +3,7 @@
 use rayon::prelude::*;
 
 use super::fuse::support_words;
-use super::tsdf_surface::is_surface;
+use super::tsdf_surface::{is_surface, SEEN_CROSSING};
 use super::{label_channel, project_voxel, BrickWrites, GEOMETRY_TSDF, SEM_FEATURES, SEM_LABELS, SEM_PROBS};
 use crate::brick_slots::SlotTable;
 use crate::params::{PassParams, HIT_UNIT};
@@ -95,7 +95,9 @@ pub fn lift(p: &PassParams, slots: &SlotTable, active: &[u32], depth: &[f32], la
             }
             let marked = tsdf && is_surface(surface, slots, voxel, at, p.geometry[1]);
             let points = hits[c * n + voxel];
-            if points > 0 && (marked || !tsdf) {
+            // With the TSDF a seen crossing holds class evidence though no point fell in.
+            let crossed = tsdf && surface[voxel] & SEEN_CROSSING != 0;
+            if (points > 0 || crossed) && (marked || !tsdf) {
                 if kind == SEM_FEATURES {
                     for (ch, x) in x.iter_mut().enumerate() {
                         *x = hits[ch * n + voxel] as i32 as f32 / points as f32;
@@ -106,7 +108,7 @@ pub fn lift(p: &PassParams, slots: &SlotTable, active: &[u32], depth: &[f32], la
                         *x = hits[ch * n + voxel] as f32 / total as f32;
                     }
                 }
-                seen(voxel, &x, points as f32 / HIT_UNIT as f32);
+                seen(voxel, &x, points.max(HIT_UNIT) as f32 / HIT_UNIT as f32);
                 continue;
             }
             if let (Some(pixel), z) = project_voxel(p, at, false) {

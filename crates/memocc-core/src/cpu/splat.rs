@@ -26,8 +26,9 @@ pub const SPLAT_PIXELS: usize = 16;
 /// exact whatever the order.
 ///
 /// `surface` (the TSDF geometry's words, `cpu::tsdf_surface`; empty for the hits
-/// geometry): a voxel with `SEEN_CROSSING` took its evidence from the crossings and gets
-/// no points.
+/// geometry): a voxel with `SEEN_CROSSING` took its class evidence from the crossings and
+/// gets only its point count (plane C, the observation's weight; with features
+/// nothing, the crossings count themselves).
 #[allow(clippy::too_many_arguments)]
 pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], values: &[f32], surface: &[u32], hits: &mut [u32]) {
     let n = p.voxel_count();
@@ -49,7 +50,7 @@ pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], v
         let px = (pixel % width) as f32;
         let py = (pixel / width) as f32;
         let scene = Pose::apply_rows(&p.scene_from_camera, back_project(p.intrinsics, px, py, d));
-        grid.voxel_of_point(scene).and_then(|c| slots.voxel(c)).filter(|&v| !from_crossings(v))
+        grid.voxel_of_point(scene).and_then(|c| slots.voxel(c))
     };
     // SPLAT_PIXELS pixels a task, as an invocation of the shader.
     depth.par_chunks(SPLAT_PIXELS).enumerate().for_each(|(chunk, run_pixels)| {
@@ -58,7 +59,13 @@ pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], v
         if kind == SEM_PROBS || kind == SEM_FEATURES {
             for pixel in pixels {
                 let Some(voxel) = pixel_voxel(pixel) else { continue };
-                pixel_evidence(p, labels, values, pixel, |channel, units| add(channel, voxel, units));
+                let crossed = from_crossings(voxel);
+                if crossed && kind == SEM_FEATURES {
+                    continue;
+                }
+                if !crossed {
+                    pixel_evidence(p, labels, values, pixel, |channel, units| add(channel, voxel, units));
+                }
                 add(c, voxel, HIT_UNIT);
             }
             return;
@@ -67,7 +74,9 @@ pub fn splat(p: &PassParams, slots: &SlotTable, depth: &[f32], labels: &[u32], v
         let mut run: Option<(usize, usize, u32)> = None;
         let flush = |run: Option<(usize, usize, u32)>| {
             if let Some((voxel, channel, points)) = run {
-                add(channel, voxel, points * HIT_UNIT);
+                if !from_crossings(voxel) {
+                    add(channel, voxel, points * HIT_UNIT);
+                }
                 add(c, voxel, points * HIT_UNIT);
             }
         };

@@ -125,7 +125,11 @@ impl<'a> Evidence<'a> {
             self.hits[channel * self.n + id].fetch_add(units, Ordering::Relaxed);
         };
         super::pixel_evidence(p, self.labels, self.values, pixel, add);
-        add(p.channels(), HIT_UNIT);
+        // Plane C (the observation's weight w) keeps counting depth points (splat); a
+        // mean of features needs the crossings' own count.
+        if p.image[2] == super::SEM_FEATURES {
+            add(p.channels(), HIT_UNIT);
+        }
         true
     }
 }
@@ -149,9 +153,10 @@ fn next_brick_slot(tp: &TsdfParams, table: &[u32], b: [i32; 4], axis: usize) -> 
 ///
 /// With `frame`, each crossing the frame sees (its depth there within one TSDF voxel
 /// of the crossing's) also adds that pixel's evidence to the semantic voxel's counters
-/// in `hits`, as splat adds a depth point's (`cpu::pixel_evidence`, plane C counting
-/// crossings), and sets the voxel's [`SEEN_CROSSING`], so that splat adds no points
-/// there: the class evidence of a surface seen this frame is sampled on the surface at
+/// in `hits`, as splat adds a depth point's (`cpu::pixel_evidence`; plane C, the
+/// weight, still counts the depth points, except for features, whose mean needs the
+/// crossings' count), and sets the voxel's [`SEEN_CROSSING`], so that splat adds no
+/// class evidence there: the class evidence of a surface seen this frame is sampled on the surface at
 /// the TSDF's resolution, at even density per area as the ground truth samples it,
 /// instead of at pixel density, which favours faces seen head-on (module docs). Voxels
 /// with no crossing in view keep their depth points' evidence.
